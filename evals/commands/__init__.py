@@ -1,0 +1,1 @@
+"""Subcommands of ``lgvln``; each module exposes ``register(subparsers)``."""

@@ -1,0 +1,149 @@
+"""``lgvln version``, ``lgvln doctor`` and ``lgvln demo``."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import importlib.util
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+import rust_tools
+
+#: optional extras of pyproject.toml and the module that shows each is installed
+EXTRAS: dict[str, list[str]] = {
+    "models": ["transformers", "diffusers"],
+    "llm": ["langchain_openai", "langchain_anthropic", "langchain_ollama"],
+    "habitat": ["habitat_sim"],
+    "distributed": ["ray"],
+    "postgres": ["langgraph.checkpoint.postgres", "psycopg"],
+}
+
+_RENDER_PROBE = """
+import mujoco
+m = mujoco.MjModel.from_xml_string(
+    '<mujoco><worldbody><light pos="0 0 3"/><geom type="box" size="1 1 .1"/></worldbody></mujoco>')
+r = mujoco.Renderer(m, 32, 32)
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+r.update_scene(d)
+assert r.render().shape == (32, 32, 3)
+"""
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return importlib.metadata.version(dist)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def _module_present(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ModuleNotFoundError, ValueError):
+        return False
+
+
+def _render_backend_works(backend: str) -> bool:
+    env = dict(os.environ, MUJOCO_GL=backend)
+    try:
+        proc = subprocess.run(
+            [sys.executable, "-c", _RENDER_PROBE], env=env, capture_output=True, timeout=60, check=False
+        )
+    except subprocess.TimeoutExpired:
+        return False
+    return proc.returncode == 0
+
+
+def doctor_report() -> dict[str, Any]:
+    """Versions of the main parts and which optional extras and render backends work."""
+    return {
+        "python": platform.python_version(),
+        "rust_tools": rust_tools.__version__,
+        "lg_vln": _version("lg-vln"),
+        "langgraph": _version("langgraph"),
+        "mujoco": _version("mujoco"),
+        "torch": _version("torch"),
+        "gymnasium": _version("gymnasium"),
+        "open3d": _version("open3d"),
+        "numpy": _version("numpy"),
+        "extras": {name: all(_module_present(m) for m in mods[:1]) for name, mods in EXTRAS.items()},
+        "render_backends": {b: _render_backend_works(b) for b in ("egl", "osmesa")},
+    }
+
+
+def _cmd_version(args: argparse.Namespace) -> int:
+    info = {"lg_vln": _version("lg-vln"), "rust_tools": rust_tools.__version__}
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(f"lgvln {info['lg_vln']} (rust_tools {info['rust_tools']})")
+    return 0
+
+
+def _cmd_doctor(args: argparse.Namespace) -> int:
+    report = doctor_report()
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    for key, value in report.items():
+        if isinstance(value, dict):
+            shown = ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in value.items())
+            print(f"{key:16s} {shown}")
+        else:
+            print(f"{key:16s} {value if value is not None else 'not installed'}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    # Until the world and the graph land, the demo runs the registration slice end to end:
+    # a random rigid scene seen under a random Sim(3), noisy matches, a weighted Umeyama fit.
+    rng = np.random.default_rng(args.seed)
+    src = rng.uniform(-3.0, 3.0, size=(500, 3))
+    q = rng.normal(size=4)
+    truth = rust_tools.Sim3(
+        float(rng.uniform(0.5, 2.0)), list(q / np.linalg.norm(q)), list(rng.normal(size=3))
+    )
+    dst = truth.apply(src) + rng.normal(scale=0.01, size=src.shape)
+    t0 = time.perf_counter()
+    fit = rust_tools.umeyama_sim3(src, dst, np.ones(len(src)))
+    ms = (time.perf_counter() - t0) * 1e3
+    rot_err = np.degrees(np.arccos(np.clip((np.trace(fit.rotation.T @ truth.rotation) - 1) / 2, -1, 1)))
+    result = {
+        "demo": "sim3_registration",
+        "points": len(src),
+        "scale_true": truth.scale,
+        "scale_fit": fit.scale,
+        "rotation_error_deg": float(rot_err),
+        "translation_error_m": float(np.linalg.norm(fit.translation - truth.translation)),
+        "fit_ms": ms,
+    }
+    if args.json:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k:22s} {v:.6g}" if isinstance(v, float) else f"{k:22s} {v}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("version", help="print the versions of lgvln and its extension")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_version)
+
+    p = sub.add_parser("doctor", help="check the installation: versions, extras, render backends")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_doctor)
+
+    p = sub.add_parser("demo", help="run the main job on the embedded default")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_cmd_demo)

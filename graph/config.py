@@ -1,0 +1,143 @@
+"""One typed configuration object with the paper's defaults.
+
+Every default cites the hyperparameter table (``tab:hyperparams``) or the equation it belongs to.
+Values the paper leaves open are marked "not in the paper" with the reason for our choice.
+Nodes read this object from the runtime context; they hold no magic numbers.
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+
+class CameraConfig(_Section):
+    """R2R-CE sensor settings (paper §Experimental Setup)."""
+
+    width_px: int = Field(224, gt=0, description="RGB width, R2R-CE")
+    height_px: int = Field(224, gt=0, description="RGB height, R2R-CE")
+    hfov_deg: float = Field(90.0, gt=0.0, lt=180.0, description="horizontal field of view, R2R-CE")
+    height_m: float = Field(
+        1.25, gt=0.0, description="camera height above the floor h_cam (eq. height_scale)"
+    )
+
+
+class ActionConfig(_Section):
+    """Discrete VLN-CE actions (paper §Experimental Setup)."""
+
+    forward_m: float = Field(0.25, gt=0.0, description="FORWARD step")
+    turn_deg: float = Field(30.0, gt=0.0, description="TURN_LEFT / TURN_RIGHT angle")
+    max_actions: int = Field(150, gt=0, description="action budget after the initial scan")
+    agent_radius_m: float = Field(0.1, gt=0.0, description="agent cylinder radius, R2R-CE")
+    success_distance_m: float = Field(3.0, gt=0.0, description="success radius, R2R-CE")
+
+
+class RegistrationConfig(_Section):
+    """Geometric reconstruction and registration (tab:hyperparams, Appendix slam_details)."""
+
+    tau_sem: float = Field(
+        0.65, gt=0.0, le=1.0, description="descriptor cosine threshold (eq. app_semantic_filtering)"
+    )
+    tau_geo: float = Field(
+        0.10, ge=0.0, description="geometric confidence threshold (eq. app_semantic_filtering)"
+    )
+    confidence_percentile: float = Field(
+        25.0, ge=0.0, lt=100.0, description="lowest-confidence share removed"
+    )
+    ransac_inlier_m: float = Field(0.10, gt=0.0, description="RANSAC inlier threshold")
+    init_headings: int = Field(
+        12, gt=0, description="T_init, headings of the initial scan (eq. initial_scale_app)"
+    )
+    min_valid_scale_frames: int = Field(
+        3, gt=0, description="reliable scale estimates needed (Appendix slam_details)"
+    )
+    # not in the paper: bounds chosen so one step cannot change scale by more than ~10 %
+    eps_scale: float = Field(
+        0.10, gt=0.0, description="|log s| bound (eq. app_scale_constraint); not in the paper"
+    )
+    min_inliers: int = Field(30, gt=3, description="N_min^inlier; not in the paper")
+    min_ground_inliers: int = Field(200, gt=3, description="N_min^gnd; not in the paper")
+    ground_normal_max_deg: float = Field(
+        15.0, gt=0.0, description="max tilt of the ground normal; not in the paper"
+    )
+    scale_min: float = Field(
+        0.05, gt=0.0, description="s_min of the admissible scale interval; not in the paper"
+    )
+    scale_max: float = Field(
+        20.0, gt=0.0, description="s_max of the admissible scale interval; not in the paper"
+    )
+
+
+class PerceptionConfig(_Section):
+    """Semantic perception and constraint evaluation (tab:hyperparams)."""
+
+    detection_threshold: float = Field(0.25, ge=0.0, le=1.0, description="Grounding DINO threshold")
+    r_obj_m: float = Field(2.0, gt=0.0, description="effective object range r_obj")
+    k_obj: int = Field(5, gt=0, description="object temporal support K_obj")
+    kappa_in: int = Field(3, gt=0, description="region debounce for entry")
+    kappa_out: int = Field(3, gt=0, description="region debounce for exit")
+    tau_p_m: float = Field(0.30, gt=0.0, description="semantic translation trigger tau_p")
+    tau_psi_deg: float = Field(30.0, gt=0.0, description="semantic rotation trigger tau_psi")
+    forward_boundary_deg: float = Field(
+        15.0, gt=0.0, description="forward-motion angular boundary (eq. motion_angle_app)"
+    )
+    backward_boundary_deg: float = Field(120.0, gt=0.0, description="backward-motion angular boundary")
+    beta_a: float = Field(
+        1.0, ge=0.0, description="weight of the descriptor source (eq. semantic_evidence_fusion)"
+    )
+    beta_b: float = Field(
+        1.0, ge=0.0, description="weight of the image-text source (eq. semantic_evidence_fusion)"
+    )
+    # not in the paper
+    delta_x: float = Field(
+        0.05, ge=0.0, description="minimum value range of a relevance map; not in the paper"
+    )
+    eta: float = Field(
+        0.7, ge=0.0, le=1.0, description="history weight (eq. image_value_temporal); not in the paper"
+    )
+
+
+class MappingConfig(_Section):
+    """Mapping and navigation (tab:hyperparams, Appendix map_planning_details)."""
+
+    resolution_m: float = Field(0.05, gt=0.0, description="map resolution")
+    d_wp_m: float = Field(0.25, gt=0.0, description="waypoint arrival threshold d_wp")
+    d_safe_m: float = Field(0.25, gt=0.0, description="safe-traversal margin d_safe (eq. feasible_region)")
+    final_target_m: float = Field(3.0, gt=0.0, description="final-target distance threshold before STOP")
+    d_cyc_pos_m: float = Field(0.50, gt=0.0, description="cycle pose threshold d_cyc,pos")
+    d_cyc_wp_m: float = Field(0.30, gt=0.0, description="cycle waypoint threshold d_cyc,wp")
+    delta_psi_deg: float = Field(25.0, gt=0.0, description="yaw-oscillation threshold delta_psi")
+    r_max: int = Field(3, gt=0, description="maximum recovery attempts R_max")
+    # not in the paper
+    local_window_cells: int = Field(
+        480, gt=0, description="local window side (24 m at 0.05 m); not in the paper"
+    )
+    lambda_occ: float = Field(
+        0.98, gt=0.0, le=1.0, description="occupancy decay (eq. log_odds_update); not in the paper"
+    )
+    slic_lambda1: float = Field(
+        20.0, ge=0.0, description="value weight (eq. semantic_slic_app); not in the paper"
+    )
+    slic_lambda2: float = Field(
+        10.0, ge=0.0, description="feature weight (eq. semantic_slic_app); not in the paper"
+    )
+    a_min_cells: int = Field(40, gt=0, description="A_min, smallest SLIC component; not in the paper")
+
+
+class AgentConfig(_Section):
+    """Everything the agent reads, with the paper's defaults."""
+
+    camera: CameraConfig = Field(default_factory=CameraConfig)
+    actions: ActionConfig = Field(default_factory=ActionConfig)
+    registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
+    perception: PerceptionConfig = Field(default_factory=PerceptionConfig)
+    mapping: MappingConfig = Field(default_factory=MappingConfig)
+
+    def focal_px(self) -> float:
+        """Pinhole focal length in pixels from the HFOV and image width."""
+        return 0.5 * self.camera.width_px / math.tan(math.radians(self.camera.hfov_deg) / 2.0)

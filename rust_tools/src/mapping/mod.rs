@@ -1,0 +1,1 @@
+//! World-aligned global top-down map (paper §Global BEV map, Appendix map fusion).

@@ -1,0 +1,1 @@
+//! Safe reachable region, semantic SLIC waypoints and Fast Marching planning (paper §Waypoint).
