@@ -56,7 +56,12 @@ ext_hash=$(cd "$ROOT" && find Cargo.toml Cargo.lock pyproject.toml rust_tools -t
 if [ "$(cat "$VENV/.ext-hash" 2>/dev/null)" != "$ext_hash" ] \
    || ! ls "$ROOT"/rust_tools/_core*.so >/dev/null 2>&1; then
   say "building rust_tools._core (release)"
-  (cd "$ROOT" && VIRTUAL_ENV="$VENV" PATH="$VENV/bin:$PATH" "$VENV/bin/maturin" develop --release -q >&2)
+  log="$VENV/.build.log"
+  if ! (cd "$ROOT" && VIRTUAL_ENV="$VENV" PATH="$VENV/bin:$PATH" "$VENV/bin/maturin" develop --release >"$log" 2>&1); then
+    cat "$log" >&2
+    say "building the extension failed (log above, also in $log)"
+    exit 1
+  fi
   echo "$ext_hash" > "$VENV/.ext-hash"
 fi
 export PATH="$VENV/bin:$PATH"
