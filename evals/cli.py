@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import pkgutil
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
-from evals.commands import basic
+import evals.commands
 
-# Each module adds its subcommands; the order here is the order of `lgvln --help`.
-COMMAND_MODULES = [basic]
+
+def command_modules() -> list[ModuleType]:
+    """Every module of ``evals.commands``; each exposes ``register(subparsers)``.
+
+    ``basic`` comes first, the rest in name order, which is the order of ``lgvln --help``.
+    """
+    found = pkgutil.iter_modules(evals.commands.__path__)
+    names = sorted(m.name for m in found if not m.name.startswith("_"))
+    names.sort(key=lambda n: n != "basic")
+    return [importlib.import_module(f"evals.commands.{n}") for n in names]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="LG-VLN: zero-shot vision-and-language navigation with a LangGraph agent.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for module in COMMAND_MODULES:
+    for module in command_modules():
         module.register(sub)
     return parser
 

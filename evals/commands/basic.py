@@ -52,6 +52,12 @@ def _module_present(name: str) -> bool:
         return False
 
 
+def _extra_present(name: str, modules: list[str]) -> bool:
+    # one provider is enough for `llm`; the other extras need all of their modules
+    found = [_module_present(m) for m in modules]
+    return any(found) if name == "llm" else all(found)
+
+
 def _render_backend_works(backend: str) -> bool:
     env = dict(os.environ, MUJOCO_GL=backend)
     try:
@@ -75,7 +81,7 @@ def doctor_report() -> dict[str, Any]:
         "gymnasium": _version("gymnasium"),
         "open3d": _version("open3d"),
         "numpy": _version("numpy"),
-        "extras": {name: all(_module_present(m) for m in mods[:1]) for name, mods in EXTRAS.items()},
+        "extras": {name: _extra_present(name, mods) for name, mods in EXTRAS.items()},
         "render_backends": {b: _render_backend_works(b) for b in ("egl", "osmesa")},
     }
 

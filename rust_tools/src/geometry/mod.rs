@@ -1,5 +1,6 @@
 //! Similarity transforms, cameras, ground planes and registration (paper Appendix A and C).
 
+pub mod descriptor;
 pub mod sim3;
 pub mod umeyama;
 

@@ -2,6 +2,7 @@
 //! functions and classes of one pure-Rust module; `errors` maps [`crate::ToolError`] to Python.
 
 mod arrays;
+mod descriptor;
 mod errors;
 mod geometry;
 mod mapping;
@@ -14,6 +15,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     errors::register(m)?;
     geometry::register(m)?;
+    descriptor::register(m)?;
     mapping::register(m)?;
     planning::register(m)?;
     Ok(())

@@ -1,0 +1,1 @@
+//! Dense hand-crafted descriptor: the embedded stand-in for CleanDIFT features (DESIGN §5).
