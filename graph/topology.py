@@ -100,9 +100,7 @@ class Topology:
     def as_dict(self) -> dict[str, Any]:
         return {
             "subgraphs": {k: list(v) for k, v in self.subgraphs.items()},
-            "routes": {
-                k: {"router": r.router, "targets": list(r.targets)} for k, r in self.routes.items()
-            },
+            "routes": {k: {"router": r.router, "targets": list(r.targets)} for k, r in self.routes.items()},
         }
 
 

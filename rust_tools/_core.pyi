@@ -14,6 +14,7 @@ __all__ = [
     "Sim3",
     "SnapshotError",
     "__version__",
+    "fmm_distance",
     "umeyama_sim3",
 ]
 
@@ -84,3 +85,21 @@ def umeyama_sim3(
 # ---- mapping ------------------------------------------------------------------------------
 
 # ---- planning -----------------------------------------------------------------------------
+
+def fmm_distance(
+    traversible: NDArray[np.bool_],
+    sources: NDArray[np.bool_],
+    resolution_m: float = 0.05,
+    *,
+    order: int = 2,
+    stop_at: tuple[int, int] | None = None,
+    max_distance_m: float | None = None,
+) -> NDArray[np.float32]:
+    """Geodesic distance in metres from ``sources`` through ``traversible`` (Fast Marching).
+
+    ``traversible``, ``sources``: bool (H, W) map grids (row from z, column from x). Returns
+    float32 (H, W) metres, ``+inf`` where unreachable or not settled before an early exit.
+    Source cells are at 0 even when not traversable. ``order``: upwind difference order, 1 or 2
+    (as scikit-fmm). ``stop_at=(row, col)``: stop once that cell is settled.
+    ``max_distance_m``: stop once the front passes that distance.
+    """

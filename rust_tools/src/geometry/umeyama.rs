@@ -5,66 +5,101 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use crate::error::{ToolError, ToolResult};
 use crate::geometry::Sim3;
 
-/// Finds `T = (s, R, t)` minimising `sum_i w_i |dst_i - (s R src_i + t)|^2`.
-///
-/// `weights` must be non-negative with a positive sum; `None` means equal weights. At least
-/// three points with positive weight, not all collinear, are required.
-pub fn umeyama_sim3(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> ToolResult<Sim3> {
-    let n = src.len();
-    if dst.len() != n {
-        return Err(ToolError::shape(format!("src has {n} points but dst has {}", dst.len())));
-    }
-    if let Some(w) = weights {
-        if w.len() != n {
-            return Err(ToolError::shape(format!("{n} points but {} weights", w.len())));
+/// Why a closed-form fit has no unique answer (allocation-free, for the RANSAC inner loop).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum FitFailure {
+    /// Fewer than three points carry positive weight.
+    TooFewPoints,
+    /// The weighted source points coincide.
+    Coincident,
+    /// The points are (nearly) collinear, so the rotation about their line is free.
+    Collinear,
+    /// The SVD did not converge or produced a non-finite transform.
+    Numerical,
+}
+
+impl FitFailure {
+    pub(crate) fn to_error(self, support: usize) -> ToolError {
+        match self {
+            Self::TooFewPoints => ToolError::degenerate(format!(
+                "a Sim(3) fit needs at least 3 weighted points, got {support}"
+            )),
+            Self::Coincident => ToolError::degenerate("source points coincide"),
+            Self::Collinear => ToolError::degenerate("points are collinear: rotation is not determined"),
+            Self::Numerical => ToolError::degenerate("SVD of the cross-covariance failed"),
         }
-        if let Some((i, v)) = w.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
-            return Err(ToolError::value(format!("weight {i} is {v}; weights must be finite and >= 0")));
-        }
     }
-    let weight = |i: usize| weights.map_or(1.0, |w| w[i]);
-    let support = (0..n).filter(|&i| weight(i) > 0.0).count();
-    if support < 3 {
-        return Err(ToolError::degenerate(format!(
-            "a Sim(3) fit needs at least 3 weighted points, got {support}"
-        )));
-    }
-    let total: f64 = (0..n).map(weight).sum();
+}
+
+/// The Umeyama fit over the points selected by `idx` (iterated twice: means, then covariance),
+/// each weighted by `weight(i) >= 0`. Callers validate weights; this never allocates.
+pub(crate) fn fit_sim3_indexed<I, W>(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    idx: I,
+    weight: W,
+) -> Result<Sim3, FitFailure>
+where
+    I: Iterator<Item = usize> + Clone,
+    W: Fn(usize) -> f64,
+{
+    let mut total = 0.0;
+    let mut support = 0usize;
     let mut mu_src = Vector3::zeros();
     let mut mu_dst = Vector3::zeros();
-    for i in 0..n {
-        mu_src += src[i] * weight(i);
-        mu_dst += dst[i] * weight(i);
+    for i in idx.clone() {
+        let w = weight(i);
+        if w > 0.0 {
+            support += 1;
+            total += w;
+            mu_src += src[i] * w;
+            mu_dst += dst[i] * w;
+        }
+    }
+    if support < 3 {
+        return Err(FitFailure::TooFewPoints);
     }
     mu_src /= total;
     mu_dst /= total;
 
     let mut cov = Matrix3::zeros();
     let mut var_src = 0.0;
-    for i in 0..n {
+    for i in idx {
         let w = weight(i);
-        let a = src[i] - mu_src;
-        let b = dst[i] - mu_dst;
-        cov += b * a.transpose() * w;
-        var_src += w * a.norm_squared();
+        if w > 0.0 {
+            let a = src[i] - mu_src;
+            let b = dst[i] - mu_dst;
+            cov += b * a.transpose() * w;
+            var_src += w * a.norm_squared();
+        }
     }
     cov /= total;
     var_src /= total;
     if var_src <= 1e-18 * (1.0 + mu_src.norm_squared()) {
-        return Err(ToolError::degenerate("source points coincide"));
+        return Err(FitFailure::Coincident);
     }
+    fit_from_moments(&cov, var_src, &mu_src, &mu_dst)
+}
 
+/// Closed-form `(s, R, t)` from the weighted cross-covariance `cov = E[(b - mu_b)(a - mu_a)^T]`,
+/// the source variance and both means.
+pub(crate) fn fit_from_moments(
+    cov: &Matrix3<f64>,
+    var_src: f64,
+    mu_src: &Vector3<f64>,
+    mu_dst: &Vector3<f64>,
+) -> Result<Sim3, FitFailure> {
     let svd = cov.svd(true, true);
     let (u, v_t) = match (svd.u, svd.v_t) {
         (Some(u), Some(v_t)) => (u, v_t),
-        _ => return Err(ToolError::degenerate("SVD of the cross-covariance failed")),
+        _ => return Err(FitFailure::Numerical),
     };
     // Singular values come unsorted from nalgebra; sort descending to find the smallest.
-    let mut order = [0usize, 1, 2];
-    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
     let sv = svd.singular_values;
-    if sv[order[1]] <= 1e-12 * sv[order[0]].max(1e-300) {
-        return Err(ToolError::degenerate("points are collinear: rotation is not determined"));
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| sv[b].total_cmp(&sv[a]));
+    if !(sv[order[1]] > 1e-12 * sv[order[0]].max(1e-300)) {
+        return Err(FitFailure::Collinear);
     }
     let mut d = Matrix3::identity();
     if u.determinant() * v_t.determinant() < 0.0 {
@@ -75,7 +110,40 @@ pub fn umeyama_sim3(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<
     let scale = trace_ds / var_src;
     let rotation = Rotation3::from_matrix_unchecked(r);
     let translation = mu_dst - rotation * mu_src * scale;
-    Sim3::new(scale, rotation, translation)
+    if !(scale.is_finite() && scale > 0.0 && translation.iter().all(|v| v.is_finite())) {
+        return Err(FitFailure::Numerical);
+    }
+    Ok(Sim3 { scale, rotation, translation })
+}
+
+/// Checks `weights` (when given) against `n` points: same length, finite, non-negative.
+pub(crate) fn check_weights(n: usize, weights: Option<&[f64]>) -> ToolResult<()> {
+    if let Some(w) = weights {
+        if w.len() != n {
+            return Err(ToolError::shape(format!("{n} points but {} weights", w.len())));
+        }
+        if let Some((i, v)) = w.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+            return Err(ToolError::value(format!("weight {i} is {v}; weights must be finite and >= 0")));
+        }
+    }
+    Ok(())
+}
+
+/// Finds `T = (s, R, t)` minimising `sum_i w_i |dst_i - (s R src_i + t)|^2`.
+///
+/// `weights` must be non-negative with a positive sum; `None` means equal weights. At least
+/// three points with positive weight, not all collinear, are required.
+pub fn umeyama_sim3(src: &[Vector3<f64>], dst: &[Vector3<f64>], weights: Option<&[f64]>) -> ToolResult<Sim3> {
+    let n = src.len();
+    if dst.len() != n {
+        return Err(ToolError::shape(format!("src has {n} points but dst has {}", dst.len())));
+    }
+    check_weights(n, weights)?;
+    let weight = |i: usize| weights.map_or(1.0, |w| w[i]);
+    fit_sim3_indexed(src, dst, 0..n, weight).map_err(|e| {
+        let support = (0..n).filter(|&i| weight(i) > 0.0).count();
+        e.to_error(support)
+    })
 }
 
 #[cfg(test)]
@@ -125,6 +193,19 @@ mod tests {
         dst[4] += Vector3::new(50.0, -20.0, 7.0);
         let w = [1.0, 0.5, 2.0, 1.0, 0.0];
         let fit = umeyama_sim3(&src, &dst, Some(&w)).unwrap();
+        assert!((fit.matrix() - truth.matrix()).abs().max() < 1e-9);
+    }
+
+    #[test]
+    fn indexed_fit_matches_fit_on_the_subset() {
+        let truth = Sim3::from_params(0.7, [0.3, 0.1, -0.2, 0.9], [0.5, -1.0, 2.0]).unwrap();
+        let src: Vec<Vector3<f64>> =
+            (0..20).map(|i| Vector3::new((i as f64).sin() * 3.0, (i as f64 * 0.7).cos(), i as f64 * 0.1)).collect();
+        let mut dst = apply_all(&truth, &src);
+        for d in dst.iter_mut().skip(10) {
+            *d += Vector3::new(5.0, 1.0, -3.0);
+        }
+        let fit = fit_sim3_indexed(&src, &dst, 0..10, |_| 1.0).unwrap();
         assert!((fit.matrix() - truth.matrix()).abs().max() < 1e-9);
     }
 
