@@ -129,6 +129,22 @@ class MappingConfig(_Section):
     a_min_cells: int = Field(40, gt=0, description="A_min, smallest SLIC component; not in the paper")
 
 
+class FailureConfig(_Section):
+    """Failure detection over windows (paper Appendix perception_failure); the paper gives only
+    delta_psi (in MappingConfig), the window sizes and thresholds are ours."""
+
+    window_steps: int = Field(8, gt=1, description="length of the monitoring window; not in the paper")
+    min_forward_ratio: float = Field(
+        0.3, ge=0.0, le=1.0, description="forward moves below this share of the step are ineffective; ours"
+    )
+    ineffective_forward_count: int = Field(3, gt=0, description="ineffective forwards in a window; ours")
+    recurrence_min_gap_steps: int = Field(12, gt=0, description="a revisit must be this many steps old; ours")
+    oscillation_count: int = Field(4, gt=0, description="large alternating turns in a window; ours")
+    min_translation_m: float = Field(0.25, ge=0.0, description="translation that counts as progress; ours")
+    min_waypoint_progress_m: float = Field(0.2, ge=0.0, description="geodesic progress per window; ours")
+    stagnation_threshold: int = Field(6, gt=0, description="counter value that triggers recovery; ours")
+
+
 class AgentConfig(_Section):
     """Everything the agent reads, with the paper's defaults."""
 
@@ -137,6 +153,7 @@ class AgentConfig(_Section):
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig)
     perception: PerceptionConfig = Field(default_factory=PerceptionConfig)
     mapping: MappingConfig = Field(default_factory=MappingConfig)
+    failure: FailureConfig = Field(default_factory=FailureConfig)
 
     def focal_px(self) -> float:
         """Pinhole focal length in pixels from the HFOV and image width."""

@@ -1,0 +1,132 @@
+"""Persistent failure detection (paper §Navigation Failure Detection, Appendix perception_failure).
+
+Four indicators over a short window — ineffective forward motion, spatial recurrence, heading
+oscillation and lack of waypoint progress — feed a stagnation counter: negative events raise it,
+sustained effective motion with waypoint progress lowers it, and recovery starts only when it
+exceeds the threshold, so one bad action never triggers recovery on its own.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+from graph.config import ActionConfig, FailureConfig, MappingConfig
+from graph.env import FORWARD, TURN_LEFT, TURN_RIGHT
+from graph.scheduling import wrap_angle_rad
+
+
+@dataclass(frozen=True)
+class MonitorReport:
+    ineffective_forward: bool
+    recurrence: bool
+    oscillation: bool
+    no_progress: bool
+    stagnation: int
+    failed: bool
+
+    @property
+    def events(self) -> list[str]:
+        names = ("ineffective_forward", "recurrence", "oscillation", "no_progress")
+        return [n for n in names if getattr(self, n)]
+
+
+def ineffective_forward(
+    poses: list[list[float]], actions: list[int], act: ActionConfig, cfg: FailureConfig
+) -> bool:
+    """At least ``ineffective_forward_count`` forward actions in the window moved less than
+    ``min_forward_ratio`` of the commanded step. ``poses[i+1]`` is the pose after ``actions[i]``."""
+    n = min(cfg.window_steps, len(actions), len(poses) - 1)
+    bad = 0
+    for i in range(len(actions) - n, len(actions)):
+        if actions[i] != FORWARD:
+            continue
+        a, b = poses[i], poses[i + 1]
+        if math.hypot(b[0] - a[0], b[1] - a[1]) < cfg.min_forward_ratio * act.forward_m:
+            bad += 1
+    return bad >= cfg.ineffective_forward_count
+
+
+def spatial_recurrence(poses: list[list[float]], mcfg: MappingConfig, cfg: FailureConfig) -> bool:
+    """The current position is within d_cyc,pos of a position visited at least
+    ``recurrence_min_gap_steps`` ago, while the agent moved in between (not standing still)."""
+    if len(poses) <= cfg.recurrence_min_gap_steps:
+        return False
+    x, z = poses[-1][0], poses[-1][1]
+    for old in poses[: -cfg.recurrence_min_gap_steps]:
+        if math.hypot(x - old[0], z - old[1]) < mcfg.d_cyc_pos_m:
+            path = sum(
+                math.hypot(b[0] - a[0], b[1] - a[1])
+                for a, b in zip(
+                    poses[-cfg.recurrence_min_gap_steps :],
+                    poses[-cfg.recurrence_min_gap_steps + 1 :],
+                    strict=False,
+                )
+            )
+            return path > 2.0 * mcfg.d_cyc_pos_m
+    return False
+
+
+def heading_oscillation(
+    poses: list[list[float]], actions: list[int], mcfg: MappingConfig, cfg: FailureConfig
+) -> bool:
+    """Repeated heading changes of at least delta_psi that alternate in sign or keep turning, without
+    meaningful translation over the window."""
+    n = min(cfg.window_steps, len(poses) - 1)
+    if n < cfg.oscillation_count:
+        return False
+    window = poses[-n - 1 :]
+    big = 0
+    for a, b in itertools.pairwise(window):
+        if abs(wrap_angle_rad(b[2] - a[2])) >= math.radians(mcfg.delta_psi_deg):
+            big += 1
+    moved = math.hypot(window[-1][0] - window[0][0], window[-1][1] - window[0][1])
+    turns = [a for a in actions[-n:] if a in (TURN_LEFT, TURN_RIGHT)]
+    return (
+        big >= cfg.oscillation_count and len(turns) >= cfg.oscillation_count and moved < cfg.min_translation_m
+    )
+
+
+def no_waypoint_progress(distances_m: list[float], cfg: FailureConfig) -> bool:
+    """The geodesic distance to the unchanged active waypoint did not drop by ``min_waypoint_progress_m``
+    over a full window. ``distances_m`` restarts whenever the waypoint changes."""
+    if len(distances_m) < cfg.window_steps:
+        return False
+    window = distances_m[-cfg.window_steps :]
+    finite = [d for d in window if math.isfinite(d)]
+    if len(finite) < 2:
+        return True
+    return finite[0] - min(finite[1:]) < cfg.min_waypoint_progress_m
+
+
+def assess(
+    *,
+    poses: list[list[float]],
+    actions: list[int],
+    waypoint_distances_m: list[float],
+    stagnation: int,
+    constraint_progress: bool,
+    turning_allowed: bool,
+    act: ActionConfig,
+    mcfg: MappingConfig,
+    cfg: FailureConfig,
+) -> MonitorReport:
+    """Updates the stagnation counter from the four indicators.
+
+    ``constraint_progress``: the active constraints advanced this step (counts as progress).
+    ``turning_allowed``: an explicit turn constraint is active, so oscillation is not a failure.
+    """
+    ineff = ineffective_forward(poses, actions, act, cfg)
+    recur = spatial_recurrence(poses, mcfg, cfg)
+    osc = heading_oscillation(poses, actions, mcfg, cfg) and not turning_allowed
+    stalled = no_waypoint_progress(waypoint_distances_m, cfg) and not constraint_progress
+    negatives = sum((ineff, recur, osc, stalled))
+    moved = len(poses) >= 2 and math.hypot(poses[-1][0] - poses[-2][0], poses[-1][1] - poses[-2][1]) >= (
+        cfg.min_forward_ratio * act.forward_m
+    )
+    if negatives:
+        stagnation += negatives
+    elif moved or constraint_progress:
+        stagnation = max(0, stagnation - 1)
+    return MonitorReport(ineff, recur, osc, stalled, stagnation, stagnation > cfg.stagnation_threshold)
