@@ -93,6 +93,15 @@ class PerceptionConfig(_Section):
     beta_b: float = Field(
         1.0, ge=0.0, description="weight of the image-text source (eq. semantic_evidence_fusion)"
     )
+    region_positive_p: float = Field(
+        0.5, gt=0.0, lt=1.0, description="region answer counted as positive above this; not in the paper"
+    )
+    motion_window_steps: int = Field(
+        4, gt=0, description="tau of eq. motion_angle_app (steps); not in the paper"
+    )
+    eps_disp_m: float = Field(0.5, gt=0.0, description="eps_disp of eq. motion_angle_app; not in the paper")
+    move_away_m: float = Field(1.0, gt=0.0, description="distance gain that counts as moving away; ours")
+    free_travel_m: float = Field(1.0, gt=0.0, description="travel completing a constraint-free step; ours")
     # not in the paper
     delta_x: float = Field(
         0.05, ge=0.0, description="minimum value range of a relevance map; not in the paper"
@@ -145,6 +154,32 @@ class FailureConfig(_Section):
     stagnation_threshold: int = Field(6, gt=0, description="counter value that triggers recovery; ours")
 
 
+class InstructionConfig(_Section):
+    """Instruction decomposition and direction-constraint intervals (paper §Instruction Decomposition).
+
+    Heading changes are signed, + = left (counter-clockwise about world +y). The paper evaluates a
+    turn against "the angular interval associated with the requested turn" (Appendix, turn
+    constraints) without giving numbers; the intervals below are ours, chosen around the 30 deg
+    TURN action so a plain turn needs 2-4 actions, a slight one 1-2 and a turn around 5-7.
+    """
+
+    turn_min_deg: float = Field(60.0, gt=0.0, description="plain turn, |delta psi| lower bound; not in the paper")
+    turn_max_deg: float = Field(120.0, gt=0.0, description="plain turn, |delta psi| upper bound; not in the paper")
+    turn_slight_min_deg: float = Field(15.0, gt=0.0, description="slight turn lower bound; not in the paper")
+    turn_slight_max_deg: float = Field(60.0, gt=0.0, description="slight turn upper bound; not in the paper")
+    turn_sharp_min_deg: float = Field(90.0, gt=0.0, description="sharp turn lower bound; not in the paper")
+    turn_sharp_max_deg: float = Field(150.0, gt=0.0, description="sharp turn upper bound; not in the paper")
+    turn_around_min_deg: float = Field(150.0, gt=0.0, description="turn around, |delta psi| lower bound; not in the paper")
+    turn_around_max_deg: float = Field(210.0, gt=0.0, description="turn around, |delta psi| upper bound; not in the paper")
+    turn_numeric_tolerance_deg: float = Field(
+        30.0, ge=0.0, description="half-width around an explicit angle ('turn 45 degrees'); not in the paper"
+    )
+    max_instruction_chars: int = Field(
+        100_000, gt=0, description="longest instruction accepted (R2R's longest is ~800); not in the paper"
+    )
+    llm_max_attempts: int = Field(3, gt=0, description="LLM calls per instruction before giving up; not in the paper")
+
+
 class AgentConfig(_Section):
     """Everything the agent reads, with the paper's defaults."""
 
@@ -154,6 +189,7 @@ class AgentConfig(_Section):
     perception: PerceptionConfig = Field(default_factory=PerceptionConfig)
     mapping: MappingConfig = Field(default_factory=MappingConfig)
     failure: FailureConfig = Field(default_factory=FailureConfig)
+    instructions: InstructionConfig = Field(default_factory=InstructionConfig)
 
     def focal_px(self) -> float:
         """Pinhole focal length in pixels from the HFOV and image width."""
