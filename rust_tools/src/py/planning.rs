@@ -1,7 +1,7 @@
 //! Bindings of `crate::planning`: Fast Marching distance, safe region, SLIC waypoints, local
 //! planner. Also the numpy argument helpers shared with `py::mapping`.
 
-use numpy::{Element, IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2};
+use numpy::{Element, IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArray2};
 use pyo3::prelude::*;
 
 use crate::error::ToolError;
@@ -28,22 +28,6 @@ pub(crate) fn array2<'py, T: Element>(
         Ok(a) => Ok(a.readonly()),
         Err(_) => Err(ToolError::shape(format!(
             "{name} must be a 2-D numpy array of dtype {dtype}, got {}",
-            describe(obj)
-        ))
-        .into()),
-    }
-}
-
-/// Borrows a 1-D numpy array of element type `T` without copying, or raises `ShapeError`.
-pub(crate) fn array1<'py, T: Element>(
-    name: &str,
-    dtype: &str,
-    obj: &Bound<'py, PyAny>,
-) -> PyResult<PyReadonlyArray1<'py, T>> {
-    match obj.cast::<PyArray1<T>>() {
-        Ok(a) => Ok(a.readonly()),
-        Err(_) => Err(ToolError::shape(format!(
-            "{name} must be a 1-D numpy array of dtype {dtype}, got {}",
             describe(obj)
         ))
         .into()),
