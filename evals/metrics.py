@@ -14,13 +14,14 @@ embedded MuJoCo world, Habitat, or a log file. Positions are Habitat world coord
   agent's positions ``Q`` and the reference ``R`` (both with consecutive repeats removed) under
   Euclidean point distance, as VLN-CE's ``NDTW`` measure computes it. VLN-CE's reference is the
   ground-truth ``locations`` of ``{split}_gt.json.gz``: pass them; without them the episode's
-  ``reference_path`` is used. ``sdtw = success * ndtw``.
+  ``reference_path`` densified to 0.25 m steps stands in. ``sdtw = success * ndtw``.
 * ``path_length``: sum of Euclidean steps between consecutive positions.
 * ``steps_taken``: actions issued, the final STOP included; ``collisions``: actions that collided.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -66,6 +67,17 @@ def dedupe_consecutive(points: ArrayLike) -> NDArray[np.float64]:
     keep = np.ones(len(arr), dtype=bool)
     keep[1:] = np.any(arr[1:] != arr[:-1], axis=1)
     return arr[keep]
+
+
+def densify_polyline(points: NDArray[np.float64], step_m: float) -> NDArray[np.float64]:
+    """The polyline's vertices plus points at most ``step_m`` apart on every segment."""
+    if step_m <= 0.0:
+        raise ValueError(f"step_m must be positive, got {step_m}")
+    out = [points[0]]
+    for a, b in itertools.pairwise(points):
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step_m - 1e-9))
+        out.extend(a + (b - a) * (k / n) for k in range(1, n + 1))
+    return np.array(out)
 
 
 def path_length(points: ArrayLike) -> float:
@@ -133,14 +145,17 @@ def evaluate_episode(
     collisions: Sequence[bool] | int = 0,
     reference: ArrayLike | None = None,
     success_distance_m: float | None = None,
+    reference_step_m: float = 0.25,
 ) -> EpisodeMetrics:
     """Scores one finished episode.
 
     ``positions``: (T+1, 3) world positions, the start then one after each action (turns repeat
     the position). ``actions``: the T action ids issued; the episode called STOP iff the last is
     STOP (0). ``geodesic(a, b)``: metres from ``a`` to ``b``. ``reference``: the path nDTW compares
-    with, by default the episode's ``reference_path``; pass the ground-truth ``locations`` to
-    score as VLN-CE does. ``success_distance_m`` defaults to the episode's goal radius.
+    with; VLN-CE uses the ground-truth ``locations`` (pass them). Without it the episode's sparse
+    ``reference_path`` is densified to points every ``reference_step_m`` (one FORWARD step), which
+    approximates them; a sparse reference would make nDTW small for a perfect run.
+    ``success_distance_m`` defaults to the episode's goal radius.
     """
     pts = _points(positions, "positions")
     if len(pts) != len(actions) + 1:
@@ -158,7 +173,10 @@ def evaluate_episode(
     length = path_length(pts)
     denom = max(length, shortest)
     spl = success * shortest / denom if denom > 0.0 else success
-    ref = _points(episode.reference_path if reference is None else reference, "reference")
+    if reference is None:
+        ref = densify_polyline(_points(episode.reference_path, "reference_path"), reference_step_m)
+    else:
+        ref = _points(reference, "reference")
     nd = ndtw(dedupe_consecutive(pts), dedupe_consecutive(ref), radius)
     return EpisodeMetrics(
         episode_id=episode.episode_id,

@@ -71,10 +71,13 @@ def test_straight_line_to_the_goal_is_perfect() -> None:
     assert (m.success, m.oracle_success, m.spl, m.distance_to_goal) == (1.0, 1.0, 1.0, 0.0)
     assert m.path_length == pytest.approx(5.0)
     assert m.steps_taken == 21 and m.collisions == 0
-    # 21 distinct points against the 2-point reference: points 0..10 warp to the start, 11..20 to
-    # the goal, so DTW = 0.25 * (0 + 1 + ... + 10) + 0.25 * (9 + 8 + ... + 0) = 0.25 * 100 = 25
-    assert m.ndtw == pytest.approx(math.exp(-25.0 / (2 * 3.0)))
-    assert m.sdtw == m.ndtw
+    # the default reference is the reference path in 0.25 m steps: the walk itself
+    assert m.ndtw == 1.0 and m.sdtw == 1.0
+    # against the bare 2-point reference, points 0..10 warp to the start and 11..20 to the goal:
+    # DTW = 0.25 * (0 + 1 + ... + 10) + 0.25 * (9 + 8 + ... + 0) = 0.25 * 100 = 25
+    sparse = evaluate_episode(ep, pos, actions, euclid, reference=[(0, 0, 0), (0, 0, -5)])
+    assert sparse.ndtw == pytest.approx(math.exp(-25.0 / (2 * 3.0)))
+    assert sparse.sdtw == sparse.ndtw
 
 
 def test_detour_lowers_spl_and_turns_do_not_count() -> None:

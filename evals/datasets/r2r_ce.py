@@ -322,6 +322,12 @@ def load_ground_truth(path: str | os.PathLike[str]) -> dict[int, GroundTruth]:
 # ---- writing -------------------------------------------------------------------------------
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _write_atomic(path: Path, document: Any) -> None:
     """Writes ``document`` as JSON (gzipped when the name ends in .gz) through a temp file + rename."""
     text = json.dumps(document, separators=(",", ":"), allow_nan=False).encode()
@@ -330,6 +336,7 @@ def _write_atomic(path: Path, document: Any) -> None:
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     tmp = Path(tmp_name)
     try:
+        tmp.chmod(0o666 & ~_umask())
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
