@@ -1,5 +1,6 @@
 """Type stubs of the compiled module ``rust_tools._core`` (checked by stubtest)."""
 
+from collections.abc import Sequence
 from typing import final
 
 import numpy as np
@@ -8,13 +9,27 @@ from numpy.typing import NDArray
 __version__: str
 __all__ = [
     "DegenerateInputError",
+    "GroundPlane",
     "InvalidValueError",
+    "PinholeCamera",
+    "Registration",
     "RustToolsError",
     "ShapeError",
     "Sim3",
     "SnapshotError",
     "__version__",
+    "align_trajectory",
+    "ate_rmse",
+    "camera_to_world",
+    "filter_correspondences",
+    "fit_ground_plane",
     "fmm_distance",
+    "initial_scale",
+    "ransac_sim3",
+    "relative_camera_pose",
+    "reproject_depth",
+    "rte_rmse",
+    "scale_from_ground",
     "umeyama_sim3",
 ]
 
@@ -36,10 +51,12 @@ class SnapshotError(RustToolsError):
     """A map snapshot or tile that cannot be restored."""
 
 # ---- geometry -----------------------------------------------------------------------------
+# Frames: Habitat (world y up, camera x right, y up, looking along -z). ``T_a_to_b`` maps
+# coordinates of frame a into frame b. Distances in metres unless a docstring says otherwise.
 
 @final
 class Sim3:
-    """A similarity transform ``x' = s R x + t`` (paper eq. sim3_action_app)."""
+    """A similarity transform ``x' = s R x + t`` (paper eq. sim3_action_app); SE(3) when s = 1."""
 
     def __new__(
         cls,
@@ -52,6 +69,14 @@ class Sim3:
     @staticmethod
     def from_matrix(matrix: NDArray[np.float64], tol: float = 1e-6) -> Sim3:
         """Parses a 4x4 homogeneous matrix ``[[sR, t], [0, 0, 0, 1]]``."""
+    @staticmethod
+    def exp(xi: NDArray[np.float64]) -> Sim3:
+        """Exponential of ``xi = [omega (3), upsilon (3), sigma]`` float64 (7,).
+
+        ``omega``: rotation vector (radians), ``upsilon``: translational part, ``sigma``: log-scale;
+        ``s = e^sigma``, ``R = exp(omega^)``, ``t = W(omega, sigma) upsilon`` with
+        ``W = int_0^1 e^(sigma tau) exp(tau omega^) d tau``. ``sigma = 0`` is the SE(3) exponential.
+        """
     @property
     def scale(self) -> float:
         """Scale factor ``s > 0``."""
@@ -68,6 +93,10 @@ class Sim3:
         """The 4x4 homogeneous matrix (float64)."""
     def to_params(self) -> tuple[float, list[float], list[float]]:
         """``(scale, quat_xyzw, translation)``: 8 numbers, the checkpointed form."""
+    def log(self) -> NDArray[np.float64]:
+        """Logarithm ``[omega, upsilon, sigma]`` float64 (7,), ``|omega| <= pi``; inverse of ``exp``."""
+    def is_rigid(self, tol: float = 1e-9) -> bool:
+        """Whether ``|s - 1| <= tol`` (the transform is in SE(3))."""
     def apply(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Applies ``s R x + t`` to float64 points (N, 3); returns (N, 3)."""
     def inverse(self) -> Sim3: ...
@@ -75,12 +104,240 @@ class Sim3:
         """Composition ``self ∘ other`` (``other`` applied first)."""
     def __rmatmul__(self, other: Sim3, /) -> Sim3: ...
 
+def camera_to_world(T_body_to_world: Sim3, T_cam_to_body: Sim3) -> Sim3:
+    """``T_cam_to_world = T_body_to_world ∘ T_cam_to_body`` (eq. camera_pose_app)."""
+
+def relative_camera_pose(T_prev_cam_to_world: Sim3, T_cur_cam_to_world: Sim3) -> Sim3:
+    """``T_prev_cam_to_cur_cam = T_cur_cam_to_world^-1 ∘ T_prev_cam_to_world`` (eq. relative_sim3_app)."""
+
 def umeyama_sim3(
     src: NDArray[np.float64],
     dst: NDArray[np.float64],
     weights: NDArray[np.float64] | None = None,
 ) -> Sim3:
     """Weighted Umeyama fit of ``dst ≈ s R src + t``; src, dst (N, 3) float64; weights (N,) >= 0."""
+
+@final
+class Registration:
+    """Outcome of ``ransac_sim3``; when ``ok`` is False the caller keeps its previous pose."""
+
+    @property
+    def transform(self) -> Sim3:
+        """``T_src_to_dst`` (best estimate found, identity if none)."""
+    @property
+    def inliers(self) -> NDArray[np.bool_]:
+        """bool (N,): residual below the inlier threshold under ``transform`` (and weight > 0)."""
+    @property
+    def ok(self) -> bool:
+        """Whether the estimate passed every acceptance test."""
+    @property
+    def reason(self) -> str:
+        """``"ok"`` or the first failed test in words."""
+    @property
+    def num_inliers(self) -> int:
+        """Number of inliers."""
+    @property
+    def rmse_m(self) -> float:
+        """RMS residual over the inliers, metres (units of ``dst``); NaN without inliers."""
+    @property
+    def iterations(self) -> int:
+        """Minimal samples drawn."""
+
+def ransac_sim3(
+    src: NDArray[np.float64],
+    dst: NDArray[np.float64],
+    weights: NDArray[np.float64] | None = None,
+    *,
+    inlier_threshold_m: float = 0.10,
+    seed: int = 0,
+    max_iterations: int = 10000,
+    confidence: float = 0.999,
+    max_log_scale: float | None = None,
+    min_inliers: int = 30,
+    refine_iterations: int = 10,
+) -> Registration:
+    """Robust Sim(3) registration ``dst ≈ s R src + t`` (eqs. sim3_correspondence, app_robust_sim3).
+
+    ``src``, ``dst``: float64 (N, 3) corresponding points (previous / current camera frame);
+    ``weights``: float64 (N,) >= 0, e.g. from ``filter_correspondences`` (0 = ignored). Seeded
+    RANSAC on 3-point samples (inlier: ``|dst - T(src)| < inlier_threshold_m`` in the dst frame),
+    adaptive to ``confidence``, LO refits, then IRLS with a Cauchy loss times ``weights`` on the
+    inliers. ``ok`` needs ``min_inliers`` inliers and ``|log s| <= max_log_scale`` (None: no
+    bound; eq. app_scale_constraint); a violated bound is reported, never clamped. Raises only on
+    malformed input (shapes, NaN, negative weights, N = 0, bad parameters). GIL released.
+    """
+
+@final
+class PinholeCamera:
+    """Pinhole camera from its horizontal FOV (degrees) and image size (pixels).
+
+    ``fx = fy = 0.5 W / tan(hfov / 2)``, ``cx = (W - 1) / 2``, ``cy = (H - 1) / 2``: integer pixel
+    coordinates (u = column, v = row) are pixel centres (OpenGL centre u + 0.5 of cell [u, u + 1),
+    as Habitat and the MuJoCo renderer). Camera frame: x right, y up, looking along -z; depth is
+    the distance along the optical axis (-z); NaN or <= 0 marks an invalid pixel.
+    """
+
+    def __new__(cls, hfov_deg: float, width: int, height: int) -> PinholeCamera: ...
+    @property
+    def width(self) -> int:
+        """Image width W in pixels."""
+    @property
+    def height(self) -> int:
+        """Image height H in pixels."""
+    @property
+    def hfov_deg(self) -> float:
+        """Horizontal field of view in degrees."""
+    @property
+    def fx(self) -> float:
+        """Horizontal focal length in pixels."""
+    @property
+    def fy(self) -> float:
+        """Vertical focal length in pixels (= fx)."""
+    @property
+    def cx(self) -> float:
+        """Principal point column ``(W - 1) / 2``."""
+    @property
+    def cy(self) -> float:
+        """Principal point row ``(H - 1) / 2``."""
+    @property
+    def K(self) -> NDArray[np.float64]:
+        """float64 (3, 3) intrinsics on OpenCV rays; camera point = ``Z diag(1,-1,-1) K^-1 [u,v,1]``."""
+    def backproject(
+        self,
+        depth: NDArray[np.float32],
+        T_cam_to_world: Sim3 | None = None,
+        *,
+        flatten: bool = False,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """Depth float32 (H, W) -> (points float64 (H, W, 3), valid bool (H, W)) (eq. pixel_camera_point_app).
+
+        Points are in the camera frame, or mapped by ``T_cam_to_world`` when given (eq.
+        pixel_to_world_app); NaN at invalid pixels. ``flatten``: shapes (H*W, 3) and (H*W,).
+        """
+    def project(
+        self, points: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Camera-frame points float64 (N, 3) -> (uv float64 (N, 2), depth float64 (N,), valid bool (N,)).
+
+        ``uv`` is NaN where depth <= 0; ``valid``: depth > 0 and inside the image.
+        """
+
+def reproject_depth(
+    camera: PinholeCamera,
+    depth_src: NDArray[np.float32],
+    depth_dst: NDArray[np.float32],
+    T_src_cam_to_dst_cam: Sim3,
+    values: NDArray[np.float32] | None = None,
+    *,
+    rel_tol: float = 0.05,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.float32] | None]:
+    """Forward-warps a source view into a destination view (M_rep of eq. image_value_temporal).
+
+    ``depth_src``, ``depth_dst``: float32 (H, W); ``values``: float32 (H, W) or (H, W, C) source
+    values. Returns ``(depth, valid, values)``: float32 (H, W) z-buffered depth of the landed
+    samples along the destination axis (NaN where none), bool (H, W) valid = landed with positive
+    depth inside the image and ``|Z - depth_dst| <= rel_tol * depth_dst``, carried values (0
+    where not valid) or None. GIL released.
+    """
+
+@final
+class GroundPlane:
+    """Fitted ground plane ``normal . x + offset = 0`` (camera frame) and its verdict."""
+
+    @property
+    def normal(self) -> NDArray[np.float64]:
+        """float64 (3,) unit normal pointing from the plane toward the camera."""
+    @property
+    def offset(self) -> float:
+        """``|b|``: camera-to-plane distance in the units of the points."""
+    @property
+    def inliers(self) -> NDArray[np.bool_]:
+        """bool (N,): within the inlier distance of the final plane."""
+    @property
+    def num_inliers(self) -> int:
+        """Number of inliers."""
+    @property
+    def residual_rms(self) -> float:
+        """Weighted RMS point-to-plane distance of the inliers (units of the points)."""
+    @property
+    def normal_angle_deg(self) -> float:
+        """Angle between the normal and the expected up direction, degrees."""
+    @property
+    def reference_length(self) -> float:
+        """Median point range; the relative tolerances scale with it."""
+    @property
+    def ok(self) -> bool:
+        """Whether every acceptance test passed."""
+    @property
+    def reason(self) -> str:
+        """``"ok"`` or the first failed test."""
+
+def fit_ground_plane(
+    points: NDArray[np.float64],
+    weights: NDArray[np.float64] | None = None,
+    *,
+    inlier_threshold_rel: float = 0.02,
+    min_inliers: int = 200,
+    up: tuple[float, float, float] | list[float] = ...,
+    max_normal_angle_deg: float = 15.0,
+    max_residual_rel: float = 0.01,
+    max_iterations: int = 1000,
+    confidence: float = 0.999,
+    seed: int = 0,
+) -> GroundPlane:
+    """RANSAC + confidence-weighted PCA ground plane of float64 (N, 3) camera-frame points.
+
+    ``weights``: float64 (N,) >= 0 (confidence; 0 = ignored); ``up``: expected vertical in the
+    camera frame (default +y). Tolerances are fractions of the median point range (scale-free):
+    ``ok`` needs ``min_inliers`` inliers, normal within ``max_normal_angle_deg`` of ``up`` and
+    weighted RMS residual <= ``max_residual_rel``. GIL released.
+    """
+
+def scale_from_ground(
+    plane: GroundPlane, camera_height_m: float, *, scale_min: float = 0.05, scale_max: float = 20.0
+) -> float | None:
+    """``h_cam / |b|`` (eq. height_scale) if the plane is ok and the scale in [scale_min, scale_max]."""
+
+def initial_scale(scales: Sequence[float | None], *, min_frames: int = 3) -> float | None:
+    """``s0`` = median of the valid scales (eq. initial_scale); None if fewer than ``min_frames``."""
+
+def filter_correspondences(
+    gamma: NDArray[np.float64],
+    conf_prev: NDArray[np.float64],
+    conf_cur: NDArray[np.float64],
+    *,
+    tau_sem: float = 0.65,
+    tau_geo: float = 0.10,
+) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """(keep bool (N,), weights float64 (N,)) of eqs. app_semantic_filtering, app_matching_weight.
+
+    keep = ``gamma >= tau_sem`` and both confidences ``>= tau_geo``; weight =
+    ``min(conf_prev, conf_cur) * gamma`` where kept, else 0. Inputs float64 (N,).
+    """
+
+def align_trajectory(
+    est_positions: NDArray[np.float64], gt_positions: NDArray[np.float64], *, with_scale: bool = True
+) -> Sim3:
+    """Least-squares ``S`` with ``gt ≈ S(est)`` for float64 (N, 3) positions (Sim(3) or SE(3))."""
+
+def ate_rmse(
+    est_positions: NDArray[np.float64], gt_positions: NDArray[np.float64], *, with_scale: bool = True
+) -> float:
+    """ATE RMSE (metres) of float64 (N, 3) positions after the ``align_trajectory`` alignment."""
+
+def rte_rmse(
+    est_poses: Sequence[Sim3],
+    gt_poses: Sequence[Sim3],
+    *,
+    delta: int = 1,
+    align: bool = True,
+    with_scale: bool = True,
+) -> float:
+    """Translational RTE RMSE (metres) over pose pairs (i, i + delta), poses ``T_cam_to_world``.
+
+    With ``align`` the estimate is first mapped by the position alignment of ``ate_rmse``; a
+    pair's error is ``|R_est,i^T (p_est,i+d - p_est,i) - R_gt,i^T (p_gt,i+d - p_gt,i)|``.
+    """
 
 # ---- mapping ------------------------------------------------------------------------------
 

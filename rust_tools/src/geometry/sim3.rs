@@ -137,7 +137,6 @@ impl Sim3 {
         let sinv = 1.0 / self.scale;
         Sim3 { scale: sinv, rotation: rinv, translation: -(rinv * self.translation) * sinv }
     }
-}
 
     /// The logarithm `[omega, upsilon, sigma]` (see the module docs); `|omega| <= pi`.
     pub fn log(&self) -> [f64; 7] {
@@ -298,7 +297,7 @@ mod tests {
     #[test]
     fn rigid_exp_is_se3_exp() {
         // for sigma = 0 and a rotation about y: t = V upsilon with the textbook SE(3) V
-        let theta = 0.9;
+        let theta: f64 = 0.9;
         let omega = Vector3::new(0.0, theta, 0.0);
         let k = omega.cross_matrix();
         let v = Matrix3::identity()

@@ -21,9 +21,9 @@ pub(crate) enum FitFailure {
 impl FitFailure {
     pub(crate) fn to_error(self, support: usize) -> ToolError {
         match self {
-            Self::TooFewPoints => ToolError::degenerate(format!(
-                "a Sim(3) fit needs at least 3 weighted points, got {support}"
-            )),
+            Self::TooFewPoints => {
+                ToolError::degenerate(format!("a Sim(3) fit needs at least 3 weighted points, got {support}"))
+            }
             Self::Coincident => ToolError::degenerate("source points coincide"),
             Self::Collinear => ToolError::degenerate("points are collinear: rotation is not determined"),
             Self::Numerical => ToolError::degenerate("SVD of the cross-covariance failed"),
@@ -43,6 +43,21 @@ where
     I: Iterator<Item = usize> + Clone,
     W: Fn(usize) -> f64,
 {
+    fit_indexed_with(src, dst, idx, weight, FitOptions::default())
+}
+
+/// [`fit_sim3_indexed`] with explicit [`FitOptions`].
+pub(crate) fn fit_indexed_with<I, W>(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    idx: I,
+    weight: W,
+    opts: FitOptions,
+) -> Result<Sim3, FitFailure>
+where
+    I: Iterator<Item = usize> + Clone,
+    W: Fn(usize) -> f64,
+{
     let mut total = 0.0;
     let mut support = 0usize;
     let mut mu_src = Vector3::zeros();
@@ -56,7 +71,7 @@ where
             mu_dst += dst[i] * w;
         }
     }
-    if support < 3 {
+    if support < if opts.allow_collinear { 2 } else { 3 } {
         return Err(FitFailure::TooFewPoints);
     }
     mu_src /= total;
@@ -78,7 +93,23 @@ where
     if var_src <= 1e-18 * (1.0 + mu_src.norm_squared()) {
         return Err(FitFailure::Coincident);
     }
-    fit_from_moments(&cov, var_src, &mu_src, &mu_dst)
+    fit_from_moments(&cov, var_src, &mu_src, &mu_dst, opts)
+}
+
+/// Variants of the closed-form fit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct FitOptions {
+    /// Estimate the scale (Sim(3)); otherwise `s = 1` (SE(3), Umeyama's rigid case).
+    pub with_scale: bool,
+    /// Accept rank-1 (collinear) configurations and return one of the equally good rotations
+    /// (for trajectory alignment, where the free rotation about the line changes no residual).
+    pub allow_collinear: bool,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self { with_scale: true, allow_collinear: false }
+    }
 }
 
 /// Closed-form `(s, R, t)` from the weighted cross-covariance `cov = E[(b - mu_b)(a - mu_a)^T]`,
@@ -88,6 +119,7 @@ pub(crate) fn fit_from_moments(
     var_src: f64,
     mu_src: &Vector3<f64>,
     mu_dst: &Vector3<f64>,
+    opts: FitOptions,
 ) -> Result<Sim3, FitFailure> {
     let svd = cov.svd(true, true);
     let (u, v_t) = match (svd.u, svd.v_t) {
@@ -98,7 +130,8 @@ pub(crate) fn fit_from_moments(
     let sv = svd.singular_values;
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| sv[b].total_cmp(&sv[a]));
-    if !(sv[order[1]] > 1e-12 * sv[order[0]].max(1e-300)) {
+    let rank_one = sv[order[1]].is_nan() || sv[order[1]] <= 1e-12 * sv[order[0]].max(1e-300);
+    if !opts.allow_collinear && rank_one {
         return Err(FitFailure::Collinear);
     }
     let mut d = Matrix3::identity();
@@ -107,7 +140,7 @@ pub(crate) fn fit_from_moments(
     }
     let r = u * d * v_t;
     let trace_ds: f64 = (0..3).map(|k| d[(k, k)] * sv[k]).sum();
-    let scale = trace_ds / var_src;
+    let scale = if opts.with_scale { trace_ds / var_src } else { 1.0 };
     let rotation = Rotation3::from_matrix_unchecked(r);
     let translation = mu_dst - rotation * mu_src * scale;
     if !(scale.is_finite() && scale > 0.0 && translation.iter().all(|v| v.is_finite())) {
@@ -199,8 +232,9 @@ mod tests {
     #[test]
     fn indexed_fit_matches_fit_on_the_subset() {
         let truth = Sim3::from_params(0.7, [0.3, 0.1, -0.2, 0.9], [0.5, -1.0, 2.0]).unwrap();
-        let src: Vec<Vector3<f64>> =
-            (0..20).map(|i| Vector3::new((i as f64).sin() * 3.0, (i as f64 * 0.7).cos(), i as f64 * 0.1)).collect();
+        let src: Vec<Vector3<f64>> = (0..20)
+            .map(|i| Vector3::new((i as f64).sin() * 3.0, (i as f64 * 0.7).cos(), i as f64 * 0.1))
+            .collect();
         let mut dst = apply_all(&truth, &src);
         for d in dst.iter_mut().skip(10) {
             *d += Vector3::new(5.0, 1.0, -3.0);

@@ -1,9 +1,82 @@
-//! Conversions between numpy views and the small fixed-size types of the cores.
+//! Conversions between numpy arrays and the types of the cores.
+//!
+//! Arrays of the native dtype are borrowed without copying; the other float width is converted
+//! once (float32 depth given as float64, float64 points given as float32). Anything else raises
+//! `ShapeError` naming the argument, the expected dtype and shape, and what was given.
 
 use nalgebra::Vector3;
-use numpy::ndarray::ArrayView2;
+use numpy::ndarray::{Array, ArrayView, ArrayView2, Dimension};
+use numpy::{PyArray, PyArrayMethods, PyReadonlyArray};
+use pyo3::prelude::*;
 
 use crate::error::{ensure_finite, ToolError, ToolResult};
+
+/// Describes a Python object for an error message: `array of dtype float32 and shape (3, 4)`
+/// or its type name.
+pub fn describe(obj: &Bound<'_, PyAny>) -> String {
+    let dtype = obj.getattr("dtype").and_then(|d| d.str().map(|s| s.to_string()));
+    let shape = obj.getattr("shape").and_then(|s| s.str().map(|s| s.to_string()));
+    match (dtype, shape) {
+        (Ok(d), Ok(s)) => format!("array of dtype {d} and shape {s}"),
+        _ => obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "object".into()),
+    }
+}
+
+/// A borrowed numpy array or an owned converted copy.
+pub enum NdCow<'py, T: numpy::Element, D: Dimension> {
+    /// Zero-copy view of the caller's array.
+    View(PyReadonlyArray<'py, T, D>),
+    /// Converted copy (other float width).
+    Owned(Array<T, D>),
+}
+
+impl<T: numpy::Element, D: Dimension> NdCow<'_, T, D> {
+    /// The array as an ndarray view.
+    pub fn view(&self) -> ArrayView<'_, T, D> {
+        match self {
+            Self::View(a) => a.as_array(),
+            Self::Owned(a) => a.view(),
+        }
+    }
+}
+
+fn dtype_error(name: &str, dtype: &str, shape: &str, obj: &Bound<'_, PyAny>) -> PyErr {
+    ToolError::shape(format!(
+        "{name} must be a numpy array of dtype {dtype} and shape {shape}, got {}",
+        describe(obj)
+    ))
+    .into()
+}
+
+/// A float64 array of dimension `D` (float32 is converted).
+pub fn read_f64<'py, D: Dimension>(
+    name: &str,
+    shape: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<NdCow<'py, f64, D>> {
+    if let Ok(a) = obj.cast::<PyArray<f64, D>>() {
+        return Ok(NdCow::View(a.readonly()));
+    }
+    if let Ok(a) = obj.cast::<PyArray<f32, D>>() {
+        return Ok(NdCow::Owned(a.readonly().as_array().mapv(f64::from)));
+    }
+    Err(dtype_error(name, "float64", shape, obj))
+}
+
+/// A float32 array of dimension `D` (float64 is converted).
+pub fn read_f32<'py, D: Dimension>(
+    name: &str,
+    shape: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<NdCow<'py, f32, D>> {
+    if let Ok(a) = obj.cast::<PyArray<f32, D>>() {
+        return Ok(NdCow::View(a.readonly()));
+    }
+    if let Ok(a) = obj.cast::<PyArray<f64, D>>() {
+        return Ok(NdCow::Owned(a.readonly().as_array().mapv(|v| v as f32)));
+    }
+    Err(dtype_error(name, "float32", shape, obj))
+}
 
 /// Reads an `(N, 3)` float64 view into points, rejecting other shapes and non-finite values.
 pub fn points3(name: &str, a: &ArrayView2<'_, f64>) -> ToolResult<Vec<Vector3<f64>>> {
@@ -12,4 +85,18 @@ pub fn points3(name: &str, a: &ArrayView2<'_, f64>) -> ToolResult<Vec<Vector3<f6
     }
     ensure_finite(name, a.iter().copied())?;
     Ok(a.rows().into_iter().map(|r| Vector3::new(r[0], r[1], r[2])).collect())
+}
+
+/// `(N, 3)` float points from any float numpy array.
+pub fn points_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<Vector3<f64>>> {
+    let a = read_f64::<numpy::Ix2>(name, "(N, 3)", obj)?;
+    Ok(points3(name, &a.view())?)
+}
+
+/// A finite `(N,)` float vector from any float numpy array.
+pub fn vector_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    let a = read_f64::<numpy::Ix1>(name, "(N,)", obj)?;
+    let v = a.view().to_vec();
+    ensure_finite(name, v.iter().copied())?;
+    Ok(v)
 }

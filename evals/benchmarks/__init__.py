@@ -1,0 +1,1 @@
+"""Benchmark cases run side by side with a reference implementation (``lgvln bench``)."""
