@@ -41,26 +41,38 @@ impl Default for FmmOptions {
     }
 }
 
-const OPEN: u8 = 0;
-const FROZEN: u8 = 1;
-const BLOCKED: u8 = 2;
 /// Width of the blocked frame around the padded grid: two cells, so the second-order stencil
-/// of any interior cell stays inside the buffers without bounds checks.
+/// of any interior cell stays inside the buffer without bounds checks.
 const PAD: usize = 2;
 
 /// Reusable buffers of the marcher, so repeated calls on the same grid size allocate nothing.
 ///
-/// The grid is stored padded by a frame of [`PAD`] blocked cells. `frozen` holds the settled
-/// distance in cells and `+inf` for every cell not settled (yet), so the upwind minimum of an
-/// axis is a plain `min` of two loads; `tentative` holds the best value pushed so far.
+/// The grid is stored padded by a frame of [`PAD`] blocked cells, as one `f32` per cell that
+/// encodes its state: a settled distance `d >= 0`; an open cell with tentative value `u` as `-u`
+/// (`-inf` before any update); a blocked cell as NaN. Reading "settled value or `+inf`" is then
+/// one compare (`x >= 0`), and the whole state of a cell is one load.
 #[derive(Debug, Default, Clone)]
 pub struct FmmWorkspace<Q: MonotoneQueue = IndexedHeap> {
-    frozen: Vec<f32>,
-    tentative: Vec<f32>,
-    state: Vec<u8>,
+    val: Vec<f32>,
     heap: Q,
     h: usize,
     w: usize,
+}
+
+#[inline]
+fn settled_or_inf(x: f32) -> f32 {
+    if x >= 0.0 {
+        x
+    } else {
+        f32::INFINITY
+    }
+}
+
+/// Summary of one march: how many cells were settled and whether an early exit fired.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FmmStats {
+    pub settled: usize,
+    pub stopped_early: bool,
 }
 
 /// A min-priority queue of `(key, cell)` for monotone keys (see the module docs).
@@ -171,13 +183,6 @@ impl MonotoneQueue for BinaryQueue {
     }
 }
 
-/// Summary of one march: how many cells were settled and whether an early exit fired.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FmmStats {
-    pub settled: usize,
-    pub stopped_early: bool,
-}
-
 impl<Q: MonotoneQueue> FmmWorkspace<Q> {
     #[inline]
     fn stride(&self) -> usize {
@@ -211,141 +216,149 @@ impl<Q: MonotoneQueue> FmmWorkspace<Q> {
         self.w = w;
         let pw = self.stride();
         let n = (h + 2 * PAD) * pw;
-        self.frozen.clear();
-        self.frozen.resize(n, f32::INFINITY);
-        self.tentative.clear();
-        self.tentative.resize(n, f32::INFINITY);
-        self.state.clear();
-        self.state.resize(n, BLOCKED);
+        self.val.clear();
+        self.val.resize(n, f32::NAN);
         self.heap.reset(n);
         for r in 0..h {
-            let row = &traversible[r * w..(r + 1) * w];
             let base = (r + PAD) * pw + PAD;
-            for (s, &t) in self.state[base..base + w].iter_mut().zip(row) {
-                *s = if t { OPEN } else { BLOCKED };
+            let (trav, src) = (&traversible[r * w..(r + 1) * w], &sources[r * w..(r + 1) * w]);
+            for ((v, &t), &s) in self.val[base..base + w].iter_mut().zip(trav).zip(src) {
+                *v = if s {
+                    0.0
+                } else if t {
+                    f32::NEG_INFINITY
+                } else {
+                    f32::NAN
+                };
             }
         }
-        for (i, _) in sources.iter().enumerate().filter(|(_, &s)| s) {
-            let k = self.padded(i / w, i % w);
-            self.tentative[k] = 0.0;
-            self.state[k] = OPEN;
-            self.heap.push(0.0, k as u32);
-        }
         let stop = stop_at.map(|i| self.padded(i / w, i % w));
-        let limit = max_cells.unwrap_or(f32::INFINITY);
         let second = order >= 2;
         let mut settled = 0usize;
+        // sources are settled at 0 from the start; the front starts at their neighbours
+        for (i, _) in sources.iter().enumerate().filter(|(_, &s)| s) {
+            let k = self.padded(i / w, i % w);
+            settled += 1;
+            if stop == Some(k) {
+                return FmmStats { settled, stopped_early: true };
+            }
+            self.relax_neighbours(k, 0.0, second);
+        }
+        let limit = max_cells.unwrap_or(f32::INFINITY);
         while let Some((d, i)) = self.heap.pop() {
             let i = i as usize;
-            if self.state[i] == FROZEN {
-                continue;
+            if self.val[i] >= 0.0 {
+                continue; // a stale entry of a settled cell
             }
             if d > limit {
                 // every remaining tentative value is at least `d`: none is within the limit
                 return FmmStats { settled, stopped_early: true };
             }
-            self.state[i] = FROZEN;
-            self.frozen[i] = d;
+            self.val[i] = d;
             settled += 1;
             if stop == Some(i) {
                 return FmmStats { settled, stopped_early: true };
             }
-            for j in [i - pw, i + pw, i - 1, i + 1] {
-                if self.state[j] != OPEN {
-                    continue;
-                }
-                // `u >= d` holds mathematically (causality); the max guards rounding so the
-                // queue's keys stay monotone
-                let u = self.solve(j, second).max(d);
-                if u < self.tentative[j] {
-                    self.tentative[j] = u;
-                    self.heap.push(u, j as u32);
-                }
-            }
+            self.relax_neighbours(i, d, second);
         }
         FmmStats { settled, stopped_early: false }
+    }
+
+    #[inline]
+    fn relax_neighbours(&mut self, i: usize, d: f32, second: bool) {
+        let pw = self.stride();
+        for j in [i - pw, i + pw, i - 1, i + 1] {
+            let x = self.val[j];
+            // open cells only (negative); settled ones are >= 0, blocked ones NaN
+            if x.is_nan() || x >= 0.0 {
+                continue;
+            }
+            // `u >= d` holds mathematically (causality); the max guards rounding so the
+            // queue's keys stay monotone
+            let u = self.solve(j, second).max(d);
+            if u < -x {
+                self.val[j] = -u;
+                self.heap.push(u, j as u32);
+            }
+        }
     }
 
     /// Settled distance in cells of `(row, col)` after [`FmmWorkspace::march`]; `+inf` if the
     /// cell was not settled.
     #[inline]
     pub fn distance_cells_at(&self, r: usize, c: usize) -> f32 {
-        self.frozen[self.padded(r, c)]
+        settled_or_inf(self.val[self.padded(r, c)])
     }
 
-    /// Writes the settled distances times `scale` into `out` (row-major `h * w`).
+    /// Writes the settled distances times `scale` into `out` (row-major `h * w`); `+inf` where
+    /// not settled.
     pub fn write_distance(&self, scale: f32, out: &mut [f32]) {
         let (w, pw) = (self.w, self.stride());
         for (r, dst) in out.chunks_exact_mut(w).enumerate().take(self.h) {
             let base = (r + PAD) * pw + PAD;
-            for (o, &d) in dst.iter_mut().zip(&self.frozen[base..base + w]) {
-                *o = d * scale;
+            for (o, &d) in dst.iter_mut().zip(&self.val[base..base + w]) {
+                *o = settled_or_inf(d) * scale;
             }
         }
     }
 
     /// Upwind term of one axis at cell `j` with neighbours `j - step` and `j + step`:
-    /// `(t, a)` such that the axis contributes `a (u - t)^2` to the eikonal quadratic and `v1`,
-    /// the nearer frozen neighbour (`+inf` when the axis has none).
+    /// `Some((t, a, v1))` such that the axis contributes `a (u - t)^2` to the eikonal quadratic,
+    /// with `v1` the nearer settled neighbour; `None` when the axis has no settled neighbour.
     #[inline]
-    fn axis(&self, j: usize, step: usize, second: bool) -> (f32, f32, f32) {
-        let f = &self.frozen;
-        let (lo, hi) = (f[j - step], f[j + step]);
-        let (v1, v2) = if lo <= hi { (lo, f[j - 2 * step]) } else { (hi, f[j + 2 * step]) };
-        if second && v2 <= v1 {
-            // second-order one-sided difference (3u - 4 v1 + v2) / 2 = grad
-            ((4.0 * v1 - v2) / 3.0, 2.25, v1)
-        } else {
-            (v1, 1.0, v1)
+    fn axis(&self, j: usize, step: usize, second: bool) -> Option<(f32, f32, f32)> {
+        let f = &self.val;
+        let (lo, hi) = (settled_or_inf(f[j - step]), settled_or_inf(f[j + step]));
+        let (v1, far) = if lo <= hi { (lo, j - 2 * step) } else { (hi, j + 2 * step) };
+        if v1 == f32::INFINITY {
+            return None;
         }
+        if second {
+            let v2 = settled_or_inf(f[far]);
+            if v2 <= v1 {
+                // second-order one-sided difference (3u - 4 v1 + v2) / 2 = grad
+                return Some(((4.0 * v1 - v2) / 3.0, 2.25, v1));
+            }
+        }
+        Some((v1, 1.0, v1))
     }
 
     #[inline]
     fn solve(&self, j: usize, second: bool) -> f32 {
         let vert = self.axis(j, self.stride(), second);
         let horiz = self.axis(j, 1, second);
-        let present = |ax: (f32, f32, f32)| (ax.2 < f32::INFINITY).then_some(ax);
-        let (pv, ph) = (present(vert), present(horiz));
-        if let Some(u) = solve_quadratic(pv, ph) {
-            return u;
-        }
-        if second {
-            let first = |ax: Option<(f32, f32, f32)>| ax.map(|(_, _, v1)| (v1, 1.0, v1));
-            if let Some(u) = solve_quadratic(first(pv), first(ph)) {
-                return u;
+        match (vert, horiz) {
+            (Some(p), Some(q)) => {
+                if let Some(u) = two_axes(p.0, p.1, q.0, q.1) {
+                    return u;
+                }
+                if second && (p.1 != 1.0 || q.1 != 1.0) {
+                    if let Some(u) = two_axes(p.2, 1.0, q.2, 1.0) {
+                        return u;
+                    }
+                }
+                p.2.min(q.2) + 1.0
             }
+            (Some((t, a, _)), None) | (None, Some((t, a, _))) => t + if a == 1.0 { 1.0 } else { 2.0 / 3.0 },
+            (None, None) => f32::INFINITY,
         }
-        vert.2.min(horiz.2) + 1.0
     }
 }
 
-/// Solves `sum_k a_k (u - t_k)^2 = 1` for the larger root and checks causality (`u >= t_k`
-/// for each used axis); when it fails the smaller one-dimensional update is used. With a single
-/// axis the root is `t + 1/sqrt(a)`. `None` when there is no term or no real root.
+/// Solves `a1 (u - t1)^2 + a2 (u - t2)^2 = 1` for its larger root
+/// `u = (a1 t1 + a2 t2 + sqrt(a1 + a2 - a1 a2 (t1 - t2)^2)) / (a1 + a2)` (the cancellation-free
+/// form) and checks causality `u >= max(t1, t2)`; `None` when there is no causal real root,
+/// meaning the front reaches the cell along one axis only.
 #[inline]
-fn solve_quadratic(p: Option<(f32, f32, f32)>, q: Option<(f32, f32, f32)>) -> Option<f32> {
-    match (p, q) {
-        (None, None) => None,
-        (Some((t, a, _)), None) | (None, Some((t, a, _))) => Some(t + 1.0 / a.sqrt()),
-        (Some((t1, a1, _)), Some((t2, a2, _))) => {
-            let (t1, a1, t2, a2) = (t1 as f64, a1 as f64, t2 as f64, a2 as f64);
-            let aa = a1 + a2;
-            let bb = -2.0 * (a1 * t1 + a2 * t2);
-            let cc = a1 * t1 * t1 + a2 * t2 * t2 - 1.0;
-            let disc = bb * bb - 4.0 * aa * cc;
-            if disc < 0.0 {
-                return None;
-            }
-            let u = (-bb + disc.sqrt()) / (2.0 * aa);
-            if u >= t1.max(t2) {
-                Some(u as f32)
-            } else {
-                let u1 = t1 + 1.0 / a1.sqrt();
-                let u2 = t2 + 1.0 / a2.sqrt();
-                Some(u1.min(u2) as f32)
-            }
-        }
+fn two_axes(t1: f32, a1: f32, t2: f32, a2: f32) -> Option<f32> {
+    let aa = a1 + a2;
+    let dt = t1 - t2;
+    let disc = aa - a1 * a2 * dt * dt;
+    if disc < 0.0 {
+        return None;
     }
+    let u = (a1 * t1 + a2 * t2 + disc.sqrt()) / aa;
+    (u >= t1.max(t2)).then_some(u)
 }
 
 /// Validates the two masks and flattens them to row-major slices (borrowed when contiguous).
