@@ -164,17 +164,28 @@ def test_reference_resampling_and_room_runs() -> None:
     assert [r for r, _, _ in room_runs(rooms, arcs)] == [0, 2]
 
 
-def test_sight_mask_sees_through_doors_not_walls() -> None:
+def test_sight_mask_blocks_walls_at_eye_height_only() -> None:
     house = generate_house(100_001)
     sampler = HouseEpisodeSampler(house)
-    room = house.rooms[1]
-    cx, cz = room.center_xz
-    assert sampler.sight.visible((cx, cz), (cx + 0.5, cz + 0.3))
-    outside = (cx, room.z0 - 3.0) if room.z0 > house.bounds_xz[1] + 1.0 else (cx, room.z1 + 3.0)
-    wall_between = [d for d in house.doors if 1 in d.rooms]
-    assert wall_between  # the line crosses the room's wall at the centre column, away from doors or not
-    if not any(abs(d.position[0] - cx) < d.width / 2 + 0.2 for d in wall_between):
-        assert not sampler.sight.visible((cx, cz), outside)
+    grid, blocked = sampler.grid, sampler.sight.blocked
+    for wall in house.walls:
+        row, col = grid.world_to_cell((wall.min[0] + wall.max[0]) / 2, (wall.min[2] + wall.max[2]) / 2)
+        if wall.min[1] <= 1.25 <= wall.max[1]:
+            assert blocked[row, col]
+    for door in house.doors:  # the doorway itself stays open at eye height
+        assert not blocked[grid.world_to_cell(*door.position)]
+    # a line across the wall through a door's centre is clear; shifted along the wall past the
+    # door's edge it is blocked (unless another opening happens to be there)
+    shifted_blocked = []
+    for door in house.doors:
+        x, z = door.position
+        across = (0.0, 0.6) if door.axis == "x" else (0.6, 0.0)
+        along = (door.width / 2 + 0.4, 0.0) if door.axis == "x" else (0.0, door.width / 2 + 0.4)
+        assert sampler.sight.visible((x - across[0], z - across[1]), (x + across[0], z + across[1]))
+        a = (x + along[0] - across[0], z + along[1] - across[1])
+        b = (x + along[0] + across[0], z + along[1] + across[1])
+        shifted_blocked.append(not sampler.sight.visible(a, b))
+    assert sum(shifted_blocked) >= len(shifted_blocked) // 2
 
 
 def test_cli_generate_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -223,7 +223,7 @@ TURN = (
     "head to the {dir}{where}",
     "walk to the {dir}{where}",
     "move to the {dir}{where}",
-    "turn slightly {dir}{where}",
+    "turn {dir} here{where}",
     "turn {dir}{where} and keep walking",
     "turn {dir}{where} and continue",
     "make a {dir}{where} and keep going",
@@ -312,6 +312,8 @@ CLAUSE_KINDS: dict[str, tuple[str, ...]] = {
     "pass": PASS,
     "stop": STOP,
 }
+#: go-through words that only suit a hallway ("walk down the hallway", not "down the kitchen")
+_HALLWAY_ONLY = frozenset({"along", "down"})
 #: joins two clauses of one sentence
 CONNECTORS = (" and ", ", then ", " and then ", ", and ", " then ")
 #: opens a sentence after the first
@@ -567,9 +569,13 @@ def route_events(facts: RouteFacts, rng: np.random.Generator) -> list[_Event]:
     if len(runs) > 1:
         start_room = runs[0][0]
         if kinds[start_room] == "hallway":
-            events.append(_Event(0.0, "go_through", {"room": namer.room(start_room)}, priority=2))
+            events.append(
+                _Event(0.0, "go_through", {"room": namer.room(start_room), "hallway": "yes"}, priority=2)
+            )
         else:
-            events.append(_Event(runs[0][2] - 0.5, "exit", {"room": namer.room(start_room)}, priority=0))
+            events.append(
+                _Event(max(0.01, runs[0][2] - 1.05), "exit", {"room": namer.room(start_room)}, priority=0)
+            )
     for k, (arc, room) in enumerate(transitions):
         last = k == len(transitions) - 1
         turn_i = next(
@@ -582,7 +588,8 @@ def route_events(facts: RouteFacts, rng: np.random.Generator) -> list[_Event]:
         elif last:
             events.append(_Event(arc, "enter", {"room": namer.room(room)}, priority=0))
         else:
-            events.append(_Event(arc + 0.1, "go_through", {"room": namer.room(room)}, priority=2))
+            hall = {"hallway": "yes"} if kinds[room] == "hallway" else {}
+            events.append(_Event(arc + 0.1, "go_through", {"room": namer.room(room), **hall}, priority=2))
     for i, (arc, ang) in enumerate(turns):
         if i in used_turns or arc < 1.0:
             continue
@@ -623,6 +630,8 @@ def _clause(event: _Event, rng: np.random.Generator, previous: str | None) -> st
     """One phrasing of ``event``; avoids opening with the previous clause's first word and
     repeating the goal relation's preposition ("by the bed by the window")."""
     options = CLAUSE_KINDS[event.kind]
+    if event.kind == "go_through" and not event.slots.get("hallway"):
+        options = tuple(t for t in options if not any(w in t.split() for w in _HALLWAY_ONLY))
     rel_word = _first_word(event.slots.get("rel", "").strip())
     for _ in range(8):
         template = str(rng.choice(options))
@@ -647,7 +656,10 @@ def _sentences(clauses: list[str], rng: np.random.Generator) -> str:
         pos += size
         text = group[0]
         for c in group[1:]:
-            text += str(rng.choice(CONNECTORS)) + c
+            connector = str(rng.choice(CONNECTORS))
+            if " and " in f" {text} {c} " and "then" not in connector:
+                connector = ", then "  # no "A and B and C"
+            text += connector + c
         if i > 0:
             opener = str(rng.choice(OPENERS))
             if opener and opener in used_openers:
