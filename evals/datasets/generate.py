@@ -43,6 +43,7 @@ from evals.datasets.r2r_ce import (
     InstructionVocab,
 )
 from evals.world import navigation as nav
+from evals.world.agent import forward_vector, slide_move
 from evals.world.house import FurnitureObject, HouseSpec, generate_house
 from graph.config import AgentConfig
 
@@ -340,7 +341,9 @@ def follow_path(
     exceeds half the turn angle; turning back against its previous turn needs ``hysteresis_deg``
     more, which stops the left-right zig-zag a straight line between two heading bins would
     cause. Otherwise it moves forward, and it calls STOP once the goal is closer than one FORWARD
-    step. A forward move must stay on ``grid`` (it never collides), else ``EpisodeGenerationError``.
+    step. Forward moves go through the world's own kinematics (:func:`evals.world.agent.slide_move`),
+    so the locations are what the environment reproduces; a move that would collide turns the agent
+    towards its target instead, and one straight at the target raises ``EpisodeGenerationError``.
     """
     step_m = config.actions.forward_m
     turn_rad = math.radians(config.actions.turn_deg)
@@ -368,8 +371,9 @@ def follow_path(
         err = wrap_angle(heading_yaw(float(target[0] - pos[0]), float(target[2] - pos[2])) - yaw)
         left_needed = turn_rad / 2.0 + (hysteresis if last_turn < 0 else 0.0) + 1e-9
         right_needed = turn_rad / 2.0 + (hysteresis if last_turn > 0 else 0.0) + 1e-9
-        new = pos + step_m * np.array([-math.sin(yaw), 0.0, -math.cos(yaw)])
-        blocked = not nav.line_of_sight(grid, xz, (float(new[0]), float(new[2])))
+        fx, fz = forward_vector(yaw)
+        move = slide_move(grid, xz[0], xz[1], step_m * fx, step_m * fz)
+        blocked = move.collided
         if err > left_needed or (blocked and err > 0.0):
             yaw = wrap_angle(yaw + turn_rad)
             actions.append(ACTION_TURN_LEFT)
@@ -381,7 +385,7 @@ def follow_path(
         elif blocked:
             raise EpisodeGenerationError(f"the follower would collide at ({xz[0]:.3f}, {xz[1]:.3f})")
         else:
-            pos = new
+            pos = np.array([move.x, float(pos[1]), move.z])
             actions.append(ACTION_FORWARD)
         locations.append(tuple(float(c) for c in pos))
     raise EpisodeGenerationError(f"the follower did not reach the goal in {max_steps} steps")
