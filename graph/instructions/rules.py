@@ -1,0 +1,596 @@
+"""The default, deterministic and offline parser: spaCy tags plus navigation rules.
+
+Segmentation (paper §Semantics-Guided Sub-instruction Decomposition): candidate boundaries are
+sentence ends; sequential connectives (and, then, but, so) and commas that introduce a new
+navigation verb; and a navigation verb in imperative position after a phrase (text without
+punctuation). A comma closing a leading subordinate clause ("When the hall ends, turn right") is no
+boundary. A clause that only changes heading ("turn left") or only stops is then merged with the
+clause that follows it in the same sentence, since it does not move the agent to a new place.
+
+Constraints per sub-instruction: turns (with the heading interval of ``InstructionConfig``),
+relative motions (backward becomes turn around + forward), and one object or location constraint
+per landmark noun phrase with the relation / region mode asked by its verb or preposition.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+from graph.config import InstructionConfig
+from graph.instructions import lexicon as lx
+from graph.instructions.lexicon import word_set as _words
+from graph.instructions.nlp import Tok, tokenize
+from graph.instructions.schema import (
+    CharSpan,
+    Constraint,
+    EmptyInstructionError,
+    InstructionError,
+    LocationConstraint,
+    MotionConstraint,
+    ObjectConstraint,
+    ParsedInstruction,
+    SubInstruction,
+    TurnConstraint,
+)
+
+RULES_VERSION = "rules/1"
+
+#: adverbs skipped between a connective and its verb ("and then immediately turn")
+_SKIP_AFTER_CONNECTIVE = _words("then and , also immediately just finally now again next quickly")
+#: words before an imperative verb that show it is not a new clause ("you will walk", "to walk")
+_NOT_CLAUSE_BEFORE = _words(
+    "to will you i we can not 'll should must might would could please and then or but so ' s"
+)
+_NP_POS = frozenset({"DET", "ADJ", "NUM", "NOUN", "PROPN"})
+_NP_TAIL_POS = frozenset({"NOUN", "PROPN"})
+_QUANTITY = _words("one two three four five six seven eight nine ten few couple several")
+_MEASURES = _words("feet foot meters metres inches yards degrees")
+_ATTACH_PREPS = _words("on of with in by near next to and")
+_TRAILING_DIRECTIONS = _words("ahead")
+_PRE_NP_ADVERBS = _words("just directly right immediately straight slightly")
+_STATIC_PREPS = _words("at in on by near beside behind between under above inside with")
+_LOCATIVE_PREPS = _words("behind between beside near under above")
+_LANDMARK_PREPS = _STATIC_PREPS | _words("onto towards toward from outside")
+
+
+# --------------------------------------------------------------------------- segmentation
+
+
+def _is_imperative_verb(tok: Tok) -> bool:
+    if tok.norm not in lx.CLAUSE_VERBS:
+        return False
+    # a tagger that reads "turn" or "walk" as a noun after "the"/"a" is right there
+    return tok.pos not in {"DET", "ADP"} and tok.tag not in {"NNS"}
+
+
+def _verb_after(toks: Sequence[Tok], i: int, stop: int) -> bool:
+    j = i + 1
+    while j < stop and toks[j].norm in _SKIP_AFTER_CONNECTIVE:
+        j += 1
+    return j < stop and _is_imperative_verb(toks[j]) and toks[j - 1].norm != "to"
+
+
+def _sentences(toks: Sequence[Tok]) -> list[tuple[int, int]]:
+    out: list[tuple[int, int]] = []
+    start = 0
+    for i, t in enumerate(toks):
+        ends = t.text in lx.SENTENCE_END or (t.text == "," and _comma_is_sentence_like(toks, i))
+        if ends and any(x.is_word for x in toks[start : i + 1]):
+            out.append((start, i + 1))
+            start = i + 1
+    if start < len(toks):
+        if any(x.is_word for x in toks[start:]) or not out:
+            out.append((start, len(toks)))
+        else:
+            out[-1] = (out[-1][0], len(toks))
+    return out
+
+
+def _comma_is_sentence_like(toks: Sequence[Tok], i: int) -> bool:
+    # a comma followed by an upper-case imperative behaves like a full stop ("..., Walk straight")
+    return i + 1 < len(toks) and toks[i + 1].text[:1].isupper() and _is_imperative_verb(toks[i + 1])
+
+
+def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
+    starts = [lo]
+    pending_subordinate = toks[lo].norm in lx.SUBORDINATORS
+    seen_verb = False
+    for i in range(lo + 1, hi):
+        t, prev = toks[i], toks[i - 1]
+        if t.norm in lx.CONNECTIVES and prev.norm not in lx.CONNECTIVES:
+            if _verb_after(toks, i, hi) and seen_verb_or(toks, lo, i):
+                starts.append(i)
+                pending_subordinate = False
+            continue
+        if not _is_imperative_verb(t) or prev.norm in lx.CONNECTIVES:
+            seen_verb = seen_verb or t.norm in lx.VERB_FORMS
+            continue
+        if prev.text == ",":
+            if pending_subordinate:
+                pending_subordinate = False
+            elif seen_verb_or(toks, lo, i):
+                starts.append(i)
+        elif (
+            prev.is_word
+            and prev.norm not in _NOT_CLAUSE_BEFORE
+            and prev.pos in {"NOUN", "PROPN", "ADJ", "ADV", "NUM"}
+        ):
+            if pending_subordinate:
+                pending_subordinate = False
+            elif seen_verb_or(toks, lo, i) and t.tag == "VB":
+                starts.append(i)
+        seen_verb = True
+    return starts
+
+
+def seen_verb_or(toks: Sequence[Tok], lo: int, i: int) -> bool:
+    """Whether the clause before token ``i`` holds a verb or a content word (is not empty)."""
+    return any(t.is_word and t.norm not in lx.CONNECTIVES for t in toks[lo:i])
+
+
+def _is_turn_only(toks: Sequence[Tok]) -> bool:
+    """A clause too small to be its own step: two words ("turn left", "walk forward", "stop there"),
+    or a plain turn with one degree adverb ("turn slightly left")."""
+    words = [t for t in toks if t.is_word and t.norm not in lx.CONNECTIVES]
+    if len(words) <= 2:
+        return True
+    if len(words) == 3 and words[0].norm in lx.TURN_VERBS:
+        degree = lx.SLIGHT_WORDS | lx.SHARP_WORDS | {"around", "immediately"}
+        return any(w.norm in degree for w in words) and any(w.norm in lx.DIRECTIONS for w in words)
+    return False
+
+
+def segment(toks: Sequence[Tok]) -> list[tuple[int, int]]:
+    """Token ranges ``[lo, hi)`` of the sub-instructions."""
+    out: list[tuple[int, int]] = []
+    for lo, hi in _sentences(toks):
+        starts = [*_clause_starts(toks, lo, hi), hi]
+        clauses = [(a, b) for a, b in itertools.pairwise(starts) if a < b]
+        merged: list[tuple[int, int]] = []
+        carry: int | None = None
+        for k, (a, b) in enumerate(clauses):
+            a = carry if carry is not None else a
+            carry = None
+            if k + 1 < len(clauses) and _is_turn_only(toks[a:b]):
+                carry = a
+                continue
+            merged.append((a, b))
+        out.extend(merged)
+    return out
+
+
+# --------------------------------------------------------------------------- phrases
+
+
+@dataclass(frozen=True)
+class NounPhrase:
+    lo: int  # first token of the landmark phrase (a leading preposition when it belongs to it)
+    core_lo: int  # first token of the noun phrase itself (its determiner if any)
+    hi: int  # one past the head
+    head: int  # token index of the head noun (of the complement for "the end of the hallway")
+    ext_hi: int  # one past the attached complements ("on the left", "of the room")
+
+
+def _np_core(toks: Sequence[Tok], lo: int, hi: int) -> list[tuple[int, int]]:
+    """Maximal determiner-adjective-noun runs ending in a noun, within [lo, hi)."""
+    runs: list[tuple[int, int]] = []
+    i = lo
+    while i < hi:
+        if not _np_token(toks, i, lo, hi):
+            i += 1
+            continue
+        j = i + 1
+        while j < hi and _np_token(toks, j, lo, hi) and not (toks[j].pos == "DET" and j > i):
+            j += 1
+        end = j
+        while end > i and not _np_tail(toks[end - 1], toks[end] if end < hi else None):
+            end -= 1
+        if end > i:
+            runs.append((i, end))
+        i = j
+    return runs
+
+
+def _np_tail(t: Tok, nxt: Tok | None = None) -> bool:
+    if t.norm in {"left", "right"}:
+        return nxt is not None and nxt.norm == "of"
+    return (t.pos in _NP_TAIL_POS or t.norm in lx.REGION_NOUNS) and t.norm not in lx.NOT_NOUNS
+
+
+def _clause_initial(toks: Sequence[Tok], i: int, lo: int) -> bool:
+    return i == lo or toks[i - 1].norm in lx.CONNECTIVES or not toks[i - 1].is_word
+
+
+def _np_token(toks: Sequence[Tok], i: int, lo: int, hi: int) -> bool:
+    t = toks[i]
+    if t.norm in lx.NOT_NOUNS:
+        return False
+    if t.norm in lx.VERB_FORMS and (t.tag in {"VB", "VBP"} or _clause_initial(toks, i, lo)):
+        return False  # "Exit the room", "Walk past": the verb read as a noun at the clause start
+    if t.norm in {"left", "right"}:
+        # "the left side" (adjective); "the left of the table" (relational); "the left" alone is a direction
+        nxt = toks[i + 1] if i + 1 < hi else None
+        return nxt is not None and (
+            nxt.norm == "of" or (nxt.pos in _NP_TAIL_POS and nxt.norm not in lx.NON_LANDMARK_HEADS)
+        )
+    if t.text in {"-", "'"} or (t.norm == "s" and i > lo and toks[i - 1].text == "'"):
+        return lo < i < hi - 1
+    if t.pos in _NP_POS or t.norm in lx.REGION_NOUNS:
+        return True
+    # participles used as modifiers: "the closed door", "sliding glass doors"
+    return (
+        t.tag in {"VBN", "VBG"} and i + 1 < hi and toks[i + 1].pos in _NP_POS and t.norm not in lx.VERB_FORMS
+    )
+
+
+def noun_phrases(toks: Sequence[Tok], lo: int, hi: int) -> list[NounPhrase]:
+    """Landmark noun phrases of the token range, with their attached complements."""
+    cores: list[tuple[int, int]] = []
+    for a, b in _np_core(toks, lo, hi):
+        head = toks[b - 1].norm
+        side_of = head in {"left", "right"} and b < hi and toks[b].norm == "of"
+        if head in lx.ARTICLES or (
+            head in lx.NON_LANDMARK_HEADS and head not in lx.RELATIONAL_HEADS and not side_of
+        ):
+            continue
+        if b - a >= 1 and toks[a].norm in _QUANTITY and head in _MEASURES:
+            continue
+        if toks[b - 1].norm in {"left", "right"} and not (b < hi and toks[b].norm == "of"):
+            continue
+        cores.append((a, b))
+    nps = [_with_preposition(toks, np, lo) for np in _attach(toks, cores, hi)]
+    # a phrase before any verb of its step ("At the top of the stairs, turn left") is scenery
+    # far more often than the landmark the step is about; "With the sofa on your left" is kept
+    return [np for np in nps if _verb_before(toks, lo, np.lo) or toks[np.lo].norm == "with"]
+
+
+def _verb_before(toks: Sequence[Tok], lo: int, i: int) -> bool:
+    return any(t.norm in lx.VERB_FORMS for t in toks[lo:i])
+
+
+def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[NounPhrase]:
+    """Merge "NP of/on/with/to/and NP" chains and "on the left" / "ahead" into one landmark phrase."""
+    out: list[NounPhrase] = []
+    k = 0
+    while k < len(cores):
+        a, b = cores[k]
+        ext, head = b, b - 1
+        k += 1
+        while ext < hi:
+            j = ext
+            if toks[j].norm in _TRAILING_DIRECTIONS:
+                ext = j + 1
+                continue
+            if toks[j].norm == "straight" and j + 1 < hi and toks[j + 1].norm == "ahead":
+                ext = j + 2
+                continue
+            if toks[j].norm in {"that", "which"} or (
+                toks[j].norm == "you" and j + 1 < hi and toks[j + 1].norm == "see"
+            ):
+                ext = _relative_clause_end(toks, j, hi)
+                while k < len(cores) and cores[k][0] < ext:
+                    k += 1
+                continue
+            if toks[j].norm not in _ATTACH_PREPS:
+                break
+            jj = j + 1
+            if toks[j].norm == "next" and jj < hi and toks[jj].norm == "to":
+                jj += 1
+            direction = _direction_np(toks, jj, hi)
+            if direction is not None and toks[j].norm in {"on", "to"}:
+                ext = direction
+                continue
+            if k < len(cores) and cores[k][0] == jj:
+                if toks[head].norm in lx.RELATIONAL_HEADS | {"left", "right"} and toks[j].norm == "of":
+                    head = cores[k][1] - 1
+                ext = cores[k][1]
+                k += 1
+                continue
+            break
+        if toks[head].norm in lx.RELATIONAL_HEADS | {"left", "right"}:
+            continue  # "the end", "the middle" without a complement
+        out.append(NounPhrase(a, a, b, head, ext))
+    return out
+
+
+def _relative_clause_end(toks: Sequence[Tok], j: int, hi: int) -> int:
+    """One past a relative clause opened at j ("that leads to the kitchen"), ended by punctuation or
+    by a connective before a navigation verb."""
+    k = j + 1
+    while k < hi and toks[k].is_word and not (toks[k].norm in lx.CONNECTIVES and _verb_after(toks, k, hi)):
+        k += 1
+    return k
+
+
+def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhrase:
+    """Let the landmark start at its preposition where R2R's landmark annotation puts it there:
+    after a stop or turn verb ("wait by the plants"), for multi-word prepositions ("in front of")
+    and when the verb already has its complement ("walk through the door towards a chair")."""
+    j = np.core_lo - 1
+    while j >= lo and toks[j].norm in _PRE_NP_ADVERBS:
+        j -= 1
+    if j < lo:
+        return np
+    w, multi = toks[j].norm, False
+    if w == "of" and j - 2 >= lo and toks[j - 1].norm == "front" and toks[j - 2].norm == "in":
+        j, multi = j - 2, True
+    elif (w == "to" and j - 1 >= lo and toks[j - 1].norm in {"next", "close"}) or (
+        w == "from" and j - 1 >= lo and toks[j - 1].norm == "away"
+    ):
+        j, multi = j - 1, True
+    relational_side = toks[np.core_lo + (toks[np.core_lo].pos == "DET")].norm in {"left", "right"}
+    if relational_side and w in {"to", "on", "at", "of"}:
+        return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)
+    if j == lo and w == "with":
+        return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)  # "With the sofa on your left, ..."
+    if w not in _LANDMARK_PREPS and not multi:
+        return np
+    verb_at = next((v for v in range(j - 1, lo - 1, -1) if toks[v].norm in lx.VERB_FORMS), None)
+    verb = lx.VERB_FORMS[toks[verb_at].norm] if verb_at is not None else None
+    static = w in _STATIC_PREPS or multi
+    complement_before = verb_at is not None and any(_np_tail(t) for t in toks[verb_at + 1 : j])
+    if (
+        multi
+        or w in _LOCATIVE_PREPS
+        or verb in lx.STOP_VERBS
+        or (verb in lx.TURN_VERBS and static)
+        or (complement_before and static)
+    ):
+        return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)
+    return np
+
+
+def _direction_np(toks: Sequence[Tok], j: int, hi: int) -> int | None:
+    """End of "the/your left|right" starting at j, or None."""
+    if j < hi and toks[j].norm in {"the", "your", "my"}:
+        j += 1
+    if j < hi and toks[j].norm in {"left", "right"} and not (j + 1 < hi and toks[j + 1].norm == "of"):
+        return j + 1
+    return None
+
+
+def _span(text: str, toks: Sequence[Tok], lo: int, hi: int) -> CharSpan:
+    start, end = toks[lo].start, toks[hi - 1].end
+    return CharSpan(text=text[start:end], start=start, end=end)
+
+
+# --------------------------------------------------------------------------- constraints
+
+
+def _turn_interval(cfg: InstructionConfig, direction: str, words: Sequence[str]) -> tuple[float, float]:
+    if direction == "around":
+        return cfg.turn_around_min_deg, cfg.turn_around_max_deg
+    degrees = next((float(w) for w in words if w.isdigit()), None)
+    if "ninety" in words:
+        degrees = 90.0
+    if degrees is not None:
+        lo, hi = max(0.0, degrees - cfg.turn_numeric_tolerance_deg), degrees + cfg.turn_numeric_tolerance_deg
+    elif any(w in lx.SLIGHT_WORDS for w in words):
+        lo, hi = cfg.turn_slight_min_deg, cfg.turn_slight_max_deg
+    elif any(w in lx.SHARP_WORDS for w in words):
+        lo, hi = cfg.turn_sharp_min_deg, cfg.turn_sharp_max_deg
+    else:
+        lo, hi = cfg.turn_min_deg, cfg.turn_max_deg
+    return (lo, hi) if direction == "left" else (-hi, -lo)
+
+
+def _directions(text: str, toks: Sequence[Tok], lo: int, hi: int, cfg: InstructionConfig) -> list[Constraint]:
+    out: list[Constraint] = []
+    i = lo
+    while i < hi:
+        t = toks[i]
+        verb = lx.VERB_FORMS.get(t.norm)
+        if verb is None:
+            i += 1
+            continue
+        j = i + 1
+        while j < hi and toks[j].norm in lx.TURN_FILLERS and toks[j].norm not in {"to"} | lx.DIRECTIONS:
+            j += 1
+        if j < hi and toks[j].norm == "to":
+            j += 1
+            while j < hi and toks[j].norm in {"the", "your"}:
+                j += 1
+        if j >= hi or toks[j].norm not in lx.DIRECTIONS:
+            i += 1
+            continue
+        word = toks[j].norm
+        words = [x.norm for x in toks[i : j + 1]]
+        trigger = _span(text, toks, i, j + 1)
+        if (
+            verb in lx.TURN_VERBS
+            and verb not in {"go", "head"}
+            and word in {"left", "right", "around", "back"}
+        ):
+            direction = "around" if word in {"around", "back"} else word
+            lo_deg, hi_deg = _turn_interval(cfg, direction, words)
+            out.append(
+                TurnConstraint(
+                    trigger=trigger,
+                    direction=direction,
+                    min_deg=lo_deg,
+                    max_deg=hi_deg,
+                    either_sign=direction == "around",
+                )
+            )
+        elif word in {"back", "backward", "backwards"}:
+            # paper: backward motion is normalised into a turn around followed by forward motion
+            lo_deg, hi_deg = _turn_interval(cfg, "around", words)
+            out.append(
+                TurnConstraint(
+                    trigger=trigger, direction="around", min_deg=lo_deg, max_deg=hi_deg, either_sign=True
+                )
+            )
+            out.append(MotionConstraint(trigger=trigger, direction="forward"))
+        elif word in {"left", "right"}:
+            out.append(MotionConstraint(trigger=trigger, direction=word))
+        elif word in {"forward", "forwards", "straight", "ahead"}:
+            out.append(MotionConstraint(trigger=trigger, direction="forward"))
+        i = j + 1
+    return out
+
+
+def _governor(toks: Sequence[Tok], lo: int, np_lo: int) -> tuple[str, str] | None:
+    """(relation, mode) asked by the preposition or verb in front of a noun phrase."""
+    j = np_lo - 1
+    while j >= lo and toks[j].pos in {"ADV", "PART"} and toks[j].norm not in lx.PREP_RELATIONS:
+        j -= 1
+    if j < lo:
+        return None
+    w = toks[j].norm
+    prev = toks[j - 1].norm if j - 1 >= lo else ""
+    if w == "of" and prev in {"out", "outside"}:
+        return lx.PREP_RELATIONS["out"]
+    if w == "of" and prev == "front":
+        return ("stop_at", "inside")
+    if w == "to" and prev in {"next", "close"}:
+        return ("stop_at", "inside")
+    if w == "from" and prev == "away":
+        return lx.PREP_RELATIONS["away"]
+    if w in lx.PREP_RELATIONS:
+        return lx.PREP_RELATIONS[w]
+    verb = lx.VERB_FORMS.get(w)
+    if verb is not None and verb in lx.VERB_RELATIONS:
+        return lx.VERB_RELATIONS[verb]
+    return None
+
+
+def _entity_constraints(
+    text: str, toks: Sequence[Tok], lo: int, hi: int, nps: Iterable[NounPhrase]
+) -> list[Constraint]:
+    stops = any(lx.VERB_FORMS.get(t.norm) in lx.STOP_VERBS for t in toks[lo:hi])
+    out: list[Constraint] = []
+    for np in nps:
+        head_tok = toks[np.head]
+        gov = _governor(toks, lo, np.core_lo)
+        relation, mode = gov if gov is not None else ("approach", "enter")
+        before_stop = any(lx.VERB_FORMS.get(t.norm) in lx.STOP_VERBS for t in toks[lo : np.core_lo])
+        if stops and before_stop and relation in {"approach", "pass"}:
+            relation, mode = "stop_at", "inside"
+        phrase = _span(text, toks, np.core_lo, np.ext_hi)
+        if head_tok.norm in lx.REGION_NOUNS:
+            out.append(LocationConstraint(phrase=phrase, region=head_tok.norm, mode=mode))
+        else:
+            attrs = tuple(
+                t.norm
+                for t in toks[np.core_lo : np.head]
+                if t.is_word and t.norm not in lx.ARTICLES and t.i < np.hi
+            )
+            out.append(
+                ObjectConstraint(phrase=phrase, head=head_tok.norm, attributes=attrs, relation=relation)
+            )
+    return _merge_approach_then_leave(out)
+
+
+def _merge_approach_then_leave(cs: list[Constraint]) -> list[Constraint]:
+    """An object first approached then left in one step becomes approach_then_move_away."""
+    out: list[Constraint] = []
+    for c in cs:
+        if isinstance(c, ObjectConstraint) and c.relation == "move_away":
+            k = next(
+                (
+                    k
+                    for k, o in enumerate(out)
+                    if isinstance(o, ObjectConstraint) and o.head == c.head and o.relation == "approach"
+                ),
+                None,
+            )
+            if k is not None:
+                out[k] = out[k].model_copy(update={"relation": "approach_then_move_away"})
+                continue
+        out.append(c)
+    return out
+
+
+# --------------------------------------------------------------------------- the parser
+
+
+def _trim(toks: Sequence[Tok], lo: int, hi: int) -> tuple[int, int]:
+    """Drop punctuation at the edges of a segment (words only at both ends)."""
+    while lo < hi and not toks[lo].is_word:
+        lo += 1
+    while hi > lo and not toks[hi - 1].is_word:
+        hi -= 1
+    return lo, hi
+
+
+class RuleParser:
+    """Deterministic, offline decomposition with spaCy tags and navigation rules.
+
+    Thread-safe and stateless apart from the process-wide cached spaCy pipeline.
+    """
+
+    name = RULES_VERSION
+
+    def __init__(self, config: InstructionConfig | None = None, batch_size: int = 256) -> None:
+        self.config = config or InstructionConfig()
+        self.batch_size = batch_size
+
+    def parse(self, instruction: str) -> ParsedInstruction:
+        return self.parse_many([instruction])[0]
+
+    def parse_many(self, instructions: Sequence[str]) -> list[ParsedInstruction]:
+        """Parse many instructions in batches; raises EmptyInstructionError for a text without words."""
+        for text in instructions:
+            if not isinstance(text, str):
+                raise TypeError(f"an instruction must be a str, not {type(text).__name__}")
+            if not any(c.isalnum() for c in text):
+                raise EmptyInstructionError("the instruction holds no word")
+        if any(len(t) > self.config.max_instruction_chars for t in instructions):
+            raise InstructionError(
+                f"an instruction is longer than max_instruction_chars={self.config.max_instruction_chars}"
+            )
+        tokens = tokenize(instructions, batch_size=self.batch_size)
+        return [self._parse_tokens(text, toks) for text, toks in zip(instructions, tokens, strict=True)]
+
+    def boundaries(self, instruction: str, toks: Sequence[Tok]) -> list[tuple[int, int]]:
+        return [r for r in (_trim(toks, a, b) for a, b in segment(toks)) if r[0] < r[1]]
+
+    def _parse_tokens(self, text: str, toks: Sequence[Tok]) -> ParsedInstruction:
+        ranges = self.boundaries(text, toks)
+        if not ranges:  # words without any usable token run: one honest segment
+            lo, hi = _trim(toks, 0, len(toks))
+            ranges = [(lo, hi)]
+        subs: list[SubInstruction] = []
+        all_landmarks: list[CharSpan] = []
+        for lo, hi in ranges:
+            nps = noun_phrases(toks, lo, hi)
+            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps]
+            constraints = _directions(text, toks, lo, hi, self.config) + _entity_constraints(
+                text, toks, lo, hi, nps
+            )
+            span = _span(text, toks, lo, hi)
+            subs.append(
+                SubInstruction(
+                    text=span.text,
+                    start=span.start,
+                    end=span.end,
+                    constraints=tuple(constraints),
+                    landmarks=tuple(landmarks),
+                )
+            )
+            all_landmarks.extend(landmarks)
+        return ParsedInstruction(
+            instruction=text,
+            sub_instructions=tuple(subs),
+            landmarks=tuple(all_landmarks),
+            destination=_destination(subs),
+            parser=self.name,
+        )
+
+
+def _destination(subs: Sequence[SubInstruction]) -> CharSpan | None:
+    """The phrase of the last sub-instruction the agent should end at (stop_at first, else the last one)."""
+    for sub in reversed(subs):
+        entities = [c for c in sub.constraints if isinstance(c, ObjectConstraint | LocationConstraint)]
+        if not entities:
+            continue
+        stop = [
+            c
+            for c in entities
+            if (isinstance(c, ObjectConstraint) and c.relation == "stop_at")
+            or (isinstance(c, LocationConstraint) and c.mode == "inside")
+        ]
+        return (stop or entities)[-1].phrase
+    return None
