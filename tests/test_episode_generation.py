@@ -88,7 +88,7 @@ def test_ground_truth_replays_habitat_actions_and_succeeds(val_unseen) -> None: 
             return nav.geodesic_distance(grid, a, b)  # type: ignore[arg-type]
 
         m = evaluate_episode(ep, positions, gt.actions, geodesic)
-        assert m.success == 1.0 and m.spl > 0.85 and m.ndtw > 0.8
+        assert m.success == 1.0 and m.spl > 0.9 and m.ndtw > 0.8
         exact = evaluate_episode(ep, positions, gt.actions, geodesic, reference=gt.locations)
         assert exact.ndtw == 1.0 and exact.sdtw == 1.0
 

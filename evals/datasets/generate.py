@@ -69,7 +69,7 @@ REFERENCE_SPACING_M = 2.0
 GOAL_OFFSET_RANGE_M = (0.2, 1.0)
 #: the follower plans on a grid for an agent this much wider, so its 30-degree headings never clip
 #: a corner of the true (0.1 m) grid
-FOLLOWER_MARGIN_M = 0.1
+FOLLOWER_MARGIN_M = 0.05
 #: the follower stops when the goal is closer than this (one FORWARD step)
 FOLLOWER_STOP_M = 0.25
 #: the follower aims at the path point this far ahead of its projection on the path
