@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,10 +21,18 @@ from evals.datasets.generate import (
     house_seeds,
     quat_xyzw_to_yaw,
     resample_reference,
+    route_facts,
     wrap_angle,
     yaw_to_quat_xyzw,
 )
-from evals.datasets.instructions import CLAUSE_KINDS, path_turns, room_runs, world_vocab
+from evals.datasets.instructions import (
+    CLAUSE_KINDS,
+    describe_route,
+    path_turns,
+    room_runs,
+    route_events,
+    world_vocab,
+)
 from evals.metrics import evaluate_episode
 from evals.world import navigation as nav
 from evals.world.house import generate_house, seed_from_scene_id
@@ -215,3 +224,47 @@ def test_cli_info_on_a_bad_file(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert main(["episodes", "info", str(bad)]) == 2
     err = capsys.readouterr().err
     assert "bad.json" in err and "episode 0" in err and "episode_id" in err
+
+
+def _draft_and_facts(seed: int = 100_001):  # type: ignore[no-untyped-def]
+    house = generate_house(seed)
+    sampler = HouseEpisodeSampler(house)
+    draft = sampler.draw(np.random.default_rng(7))
+    return house, sampler, draft, route_facts(sampler, draft)
+
+
+def test_instruction_names_start_room_goal_room_and_goal_object() -> None:
+    house = generate_house(100_003)
+    sampler = HouseEpisodeSampler(house)
+    rng = np.random.default_rng(11)
+    for _ in range(4):
+        draft = sampler.draw(rng)
+        text = describe_route(route_facts(sampler, draft), rng).lower()
+        goal = draft.goal_object
+        assert f"{goal.colour} " in text and goal.category in text, text
+        start_room = house.rooms[sampler.grid.room_at(draft.start_xyz[0], draft.start_xyz[2])]
+        goal_room = house.rooms[sampler.grid.room_at(draft.goal_xyz[0], draft.goal_xyz[2])]
+        assert start_room.kind in text and goal_room.kind in text, text
+
+
+def test_start_orientation_clause_matches_the_start_heading() -> None:
+    _, _, draft, facts = _draft_and_facts()
+    first = draft.path_xyz[1] - draft.path_xyz[0]
+    heading = heading_yaw(float(first[0]), float(first[2]))
+
+    def orient(yaw: float) -> list[str]:
+        events = route_events(replace(facts, start_yaw_rad=yaw), np.random.default_rng(0))
+        return [e.slots["turn"] for e in events if e.kind == "orient"]
+
+    assert orient(heading) == [] and orient(heading + 0.3) == []
+    assert orient(heading + math.pi) == ["around"]
+    # the agent faces 90 deg to the right of the path (yaw smaller): it must turn left
+    assert orient(heading - math.pi / 2) == ["left"]
+    assert orient(heading + math.pi / 2) == ["right"]
+
+
+def test_sentence_counts_vary_between_two_and_five() -> None:
+    facts = _draft_and_facts()[3]
+    counts = {len([s for s in describe_route(facts, np.random.default_rng(i)).split(".") if s.strip()])
+              for i in range(60)}  # fmt: skip
+    assert counts <= {2, 3, 4, 5} and len(counts) >= 3

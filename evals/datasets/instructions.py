@@ -314,6 +314,8 @@ CLAUSE_KINDS: dict[str, tuple[str, ...]] = {
 }
 #: go-through words that only suit a hallway ("walk down the hallway", not "down the kitchen")
 _HALLWAY_ONLY = frozenset({"along", "down"})
+#: relative frequency of 2, 3, 4 and 5 sentences per instruction
+_SENTENCE_WEIGHTS = {1: 1.0, 2: 0.35, 3: 0.4, 4: 0.17, 5: 0.08}
 #: joins two clauses of one sentence
 CONNECTORS = (" and ", ", then ", " and then ", ", and ", " then ")
 #: opens a sentence after the first
@@ -645,8 +647,10 @@ def _clause(event: _Event, rng: np.random.Generator, previous: str | None) -> st
 
 def _sentences(clauses: list[str], rng: np.random.Generator) -> str:
     n = len(clauses)
-    n_sent = min(5, max(2, math.ceil(n / 2)))
-    # distribute clauses over sentences, the stop clause in the last one
+    # 2-5 sentences, mostly two or three clauses' worth as in R2R; never more sentences than clauses
+    choices = [k for k in range(2, 6) if k <= n] or [1]
+    weights = np.array([_SENTENCE_WEIGHTS[k] for k in choices])
+    n_sent = int(rng.choice(choices, p=weights / weights.sum()))
     sizes = [n // n_sent + (1 if i < n % n_sent else 0) for i in range(n_sent)]
     out: list[str] = []
     used_openers: set[str] = set()
