@@ -215,10 +215,10 @@ TURN = (
     "turn to the {dir}{where}",
     "turn to your {dir}{where}",
     "swing {dir}{where}",
-    "then go {dir}{where}",
+    "go round to the {dir}{where}",
     "curve {dir}{where}",
-    "turn {dir} again{where}",
-    "make another {dir}{where}",
+    "turn off {dir}{where}",
+    "go off to the {dir}{where}",
     "go to the {dir}{where}",
     "head to the {dir}{where}",
     "walk to the {dir}{where}",
@@ -325,6 +325,8 @@ TURN_WHERE_HALL = (" in the hallway", " at the end of the hallway", " down the h
 REL_WINDOW = (" by the window", " near the window", " under the window", " in front of the window")
 REL_NEXT = (" next to {obj}", " beside {obj}", " by {obj}", " near {obj}")
 REL_ROOM = (" in {room}",)
+#: categories whose material is not worth saying ("the wood painting")
+_NO_MATERIAL = frozenset({"painting", "mirror", "plant", "rug", "tv", "table lamp", "floor lamp", "shower"})
 #: landmark categories too small or too flat to call out
 _NOT_LANDMARKS = frozenset({"table lamp", "towel rack", "laundry basket"})
 _ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth", "ninth")
@@ -469,7 +471,7 @@ class _Namer:
         return f"the {best.colour} {best.category}"
 
     def obj(self, obj: FurnitureObject, with_colour: bool = True) -> str:
-        if with_colour and self.rng.random() < 0.25:
+        if with_colour and obj.category not in _NO_MATERIAL and self.rng.random() < 0.25:
             return f"the {obj.colour} {obj.material} {obj.category}"
         return f"the {obj.colour} {obj.category}" if with_colour else f"the {obj.category}"
 
@@ -645,6 +647,14 @@ def _clause(event: _Event, rng: np.random.Generator, previous: str | None) -> st
     return template.format(**event.slots)
 
 
+def _connector(text: str, clause: str, rng: np.random.Generator) -> str:
+    """A connector that repeats neither an "and" nor a "then" already in the sentence."""
+    has_and = " and " in f" {text} {clause} "
+    has_then = " then " in f" {text} ".replace(",", " ")
+    options = [c for c in CONNECTORS if not (has_and and "and" in c) and not (has_then and "then" in c)]
+    return str(rng.choice(options)) if options else ", after that "
+
+
 def _sentences(clauses: list[str], rng: np.random.Generator) -> str:
     n = len(clauses)
     # 2-5 sentences, mostly two or three clauses' worth as in R2R; never more sentences than clauses
@@ -660,9 +670,7 @@ def _sentences(clauses: list[str], rng: np.random.Generator) -> str:
         pos += size
         text = group[0]
         for c in group[1:]:
-            connector = str(rng.choice(CONNECTORS))
-            if " and " in f" {text} {c} " and "then" not in connector:
-                connector = ", then "  # no "A and B and C"
+            connector = _connector(text, c, rng)
             text += connector + c
         if i > 0:
             opener = str(rng.choice(OPENERS))
