@@ -319,10 +319,13 @@ class LandmarkScore:
 
 @dataclass(frozen=True)
 class Prediction:
-    """What a method proposes for one instruction: sub-instruction start characters and landmarks."""
+    """What a method proposes for one instruction: sub-instruction start characters and landmarks.
 
-    segment_starts: tuple[int, ...]
-    landmarks: tuple[CharSpan, ...] = ()
+    ``None`` marks a part the method does not predict (a baseline of one kind only).
+    """
+
+    segment_starts: tuple[int, ...] | None
+    landmarks: tuple[CharSpan, ...] | None = None
 
 
 Method = Callable[[Sequence[str]], list[Prediction]]
@@ -357,19 +360,25 @@ def evaluate_method(
     t0 = time.perf_counter()
     predictions = dict(zip(texts, method(texts), strict=True))
     rate = len(texts) / max(time.perf_counter() - t0, 1e-9)
+    report = MethodReport(name, instructions_per_s=rate)
     bscore = BoundaryScore()
     for s in segmented:
-        bscore.add(
-            predicted_starts(s.instruction, predictions[s.instruction].segment_starts),
-            s.gold_starts,
-            tolerance,
-        )
+        starts = predictions[s.instruction].segment_starts
+        if starts is not None:
+            bscore.add(predicted_starts(s.instruction, starts), s.gold_starts, tolerance)
+    if bscore.instructions:
+        report.boundaries = bscore.as_dict()
     lscore, strict = LandmarkScore(), LandmarkScore(FUNCTION_WORDS)
     for x in landmarked:
-        pred = covered_tokens(x.instruction, predictions[x.instruction].landmarks)
+        spans = predictions[x.instruction].landmarks
+        if spans is None:
+            continue
+        pred = covered_tokens(x.instruction, spans)
         lscore.add(x.instruction, pred, x.gold_tokens)
         strict.add(x.instruction, pred, x.gold_tokens)
-    return MethodReport(name, bscore.as_dict(), lscore.as_dict(), strict.as_dict(), rate)
+    if lscore.gold or lscore.predicted:
+        report.landmarks, report.landmarks_open_class = lscore.as_dict(), strict.as_dict()
+    return report
 
 
 # --------------------------------------------------------------------------- baselines
@@ -388,11 +397,17 @@ def punctuation_baseline_starts(instruction: str) -> tuple[int, ...]:
         elif t.text.lower() in _SPLIT_WORDS:
             starts.append(t.start)
     out = [0]
-    for s in sorted(set(starts))[1:]:
-        piece = [t.text.lower() for t in regex_tokens(instruction[out[-1] : s])]
-        if any(w[0].isalnum() and w not in _SPLIT_WORDS for w in piece):
+    bounds = sorted(set(starts))
+    for s, nxt in zip(bounds[1:], [*bounds[2:], len(instruction)], strict=True):
+        before = [t.text.lower() for t in regex_tokens(instruction[out[-1] : s])]
+        after = [t.text.lower() for t in regex_tokens(instruction[s:nxt])]
+        if _has_word(before) and _has_word(after):
             out.append(s)
     return tuple(out)
+
+
+def _has_word(tokens: Sequence[str]) -> bool:
+    return any(w[0].isalnum() and w not in _SPLIT_WORDS for w in tokens)
 
 
 def punctuation_baseline(texts: Sequence[str]) -> list[Prediction]:
@@ -408,5 +423,20 @@ def noun_chunk_baseline(texts: Sequence[str]) -> list[Prediction]:
             CharSpan(text=text[c.start_char : c.end_char], start=c.start_char, end=c.end_char)
             for c in doc.noun_chunks
         )
-        out.append(Prediction((0,), spans))
+        out.append(Prediction(None, spans))
+    return out
+
+
+def count_errors(method: Method, segmented: Sequence[SegmentedInstruction]) -> dict[str, int]:
+    """How the method's segment counts go wrong: too many, too few, or right but misplaced."""
+    texts = [s.instruction for s in segmented]
+    out = {"too_many": 0, "too_few": 0, "same_count_misplaced": 0}
+    for s, p in zip(segmented, method(texts), strict=True):
+        pred = predicted_starts(s.instruction, p.segment_starts or (0,))
+        if len(pred) > len(s.gold_starts):
+            out["too_many"] += 1
+        elif len(pred) < len(s.gold_starts):
+            out["too_few"] += 1
+        elif match_boundaries(pred, s.gold_starts, DEFAULT_TOLERANCE_TOKENS) < len(pred):
+            out["same_count_misplaced"] += 1
     return out

@@ -2,9 +2,11 @@
 
 ``RuleParser`` is the deterministic offline default; ``LLMParser`` and ``HybridParser`` use any
 LangChain chat model with the versioned prompts in ``prompts/``. All return ``ParsedInstruction``.
+The LLM side (and langchain-core with it) is imported on first use.
 """
 
-from graph.instructions.llm import HybridParser, LLMParser, ParseCache
+from typing import TYPE_CHECKING, Any
+
 from graph.instructions.prompts import PromptError, load_prompt
 from graph.instructions.rules import RuleParser
 from graph.instructions.schema import (
@@ -20,6 +22,20 @@ from graph.instructions.schema import (
     SubInstruction,
     TurnConstraint,
 )
+
+if TYPE_CHECKING:
+    from graph.instructions.llm import HybridParser, LLMParser, ParseCache
+
+_LAZY = {"HybridParser", "LLMParser", "ParseCache"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from graph.instructions import llm
+
+        return getattr(llm, name)
+    raise AttributeError(f"module 'graph.instructions' has no attribute {name!r}")
+
 
 __all__ = [
     "CharSpan",

@@ -74,7 +74,7 @@ VERB_FORMS: dict[str, str] = {form: lemma for lemma, forms in NAV_VERBS.items() 
 CLAUSE_VERBS: frozenset[str] = word_set(
     "walk go head move turn take make stop wait stand stay continue proceed exit leave enter "
     "pass cross climb descend ascend follow veer bear keep step travel approach face pause halt "
-    "come start begin curve navigate circle jog pivot rotate"
+    "come start begin curve navigate jog pivot rotate"
 )
 
 #: verbs whose clause is only a change of heading when followed by a direction

@@ -51,6 +51,7 @@ _ATTACH_PREPS = _words("on of with in by near next to and")
 _TRAILING_DIRECTIONS = _words("ahead")
 _PRE_NP_ADVERBS = _words("just directly right immediately straight slightly")
 _STATIC_PREPS = _words("at in on by near beside behind between under above inside with")
+_TO_OR_DIRECTION = lx.DIRECTIONS | {"to"}
 _LOCATIVE_PREPS = _words("behind between beside near under above")
 _LANDMARK_PREPS = _STATIC_PREPS | _words("onto towards toward from outside")
 
@@ -119,10 +120,18 @@ def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
         ):
             if pending_subordinate:
                 pending_subordinate = False
-            elif seen_verb_or(toks, lo, i) and t.tag == "VB":
+            elif seen_verb_or(toks, lo, i) and (t.tag == "VB" or _takes_complement(toks, i, hi)):
                 starts.append(i)
         seen_verb = True
     return starts
+
+
+def _takes_complement(toks: Sequence[Tok], i: int, hi: int) -> bool:
+    """A navigation verb the tagger read as a noun, followed by what verbs take ("sofa turn left")."""
+    nxt = toks[i + 1] if i + 1 < hi else None
+    if nxt is None:
+        return False
+    return nxt.norm in {"left", "right", "around"} or (toks[i].norm in lx.STOP_VERBS and nxt.pos == "ADP")
 
 
 def seen_verb_or(toks: Sequence[Tok], lo: int, i: int) -> bool:
@@ -386,7 +395,11 @@ def _directions(text: str, toks: Sequence[Tok], lo: int, hi: int, cfg: Instructi
             i += 1
             continue
         j = i + 1
-        while j < hi and toks[j].norm in lx.TURN_FILLERS and toks[j].norm not in {"to"} | lx.DIRECTIONS:
+        while (
+            j < hi
+            and (toks[j].norm in lx.TURN_FILLERS or toks[j].norm.isdigit())
+            and toks[j].norm not in _TO_OR_DIRECTION
+        ):
             j += 1
         if j < hi and toks[j].norm == "to":
             j += 1

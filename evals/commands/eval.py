@@ -1,0 +1,135 @@
+"""``lgvln eval WHAT``: one group for every evaluation command.
+
+Each evaluation is a small function ``add(eval_sub)`` that adds its own sub-parser (with ``--help``
+and ``--json``) and sets ``func``; list it in ``EVALUATIONS``. Keep the work itself in the module
+that owns it (``evals.commands.<name>`` or ``evals.<name>_eval``) and import it lazily inside the
+command so that ``lgvln --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+def _eval_instructions(args: argparse.Namespace) -> int:
+    from evals.commands.instructions import cmd_eval_instructions
+
+    return cmd_eval_instructions(args)
+
+
+def add_instructions(eval_sub: Any) -> None:
+    """``lgvln eval instructions``: FGR2R boundaries and LAR2R landmarks (issue 5)."""
+    from evals.commands.instructions import add_parser_options
+    from evals.instructions_eval import DEFAULT_TOLERANCE_TOKENS
+
+    p = eval_sub.add_parser(
+        "instructions",
+        help="sub-instruction boundaries vs FGR2R and landmarks vs LAR2R, with two baselines",
+        description="Score instruction decomposition on human annotations: boundary precision / "
+        "recall / F1 against FGR2R's segmentation and the share of instructions with the right number "
+        "of sub-instructions; landmark token recall / precision against LAR2R's spans.",
+    )
+    p.add_argument("--fgr2r", type=Path, required=True, help="FGR2R file, e.g. FGR2R_val_seen.json")
+    p.add_argument("--lar2r", type=Path, required=True, help="LAR2R file, e.g. LAR2R_val_seen.json")
+    p.add_argument(
+        "--tolerance",
+        type=int,
+        default=DEFAULT_TOLERANCE_TOKENS,
+        help="tokens a boundary may be off by (default: %(default)s)",
+    )
+    p.add_argument("--json", action="store_true", help="print JSON")
+    add_parser_options(p)
+    p.set_defaults(func=_eval_instructions)
+
+
+def _eval_depth(args: argparse.Namespace) -> int:
+    import json
+
+    from evals.perception_eval import evaluate_depth, print_depth_tables, rendered_episodes
+    from graph.config import AgentConfig
+
+    config = AgentConfig()
+    episodes = list(rendered_episodes(args.split, args.episodes, config, args.max_frames, args.seed))
+    result = evaluate_depth(episodes, config)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print_depth_tables(result)
+    return 0
+
+
+def _eval_pose(args: argparse.Namespace) -> int:
+    import json
+
+    from evals.perception_eval import evaluate_pose, print_pose_table, rendered_episodes
+    from graph.config import AgentConfig
+
+    config = AgentConfig()
+    episodes = list(rendered_episodes(args.split, args.episodes, config, args.max_frames, args.seed))
+    result = evaluate_pose(episodes, config, args.out)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print_pose_table(result)
+        if args.out is not None:
+            print(f"TUM trajectories written under {args.out}")
+    return 0
+
+
+def _perception_options(p: Any) -> None:
+    p.add_argument(
+        "--split",
+        default="val_seen",
+        choices=["train", "val_seen", "val_unseen", "test"],
+        help="split of generated episodes (default: %(default)s; calibrated on val_seen)",
+    )
+    p.add_argument("--episodes", type=int, default=8, help="episodes, one per house (default: %(default)s)")
+    p.add_argument("--max-frames", type=int, default=60, help="frames per episode incl. the 12-heading scan")
+    p.add_argument("--seed", type=int, default=0, help="episode generation seed")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def add_depth(eval_sub: Any) -> None:
+    """``lgvln eval depth``: the emulated monocular depth vs simulator depth (issue 6)."""
+    p = eval_sub.add_parser(
+        "depth",
+        help="depth error of the emulated monocular depth (paper Tables depth_metrics, depth_metrics_decomp)",
+        description="Render generated episodes (12-heading scan + ground-truth actions), degrade the metric "
+        "depth with the emulated monocular error model, fix s0 from ground planes, and report AbsRel, RMSE, "
+        "MAE, SILog and Pearson per frame (mean, median, std, quartiles) with s0 and median alignment.",
+    )
+    _perception_options(p)
+    p.set_defaults(func=_eval_depth)
+
+
+def add_pose(eval_sub: Any) -> None:
+    """``lgvln eval pose``: our mono registration pipeline vs simulator poses (issue 6)."""
+    p = eval_sub.add_parser(
+        "pose",
+        help="ATE / RTE of the mono pose pipeline with and without descriptor filtering (Table pose_metrics)",
+        description="Run the mono pipeline (emulated depth, ORB + DIS correspondences, descriptor and "
+        "confidence filtering, Sim(3) RANSAC) on generated episodes and report ATE RMSE (Sim(3)-aligned) and "
+        "RTE RMSE with and without descriptor filtering, and the share of failed registrations.",
+    )
+    _perception_options(p)
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="write TUM trajectories (timestamp tx ty tz qx qy qz qw) per episode and setting",
+    )
+    p.set_defaults(func=_eval_pose)
+
+
+#: the evaluation sub-commands, in the order of ``lgvln eval --help``
+EVALUATIONS: list[Callable[[Any], None]] = [add_instructions, add_depth, add_pose]
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("eval", help="evaluate a part of the system on its benchmark")
+    eval_sub = p.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
+    for add in EVALUATIONS:
+        add(eval_sub)
