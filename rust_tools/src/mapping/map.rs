@@ -1,0 +1,937 @@
+//! The Global Top-Down Map (paper §Global Bird's-Eye-View Map, Appendix map_planning_details):
+//! world-aligned, unbounded, stored as fixed-size square tiles allocated on demand.
+//!
+//! Cells: the global cell of a world point `(x, y, z)` is `(row, col) = (round(z / r),
+//! round(x / r))` with `r = resolution_m`; its centre is `(x, z) = (col r, row r)`. A tile of side
+//! `T` cells holds the cells with `floor(row / T) = tile_row`, `floor(col / T) = tile_col`.
+//!
+//! Layers, per cell:
+//! - `trav`: traversability evidence, the confidence-weighted count of ground-supported points;
+//! - `occ`: occupancy log-odds `l_t = lambda_occ l_{t-1} + l_obs` (eq. log_odds_update), applied
+//!   to every cell observed in a frame, so stale obstacles fade as the cell is re-observed free;
+//! - `explored`: 1 once any point fell in the cell; `count`: frames that observed the cell;
+//! - `value`, `value_conf`: confidence-weighted mean semantic value and its accumulated weight;
+//! - `feature` (D per cell), `feature_conf`: confidence-weighted mean feature, re-normalised to
+//!   unit length after each fusion.
+//!
+//! A cell is *occupied* when `occ > 0` (probability above 1/2) and *navigable* when it has
+//! traversability evidence and is not occupied: occupancy masks traversability.
+
+use std::collections::{HashMap, HashSet};
+
+use crate::error::{ToolError, ToolResult};
+
+/// Key of a tile: `(tile_row, tile_col)` = `(floor(row / T), floor(col / T))`.
+pub type TileKey = (i32, i32);
+
+/// Version of the tile byte layout written by [`GlobalMap::tile_bytes`].
+pub const TILE_FORMAT_VERSION: u16 = 1;
+const TILE_MAGIC: &[u8; 4] = b"LGTM";
+const HEADER_LEN: usize = 4 + 2 + 2 + 2 + 2 + 4 + 4;
+
+/// Height bands (metres, relative to the floor height given with each frame) that decide which
+/// points are ground and which are obstacles. Points in neither band are ignored.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeightBands {
+    /// Points with `|y - floor_y| <= ground_tolerance_m` support traversability.
+    pub ground_tolerance_m: f32,
+    /// Points with `obstacle_min_m <= y - floor_y <= obstacle_max_m` are obstacles.
+    pub obstacle_min_m: f32,
+    /// Upper end of the obstacle band (ceilings and lamps above it are ignored).
+    pub obstacle_max_m: f32,
+}
+
+impl Default for HeightBands {
+    fn default() -> Self {
+        Self { ground_tolerance_m: 0.10, obstacle_min_m: 0.15, obstacle_max_m: 1.60 }
+    }
+}
+
+/// Parameters of a [`GlobalMap`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapParams {
+    pub resolution_m: f32,
+    pub tile_size: usize,
+    pub feature_dim: usize,
+    /// Occupancy decay `lambda_occ` of eq. log_odds_update, in (0, 1].
+    pub lambda_occ: f32,
+    /// Log-odds added by one confident obstacle observation of a cell.
+    pub occ_hit_logodds: f32,
+    /// Log-odds are clamped to `[-occ_clamp, occ_clamp]`.
+    pub occ_clamp: f32,
+    pub bands: HeightBands,
+}
+
+impl Default for MapParams {
+    fn default() -> Self {
+        Self {
+            resolution_m: 0.05,
+            tile_size: 64,
+            feature_dim: 0,
+            lambda_occ: 0.98,
+            occ_hit_logodds: 0.85,
+            occ_clamp: 10.0,
+            bands: HeightBands::default(),
+        }
+    }
+}
+
+impl MapParams {
+    /// Checks every parameter's domain.
+    pub fn validate(&self) -> ToolResult<()> {
+        let pos = |name: &str, v: f32| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ToolError::value(format!("{name} must be finite and > 0, got {v}")))
+            }
+        };
+        pos("resolution_m", self.resolution_m)?;
+        pos("occ_hit_logodds", self.occ_hit_logodds)?;
+        pos("occ_clamp", self.occ_clamp)?;
+        if !(self.lambda_occ > 0.0 && self.lambda_occ <= 1.0) {
+            return Err(ToolError::value(format!("lambda_occ must be in (0, 1], got {}", self.lambda_occ)));
+        }
+        if self.tile_size < 4 || self.tile_size > 1024 {
+            return Err(ToolError::value(format!("tile_size must be in [4, 1024], got {}", self.tile_size)));
+        }
+        if self.feature_dim > 4096 {
+            return Err(ToolError::value(format!("feature_dim must be <= 4096, got {}", self.feature_dim)));
+        }
+        let b = &self.bands;
+        if !(b.ground_tolerance_m.is_finite() && b.ground_tolerance_m >= 0.0) {
+            return Err(ToolError::value("ground_tolerance_m must be finite and >= 0"));
+        }
+        if !(b.obstacle_min_m.is_finite()
+            && b.obstacle_max_m.is_finite()
+            && b.obstacle_min_m < b.obstacle_max_m)
+        {
+            return Err(ToolError::value("the obstacle band needs finite obstacle_min_m < obstacle_max_m"));
+        }
+        if b.obstacle_min_m <= b.ground_tolerance_m {
+            return Err(ToolError::value("obstacle_min_m must lie above ground_tolerance_m"));
+        }
+        Ok(())
+    }
+}
+
+/// One tile: every layer as a flat row-major array of `T * T` cells (`T * T * D` for features).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tile {
+    pub trav: Vec<f32>,
+    pub occ: Vec<f32>,
+    pub explored: Vec<u8>,
+    pub count: Vec<u32>,
+    pub value: Vec<f32>,
+    pub value_conf: Vec<f32>,
+    pub feature_conf: Vec<f32>,
+    pub feature: Vec<f32>,
+}
+
+impl Tile {
+    fn new(t: usize, d: usize) -> Self {
+        let n = t * t;
+        Self {
+            trav: vec![0.0; n],
+            occ: vec![0.0; n],
+            explored: vec![0; n],
+            count: vec![0; n],
+            value: vec![0.0; n],
+            value_conf: vec![0.0; n],
+            feature_conf: vec![0.0; n],
+            feature: vec![0.0; n * d],
+        }
+    }
+}
+
+/// Per-cell sums of one frame before fusion.
+#[derive(Debug, Clone, Copy, Default)]
+struct CellAcc {
+    ground_w: f32,
+    obstacle_w: f32,
+    value_w: f32,
+    value_sum: f32,
+    feature_w: f32,
+    /// start of this cell's feature sum in the frame's feature buffer
+    feature_at: u32,
+    any: bool,
+}
+
+/// What one frame did to the map.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct IntegrateStats {
+    pub points_ground: usize,
+    pub points_obstacle: usize,
+    pub points_ignored: usize,
+    pub cells_updated: usize,
+}
+
+/// One frame's optional per-point semantics.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Semantics<'a> {
+    /// `(N,)` semantic value of each point, in [0, 1].
+    pub values: Option<&'a [f32]>,
+    /// `(N, D)` row-major semantic feature of each point.
+    pub features: Option<&'a [f32]>,
+}
+
+/// The unbounded world-aligned map.
+#[derive(Debug, Clone)]
+pub struct GlobalMap {
+    params: MapParams,
+    tiles: HashMap<TileKey, Tile>,
+    dirty: HashSet<TileKey>,
+}
+
+impl PartialEq for GlobalMap {
+    fn eq(&self, other: &Self) -> bool {
+        self.params == other.params && self.tiles == other.tiles
+    }
+}
+
+#[inline]
+fn floor_div(a: i64, b: i64) -> i64 {
+    a.div_euclid(b)
+}
+
+impl GlobalMap {
+    /// An empty map; fails on parameters outside their domain.
+    pub fn new(params: MapParams) -> ToolResult<Self> {
+        params.validate()?;
+        Ok(Self { params, tiles: HashMap::new(), dirty: HashSet::new() })
+    }
+
+    pub fn params(&self) -> &MapParams {
+        &self.params
+    }
+
+    /// Number of allocated tiles.
+    pub fn tile_count(&self) -> usize {
+        self.tiles.len()
+    }
+
+    /// Keys of the allocated tiles, sorted.
+    pub fn tile_keys(&self) -> Vec<TileKey> {
+        let mut k: Vec<TileKey> = self.tiles.keys().copied().collect();
+        k.sort_unstable();
+        k
+    }
+
+    pub fn tile(&self, key: TileKey) -> Option<&Tile> {
+        self.tiles.get(&key)
+    }
+
+    /// Global cell `(row, col)` of a world point `(x, z)`: `(round(z / r), round(x / r))`.
+    #[inline]
+    pub fn world_to_cell(&self, x: f64, z: f64) -> (i64, i64) {
+        let r = self.params.resolution_m as f64;
+        ((z / r).round() as i64, (x / r).round() as i64)
+    }
+
+    /// World `(x, z)` of the centre of global cell `(row, col)`.
+    #[inline]
+    pub fn cell_to_world(&self, row: i64, col: i64) -> (f64, f64) {
+        let r = self.params.resolution_m as f64;
+        (col as f64 * r, row as f64 * r)
+    }
+
+    /// `(min_x, min_z, max_x, max_z)` in metres of the cell edges covered by allocated tiles.
+    pub fn bounds(&self) -> Option<(f64, f64, f64, f64)> {
+        if self.tiles.is_empty() {
+            return None;
+        }
+        let t = self.params.tile_size as i64;
+        let r = self.params.resolution_m as f64;
+        let (mut r0, mut c0, mut r1, mut c1) = (i64::MAX, i64::MAX, i64::MIN, i64::MIN);
+        for &(tr, tc) in self.tiles.keys() {
+            r0 = r0.min(tr as i64 * t);
+            c0 = c0.min(tc as i64 * t);
+            r1 = r1.max(tr as i64 * t + t - 1);
+            c1 = c1.max(tc as i64 * t + t - 1);
+        }
+        Some(((c0 as f64 - 0.5) * r, (r0 as f64 - 0.5) * r, (c1 as f64 + 0.5) * r, (r1 as f64 + 0.5) * r))
+    }
+
+    #[inline]
+    fn split(&self, row: i64, col: i64) -> (TileKey, usize) {
+        let t = self.params.tile_size as i64;
+        let (tr, tc) = (floor_div(row, t), floor_div(col, t));
+        let idx = ((row - tr * t) * t + (col - tc * t)) as usize;
+        ((tr as i32, tc as i32), idx)
+    }
+
+    fn tile_mut(&mut self, key: TileKey) -> &mut Tile {
+        let (t, d) = (self.params.tile_size, self.params.feature_dim);
+        self.dirty.insert(key);
+        self.tiles.entry(key).or_insert_with(|| Tile::new(t, d))
+    }
+
+    /// Fuses one frame of world points (paper §Global BEV map): `points` are `(x, y, z)` in the
+    /// world frame (y up), `confidence` their non-negative weights, `floor_y` the floor height
+    /// the height bands are measured from. Ground-band points add traversability evidence,
+    /// obstacle-band points occupancy evidence; values and features are fused with the points'
+    /// confidence. Every observed cell gets the decayed log-odds update, `count += 1` and
+    /// `explored = 1`.
+    pub fn integrate(
+        &mut self,
+        points: &[[f32; 3]],
+        confidence: &[f32],
+        floor_y: f32,
+        sem: Semantics<'_>,
+    ) -> ToolResult<IntegrateStats> {
+        let n = points.len();
+        let d = self.params.feature_dim;
+        if confidence.len() != n {
+            return Err(ToolError::shape(format!("{n} points but {} confidences", confidence.len())));
+        }
+        if let Some(v) = sem.values {
+            if v.len() != n {
+                return Err(ToolError::shape(format!("{n} points but {} values", v.len())));
+            }
+            if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+                return Err(ToolError::value(format!("values[{i}] is not finite")));
+            }
+        }
+        if let Some(f) = sem.features {
+            if d == 0 {
+                return Err(ToolError::shape("features given but the map has feature_dim 0"));
+            }
+            if f.len() != n * d {
+                return Err(ToolError::shape(format!(
+                    "features must have shape ({n}, {d}), got {} numbers",
+                    f.len()
+                )));
+            }
+            if let Some(i) = f.iter().position(|x| !x.is_finite()) {
+                return Err(ToolError::value(format!("features[{}, {}] is not finite", i / d, i % d)));
+            }
+        }
+        if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
+            return Err(ToolError::value(format!("points[{i}] is not finite: {:?}", points[i])));
+        }
+        if let Some(i) = confidence.iter().position(|c| !(c.is_finite() && *c >= 0.0)) {
+            return Err(ToolError::value(format!(
+                "confidence[{i}] = {} must be finite and >= 0",
+                confidence[i]
+            )));
+        }
+        if !floor_y.is_finite() {
+            return Err(ToolError::value("floor_y must be finite"));
+        }
+
+        // 1. accumulate the frame per cell (a frame touches a few thousand cells)
+        let bands = self.params.bands;
+        let inv_r = 1.0 / self.params.resolution_m as f64;
+        let mut stats = IntegrateStats::default();
+        let mut index: HashMap<(i64, i64), u32> = HashMap::with_capacity(4096);
+        let mut cells: Vec<((i64, i64), CellAcc)> = Vec::with_capacity(4096);
+        let mut fsum: Vec<f32> = Vec::new();
+        for (i, p) in points.iter().enumerate() {
+            let h = p[1] - floor_y;
+            let ground = h.abs() <= bands.ground_tolerance_m;
+            let obstacle = h >= bands.obstacle_min_m && h <= bands.obstacle_max_m;
+            if !ground && !obstacle {
+                stats.points_ignored += 1;
+                continue;
+            }
+            let cell = ((p[2] as f64 * inv_r).round() as i64, (p[0] as f64 * inv_r).round() as i64);
+            let slot = *index.entry(cell).or_insert_with(|| {
+                cells.push((cell, CellAcc { feature_at: u32::MAX, ..Default::default() }));
+                (cells.len() - 1) as u32
+            });
+            let acc = &mut cells[slot as usize].1;
+            let w = confidence[i];
+            acc.any = true;
+            if ground {
+                acc.ground_w += w;
+                stats.points_ground += 1;
+            } else {
+                acc.obstacle_w += w;
+                stats.points_obstacle += 1;
+            }
+            if let Some(v) = sem.values {
+                acc.value_w += w;
+                acc.value_sum += w * v[i];
+            }
+            if let Some(f) = sem.features {
+                if acc.feature_at == u32::MAX {
+                    acc.feature_at = fsum.len() as u32;
+                    fsum.resize(fsum.len() + d, 0.0);
+                }
+                let at = acc.feature_at as usize;
+                acc.feature_w += w;
+                for (s, x) in fsum[at..at + d].iter_mut().zip(&f[i * d..(i + 1) * d]) {
+                    *s += w * x;
+                }
+            }
+        }
+
+        // 2. fuse into the tiles
+        let (lambda, hit, clamp) =
+            (self.params.lambda_occ, self.params.occ_hit_logodds, self.params.occ_clamp);
+        for (cell, acc) in &cells {
+            if !acc.any {
+                continue;
+            }
+            let (key, k) = self.split(cell.0, cell.1);
+            let tile = self.tile_mut(key);
+            tile.trav[k] += acc.ground_w;
+            let l_obs = hit * acc.obstacle_w.min(1.0);
+            tile.occ[k] = (lambda * tile.occ[k] + l_obs).clamp(-clamp, clamp);
+            tile.explored[k] = 1;
+            tile.count[k] = tile.count[k].saturating_add(1);
+            if acc.value_w > 0.0 {
+                let c = tile.value_conf[k];
+                tile.value[k] = (tile.value[k] * c + acc.value_sum) / (c + acc.value_w);
+                tile.value_conf[k] = c + acc.value_w;
+            }
+            if acc.feature_w > 0.0 {
+                let c = tile.feature_conf[k];
+                let at = acc.feature_at as usize;
+                let dst = &mut tile.feature[k * d..(k + 1) * d];
+                let mut norm2 = 0.0f32;
+                for (x, s) in dst.iter_mut().zip(&fsum[at..at + d]) {
+                    *x = *x * c + s;
+                    norm2 += *x * *x;
+                }
+                if norm2 > 0.0 {
+                    let inv = 1.0 / norm2.sqrt();
+                    dst.iter_mut().for_each(|x| *x *= inv);
+                }
+                tile.feature_conf[k] = c + acc.feature_w;
+            }
+            stats.cells_updated += 1;
+        }
+        Ok(stats)
+    }
+
+    /// Motion-consistency mark (paper §Global BEV map): a forward command from `start_xz` with
+    /// heading `yaw_rad` (Habitat: about +y, yaw 0 faces -z) did not move the agent. Cells whose
+    /// centres lie in the strip of half-width `half_width_m` over the segment from
+    /// `start + near_m h` to `start + far_m h` (h the heading; flat ends) get `logodds` occupancy
+    /// evidence. Semantics untouched.
+    /// Returns the number of cells marked.
+    pub fn mark_blocked_motion(
+        &mut self,
+        start_xz: [f64; 2],
+        yaw_rad: f64,
+        near_m: f64,
+        far_m: f64,
+        half_width_m: f64,
+        logodds: f32,
+    ) -> ToolResult<usize> {
+        let all = [start_xz[0], start_xz[1], yaw_rad, near_m, far_m, half_width_m, logodds as f64];
+        if all.iter().any(|v| !v.is_finite()) {
+            return Err(ToolError::value("mark_blocked_motion: every argument must be finite"));
+        }
+        if !(0.0..far_m).contains(&near_m) || half_width_m < 0.0 || logodds <= 0.0 {
+            return Err(ToolError::value("need 0 <= near_m < far_m, half_width_m >= 0 and logodds > 0"));
+        }
+        let (hx, hz) = (-yaw_rad.sin(), -yaw_rad.cos());
+        let a = (start_xz[0] + near_m * hx, start_xz[1] + near_m * hz);
+        let b = (start_xz[0] + far_m * hx, start_xz[1] + far_m * hz);
+        let r = self.params.resolution_m as f64;
+        let pad = half_width_m + r;
+        let (x0, x1) = (a.0.min(b.0) - pad, a.0.max(b.0) + pad);
+        let (z0, z1) = (a.1.min(b.1) - pad, a.1.max(b.1) + pad);
+        let (r0, c0) = self.world_to_cell(x0, z0);
+        let (r1, c1) = self.world_to_cell(x1, z1);
+        let seg = (b.0 - a.0, b.1 - a.1);
+        let len2 = seg.0 * seg.0 + seg.1 * seg.1;
+        let clamp = self.params.occ_clamp;
+        let mut marked = 0;
+        for row in r0..=r1 {
+            for col in c0..=c1 {
+                let (x, z) = self.cell_to_world(row, col);
+                // flat-ended strip: the projection must fall on the segment itself
+                let t = ((x - a.0) * seg.0 + (z - a.1) * seg.1) / len2;
+                let (px, pz) = (a.0 + t * seg.0 - x, a.1 + t * seg.1 - z);
+                if (-1e-9..=1.0 + 1e-9).contains(&t)
+                    && px * px + pz * pz <= half_width_m * half_width_m + 1e-12
+                {
+                    let (key, k) = self.split(row, col);
+                    let tile = self.tile_mut(key);
+                    tile.occ[k] = (tile.occ[k] + logodds).min(clamp);
+                    tile.explored[k] = 1;
+                    marked += 1;
+                }
+            }
+        }
+        Ok(marked)
+    }
+
+    /// Attenuates the semantic layers when the sub-instruction changes: value and the
+    /// confidences of value and feature are multiplied by `factor` in [0, 1]; the geometric
+    /// layers and exploration history are untouched (Appendix map_planning_details).
+    pub fn attenuate_semantics(&mut self, factor: f32) -> ToolResult<()> {
+        if !(0.0..=1.0).contains(&factor) {
+            return Err(ToolError::value(format!("factor must be in [0, 1], got {factor}")));
+        }
+        if factor == 1.0 {
+            return Ok(());
+        }
+        for (key, tile) in self.tiles.iter_mut() {
+            if tile.value_conf.iter().chain(&tile.feature_conf).all(|&c| c == 0.0) {
+                continue;
+            }
+            tile.value.iter_mut().for_each(|v| *v *= factor);
+            tile.value_conf.iter_mut().for_each(|v| *v *= factor);
+            tile.feature_conf.iter_mut().for_each(|v| *v *= factor);
+            self.dirty.insert(*key);
+        }
+        Ok(())
+    }
+
+    /// Serialises one tile (layout version [`TILE_FORMAT_VERSION`], little-endian):
+    ///
+    /// ```text
+    /// offset  size          field
+    /// 0       4             magic "LGTM"
+    /// 4       2             u16 format version (1)
+    /// 6       2             u16 tile side T
+    /// 8       2             u16 feature dimension D
+    /// 10      2             u16 reserved (0)
+    /// 12      4             i32 tile_row
+    /// 16      4             i32 tile_col
+    /// 20      4 T^2         f32 trav
+    ///         4 T^2         f32 occ (log-odds)
+    ///         T^2           u8  explored
+    ///         4 T^2         u32 count
+    ///         4 T^2         f32 value
+    ///         4 T^2         f32 value_conf
+    ///         4 T^2         f32 feature_conf
+    ///         4 T^2 D       f32 feature (cell-major: the D numbers of cell 0, then cell 1, ...)
+    /// ```
+    pub fn tile_bytes(&self, key: TileKey) -> Option<Vec<u8>> {
+        let tile = self.tiles.get(&key)?;
+        let (t, d) = (self.params.tile_size, self.params.feature_dim);
+        let n = t * t;
+        let mut out = Vec::with_capacity(HEADER_LEN + n * (4 * 6 + 1) + 4 * n * d);
+        out.extend_from_slice(TILE_MAGIC);
+        out.extend_from_slice(&TILE_FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&(t as u16).to_le_bytes());
+        out.extend_from_slice(&(d as u16).to_le_bytes());
+        out.extend_from_slice(&0u16.to_le_bytes());
+        out.extend_from_slice(&key.0.to_le_bytes());
+        out.extend_from_slice(&key.1.to_le_bytes());
+        let put =
+            |out: &mut Vec<u8>, v: &[f32]| v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+        put(&mut out, &tile.trav);
+        put(&mut out, &tile.occ);
+        out.extend_from_slice(&tile.explored);
+        tile.count.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes()));
+        put(&mut out, &tile.value);
+        put(&mut out, &tile.value_conf);
+        put(&mut out, &tile.feature_conf);
+        put(&mut out, &tile.feature);
+        Some(out)
+    }
+
+    /// Parses bytes written by [`GlobalMap::tile_bytes`] for this map's tile size and feature
+    /// dimension; any mismatch or truncation is a [`ToolError::Snapshot`].
+    pub fn parse_tile(&self, bytes: &[u8]) -> ToolResult<(TileKey, Tile)> {
+        let bad = |m: String| ToolError::Snapshot(m);
+        if bytes.len() < HEADER_LEN || &bytes[0..4] != TILE_MAGIC {
+            return Err(bad("not a map tile (bad magic or too short)".into()));
+        }
+        let u16_at = |o: usize| u16::from_le_bytes([bytes[o], bytes[o + 1]]);
+        let i32_at = |o: usize| i32::from_le_bytes([bytes[o], bytes[o + 1], bytes[o + 2], bytes[o + 3]]);
+        let version = u16_at(4);
+        if version != TILE_FORMAT_VERSION {
+            return Err(bad(format!("tile format version {version}, expected {TILE_FORMAT_VERSION}")));
+        }
+        let (t, d) = (u16_at(6) as usize, u16_at(8) as usize);
+        if t != self.params.tile_size || d != self.params.feature_dim {
+            return Err(bad(format!(
+                "tile of side {t} and feature_dim {d} does not fit a map of side {} and feature_dim {}",
+                self.params.tile_size, self.params.feature_dim
+            )));
+        }
+        let key = (i32_at(12), i32_at(16));
+        let n = t * t;
+        let expect = HEADER_LEN + n * (4 * 6 + 1) + 4 * n * d;
+        if bytes.len() != expect {
+            return Err(bad(format!("tile is {} bytes, expected {expect}", bytes.len())));
+        }
+        let mut at = HEADER_LEN;
+        let mut f32s = |len: usize| {
+            let v: Vec<f32> = bytes[at..at + 4 * len]
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            at += 4 * len;
+            v
+        };
+        let trav = f32s(n);
+        let occ = f32s(n);
+        let mut tile = Tile::new(0, 0);
+        tile.trav = trav;
+        tile.occ = occ;
+        let explored = bytes[at..at + n].to_vec();
+        at += n;
+        let count: Vec<u32> = bytes[at..at + 4 * n]
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        at += 4 * n;
+        let mut f32s = |len: usize| {
+            let v: Vec<f32> = bytes[at..at + 4 * len]
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            at += 4 * len;
+            v
+        };
+        tile.value = f32s(n);
+        tile.value_conf = f32s(n);
+        tile.feature_conf = f32s(n);
+        tile.feature = f32s(n * d);
+        tile.explored = explored;
+        tile.count = count;
+        Ok((key, tile))
+    }
+
+    /// Content hash of tile bytes: BLAKE3, 32 bytes.
+    pub fn hash_bytes(bytes: &[u8]) -> [u8; 32] {
+        *blake3::hash(bytes).as_bytes()
+    }
+
+    /// The tiles changed since the previous call (or since creation / restore), as
+    /// `(key, blake3 hash, bytes)` sorted by key; clears the change set.
+    pub fn snapshot_changed(&mut self) -> Vec<(TileKey, [u8; 32], Vec<u8>)> {
+        let mut keys: Vec<TileKey> = self.dirty.drain().collect();
+        keys.sort_unstable();
+        keys.into_iter().filter_map(|k| self.tile_bytes(k).map(|b| (k, Self::hash_bytes(&b), b))).collect()
+    }
+
+    /// Every tile as `(key, hash, bytes)`, sorted by key (does not touch the change set).
+    pub fn snapshot_all(&self) -> Vec<(TileKey, [u8; 32], Vec<u8>)> {
+        self.tile_keys()
+            .into_iter()
+            .filter_map(|k| self.tile_bytes(k).map(|b| (k, Self::hash_bytes(&b), b)))
+            .collect()
+    }
+
+    /// Restores tiles from `(key, hash, bytes)`: each hash must match its bytes and each key the
+    /// key inside the bytes, else nothing changes and a [`ToolError::Snapshot`] is returned.
+    /// With `replace` the map first drops every tile (restoring all tiles of a snapshot then
+    /// gives a bit-identical map); otherwise the given tiles overwrite their keys. The change
+    /// set is cleared.
+    pub fn restore(&mut self, tiles: &[(TileKey, [u8; 32], &[u8])], replace: bool) -> ToolResult<()> {
+        let mut parsed = Vec::with_capacity(tiles.len());
+        for (key, hash, bytes) in tiles {
+            if Self::hash_bytes(bytes) != *hash {
+                return Err(ToolError::Snapshot(format!(
+                    "tile {key:?}: content hash does not match its bytes"
+                )));
+            }
+            let (k, tile) = self.parse_tile(bytes)?;
+            if k != *key {
+                return Err(ToolError::Snapshot(format!("tile bytes hold key {k:?}, not {key:?}")));
+            }
+            parsed.push((k, tile));
+        }
+        if replace {
+            self.tiles.clear();
+        }
+        self.tiles.extend(parsed);
+        self.dirty.clear();
+        Ok(())
+    }
+
+    /// Copies a `size x size` window whose cell `(o, o)`, `o = size / 2`, is global cell
+    /// `center` into `out` (eq. gtm_project_app with the window snapped to the global grid:
+    /// window `(i, j)` is global `(center.0 + i - o, center.1 + j - o)`). Cells of unallocated
+    /// tiles are unknown: zero evidence everywhere.
+    pub fn fill_window(&self, center: (i64, i64), size: usize, with_features: bool, out: &mut LocalWindow) {
+        let d = if with_features { self.params.feature_dim } else { 0 };
+        out.reset(size, d);
+        out.origin = (center.0 - (size / 2) as i64, center.1 - (size / 2) as i64);
+        let t = self.params.tile_size as i64;
+        let (r0, c0) = out.origin;
+        let (r1, c1) = (r0 + size as i64, c0 + size as i64);
+        let (tr0, tr1) = (floor_div(r0, t), floor_div(r1 - 1, t));
+        let (tc0, tc1) = (floor_div(c0, t), floor_div(c1 - 1, t));
+        for tr in tr0..=tr1 {
+            for tc in tc0..=tc1 {
+                let Some(tile) = self.tiles.get(&(tr as i32, tc as i32)) else { continue };
+                // overlap of this tile with the window, in global cells
+                let (gr0, gr1) = ((tr * t).max(r0), (tr * t + t).min(r1));
+                let (gc0, gc1) = ((tc * t).max(c0), (tc * t + t).min(c1));
+                let len = (gc1 - gc0) as usize;
+                for gr in gr0..gr1 {
+                    let src = ((gr - tr * t) * t + (gc0 - tc * t)) as usize;
+                    let dst = (gr - r0) as usize * size + (gc0 - c0) as usize;
+                    out.trav[dst..dst + len].copy_from_slice(&tile.trav[src..src + len]);
+                    out.occ[dst..dst + len].copy_from_slice(&tile.occ[src..src + len]);
+                    out.explored[dst..dst + len].copy_from_slice(&tile.explored[src..src + len]);
+                    out.count[dst..dst + len].copy_from_slice(&tile.count[src..src + len]);
+                    out.value[dst..dst + len].copy_from_slice(&tile.value[src..src + len]);
+                    out.value_conf[dst..dst + len].copy_from_slice(&tile.value_conf[src..src + len]);
+                    if d > 0 {
+                        out.feature[dst * d..(dst + len) * d]
+                            .copy_from_slice(&tile.feature[src * d..(src + len) * d]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A fixed-size world-aligned window of the map (row from z, column from x), flat row-major.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LocalWindow {
+    pub size: usize,
+    pub feature_dim: usize,
+    /// Global cell of window cell (0, 0).
+    pub origin: (i64, i64),
+    pub trav: Vec<f32>,
+    pub occ: Vec<f32>,
+    pub explored: Vec<u8>,
+    pub count: Vec<u32>,
+    pub value: Vec<f32>,
+    pub value_conf: Vec<f32>,
+    /// `size * size * feature_dim`, empty when features were not requested.
+    pub feature: Vec<f32>,
+}
+
+impl LocalWindow {
+    fn reset(&mut self, size: usize, d: usize) {
+        let n = size * size;
+        self.size = size;
+        self.feature_dim = d;
+        for v in [&mut self.trav, &mut self.occ, &mut self.value, &mut self.value_conf] {
+            v.clear();
+            v.resize(n, 0.0);
+        }
+        self.explored.clear();
+        self.explored.resize(n, 0);
+        self.count.clear();
+        self.count.resize(n, 0);
+        self.feature.clear();
+        self.feature.resize(n * d, 0.0);
+    }
+
+    /// Occupied cells: log-odds above 0.
+    pub fn occupied(&self) -> Vec<bool> {
+        self.occ.iter().map(|&l| l > 0.0).collect()
+    }
+
+    /// Navigable cells: traversability evidence and not occupied.
+    pub fn navigable(&self) -> Vec<bool> {
+        self.trav.iter().zip(&self.occ).map(|(&t, &l)| t > 0.0 && l <= 0.0).collect()
+    }
+
+    /// Known cells: observed at least once (else unknown).
+    pub fn known(&self) -> Vec<bool> {
+        self.explored.iter().map(|&e| e != 0).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn map(d: usize) -> GlobalMap {
+        GlobalMap::new(MapParams { tile_size: 16, feature_dim: d, ..Default::default() }).unwrap()
+    }
+
+    #[test]
+    fn ground_and_obstacles_fill_the_right_layers() {
+        let mut m = map(0);
+        // floor at y = 0.2; a ground point at (1, 2), an obstacle at (-1, -2), a ceiling point
+        let pts = [[1.0, 0.22, 2.0], [-1.0, 0.9, -2.0], [0.0, 2.5, 0.0], [-1.0, 0.25, -2.0]];
+        let s = m.integrate(&pts, &[1.0, 1.0, 1.0, 1.0], 0.2, Semantics::default()).unwrap();
+        assert_eq!((s.points_ground, s.points_obstacle, s.points_ignored), (2, 1, 1));
+        let mut w = LocalWindow::default();
+        let c = m.world_to_cell(0.0, 0.0);
+        m.fill_window(c, 200, false, &mut w);
+        let at = |x: f64, z: f64| {
+            let (r, c) = m.world_to_cell(x, z);
+            ((r - w.origin.0) as usize) * 200 + (c - w.origin.1) as usize
+        };
+        let (g, o) = (at(1.0, 2.0), at(-1.0, -2.0));
+        assert!(w.trav[g] > 0.0 && w.occ[g] == 0.0 && w.navigable()[g]);
+        // ground evidence and an obstacle in the same cell: occupancy wins
+        assert!(w.occ[o] > 0.0 && w.trav[o] > 0.0 && !w.navigable()[o] && w.occupied()[o]);
+        assert_eq!(w.count[g], 1);
+        assert_eq!(w.known().iter().filter(|&&k| k).count(), 2);
+        assert_eq!(m.tile_count(), 2);
+    }
+
+    #[test]
+    fn occupancy_decays_with_lambda() {
+        let mut m = map(0);
+        m.integrate(&[[0.0, 1.0, 0.0]], &[1.0], 0.0, Semantics::default()).unwrap();
+        let l1 = m.tile((0, 0)).unwrap().occ[0];
+        assert!((l1 - 0.85).abs() < 1e-6);
+        m.integrate(&[[0.0, 0.0, 0.0]], &[1.0], 0.0, Semantics::default()).unwrap();
+        let l2 = m.tile((0, 0)).unwrap().occ[0];
+        assert!((l2 - 0.98 * 0.85).abs() < 1e-6);
+    }
+
+    #[test]
+    fn semantics_fuse_by_confidence_and_features_are_unit() {
+        let mut m = map(2);
+        let pts = [[0.0, 0.0, 0.0], [0.01, 0.0, 0.01]];
+        let v = [1.0, 0.0];
+        let f = [1.0, 0.0, 0.0, 1.0];
+        m.integrate(&pts, &[3.0, 1.0], 0.0, Semantics { values: Some(&v), features: Some(&f) }).unwrap();
+        let t = m.tile((0, 0)).unwrap();
+        assert!((t.value[0] - 0.75).abs() < 1e-6);
+        assert!((t.value_conf[0] - 4.0).abs() < 1e-6);
+        let n = (t.feature[0].powi(2) + t.feature[1].powi(2)).sqrt();
+        assert!((n - 1.0).abs() < 1e-6 && t.feature[0] > t.feature[1]);
+        m.attenuate_semantics(0.5).unwrap();
+        let t = m.tile((0, 0)).unwrap();
+        assert!((t.value[0] - 0.375).abs() < 1e-6 && (t.value_conf[0] - 2.0).abs() < 1e-6);
+        assert!(t.trav[0] > 0.0, "geometry untouched");
+    }
+
+    #[test]
+    fn negative_coordinates_use_floor_tiles() {
+        let m = map(0);
+        assert_eq!(m.split(-1, -1), ((-1, -1), 15 * 16 + 15));
+        assert_eq!(m.split(16, 0), ((1, 0), 0));
+        assert_eq!(m.world_to_cell(-0.024, 0.026), (1, 0));
+        assert_eq!(m.cell_to_world(2, -3), (-3.0 * 0.05f32 as f64, 2.0 * 0.05f32 as f64));
+    }
+
+    #[test]
+    fn blocked_motion_marks_cells_ahead() {
+        let mut m = map(0);
+        // yaw 0 faces -z
+        let k = m.mark_blocked_motion([0.0, 0.0], 0.0, 0.1, 0.35, 0.1, 2.0).unwrap();
+        assert!(k > 0);
+        let mut w = LocalWindow::default();
+        m.fill_window((0, 0), 40, false, &mut w);
+        for (i, &l) in w.occ.iter().enumerate() {
+            let (r, c) = (i / 40, i % 40);
+            let (x, z) = m.cell_to_world(r as i64 + w.origin.0, c as i64 + w.origin.1);
+            if l > 0.0 {
+                assert!(
+                    (-0.35 - 1e-6..=-0.1 + 1e-6).contains(&z) && x.abs() <= 0.1 + 1e-6,
+                    "marked ({x}, {z})"
+                );
+            }
+        }
+        assert!(w.occ[(m.world_to_cell(0.0, -0.2).0 - w.origin.0) as usize * 40 + 20] > 0.0);
+    }
+
+    #[test]
+    fn bad_inputs() {
+        let mut m = map(2);
+        assert!(matches!(
+            m.integrate(&[[f32::NAN, 0.0, 0.0]], &[1.0], 0.0, Semantics::default()),
+            Err(ToolError::Value(_))
+        ));
+        assert!(matches!(
+            m.integrate(&[[0.0; 3]], &[-1.0], 0.0, Semantics::default()),
+            Err(ToolError::Value(_))
+        ));
+        assert!(matches!(m.integrate(&[[0.0; 3]], &[], 0.0, Semantics::default()), Err(ToolError::Shape(_))));
+        let f = [1.0f32; 3];
+        assert!(matches!(
+            m.integrate(&[[0.0; 3]], &[1.0], 0.0, Semantics { values: None, features: Some(&f) }),
+            Err(ToolError::Shape(_))
+        ));
+        assert!(GlobalMap::new(MapParams { lambda_occ: 0.0, ..Default::default() }).is_err());
+        assert!(m.attenuate_semantics(1.5).is_err());
+    }
+
+    fn random_map(seed: u64, frames: usize) -> GlobalMap {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let mut m = map(3);
+        for _ in 0..frames {
+            let n = rng.random_range(1..300);
+            let pts: Vec<[f32; 3]> = (0..n)
+                .map(|_| {
+                    [rng.random_range(-3.0..3.0), rng.random_range(-0.1..1.5), rng.random_range(-3.0..3.0)]
+                })
+                .collect();
+            let conf: Vec<f32> = (0..n).map(|_| rng.random_range(0.0..1.0)).collect();
+            let vals: Vec<f32> = (0..n).map(|_| rng.random_range(0.0..1.0)).collect();
+            let feats: Vec<f32> = (0..3 * n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            m.integrate(&pts, &conf, 0.0, Semantics { values: Some(&vals), features: Some(&feats) }).unwrap();
+        }
+        m
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        #[test]
+        fn snapshot_restore_is_identity(seed in any::<u64>(), frames in 1usize..5) {
+            let mut m = random_map(seed, frames);
+            let snap = m.snapshot_changed();
+            prop_assert_eq!(snap.len(), m.tile_count());
+            prop_assert!(m.snapshot_changed().is_empty(), "the change set is cleared");
+            let mut fresh = map(3);
+            let refs: Vec<(TileKey, [u8; 32], &[u8])> = snap.iter().map(|(k, h, b)| (*k, *h, b.as_slice())).collect();
+            fresh.restore(&refs, true).unwrap();
+            prop_assert!(fresh == m);
+            // bit-identical: the re-serialised tiles hash the same
+            let again = fresh.snapshot_all();
+            prop_assert_eq!(again.iter().map(|t| t.1).collect::<Vec<_>>(), snap.iter().map(|t| t.1).collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn changed_tiles_only_and_corruption_is_detected() {
+        let mut m = random_map(1, 2);
+        let first = m.snapshot_changed();
+        m.integrate(&[[0.01, 0.0, 0.01]], &[1.0], 0.0, Semantics::default()).unwrap();
+        let second = m.snapshot_changed();
+        assert_eq!(second.len(), 1);
+        assert_eq!(second[0].0, (0, 0));
+        // latest version of every tile restores the map
+        let mut latest: HashMap<TileKey, ([u8; 32], Vec<u8>)> = HashMap::new();
+        for (k, h, b) in first.into_iter().chain(second) {
+            latest.insert(k, (h, b));
+        }
+        let refs: Vec<(TileKey, [u8; 32], &[u8])> =
+            latest.iter().map(|(k, (h, b))| (*k, *h, b.as_slice())).collect();
+        let mut fresh = map(3);
+        fresh.restore(&refs, true).unwrap();
+        assert!(fresh == m);
+        // corrupt one byte: hash mismatch
+        let (k, h, b) = &m.snapshot_all()[0];
+        let mut bad = b.clone();
+        bad[HEADER_LEN + 3] ^= 1;
+        assert!(matches!(fresh.restore(&[(*k, *h, &bad)], false), Err(ToolError::Snapshot(_))));
+        // consistent hash but truncated bytes
+        let short = &b[..b.len() - 1];
+        assert!(matches!(
+            fresh.restore(&[(*k, GlobalMap::hash_bytes(short), short)], false),
+            Err(ToolError::Snapshot(_))
+        ));
+        // wrong key
+        assert!(matches!(fresh.restore(&[((99, 99), *h, b)], false), Err(ToolError::Snapshot(_))));
+        assert!(fresh == m, "failed restores change nothing");
+    }
+
+    #[test]
+    fn window_matches_cell_lookup() {
+        let m = random_map(5, 3);
+        let mut w = LocalWindow::default();
+        let center = m.world_to_cell(0.3, -0.7);
+        m.fill_window(center, 101, true, &mut w);
+        assert_eq!(w.origin, (center.0 - 50, center.1 - 50));
+        let t = m.params.tile_size as i64;
+        for i in (0..101 * 101).step_by(7) {
+            let (gr, gc) = (w.origin.0 + (i / 101) as i64, w.origin.1 + (i % 101) as i64);
+            let (key, k) = m.split(gr, gc);
+            match m.tile(key) {
+                Some(tile) => {
+                    assert_eq!(w.trav[i], tile.trav[k]);
+                    assert_eq!(w.occ[i], tile.occ[k]);
+                    assert_eq!(w.count[i], tile.count[k]);
+                    assert_eq!(&w.feature[i * 3..i * 3 + 3], &tile.feature[k * 3..k * 3 + 3]);
+                }
+                None => assert!(w.trav[i] == 0.0 && w.explored[i] == 0),
+            }
+            let _ = t;
+        }
+    }
+}
