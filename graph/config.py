@@ -136,6 +136,39 @@ class MappingConfig(_Section):
         10.0, ge=0.0, description="feature weight (eq. semantic_slic_app); not in the paper"
     )
     a_min_cells: int = Field(40, gt=0, description="A_min, smallest SLIC component; not in the paper")
+    tile_cells: int = Field(64, gt=0, description="side of a global-map tile, cells; not in the paper")
+    ground_tolerance_m: float = Field(
+        0.10, ge=0.0, description="|y - floor| of ground-supported points; not in the paper"
+    )
+    obstacle_min_m: float = Field(
+        0.15, gt=0.0, description="lowest height above the floor of an obstacle point; not in the paper"
+    )
+    obstacle_max_m: float = Field(
+        1.60, gt=0.0, description="top of the obstacle band above the floor; not in the paper"
+    )
+    occ_hit_logodds: float = Field(
+        0.85, gt=0.0, description="l_obs of an obstacle hit (eq. log_odds_update); not in the paper"
+    )
+    blocked_motion_logodds: float = Field(
+        2.0, gt=0.0, description="occupancy evidence of a forward command that did not move; not in the paper"
+    )
+    semantic_attenuation: float = Field(
+        0.5, ge=0.0, le=1.0, description="semantic decay on a new sub-instruction; not in the paper"
+    )
+    slic_step_cells: int = Field(20, gt=0, description="SLIC grid step S, cells (1 m); not in the paper")
+    slic_iterations: int = Field(4, gt=0, description="SLIC assignment/update rounds; not in the paper")
+    hysteresis_margin: float = Field(
+        0.05, ge=0.0, description="keep the old waypoint while J_old >= J_best - margin; not in the paper"
+    )
+    snap_radius_m: float = Field(
+        0.5, ge=0.0, description="region seed may move this far off an unsafe agent cell; not in the paper"
+    )
+    planning_horizon_m: float = Field(
+        1.0, gt=0.0, description="length of the descent path to the short-term goal; not in the paper"
+    )
+    turn_tolerance_deg: float = Field(
+        15.0, gt=0.0, description="controller heading tolerance for FORWARD (half a turn); not in the paper"
+    )
 
 
 class FailureConfig(_Section):
