@@ -103,6 +103,8 @@ class Sim3:
     def __matmul__(self, other: Sim3, /) -> Sim3:
         """Composition ``self ∘ other`` (``other`` applied first)."""
     def __rmatmul__(self, other: Sim3, /) -> Sim3: ...
+    def __reduce__(self) -> tuple[type[Sim3], tuple[float, list[float], list[float]]]:
+        """Pickle support: rebuilt from ``to_params()``."""
 
 def camera_to_world(T_body_to_world: Sim3, T_cam_to_body: Sim3) -> Sim3:
     """``T_cam_to_world = T_body_to_world ∘ T_cam_to_body`` (eq. camera_pose_app)."""
@@ -221,6 +223,8 @@ class PinholeCamera:
 
         ``uv`` is NaN where depth <= 0; ``valid``: depth > 0 and inside the image.
         """
+    def __reduce__(self) -> tuple[type[PinholeCamera], tuple[float, int, int]]:
+        """Pickle support: rebuilt from ``(hfov_deg, width, height)``."""
 
 def reproject_depth(
     camera: PinholeCamera,

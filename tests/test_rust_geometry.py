@@ -351,3 +351,12 @@ def test_trajectory_metrics_measure_known_errors() -> None:
         rust_tools.ate_rmse(np.zeros((5, 3)), p_gt[:5])
     with pytest.raises(DegenerateInputError):
         rust_tools.rte_rmse(gt[:2], gt[:2], delta=2)
+
+
+def test_sim3_and_camera_pickle() -> None:
+    import pickle
+
+    T = Sim3(1.3, [0.1, -0.2, 0.3, 0.9], [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(pickle.loads(pickle.dumps(T)).matrix(), T.matrix(), atol=1e-14)
+    cam = pickle.loads(pickle.dumps(PinholeCamera(79.0, 320, 240)))
+    assert (cam.width, cam.height) == (320, 240) and cam.hfov_deg == pytest.approx(79.0)

@@ -144,6 +144,12 @@ impl PySim3 {
         self.inner.compose(&other.inner).into()
     }
 
+    /// Pickle support: rebuilt from `to_params()` (the quaternion is renormalised).
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (f64, [f64; 4], [f64; 3]))> {
+        Ok((slf.get_type().into_any(), slf.get().inner.to_params()))
+    }
+
     fn __repr__(&self) -> String {
         let (s, q, t) = self.inner.to_params();
         format!(
@@ -403,6 +409,12 @@ impl PyPinholeCamera {
             }
         }
         Ok((uv.into_pyarray(py), depth.into_pyarray(py), valid.into_pyarray(py)))
+    }
+
+    /// Pickle support: rebuilt from `(hfov_deg, width, height)`.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, (f64, usize, usize))> {
+        let c = slf.get().inner;
+        Ok((slf.get_type().into_any(), (c.hfov_deg(), c.width, c.height)))
     }
 
     fn __repr__(&self) -> String {
