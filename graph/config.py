@@ -8,6 +8,7 @@ Nodes read this object from the runtime context; they hold no magic numbers.
 from __future__ import annotations
 
 import math
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -111,6 +112,62 @@ class PerceptionConfig(_Section):
     )
 
 
+class EmulatedDepthConfig(_Section):
+    """Error model of the emulated monocular depth (graph.perception.emulated_depth); not in the paper.
+
+    Calibrated on generated val_seen episodes against the paper's Tables depth_metrics and
+    depth_metrics_decomp (see ``lgvln eval depth``); it is a documented error model, not a learned one.
+    """
+
+    episode_scale_min: float = Field(
+        0.5, gt=0.0, description="log-uniform range of the unknown episode scale"
+    )
+    episode_scale_max: float = Field(
+        2.0, gt=0.0, description="log-uniform range of the unknown episode scale"
+    )
+    drift_sigma: float = Field(0.45, ge=0.0, description="stationary std of the per-frame log-scale drift")
+    drift_rho: float = Field(
+        0.995, ge=0.0, lt=1.0, description="AR(1) coefficient of the log-scale drift per frame"
+    )
+    spike_prob: float = Field(0.04, ge=0.0, le=1.0, description="share of frames with a severe scale error")
+    spike_log_mean: float = Field(0.8, description="mean log-scale jump of a severe frame")
+    spike_log_std: float = Field(0.4, ge=0.0, description="std of that jump")
+    smoothing_px: float = Field(1.5, ge=0.0, description="Gaussian smoothing across depth edges, pixels")
+    lowfreq_sigma: float = Field(0.03, ge=0.0, description="std of the smooth log-depth error field")
+    lowfreq_cells: int = Field(4, gt=0, description="grid cells per side of that field")
+    power_sigma: float = Field(0.03, ge=0.0, description="std of the per-frame depth exponent error")
+    structure_rho: float = Field(
+        0.9, ge=0.0, lt=1.0, description="AR(1) coefficient over frames of the structure errors"
+    )
+    noise_sigma: float = Field(0.01, ge=0.0, description="per-pixel multiplicative noise std")
+    conf_edge_rel: float = Field(
+        0.02, gt=0.0, description="relative deviation from the 5x5 mean halving confidence"
+    )
+    conf_far_m: float = Field(10.0, gt=0.0, description="range halving confidence, metres")
+
+
+class BackendsConfig(_Section):
+    """Which perception backends run (DESIGN §5) and where real model weights live; not in the paper."""
+
+    profile: Literal["oracle", "hybrid", "mono", "models"] = Field(
+        "mono", description="perception profile (DESIGN §5)"
+    )
+    emulated_depth: EmulatedDepthConfig = Field(default_factory=EmulatedDepthConfig)
+    descriptor_stride: int = Field(2, gt=0, description="grid step of the embedded descriptor, pixels")
+    descriptor_radius: int = Field(4, gt=0, description="fine-window half-size of the embedded descriptor")
+    ground_rows_from: float = Field(
+        0.55, ge=0.0, lt=1.0, description="ground candidates: image rows below this fraction (level camera)"
+    )
+    max_correspondences: int = Field(1500, gt=10, description="candidate matches per frame pair")
+    min_instance_px: int = Field(30, gt=0, description="smallest oracle instance reported as a detection")
+    device: str = Field("cpu", description="torch device of the model adapters")
+    vggt_dir: str | None = Field(None, description="local VGGT weights directory")
+    cleandift_dir: str | None = Field(None, description="local CleanDIFT (SD-2.1 UNet) weights directory")
+    grounding_dino_dir: str | None = Field(None, description="local Grounding DINO weights directory")
+    sam2_dir: str | None = Field(None, description="local SAM 2 weights directory")
+    blip2_dir: str | None = Field(None, description="local BLIP-2 weights directory")
+
+
 class MappingConfig(_Section):
     """Mapping and navigation (tab:hyperparams, Appendix map_planning_details)."""
 
@@ -196,21 +253,31 @@ class InstructionConfig(_Section):
     TURN action so a plain turn needs 2-4 actions, a slight one 1-2 and a turn around 5-7.
     """
 
-    turn_min_deg: float = Field(60.0, gt=0.0, description="plain turn, |delta psi| lower bound; not in the paper")
-    turn_max_deg: float = Field(120.0, gt=0.0, description="plain turn, |delta psi| upper bound; not in the paper")
+    turn_min_deg: float = Field(
+        60.0, gt=0.0, description="plain turn, |delta psi| lower bound; not in the paper"
+    )
+    turn_max_deg: float = Field(
+        120.0, gt=0.0, description="plain turn, |delta psi| upper bound; not in the paper"
+    )
     turn_slight_min_deg: float = Field(15.0, gt=0.0, description="slight turn lower bound; not in the paper")
     turn_slight_max_deg: float = Field(60.0, gt=0.0, description="slight turn upper bound; not in the paper")
     turn_sharp_min_deg: float = Field(90.0, gt=0.0, description="sharp turn lower bound; not in the paper")
     turn_sharp_max_deg: float = Field(150.0, gt=0.0, description="sharp turn upper bound; not in the paper")
-    turn_around_min_deg: float = Field(150.0, gt=0.0, description="turn around, |delta psi| lower bound; not in the paper")
-    turn_around_max_deg: float = Field(210.0, gt=0.0, description="turn around, |delta psi| upper bound; not in the paper")
+    turn_around_min_deg: float = Field(
+        150.0, gt=0.0, description="turn around, |delta psi| lower bound; not in the paper"
+    )
+    turn_around_max_deg: float = Field(
+        210.0, gt=0.0, description="turn around, |delta psi| upper bound; not in the paper"
+    )
     turn_numeric_tolerance_deg: float = Field(
         30.0, ge=0.0, description="half-width around an explicit angle ('turn 45 degrees'); not in the paper"
     )
     max_instruction_chars: int = Field(
         100_000, gt=0, description="longest instruction accepted (R2R's longest is ~800); not in the paper"
     )
-    llm_max_attempts: int = Field(3, gt=0, description="LLM calls per instruction before giving up; not in the paper")
+    llm_max_attempts: int = Field(
+        3, gt=0, description="LLM calls per instruction before giving up; not in the paper"
+    )
 
 
 class AgentConfig(_Section):
@@ -223,6 +290,7 @@ class AgentConfig(_Section):
     mapping: MappingConfig = Field(default_factory=MappingConfig)
     failure: FailureConfig = Field(default_factory=FailureConfig)
     instructions: InstructionConfig = Field(default_factory=InstructionConfig)
+    backends: BackendsConfig = Field(default_factory=BackendsConfig)
 
     def focal_px(self) -> float:
         """Pinhole focal length in pixels from the HFOV and image width."""

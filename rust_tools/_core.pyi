@@ -8,6 +8,7 @@ from numpy.typing import NDArray
 
 __version__: str
 __all__ = [
+    "DESCRIPTOR_DIM",
     "DegenerateInputError",
     "GroundPlane",
     "InvalidValueError",
@@ -21,6 +22,7 @@ __all__ = [
     "align_trajectory",
     "ate_rmse",
     "camera_to_world",
+    "dense_descriptor",
     "filter_correspondences",
     "fit_ground_plane",
     "fmm_distance",
@@ -341,6 +343,19 @@ def rte_rmse(
 
     With ``align`` the estimate is first mapped by the position alignment of ``ate_rmse``; a
     pair's error is ``|R_est,i^T (p_est,i+d - p_est,i) - R_gt,i^T (p_gt,i+d - p_gt,i)|``.
+    """
+
+# ---- descriptor ---------------------------------------------------------------------------
+
+DESCRIPTOR_DIM: int
+"""Length of one ``dense_descriptor`` vector."""
+
+def dense_descriptor(rgb: NDArray[np.uint8], stride: int = 1, radius: int = 4) -> NDArray[np.float32]:
+    """Dense colour + texture descriptor (embedded stand-in for CleanDIFT); GIL released.
+
+    ``rgb`` uint8 (H, W, 3) -> float32 (ceil(H/stride), ceil(W/stride), DESCRIPTOR_DIM), each
+    vector L2-normalised; cell (i, j) describes pixel (min(i*stride + stride//2, H-1),
+    min(j*stride + stride//2, W-1)); ``radius`` is the fine window half-size in pixels.
     """
 
 # ---- mapping ------------------------------------------------------------------------------

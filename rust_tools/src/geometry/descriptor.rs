@@ -3,16 +3,18 @@
 //! Every output vector describes the neighbourhood of one pixel with colour and texture
 //! statistics at two scales, computed in O(1) per pixel from integral images:
 //!
-//! * fine block, a `(2r+1)^2` window: mean intensity, two opponent colours, intensity standard
-//!   deviation, and an 8-bin histogram of signed gradient orientation (magnitude weighted);
+//! * fine block, a `(2r+1)^2` window: a constant bias entry, mean intensity, two opponent
+//!   colours, intensity standard deviation, and an 8-bin histogram of signed gradient orientation
+//!   (magnitude weighted);
 //! * coarse block, the four `(2r+1)^2` quadrant windows around the pixel (offset by `r`): mean
 //!   intensity and opponent colours plus the orientation histogram of each quadrant, which gives
 //!   the descriptor a little spatial layout, as the 2x2 cells of SIFT do.
 //!
-//! Values are centred so that flat grey has a zero colour block and a flat patch a zero texture
-//! block (a uniform histogram minus `1/8`, damped by a contrast factor); the vector is then
-//! L2-normalised, so the cosine similarity of two descriptors is their dot product (paper eq.
-//! app_semantic_similarity). An all-zero vector marks a pixel with nothing to describe.
+//! Values are centred so that a flat patch has a zero texture block (a uniform histogram minus
+//! `1/8`, damped by a contrast factor) and mid grey a zero colour block; the bias entry keeps
+//! brightness visible after normalisation (without it a dark and a light flat patch would point
+//! the same way). The vector is then L2-normalised, so the cosine similarity of two descriptors
+//! is their dot product (paper eq. app_semantic_similarity).
 
 use ndarray::{Array3, ArrayView3};
 
@@ -22,8 +24,12 @@ use crate::error::{ToolError, ToolResult};
 pub const ORIENTATION_BINS: usize = 8;
 /// Channels kept in integral images: intensity, two opponent colours, intensity squared, bins.
 const CHANNELS: usize = 4 + ORIENTATION_BINS;
-/// Length of one descriptor: fine block (4 + 8) and four coarse cells (3 + 8 each).
-pub const DESCRIPTOR_DIM: usize = (4 + ORIENTATION_BINS) + 4 * (3 + ORIENTATION_BINS);
+/// Length of one descriptor: fine block (bias + 3 colour + std + 8) and four coarse cells (3 + 8 each).
+pub const DESCRIPTOR_DIM: usize = FINE_DIM + 4 * (3 + ORIENTATION_BINS);
+const FINE_DIM: usize = 5 + ORIENTATION_BINS;
+
+/// The constant entry of every descriptor (before normalisation).
+const BIAS: f64 = 0.5;
 
 /// Weight of colour entries relative to the texture entries.
 const COLOUR_WEIGHT: f64 = 2.0;
@@ -50,19 +56,19 @@ pub fn grid_coordinate(i: usize, stride: usize, n: usize) -> usize {
     (i * stride + stride / 2).min(n - 1)
 }
 
-/// Integral images, `(h + 1) x (w + 1)` per channel, channel-major.
+/// Integral images, `(h + 1) x (w + 1)` pixels with the channels of a pixel contiguous.
 struct Integral {
     w1: usize,
     data: Vec<f64>,
-    plane: usize,
 }
+
+type Sums = [f64; CHANNELS];
 
 impl Integral {
     fn new(rgb: &ArrayView3<'_, u8>) -> Self {
         let (h, w) = (rgb.shape()[0], rgb.shape()[1]);
         let (h1, w1) = (h + 1, w + 1);
-        let plane = h1 * w1;
-        let mut data = vec![0.0f64; plane * CHANNELS];
+        let mut data = vec![0.0f64; h1 * w1 * CHANNELS];
         // per-pixel values first (stored at (y+1, x+1)), then cumulative sums in place
         let mut intensity = vec![0.0f64; h * w];
         for y in 0..h {
@@ -72,11 +78,11 @@ impl Integral {
                 let b = f64::from(rgb[[y, x, 2]]) / 255.0;
                 let i = (r + g + b) / 3.0;
                 intensity[y * w + x] = i;
-                let at = (y + 1) * w1 + (x + 1);
+                let at = ((y + 1) * w1 + (x + 1)) * CHANNELS;
                 data[at] = i - 0.5;
-                data[plane + at] = (r - g) / 2.0;
-                data[2 * plane + at] = (r + g - 2.0 * b) / 4.0;
-                data[3 * plane + at] = i * i;
+                data[at + 1] = (r - g) / 2.0;
+                data[at + 2] = (r + g - 2.0 * b) / 4.0;
+                data[at + 3] = i * i;
             }
         }
         let step = std::f64::consts::TAU / ORIENTATION_BINS as f64;
@@ -95,30 +101,36 @@ impl Integral {
                 let frac = angle - lo;
                 let b0 = (lo as usize) % ORIENTATION_BINS;
                 let b1 = (b0 + 1) % ORIENTATION_BINS;
-                let at = (y + 1) * w1 + (x + 1);
-                data[(4 + b0) * plane + at] += mag * (1.0 - frac);
-                data[(4 + b1) * plane + at] += mag * frac;
+                let at = ((y + 1) * w1 + (x + 1)) * CHANNELS;
+                data[at + 4 + b0] += mag * (1.0 - frac);
+                data[at + 4 + b1] += mag * frac;
             }
         }
-        for c in 0..CHANNELS {
-            let base = c * plane;
-            for y in 1..h1 {
-                let mut row = 0.0;
-                for x in 1..w1 {
-                    row += data[base + y * w1 + x];
-                    data[base + y * w1 + x] = row + data[base + (y - 1) * w1 + x];
+        let mut row = [0.0f64; CHANNELS];
+        for y in 1..h1 {
+            row.iter_mut().for_each(|v| *v = 0.0);
+            for x in 1..w1 {
+                let at = (y * w1 + x) * CHANNELS;
+                let up = ((y - 1) * w1 + x) * CHANNELS;
+                for c in 0..CHANNELS {
+                    row[c] += data[at + c];
+                    data[at + c] = row[c] + data[up + c];
                 }
             }
         }
-        Self { w1, data, plane }
+        Self { w1, data }
     }
 
-    /// Sum of channel `c` over rows `y0..y1` and columns `x0..x1` (half-open, clipped by caller).
+    /// Sums of every channel over `win`.
     #[inline]
-    fn sum(&self, c: usize, y0: usize, y1: usize, x0: usize, x1: usize) -> f64 {
-        let base = c * self.plane;
-        let at = |y: usize, x: usize| self.data[base + y * self.w1 + x];
-        at(y1, x1) - at(y0, x1) - at(y1, x0) + at(y0, x0)
+    fn sums(&self, win: Window) -> Sums {
+        let at = |y: usize, x: usize| (y * self.w1 + x) * CHANNELS;
+        let (a, b, c, d) = (at(win.y1, win.x1), at(win.y0, win.x1), at(win.y1, win.x0), at(win.y0, win.x0));
+        let mut out = [0.0f64; CHANNELS];
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = self.data[a + k] - self.data[b + k] - self.data[c + k] + self.data[d + k];
+        }
+        out
     }
 }
 
@@ -144,43 +156,42 @@ impl Window {
     }
 }
 
-/// Writes the orientation histogram of `win`, centred and contrast-damped, into `out`.
-fn histogram(ii: &Integral, win: Window, out: &mut [f64]) {
-    let mut bins = [0.0f64; ORIENTATION_BINS];
-    let mut total = 0.0;
-    for (k, b) in bins.iter_mut().enumerate() {
-        *b = ii.sum(4 + k, win.y0, win.y1, win.x0, win.x1).max(0.0);
-        total += *b;
-    }
-    let mean_mag = total / win.area;
+/// Writes the orientation histogram of a window, centred and contrast-damped, into `out`.
+fn histogram(s: &Sums, area: f64, out: &mut [f64]) {
+    let bins = &s[4..4 + ORIENTATION_BINS];
+    let total: f64 = bins.iter().map(|b| b.max(0.0)).sum();
+    let mean_mag = total / area;
     let contrast = mean_mag / (mean_mag + CONTRAST_HALF);
     let uniform = 1.0 / ORIENTATION_BINS as f64;
     for (o, b) in out.iter_mut().zip(bins) {
-        let p = if total > 0.0 { b / total } else { uniform };
+        let p = if total > 0.0 { b.max(0.0) / total } else { uniform };
         *o = contrast * (p - uniform) * 2.0;
     }
 }
 
-/// Writes the mean colour (intensity - 0.5 and two opponent channels) of `win` into `out`.
-fn colour(ii: &Integral, win: Window, out: &mut [f64]) {
+/// Writes the mean colour (intensity - 0.5 and two opponent channels) of a window into `out`.
+fn colour(s: &Sums, area: f64, out: &mut [f64]) {
     for (c, o) in out.iter_mut().enumerate().take(3) {
-        *o = COLOUR_WEIGHT * ii.sum(c, win.y0, win.y1, win.x0, win.x1) / win.area;
+        *o = COLOUR_WEIGHT * s[c] / area;
     }
 }
 
 fn describe(ii: &Integral, y: usize, x: usize, r: usize, h: usize, w: usize, out: &mut [f64]) {
     let (cy, cx, ri) = (y as isize, x as isize, r as isize);
     let fine = Window::around(cy, cx, ri, h, w);
-    colour(ii, fine, &mut out[0..3]);
-    let mean_i = ii.sum(0, fine.y0, fine.y1, fine.x0, fine.x1) / fine.area + 0.5;
-    let mean_sq = ii.sum(3, fine.y0, fine.y1, fine.x0, fine.x1) / fine.area;
-    out[3] = COLOUR_WEIGHT * (mean_sq - mean_i * mean_i).max(0.0).sqrt();
-    histogram(ii, fine, &mut out[4..4 + ORIENTATION_BINS]);
-    let mut at = 4 + ORIENTATION_BINS;
+    let s = ii.sums(fine);
+    out[0] = BIAS;
+    colour(&s, fine.area, &mut out[1..4]);
+    let mean_i = s[0] / fine.area + 0.5;
+    let mean_sq = s[3] / fine.area;
+    out[4] = COLOUR_WEIGHT * (mean_sq - mean_i * mean_i).max(0.0).sqrt();
+    histogram(&s, fine.area, &mut out[5..FINE_DIM]);
+    let mut at = FINE_DIM;
     for (dy, dx) in [(-1isize, -1isize), (-1, 1), (1, -1), (1, 1)] {
         let cell = Window::around(cy + dy * ri, cx + dx * ri, ri, h, w);
-        colour(ii, cell, &mut out[at..at + 3]);
-        histogram(ii, cell, &mut out[at + 3..at + 3 + ORIENTATION_BINS]);
+        let s = ii.sums(cell);
+        colour(&s, cell.area, &mut out[at..at + 3]);
+        histogram(&s, cell.area, &mut out[at + 3..at + 3 + ORIENTATION_BINS]);
         at += 3 + ORIENTATION_BINS;
     }
     let norm = out.iter().map(|v| v * v).sum::<f64>().sqrt();
@@ -194,7 +205,7 @@ fn describe(ii: &Integral, y: usize, x: usize, r: usize, h: usize, w: usize, out
 /// Dense descriptors of an `(H, W, 3)` RGB image: `(ceil(H/stride), ceil(W/stride), DESCRIPTOR_DIM)`.
 ///
 /// Grid cell `(i, j)` describes pixel `(grid_coordinate(i, stride, H), grid_coordinate(j, stride, W))`.
-/// Each vector has unit L2 norm, or is all zeros where the patch carries no signal.
+/// Each vector has unit L2 norm.
 pub fn dense_descriptor(rgb: &ArrayView3<'_, u8>, params: DescriptorParams) -> ToolResult<Array3<f32>> {
     let shape = rgb.shape();
     if shape[2] != 3 {
@@ -212,19 +223,20 @@ pub fn dense_descriptor(rgb: &ArrayView3<'_, u8>, params: DescriptorParams) -> T
     }
     let ii = Integral::new(rgb);
     let (gh, gw) = (h.div_ceil(params.stride), w.div_ceil(params.stride));
-    let mut out = Array3::<f32>::zeros((gh, gw, DESCRIPTOR_DIM));
+    let mut flat = vec![0.0f32; gh * gw * DESCRIPTOR_DIM];
     let mut buf = [0.0f64; DESCRIPTOR_DIM];
     for i in 0..gh {
         let y = grid_coordinate(i, params.stride, h);
         for j in 0..gw {
             let x = grid_coordinate(j, params.stride, w);
             describe(&ii, y, x, params.radius, h, w, &mut buf);
-            for (k, v) in buf.iter().enumerate() {
-                out[[i, j, k]] = *v as f32;
+            let at = (i * gw + j) * DESCRIPTOR_DIM;
+            for (o, v) in flat[at..at + DESCRIPTOR_DIM].iter_mut().zip(buf.iter()) {
+                *o = *v as f32;
             }
         }
     }
-    Ok(out)
+    Array3::from_shape_vec((gh, gw, DESCRIPTOR_DIM), flat).map_err(|e| ToolError::shape(e.to_string()))
 }
 
 #[cfg(test)]
@@ -273,19 +285,29 @@ mod tests {
         }
     }
 
-    #[test]
-    fn flat_grey_is_zero_and_flat_colour_is_colour_only() {
-        let grey = A3::from_elem((10, 10, 3), 127u8);
-        let d = dense_descriptor(&grey.view(), DescriptorParams::default()).unwrap();
-        // 127/255 - 0.5 is tiny but not zero: the vector is the intensity direction only
-        assert!(d[[5, 5, 0]].abs() > 0.99);
-        assert!((1..DESCRIPTOR_DIM).all(|k| d[[5, 5, k]].abs() < 1e-3 || k % 11 == 4 % 11));
-        let red = A3::from_shape_fn((10, 10, 3), |(_, _, c)| if c == 0 { 200u8 } else { 30 });
-        let d = dense_descriptor(&red.view(), DescriptorParams::default()).unwrap();
-        for k in 4..4 + ORIENTATION_BINS {
-            assert!(d[[5, 5, k]].abs() < 1e-6, "texture entry {k} of a flat patch");
+    /// Indices of the texture entries (std and histograms); the rest are bias and colour.
+    fn texture_indices() -> Vec<usize> {
+        let mut idx: Vec<usize> = (4..FINE_DIM).collect();
+        for c in 0..4 {
+            let at = FINE_DIM + c * (3 + ORIENTATION_BINS) + 3;
+            idx.extend(at..at + ORIENTATION_BINS);
         }
-        assert!(d[[5, 5, 1]] > 0.2, "red has positive R-G opponent");
+        idx
+    }
+
+    #[test]
+    fn flat_patches_have_no_texture_and_keep_brightness_and_hue() {
+        let flat = |r: u8, g: u8, b: u8| A3::from_shape_fn((12, 12, 3), |(_, _, c)| [r, g, b][c]);
+        let desc = |img: &A3<u8>| dense_descriptor(&img.view(), DescriptorParams::default()).unwrap();
+        let (dark, light, red) =
+            (desc(&flat(40, 40, 40)), desc(&flat(220, 220, 220)), desc(&flat(200, 30, 30)));
+        for k in texture_indices() {
+            assert!(dark[[6, 6, k]].abs() < 1e-6 && red[[6, 6, k]].abs() < 1e-6, "texture entry {k}");
+        }
+        assert!(red[[6, 6, 2]] > 0.2, "red has a positive R-G opponent entry");
+        let s = dot(&dark, &light, (6, 6), (6, 6));
+        assert!(s < 0.3, "dark and light flat patches must differ, cos {s}");
+        assert!(dot(&dark, &red, (6, 6), (6, 6)) < 0.8);
     }
 
     #[test]
@@ -334,9 +356,15 @@ mod tests {
     #[test]
     fn bad_input_is_an_error() {
         let img = A3::<u8>::zeros((4, 4, 4));
-        assert!(matches!(dense_descriptor(&img.view(), DescriptorParams::default()), Err(ToolError::Shape(_))));
+        assert!(matches!(
+            dense_descriptor(&img.view(), DescriptorParams::default()),
+            Err(ToolError::Shape(_))
+        ));
         let empty = A3::<u8>::zeros((0, 4, 3));
-        assert!(matches!(dense_descriptor(&empty.view(), DescriptorParams::default()), Err(ToolError::Degenerate(_))));
+        assert!(matches!(
+            dense_descriptor(&empty.view(), DescriptorParams::default()),
+            Err(ToolError::Degenerate(_))
+        ));
         let img = A3::<u8>::zeros((4, 4, 3));
         let bad = DescriptorParams { stride: 0, radius: 1 };
         assert!(matches!(dense_descriptor(&img.view(), bad), Err(ToolError::Value(_))));

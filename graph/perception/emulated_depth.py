@@ -1,0 +1,185 @@
+"""Emulated monocular depth: a documented, seeded error model applied to simulator depth.
+
+This is NOT a learned model. It stands in for VGGT's depth when no weights are available, with
+the failure modes the paper reports (Tables depth_metrics, depth_metrics_decomp and the text of
+§depth_eval): an unknown scale, frame-to-frame scale variation that dominates the error, depth
+that is smoother than the truth across object boundaries, and a confidence that is low at
+depth edges and far away. The parameters (``EmulatedDepthConfig``) were calibrated on generated
+val_seen episodes so that ``lgvln eval depth`` lands near the paper's tables.
+
+For frame ``t`` of an episode with seed ``e``, with ``d`` the simulator depth in metres:
+
+1. smoothing across discontinuities: ``d1 = G_sigma * d`` (normalised Gaussian over valid
+   pixels, ``smoothing_px``), which mixes foreground and background near edges and leaves
+   planes unchanged;
+2. relative-structure error: ``d2 = d_ref (d1 / d_ref)^(1 + g_t) * exp(L_t)`` with ``d_ref`` the
+   frame median, ``g_t ~ N(0, power_sigma)`` a depth-ordering-preserving non-linearity and ``L_t``
+   a smooth random field (bicubic from a ``lowfreq_cells`` grid, std ``lowfreq_sigma``); both
+   follow an AR(1) process over frames (``structure_rho``): consecutive, similar views get similar
+   errors, as a feed-forward network's would;
+3. pixel noise: ``d3 = d2 (1 + noise_sigma n)``, ``n ~ N(0, 1)``;
+4. scale: ``d_hat = d3 exp(x_t) / S_e`` where ``S_e`` is log-uniform in
+   ``[episode_scale_min, episode_scale_max]`` (the unknown unit) and ``x_t`` an AR(1) drift
+   (``drift_rho``, stationary std ``drift_sigma``) plus, with probability ``spike_prob``, a severe
+   jump ``N(spike_log_mean, spike_log_std)`` (the right-skewed tail of AbsRel_s0).
+
+Confidence in [0, 1]: ``c = 1 / (1 + (e / conf_edge_rel)^2) * 1 / (1 + (d / conf_far_m)^2)`` with
+``e = |d - box5(d)| / d`` the relative deviation from the local 5x5 mean (zero on planes, large at
+occluding edges),
+times a frame factor ``min(1, std(gray) / 4)`` that drives it to zero on a black or constant
+image (where a real network has nothing to go on). Invalid simulator depth (NaN, inf, <= 0)
+gives invalid output pixels with zero confidence. Every draw comes from
+``numpy.random.default_rng([e, t, k])``, so a frame is reproducible from (episode seed, index).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from graph.config import EmulatedDepthConfig
+
+
+def valid_depth(depth_m: NDArray[np.floating]) -> NDArray[np.bool_]:
+    """Finite, strictly positive entries."""
+    d = np.asarray(depth_m)
+    out: NDArray[np.bool_] = np.isfinite(d) & (d > 0.0)
+    return out
+
+
+def _normalised_blur(
+    depth: NDArray[np.float32], valid: NDArray[np.bool_], sigma_px: float
+) -> NDArray[np.float32]:
+    if sigma_px <= 0.0:
+        return np.where(valid, depth, 0.0).astype(np.float32)
+    w = valid.astype(np.float32)
+    num = cv2.GaussianBlur(np.where(valid, depth, 0.0).astype(np.float32), (0, 0), sigma_px)
+    den = cv2.GaussianBlur(w, (0, 0), sigma_px)
+    out = np.where(den > 1e-6, num / np.maximum(den, 1e-6), 0.0)
+    return out.astype(np.float32)
+
+
+class EmulatedMonoDepth:
+    """The error model above; stateless apart from a cache of the drift sequence."""
+
+    name = "emulated-mono-depth"
+
+    def __init__(self, config: EmulatedDepthConfig, episode_seed: int = 0) -> None:
+        if config.episode_scale_min > config.episode_scale_max:
+            raise ValueError("episode_scale_min must not exceed episode_scale_max")
+        self.config = config
+        self.reset(episode_seed)
+
+    def reset(self, episode_seed: int) -> None:
+        """Starts a new episode: new unknown scale and drift sequence."""
+        self.episode_seed = int(episode_seed) & 0x7FFF_FFFF_FFFF_FFFF
+        c = self.config
+        rng = np.random.default_rng([self.episode_seed, 0xE5CA1E])
+        lo, hi = math.log(c.episode_scale_min), math.log(c.episode_scale_max)
+        self.episode_scale = float(math.exp(rng.uniform(lo, hi)))
+        self._drift: list[float] = []
+        self._ar_state = 0.0
+        self._structure: list[tuple[float, NDArray[np.float32]]] = []
+
+    def log_scale_drift(self, frame_index: int) -> float:
+        """``x_t`` of the module docs (AR(1) drift plus an occasional severe jump)."""
+        if frame_index < 0:
+            raise ValueError(f"frame_index must be >= 0, got {frame_index}")
+        c = self.config
+        while len(self._drift) <= frame_index:
+            t = len(self._drift)
+            rng = np.random.default_rng([self.episode_seed, t, 1])
+            eps = float(rng.normal())
+            if t == 0:
+                ar = c.drift_sigma * eps
+            else:
+                prev = self._ar_state
+                ar = c.drift_rho * prev + math.sqrt(1.0 - c.drift_rho**2) * c.drift_sigma * eps
+            self._ar_state = ar
+            spike = (
+                float(rng.normal(c.spike_log_mean, c.spike_log_std)) if rng.random() < c.spike_prob else 0.0
+            )
+            self._drift.append(ar + spike)
+        return self._drift[frame_index]
+
+    def frame_scale(self, frame_index: int) -> float:
+        """Predicted / true depth ratio of frame ``t`` before structure errors: ``exp(x_t) / S_e``."""
+        return math.exp(self.log_scale_drift(frame_index)) / self.episode_scale
+
+    def structure_error(self, frame_index: int) -> tuple[float, NDArray[np.float32]]:
+        """``(g_t, L_t grid)``: AR(1) in time with ``structure_rho`` (errors of similar views agree)."""
+        c = self.config
+        n = c.lowfreq_cells + 1
+        while len(self._structure) <= frame_index:
+            t = len(self._structure)
+            rng = np.random.default_rng([self.episode_seed, t, 3])
+            g_new = float(rng.normal(0.0, c.power_sigma))
+            f_new = rng.normal(0.0, c.lowfreq_sigma, size=(n, n)).astype(np.float32)
+            if t == 0:
+                self._structure.append((g_new, f_new))
+            else:
+                g_prev, f_prev = self._structure[-1]
+                a, b = c.structure_rho, math.sqrt(1.0 - c.structure_rho**2)
+                self._structure.append((a * g_prev + b * g_new, (a * f_prev + b * f_new).astype(np.float32)))
+        return self._structure[frame_index]
+
+    def predict(
+        self, depth_m: NDArray[np.floating], rgb: NDArray[np.uint8] | None, frame_index: int
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_]]:
+        """``(depth_hat, confidence, valid)`` for simulator depth ``depth_m`` (H, W) in metres."""
+        d = np.asarray(depth_m, dtype=np.float32)
+        if d.ndim != 2:
+            raise ValueError(f"depth must have shape (H, W), got {d.shape}")
+        c = self.config
+        valid = valid_depth(d)
+        h, w = d.shape
+        if not valid.any():
+            zeros = np.zeros((h, w), dtype=np.float32)
+            return zeros, zeros.copy(), valid
+        rng = np.random.default_rng([self.episode_seed, frame_index, 2])
+        d1 = _normalised_blur(d, valid, c.smoothing_px)
+        d1 = np.where(valid, np.maximum(d1, 1e-3), 1.0).astype(np.float32)
+        d_ref = float(np.median(d1[valid]))
+        gamma, field = self.structure_error(frame_index)
+        field_img = cv2.resize(field, (w, h), interpolation=cv2.INTER_CUBIC)
+        d2 = d_ref * np.power(d1 / d_ref, 1.0 + gamma) * np.exp(field_img)
+        d3 = d2 * (1.0 + c.noise_sigma * rng.standard_normal((h, w)).astype(np.float32))
+        depth_hat = (d3 * self.frame_scale(frame_index)).astype(np.float32)
+        depth_hat = np.where(valid & (depth_hat > 0), depth_hat, 0.0).astype(np.float32)
+        valid = valid & (depth_hat > 0)
+        conf = self._confidence(d, d1, valid, rgb)
+        return depth_hat, conf, valid
+
+    def _confidence(
+        self,
+        d: NDArray[np.float32],
+        d1: NDArray[np.float32],
+        valid: NDArray[np.bool_],
+        rgb: NDArray[np.uint8] | None,
+    ) -> NDArray[np.float32]:
+        c = self.config
+        # depth discontinuities: relative deviation of the true depth from its 5x5 mean (near zero
+        # on planes, where depth varies smoothly, large across an occluding edge)
+        dz = np.where(valid, d, 0.0).astype(np.float32)
+        local = cv2.blur(dz, (5, 5))
+        count = cv2.blur(valid.astype(np.float32), (5, 5))
+        local = np.where(count > 0, local / np.maximum(count, 1e-6), 0.0)
+        rel = np.abs(dz - local) / np.maximum(dz, 1e-3)
+        # pixels next to invalid ones are edges too
+        near_invalid = cv2.dilate((~valid).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        rel = np.where(near_invalid, np.inf, rel)
+        c_edge = 1.0 / (1.0 + (rel / c.conf_edge_rel) ** 2)
+        c_far = 1.0 / (1.0 + (np.where(valid, d, np.inf) / c.conf_far_m) ** 2)
+        frame = 1.0
+        if rgb is not None:
+            gray = (
+                np.asarray(rgb, dtype=np.float32).mean(axis=-1)
+                if rgb.ndim == 3
+                else np.asarray(rgb, np.float32)
+            )
+            frame = float(min(1.0, gray.std() / 4.0))
+        conf = np.where(valid, c_edge * c_far * frame, 0.0)
+        return np.nan_to_num(conf, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)

@@ -1,0 +1,211 @@
+"""The per-frame geometry path of one decision step (DESIGN §3): reconstruct, scale, register.
+
+:class:`GeometryPipeline` turns an :class:`~graph.env.Observation` into a :class:`FrameGeometry`
+with metric-scaled depth and points, a camera pose and the flags the graph routes on:
+
+- ``fusion_ok``: registration succeeded (or the pose is the simulator's); False means "keep
+  the previous pose and skip map fusion" (Appendix slam_details);
+- ``scale_valid``: the metric scale s0 is established (always True for metric backends).
+
+Every backend call goes through :mod:`graph.tracing`. Any exception of a backend is caught and
+reported as a failed frame, never raised into the graph.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+import rust_tools
+from graph import tracing
+from graph.config import AgentConfig
+from graph.env import Observation
+from graph.perception.protocols import DescriptorBackend, GeometryBackend
+from graph.perception.registration import FrameRecord, MatchMethod, MonoOdometry
+from graph.perception.scale import MetricScale
+from graph.perception.types import DescriptorMap, GeometryResult, RegistrationResult
+
+#: median depth (metres) assumed for the working unit before any ground-plane scale is known; not in
+#: the paper: it only makes the RANSAC threshold meaningful during the first scan frames
+PROVISIONAL_MEDIAN_DEPTH_M = 2.0
+
+
+@dataclass(frozen=True)
+class FrameGeometry:
+    """One frame's geometry in the working unit (metres once ``scale_valid``)."""
+
+    frame_index: int
+    depth: NDArray[np.float32]
+    confidence: NDArray[np.float32]
+    points_cam: NDArray[np.float32]
+    valid: NDArray[np.bool_]
+    T_cam_to_world: rust_tools.Sim3
+    fusion_ok: bool
+    scale_valid: bool
+    scale: float
+    registration: RegistrationResult | None
+    descriptors: DescriptorMap | None
+    error: str | None = None
+
+    def trace_summary(self) -> str:
+        return (
+            f"FrameGeometry[t={self.frame_index}, fusion_ok={self.fusion_ok}, scale_valid={self.scale_valid}]"
+        )
+
+
+class GeometryPipeline:
+    """Geometry backend + (for scale-free backends) ground-plane scale and Sim(3) odometry."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        geometry: GeometryBackend,
+        descriptor: DescriptorBackend | None,
+        use_descriptor_filter: bool = True,
+        method: MatchMethod = "orb+dis",
+    ) -> None:
+        self.config = config
+        self.geometry = geometry
+        self.descriptor = descriptor
+        self.use_descriptor_filter = use_descriptor_filter and descriptor is not None
+        self.scale_model = MetricScale(config)
+        self.odometry = MonoOdometry(config, use_descriptor=self.use_descriptor_filter, method=method)
+        self.reset()
+
+    def reset(self, T_cam_to_world: rust_tools.Sim3 | None = None, episode_seed: int | None = None) -> None:
+        """Starts an episode at ``T_cam_to_world`` (identity if None)."""
+        reset = getattr(self.geometry, "reset", None)
+        if episode_seed is not None and callable(reset):
+            reset(episode_seed)
+        self.scale_model.reset()
+        self.odometry.reset(T_cam_to_world or rust_tools.Sim3.identity())
+        self.s0: float | None = None
+        self._working_scale: float | None = None
+        self.scan_done = False
+
+    def finish_scan(self) -> bool:
+        """Called after the T_init headings: fixes s0 if enough estimates are valid; returns scale_valid."""
+        self.scan_done = True
+        self._try_fix_scale()
+        return self.s0 is not None
+
+    def _try_fix_scale(self) -> None:
+        if self.s0 is not None:
+            return
+        s0 = self.scale_model.s0
+        if s0 is None:
+            return
+        old = self._working_scale
+        self.s0 = s0
+        self._working_scale = s0
+        if old is not None:
+            self.odometry.rescale(old, s0)
+
+    def process(self, obs: Observation, frame_index: int) -> FrameGeometry:
+        """Reconstructs, estimates scale until s0 is fixed, and registers one frame."""
+        try:
+            geo = tracing.call(f"geometry.{self.geometry.name}", self.geometry.reconstruct, obs, frame_index)
+        except Exception as exc:  # a backend that raises must not crash the agent
+            return self._failed(obs, frame_index, f"geometry backend failed: {type(exc).__name__}: {exc}")
+        if geo.metric:
+            return self._metric(geo, frame_index)
+        desc = None
+        if self.descriptor is not None:
+            try:
+                desc = tracing.call(f"descriptor.{self.descriptor.name}", self.descriptor.describe, obs.rgb)
+            except Exception as exc:
+                return self._failed(
+                    obs, frame_index, f"descriptor backend failed: {type(exc).__name__}: {exc}"
+                )
+        if self.s0 is None:
+            tracing.call("perception.ground_scale", self.scale_model.observe, geo, frame_index)
+            if self.scan_done:
+                self._try_fix_scale()
+        if self._working_scale is None:
+            med = float(np.median(geo.depth[geo.valid])) if geo.valid.any() else 0.0
+            if med <= 0.0:
+                return self._failed(obs, frame_index, "no valid depth to set a provisional scale", geo, desc)
+            self._working_scale = PROVISIONAL_MEDIAN_DEPTH_M / med
+        scale = self._working_scale
+        if geo.T_cam_to_world is not None:
+            # hybrid: simulator pose, our scale
+            pose = rust_tools.Sim3.from_matrix(geo.T_cam_to_world, 1e-5)
+            reg = None
+            ok = True
+        else:
+            record = FrameRecord(obs.rgb, geo, desc, scale)
+            reg = tracing.call("perception.register", self.odometry.step, record, frame_index)
+            pose = self.odometry.T_cam_to_world
+            ok = reg.ok
+        return FrameGeometry(
+            frame_index,
+            (geo.depth * scale).astype(np.float32),
+            geo.confidence,
+            (geo.points_cam * scale).astype(np.float32),
+            geo.valid,
+            pose,
+            fusion_ok=ok,
+            scale_valid=self.s0 is not None,
+            scale=scale,
+            registration=reg,
+            descriptors=desc,
+        )
+
+    def _metric(self, geo: GeometryResult, frame_index: int) -> FrameGeometry:
+        if geo.T_cam_to_world is None:
+            return FrameGeometry(
+                frame_index,
+                geo.depth,
+                geo.confidence,
+                geo.points_cam,
+                geo.valid,
+                self.odometry.T_cam_to_world,
+                False,
+                True,
+                1.0,
+                None,
+                None,
+                "metric backend gave no pose",
+            )
+        pose = rust_tools.Sim3.from_matrix(geo.T_cam_to_world, 1e-5)
+        self.odometry.T_cam_to_world = pose
+        return FrameGeometry(
+            frame_index,
+            geo.depth,
+            geo.confidence,
+            geo.points_cam,
+            geo.valid,
+            pose,
+            True,
+            True,
+            1.0,
+            None,
+            None,
+        )
+
+    def _failed(
+        self,
+        obs: Observation,
+        frame_index: int,
+        why: str,
+        geo: GeometryResult | None = None,
+        desc: DescriptorMap | None = None,
+    ) -> FrameGeometry:
+        h, w = obs.rgb.shape[:2]
+        zeros = np.zeros((h, w), dtype=np.float32)
+        return FrameGeometry(
+            frame_index,
+            zeros if geo is None else geo.depth,
+            zeros if geo is None else geo.confidence,
+            np.zeros((h, w, 3), np.float32) if geo is None else geo.points_cam,
+            np.zeros((h, w), bool) if geo is None else geo.valid,
+            self.odometry.T_cam_to_world,
+            fusion_ok=False,
+            scale_valid=self.s0 is not None,
+            scale=self._working_scale or 1.0,
+            registration=None,
+            descriptors=desc,
+            error=why,
+        )

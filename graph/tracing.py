@@ -1,0 +1,311 @@
+"""The one traced wrapper every tool and model call goes through.
+
+A :class:`Span` records one call: where it happened (episode, step, subgraph, node, taken from
+the ambient :func:`scope`), which tool ran, a short summary of its inputs (array shapes and
+dtypes, a digest of bytes, short reprs of scalars), how long it took, a summary of the result
+and the error if it raised. Spans go to every recorder of the active :class:`Tracer`: an
+in-memory :class:`MemoryRecorder` (bounded, with per-tool statistics) and a :class:`JsonlRecorder`
+writing one JSON object per line.
+
+Usage::
+
+    with tracing.scope(episode="ep-1", step=3, subgraph="navigation", node="register"):
+        reg = tracing.call("rust_tools.ransac_sim3", rust_tools.ransac_sim3, src, dst)
+
+The wrapper costs a few microseconds per call; tracing never changes a call's result, and an
+exception raised by the wrapped function is recorded and re-raised unchanged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import dataclasses
+import functools
+import hashlib
+import json
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import IO, Any, ParamSpec, Protocol, TypeVar
+
+import numpy as np
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+_MAX_REPR = 80
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class TraceScope:
+    """Where a call happens; every field is optional."""
+
+    episode: str | None = None
+    step: int | None = None
+    subgraph: str | None = None
+    node: str | None = None
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class Span:
+    """One traced call. ``started_unix_s`` is wall-clock time; ``duration_ms`` is monotonic."""
+
+    tool: str
+    episode: str | None
+    step: int | None
+    subgraph: str | None
+    node: str | None
+    inputs: tuple[str, ...]
+    started_unix_s: float
+    duration_ms: float
+    result: str | None
+    error: str | None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def to_json(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["inputs"] = list(self.inputs)
+        return d
+
+
+class Recorder(Protocol):
+    """Receives every finished span."""
+
+    def record(self, span: Span) -> None: ...
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class ToolStats:
+    """Per-tool aggregate of the spans a :class:`MemoryRecorder` has seen."""
+
+    tool: str
+    calls: int
+    errors: int
+    total_ms: float
+    min_ms: float
+    max_ms: float
+
+    @property
+    def mean_ms(self) -> float:
+        return self.total_ms / self.calls if self.calls else 0.0
+
+
+class MemoryRecorder:
+    """Keeps the last ``capacity`` spans and running per-tool statistics over all of them."""
+
+    def __init__(self, capacity: int = 10_000) -> None:
+        if capacity <= 0:
+            raise ValueError(f"capacity must be > 0, got {capacity}")
+        self._spans: deque[Span] = deque(maxlen=capacity)
+        self._stats: dict[str, list[float]] = {}  # tool -> [calls, errors, total, min, max]
+        self._lock = threading.Lock()
+
+    def record(self, span: Span) -> None:
+        with self._lock:
+            self._spans.append(span)
+            s = self._stats.get(span.tool)
+            if s is None:
+                self._stats[span.tool] = [
+                    1,
+                    0 if span.ok else 1,
+                    span.duration_ms,
+                    span.duration_ms,
+                    span.duration_ms,
+                ]
+            else:
+                s[0] += 1
+                s[1] += 0 if span.ok else 1
+                s[2] += span.duration_ms
+                s[3] = min(s[3], span.duration_ms)
+                s[4] = max(s[4], span.duration_ms)
+
+    @property
+    def spans(self) -> list[Span]:
+        with self._lock:
+            return list(self._spans)
+
+    def stats(self) -> dict[str, ToolStats]:
+        with self._lock:
+            return {
+                tool: ToolStats(tool, int(s[0]), int(s[1]), s[2], s[3], s[4])
+                for tool, s in self._stats.items()
+            }
+
+    def clear(self) -> None:
+        with self._lock:
+            self._spans.clear()
+            self._stats.clear()
+
+
+class JsonlRecorder:
+    """Appends one JSON object per span to ``path`` (line-buffered; call :meth:`close` at the end)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh: IO[str] | None = self.path.open("a", encoding="utf-8", buffering=1)
+        self._lock = threading.Lock()
+
+    def record(self, span: Span) -> None:
+        line = json.dumps(span.to_json(), separators=(",", ":"))
+        with self._lock:
+            if self._fh is None:
+                raise ValueError(f"JsonlRecorder for {self.path} is closed")
+            self._fh.write(line + "\n")
+
+    def close(self) -> None:
+        with self._lock:
+            if self._fh is not None:
+                self._fh.close()
+                self._fh = None
+
+    def __enter__(self) -> JsonlRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_jsonl(path: str | Path) -> list[Span]:
+    """Reads the spans a :class:`JsonlRecorder` wrote."""
+    spans = []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        if line.strip():
+            d = json.loads(line)
+            d["inputs"] = tuple(d["inputs"])
+            spans.append(Span(**d))
+    return spans
+
+
+def summarize(value: object) -> str:
+    """A short, cheap description of a value: arrays by dtype and shape, bytes by digest."""
+    if isinstance(value, np.ndarray):
+        return f"{value.dtype}{list(value.shape)}"
+    if isinstance(value, bytes | bytearray | memoryview):
+        raw = bytes(value)
+        return f"bytes[{len(raw)}]#{hashlib.blake2b(raw, digest_size=6).hexdigest()}"
+    if value is None or isinstance(value, bool | int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return repr(value if len(value) <= _MAX_REPR else value[: _MAX_REPR - 3] + "...")
+    if isinstance(value, list | tuple):
+        inner = ",".join(summarize(v) for v in value[:4])
+        more = ",..." if len(value) > 4 else ""
+        return f"{type(value).__name__}[{len(value)}]({inner}{more})"
+    if isinstance(value, Mapping):
+        return f"{type(value).__name__}[{len(value)}]"
+    shape = getattr(value, "shape", None)
+    if shape is not None and not callable(shape):
+        return f"{type(value).__name__}{list(shape)}"
+    summary = getattr(value, "trace_summary", None)
+    if callable(summary):
+        return str(summary())
+    return type(value).__name__
+
+
+class Tracer:
+    """Times calls and hands the spans to its recorders. Disabled tracers add almost nothing."""
+
+    def __init__(self, recorders: list[Recorder] | None = None, enabled: bool = True) -> None:
+        self.recorders: list[Recorder] = list(recorders or [])
+        self.enabled = enabled
+
+    def call(self, tool: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
+        """Runs ``fn(*args, **kwargs)`` and records a span named ``tool``."""
+        if not self.enabled or not self.recorders:
+            return fn(*args, **kwargs)
+        sc = _SCOPE.get()
+        inputs = tuple(summarize(a) for a in args) + tuple(f"{k}={summarize(v)}" for k, v in kwargs.items())
+        started = time.time()
+        t0 = time.perf_counter()
+        try:
+            out = fn(*args, **kwargs)
+        except BaseException as exc:
+            self._emit(tool, sc, inputs, started, t0, None, f"{type(exc).__name__}: {exc}"[:500])
+            raise
+        self._emit(tool, sc, inputs, started, t0, summarize(out), None)
+        return out
+
+    def _emit(
+        self,
+        tool: str,
+        sc: TraceScope,
+        inputs: tuple[str, ...],
+        started: float,
+        t0: float,
+        result: str | None,
+        error: str | None,
+    ) -> None:
+        span = Span(
+            tool=tool,
+            episode=sc.episode,
+            step=sc.step,
+            subgraph=sc.subgraph,
+            node=sc.node,
+            inputs=inputs,
+            started_unix_s=started,
+            duration_ms=(time.perf_counter() - t0) * 1e3,
+            result=result,
+            error=error,
+        )
+        for r in self.recorders:
+            r.record(span)
+
+
+# TraceScope is a frozen dataclass, so sharing the default instance is safe
+_SCOPE: contextvars.ContextVar[TraceScope] = contextvars.ContextVar(
+    "lgvln_trace_scope",
+    default=TraceScope(),  # noqa: B039
+)
+_TRACER = Tracer([MemoryRecorder()])
+
+
+def get_tracer() -> Tracer:
+    """The process-wide tracer (by default one in-memory recorder)."""
+    return _TRACER
+
+
+def set_tracer(tracer: Tracer) -> Tracer:
+    """Installs ``tracer`` process-wide and returns the previous one."""
+    global _TRACER
+    previous, _TRACER = _TRACER, tracer
+    return previous
+
+
+def current_scope() -> TraceScope:
+    return _SCOPE.get()
+
+
+@contextlib.contextmanager
+def scope(**fields: Any) -> Iterator[TraceScope]:
+    """Sets episode / step / subgraph / node for the calls inside; unspecified fields are inherited."""
+    new = dataclasses.replace(_SCOPE.get(), **fields)
+    token = _SCOPE.set(new)
+    try:
+        yield new
+    finally:
+        _SCOPE.reset(token)
+
+
+def call(tool: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
+    """Runs ``fn`` through the process-wide tracer (see :meth:`Tracer.call`)."""
+    return _TRACER.call(tool, fn, *args, **kwargs)
+
+
+def traced(tool: str) -> Callable[[Callable[P, R]], Callable[P, R]]:
+    """Decorator form of :func:`call`; looks the tracer up at call time."""
+
+    def wrap(fn: Callable[P, R]) -> Callable[P, R]:
+        @functools.wraps(fn)
+        def inner(*args: P.args, **kwargs: P.kwargs) -> R:
+            return _TRACER.call(tool, fn, *args, **kwargs)
+
+        return inner
+
+    return wrap

@@ -1,0 +1,225 @@
+"""Perception: tracing, descriptor, relevance, emulated depth, grounding, scale, mono pipeline, bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rust_tools
+from graph import tracing
+from graph.config import AgentConfig
+from graph.perception.camera import backproject
+from graph.perception.descriptor import (
+    EmbeddedDescriptor,
+    descriptor_similarity,
+    reference_descriptor,
+    visual_reference_map,
+)
+from graph.perception.emulated_depth import EmulatedMonoDepth
+from graph.perception.relevance import normalise_relevance
+from graph.perception.scale import MetricScale
+from graph.perception.types import GeometryResult
+
+CFG = AgentConfig()
+HFOV = CFG.camera.hfov_deg
+
+
+# ---- tracing -------------------------------------------------------------------------------------
+
+
+def test_tracing_records_scope_inputs_result_and_errors(tmp_path: Path) -> None:
+    mem = tracing.MemoryRecorder()
+    path = tmp_path / "trace.jsonl"
+    with tracing.JsonlRecorder(path) as jl:
+        tracer = tracing.Tracer([mem, jl])
+        previous = tracing.set_tracer(tracer)
+        try:
+            with tracing.scope(episode="ep-7", step=3, subgraph="navigation"), tracing.scope(node="register"):
+                out = tracing.call("np.add", np.add, np.zeros((2, 3), np.float32), 1.0)
+                with pytest.raises(ZeroDivisionError):
+                    tracing.call("div", lambda a, b: a / b, 1, 0)
+            assert tracing.current_scope() == tracing.TraceScope()
+        finally:
+            tracing.set_tracer(previous)
+    assert out.shape == (2, 3)
+    ok, bad = mem.spans
+    assert (ok.episode, ok.step, ok.subgraph, ok.node, ok.tool) == (
+        "ep-7",
+        3,
+        "navigation",
+        "register",
+        "np.add",
+    )
+    assert ok.inputs == ("float32[2, 3]", "1.0") and ok.result == "float32[2, 3]" and ok.ok
+    assert bad.error is not None and bad.error.startswith("ZeroDivisionError") and bad.result is None
+    stats = mem.stats()
+    assert stats["div"].errors == 1 and stats["np.add"].calls == 1 and stats["np.add"].mean_ms >= 0.0
+    spans = tracing.read_jsonl(path)
+    assert spans == [ok, bad]
+    assert json.loads(path.read_text().splitlines()[0])["node"] == "register"
+
+
+def test_tracing_disabled_and_decorator() -> None:
+    mem = tracing.MemoryRecorder(capacity=2)
+    previous = tracing.set_tracer(tracing.Tracer([mem], enabled=False))
+    try:
+        double = tracing.traced("double")(lambda x: 2 * x)
+        assert double(4) == 8
+        assert mem.spans == []
+        tracing.get_tracer().enabled = True
+        for i in range(3):
+            double(i)
+        assert [s.result for s in mem.spans] == ["2", "4"]  # bounded: the oldest span dropped
+        assert mem.stats()["double"].calls == 3
+    finally:
+        tracing.set_tracer(previous)
+    assert tracing.summarize(b"abc").startswith("bytes[3]#")
+    assert tracing.summarize("x" * 200).endswith("...'")
+
+
+# ---- descriptor and relevance --------------------------------------------------------------------
+
+
+def _textured(seed: int, h: int = 96, w: int = 96) -> np.ndarray:
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    noise = rng.integers(0, 256, (h // 4, w // 4, 3)).astype(np.uint8)
+    return cv2.resize(noise, (w, h), interpolation=cv2.INTER_CUBIC)
+
+
+def test_descriptor_shapes_norms_and_sampling() -> None:
+    img = _textured(0)
+    d = EmbeddedDescriptor(stride=2, radius=4).describe(img)
+    assert d.features.shape == (48, 48, rust_tools.DESCRIPTOR_DIM)
+    np.testing.assert_allclose(np.linalg.norm(d.features, axis=2), 1.0, atol=1e-4)
+    full = EmbeddedDescriptor(stride=1, radius=4).describe(img)
+    uv = np.array([[9.0, 21.0], [41.0, 3.0]])  # (column, row) on the stride-2 grid (odd = cell centre)
+    np.testing.assert_array_equal(d.at_pixels(uv), full.features[[21, 3], [9, 41]])
+
+
+def test_descriptor_matches_the_same_surface_after_a_shift() -> None:
+    img = _textured(1, 128, 128)
+    shifted = np.roll(img, (6, -9), axis=(0, 1))
+    desc = EmbeddedDescriptor(stride=1)
+    a, b = desc.describe(img), desc.describe(shifted)
+    rng = np.random.default_rng(2)
+    uv = rng.uniform(30, 90, (200, 2))
+    same = descriptor_similarity(a.at_pixels(uv), b.at_pixels(uv + np.array([-9.0, 6.0])))
+    other = descriptor_similarity(a.at_pixels(uv), b.at_pixels(rng.uniform(30, 90, (200, 2))))
+    assert np.median(same) > 0.99
+    assert np.mean(same >= CFG.registration.tau_sem) > 0.95
+    assert np.mean(other >= CFG.registration.tau_sem) < np.mean(same >= CFG.registration.tau_sem) - 0.3
+
+
+def test_visual_reference_map_highlights_the_reference_object() -> None:
+    img = np.full((64, 64, 3), 200, np.uint8)
+    img[:, :, 2] = 120
+    img[10:30, 10:30] = (180, 20, 20)  # a red box: the reference
+    img[40:60, 36:56] = (185, 25, 25)  # another red box elsewhere
+    mask = np.zeros((64, 64), bool)
+    mask[12:28, 12:28] = True
+    desc = EmbeddedDescriptor(stride=2).describe(img)
+    ref = reference_descriptor(desc, mask)
+    assert ref is not None
+    a = visual_reference_map(desc, ref)
+    assert a.shape == (64, 64)
+    assert a[50, 46] > a[5, 50] + 0.3  # the other red box, not the background
+    assert reference_descriptor(desc, np.zeros((64, 64), bool)) is None
+
+
+def test_relevance_normalisation_and_range_check() -> None:
+    raw = np.tile(np.linspace(0.2, 0.8, 10), (4, 1))
+    r = normalise_relevance(raw, None, delta_x=0.05)
+    assert r.reliability == 1.0 and r.values.min() == 0.0 and math.isclose(float(r.values.max()), 1.0)
+    flat = normalise_relevance(np.full((4, 10), 0.9) + 0.01 * raw, None, delta_x=0.05)
+    assert flat.reliability == 0.0 and not flat.values.any()
+    valid = np.zeros((4, 10), bool)
+    valid[:, :2] = True  # only a narrow band of values is valid
+    assert normalise_relevance(raw, valid, delta_x=0.1).reliability == 0.0
+    assert normalise_relevance(raw, np.zeros((4, 10), bool), 0.05).reliability == 0.0
+    nan = raw.copy()
+    nan[0, 0] = np.nan
+    assert normalise_relevance(nan, None, 0.05).values[0, 0] == 0.0
+
+
+# ---- emulated depth ------------------------------------------------------------------------------
+
+
+def _room_depth(h: int = 96, w: int = 96) -> np.ndarray:
+    """Metric depth of a level camera 1.25 m above a floor facing a wall at 4 m, with a box at 2 m."""
+    f = 0.5 * w / math.tan(math.radians(HFOV) / 2)
+    v = np.arange(h)[:, None] - (h - 1) / 2
+    floor = np.where(v > 0, 1.25 * f / np.maximum(v, 1e-6), np.inf)
+    depth = np.minimum(np.full((h, w), 4.0), floor)
+    depth[30:60, 30:50] = np.minimum(depth[30:60, 30:50], 2.0)
+    return np.broadcast_to(depth, (h, w)).astype(np.float32).copy()
+
+
+def test_emulated_depth_is_seeded_scale_free_and_structurally_close() -> None:
+    gt = _room_depth()
+    rgb = _textured(3)
+    model = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=11)
+    d1, c1, v1 = model.predict(gt, rgb, 5)
+    d2, c2, _ = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=11).predict(gt, rgb, 5)
+    np.testing.assert_array_equal(d1, d2)
+    np.testing.assert_array_equal(c1, c2)
+    d3, _, _ = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=12).predict(gt, rgb, 5)
+    assert not np.allclose(d1, d3)
+    med = d1 * np.median(gt[v1]) / np.median(d1[v1])
+    absrel = np.mean(np.abs(med[v1] - gt[v1]) / gt[v1])
+    assert 0.005 < absrel < 0.12
+    assert np.corrcoef(d1[v1], gt[v1])[0, 1] > 0.9
+    # the unknown scale: the raw output is the truth times exp(x_t) / S_e
+    ratio = np.median(d1[v1]) / np.median(gt[v1])
+    assert math.isclose(ratio, model.frame_scale(5), rel_tol=0.1)
+
+
+def test_emulated_confidence_low_at_edges_far_and_on_blank_frames() -> None:
+    gt = _room_depth()
+    model = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=1)
+    _, conf, valid = model.predict(gt, _textured(4), 0)
+    assert conf[45, 30] < 0.5 * conf[45, 40]  # the box's left edge vs its face
+    far = gt.copy()
+    far[:] = 30.0
+    _, conf_far, _ = model.predict(far, _textured(4), 0)
+    assert conf_far.mean() < 0.2 * conf[valid].mean()
+    _, conf_black, _ = model.predict(gt, np.zeros((96, 96, 3), np.uint8), 0)
+    assert not conf_black.any()
+    bad = gt.copy()
+    bad[:10] = np.nan
+    bad[10:20] = 0.0
+    d, c, v = model.predict(bad, _textured(4), 0)
+    assert not v[:20].any() and not c[:20].any() and not d[:20].any() and np.isfinite(d).all()
+    d, c, v = model.predict(np.full((8, 8), np.nan, np.float32), None, 0)
+    assert not v.any() and not d.any()
+
+
+def test_ground_plane_scale_recovers_the_unknown_unit() -> None:
+    gt = _room_depth(128, 128)
+    rgb = _textured(5, 128, 128)
+    model = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=3)
+    scale = MetricScale(CFG)
+    truth = []
+    for t in range(4):
+        d, c, v = model.predict(gt, rgb, t)
+        scale.observe(GeometryResult(d, c, backproject(d, v, HFOV), v, metric=False), t)
+        truth.append(1.0 / model.frame_scale(t))
+        assert scale.estimates[-1] is not None, scale.reasons[-1]
+        assert math.isclose(scale.estimates[-1], truth[-1], rel_tol=0.1)
+        assert (scale.s0 is None) == (t < CFG.registration.min_valid_scale_frames - 1)
+    s0 = scale.s0
+    assert s0 is not None and math.isclose(s0, float(np.median(truth)), rel_tol=0.1)
+    # a frame with no ground (a wall only) gives no estimate and a reason
+    s, why = scale.frame_scale(GeometryResult(*_wall_geometry(128)), 9)
+    assert s is None and why
+
+
+def _wall_geometry(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
+    d = np.full((n, n), 2.0, np.float32)
+    v = np.ones((n, n), bool)
+    return d, np.ones((n, n), np.float32), backproject(d, v, HFOV), v, False
