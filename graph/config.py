@@ -103,6 +103,12 @@ class PerceptionConfig(_Section):
     eps_disp_m: float = Field(0.5, gt=0.0, description="eps_disp of eq. motion_angle_app; not in the paper")
     move_away_m: float = Field(1.0, gt=0.0, description="distance gain that counts as moving away; ours")
     free_travel_m: float = Field(1.0, gt=0.0, description="travel completing a constraint-free step; ours")
+    value_max_range_m: float = Field(
+        6.0, gt=0.0, description="observation confidence reaches 0 at this range; not in the paper"
+    )
+    value_patch_px: int = Field(
+        32, gt=0, description="local region size of image-text scoring (Appendix value_details); ours"
+    )
     # not in the paper
     delta_x: float = Field(
         0.05, ge=0.0, description="minimum value range of a relevance map; not in the paper"
@@ -125,17 +131,17 @@ class EmulatedDepthConfig(_Section):
     episode_scale_max: float = Field(
         2.0, gt=0.0, description="log-uniform range of the unknown episode scale"
     )
-    drift_sigma: float = Field(0.45, ge=0.0, description="stationary std of the per-frame log-scale drift")
+    drift_sigma: float = Field(0.2, ge=0.0, description="stationary std of the per-frame log-scale drift")
     drift_rho: float = Field(
-        0.995, ge=0.0, lt=1.0, description="AR(1) coefficient of the log-scale drift per frame"
+        0.99, ge=0.0, lt=1.0, description="AR(1) coefficient of the log-scale drift per frame"
     )
-    spike_prob: float = Field(0.04, ge=0.0, le=1.0, description="share of frames with a severe scale error")
+    spike_prob: float = Field(0.05, ge=0.0, le=1.0, description="share of frames with a severe scale error")
     spike_log_mean: float = Field(0.8, description="mean log-scale jump of a severe frame")
     spike_log_std: float = Field(0.4, ge=0.0, description="std of that jump")
     smoothing_px: float = Field(1.5, ge=0.0, description="Gaussian smoothing across depth edges, pixels")
-    lowfreq_sigma: float = Field(0.03, ge=0.0, description="std of the smooth log-depth error field")
+    lowfreq_sigma: float = Field(0.05, ge=0.0, description="std of the smooth log-depth error field")
     lowfreq_cells: int = Field(4, gt=0, description="grid cells per side of that field")
-    power_sigma: float = Field(0.03, ge=0.0, description="std of the per-frame depth exponent error")
+    power_sigma: float = Field(0.05, ge=0.0, description="std of the per-frame depth exponent error")
     structure_rho: float = Field(
         0.9, ge=0.0, lt=1.0, description="AR(1) coefficient over frames of the structure errors"
     )

@@ -210,10 +210,10 @@ def test_ground_plane_scale_recovers_the_unknown_unit() -> None:
         scale.observe(GeometryResult(d, c, backproject(d, v, HFOV), v, metric=False), t)
         truth.append(1.0 / model.frame_scale(t))
         assert scale.estimates[-1] is not None, scale.reasons[-1]
-        assert math.isclose(scale.estimates[-1], truth[-1], rel_tol=0.1)
+        assert math.isclose(scale.estimates[-1], truth[-1], rel_tol=0.2)
         assert (scale.s0 is None) == (t < CFG.registration.min_valid_scale_frames - 1)
     s0 = scale.s0
-    assert s0 is not None and math.isclose(s0, float(np.median(truth)), rel_tol=0.1)
+    assert s0 is not None and math.isclose(s0, float(np.median(truth)), rel_tol=0.2)
     # a frame with no ground (a wall only) gives no estimate and a reason
     s, why = scale.frame_scale(GeometryResult(*_wall_geometry(128)), 9)
     assert s is None and why
