@@ -103,6 +103,14 @@ def test_furniture_categories_colours_materials() -> None:
             kinds[by_room[o.room].kind].append(o.category)
         assert "toilet" in kinds["bathroom"]
         assert "bed" in kinds["bedroom"]
+        # every room has its defining piece
+        defining = {"bedroom": "bed", "bathroom": "toilet", "living room": "sofa", "kitchen": "counter"}
+        for room in house.rooms:
+            if room.kind in defining:
+                assert any(o.category == defining[room.kind] for o in house.objects_in(room.index)), (
+                    seed,
+                    room,
+                )
         assert not any(c in ("toilet", "bathtub") for k, cs in kinds.items() if k != "bathroom" for c in cs)
     assert len(seen) >= 20
 

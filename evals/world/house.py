@@ -39,7 +39,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict
 
 #: version of the generator; stored in the JSON so that a spec from another version is detected
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 RoomKind = Literal[
     "bedroom",
@@ -590,7 +590,9 @@ def _add_windows(
             n = 1 if small or r.x1 - r.x0 < 3.5 else rng.integers(1, 2)
             span = (r.x1 - r.x0) / n
             for k in range(n):
-                width = _r(rng.uniform(0.6, 0.8) if small else rng.uniform(1.0, min(1.8, span - 0.8)))
+                width = _r(
+                    rng.uniform(0.6, 0.8) if small else rng.uniform(1.0, max(1.0, min(1.8, span - 0.8)))
+                )
                 x = _door_on(rng, r.x0 + k * span, r.x0 + (k + 1) * span, width)
                 if x is None:
                     continue
@@ -1078,7 +1080,8 @@ class _Placer:
             if hi - lo < size[0] + 0.02:
                 continue
             along = self.rng.uniform(lo + half + 0.01, hi - half - 0.01)
-            tall = size[1] > WINDOW_SILL_M - 0.05 or hang
+            # beds, sofas and dressers may stand under a window; taller things may not
+            tall = size[1] > WINDOW_SILL_M + 0.25 or hang
             if any(
                 a - half < s1 and s0 < a + half
                 for s0, s1 in self.wall_spans_blocked(edge, tall)
@@ -1236,7 +1239,9 @@ class _Placer:
         if t.parent is not None and not parents:
             return None
         if t.placement in ("wall", "hang") and t.parent is None:
-            return self.try_wall(t, size)
+            # the room's defining piece (the first template: bed, sofa, toilet, ...) gets more tries
+            first = t is _TEMPLATES[self.room.kind][0]
+            return self.try_wall(t, size, tries=80 if first else 24)
         if t.placement == "hang":
             return self.hang_over(t, size, parents[0])
         if t.placement == "corner":

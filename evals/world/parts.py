@@ -21,7 +21,8 @@ RGB = tuple[float, float, float]
 class Part:
     """One geom: ``centre`` in the object frame; ``half`` half-extents (cylinders: radius, half height).
 
-    Cylinders stand along ``y``; ``axis_z`` lays one along ``z`` (a washing-machine door).
+    Cylinders stand along ``y``; ``axis_z`` lays one along ``z`` (a washing-machine door). Glass is
+    drawn opaque (frosted), so depth and segmentation agree with what the RGB shows.
     """
 
     shape: Shape
@@ -250,7 +251,7 @@ def _table(b: _Builder) -> None:
 def _coffee_table(b: _Builder) -> None:
     w, h, d = b.w, b.h, b.d
     glass = b.mat == "glass"
-    b.box(0, h - 0.03, 0, w, h, d, alpha=0.5 if glass else 1.0)
+    b.box(0, h - 0.03, 0, w, h, d)
     frame = COLOURS["dark brown"] if glass else b.rgb
     b.legs(h - 0.03, 0.04, frame, "wood")
     b.box(0.04, 0.12, 0.04, w - 0.04, 0.14, d - 0.04, frame, "wood")  # lower shelf
@@ -458,8 +459,8 @@ def _shower(b: _Builder) -> None:
     w, h, d = b.w, b.h, b.d
     b.box(0, 0, 0, w, 0.08, d, _WHITE, "ceramic")
     glass = (0.75, 0.88, 0.95)
-    b.box(0, 0.08, d - 0.01, w, h, d, glass, "glass", alpha=0.35)
-    b.box(w - 0.01, 0.08, 0, w, h, d - 0.01, glass, "glass", alpha=0.35)
+    b.box(0, 0.08, d - 0.01, w, h, d, glass, "glass")
+    b.box(w - 0.01, 0.08, 0, w, h, d - 0.01, glass, "glass")
     b.box(0.0, h - 0.03, d - 0.02, w, h, d, _METAL, "metal")
     b.cyl(0.08, 0.08, 0.08, h - 0.1, 0.012, _METAL, "metal")
     b.cyl(0.2, 0.2, h - 0.12, h - 0.1, 0.07, _METAL, "metal")

@@ -331,7 +331,7 @@ def build_scene(
             ceil_iid,
             (room.x0, hgt, room.z0),
             (room.x1, hgt + 0.02, room.z1),
-            w.material("plaster", COLOURS["white"]),
+            w.material("plaster", COLOURS["white"], 1.0, 0.35),
             "flat",
         )
         cx, cz = room.center_xz
@@ -365,7 +365,7 @@ def build_scene(
 <statistic extent="{_EXTENT}" center="{_fmt(((x0 + x1) / 2, 1.2, (z0 + z1) / 2))}"/>
 <visual>
   <global offwidth="{width}" offheight="{height}" fovy="{fovy_deg:.6g}"/>
-  <quality shadowsize="0" offsamples="0"/>
+  <quality shadowsize="0" offsamples="0" numslices="12" numstacks="6" numquads="1"/>
   <headlight active="1" ambient="0.42 0.42 0.42" diffuse="0 0 0" specular="0 0 0"/>
   <map znear="{Z_NEAR_M / _EXTENT:.6g}" zfar="{Z_FAR_M / _EXTENT:.6g}"/>
 </visual>
