@@ -87,7 +87,9 @@ STOP_VERBS: frozenset[str] = word_set("stop wait stand stay pause halt remain fi
 CONNECTIVES: frozenset[str] = word_set("and then but so")
 
 #: words that open a subordinate clause whose following comma does not split
-SUBORDINATORS: frozenset[str] = word_set("when once after as if before upon while at from with")
+SUBORDINATORS: frozenset[str] = word_set(
+    "when once after as if before upon while at from with in inside on near by past through"
+)
 
 #: tokens that end a sentence
 SENTENCE_END: frozenset[str] = frozenset(".!?;")

@@ -51,6 +51,7 @@ _ATTACH_PREPS = _words("on of with in by near next to and")
 _TRAILING_DIRECTIONS = _words("ahead")
 _PRE_NP_ADVERBS = _words("just directly right immediately straight slightly")
 _STATIC_PREPS = _words("at in on by near beside behind between under above inside with")
+_LEADING_ADVERBS = _words("just right immediately now")
 _TO_OR_DIRECTION = lx.DIRECTIONS | {"to"}
 _LOCATIVE_PREPS = _words("behind between beside near under above")
 _LANDMARK_PREPS = _STATIC_PREPS | _words("onto towards toward from outside")
@@ -96,17 +97,22 @@ def _comma_is_sentence_like(toks: Sequence[Tok], i: int) -> bool:
 
 def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
     starts = [lo]
-    pending_subordinate = toks[lo].norm in lx.SUBORDINATORS
-    seen_verb = False
+    first = lo
+    while first < hi - 1 and toks[first].norm in _LEADING_ADVERBS:
+        first += 1
+    # a leading subordinate clause or place phrase ("When the hall ends,", "In the hallway")
+    # belongs to the step that follows it
+    pending_subordinate = toks[first].norm in lx.SUBORDINATORS
     for i in range(lo + 1, hi):
         t, prev = toks[i], toks[i - 1]
         if t.norm in lx.CONNECTIVES and prev.norm not in lx.CONNECTIVES:
-            if _verb_after(toks, i, hi) and seen_verb_or(toks, lo, i):
+            if pending_subordinate and t.norm == "then":
+                pending_subordinate = False  # "If you see the table then turn right"
+            elif _verb_after(toks, i, hi) and seen_verb_or(toks, lo, i):
                 starts.append(i)
                 pending_subordinate = False
             continue
         if not _is_imperative_verb(t) or prev.norm in lx.CONNECTIVES:
-            seen_verb = seen_verb or t.norm in lx.VERB_FORMS
             continue
         if prev.text == ",":
             if pending_subordinate:
@@ -122,7 +128,6 @@ def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
                 pending_subordinate = False
             elif seen_verb_or(toks, lo, i) and (t.tag == "VB" or _takes_complement(toks, i, hi)):
                 starts.append(i)
-        seen_verb = True
     return starts
 
 
