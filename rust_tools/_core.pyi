@@ -1,7 +1,7 @@
 """Type stubs of the compiled module ``rust_tools._core`` (checked by stubtest)."""
 
 from collections.abc import Sequence
-from typing import final
+from typing import Any, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -10,8 +10,10 @@ __version__: str
 __all__ = [
     "DESCRIPTOR_DIM",
     "DegenerateInputError",
+    "GlobalMap",
     "GroundPlane",
     "InvalidValueError",
+    "LocalWindow",
     "PinholeCamera",
     "Registration",
     "RustToolsError",
@@ -23,15 +25,22 @@ __all__ = [
     "ate_rmse",
     "camera_to_world",
     "dense_descriptor",
+    "discrete_action",
     "filter_correspondences",
     "fit_ground_plane",
     "fmm_distance",
+    "frontiers",
     "initial_scale",
+    "plan_step",
     "ransac_sim3",
     "relative_camera_pose",
     "reproject_depth",
     "rte_rmse",
+    "safe_region",
     "scale_from_ground",
+    "select_waypoint",
+    "semantic_slic",
+    "short_term_goal",
     "umeyama_sim3",
 ]
 
@@ -359,6 +368,146 @@ def dense_descriptor(rgb: NDArray[np.uint8], stride: int = 1, radius: int = 4) -
     """
 
 # ---- mapping ------------------------------------------------------------------------------
+# Global cells: (row, col) = (round(z / r), round(x / r)) of world (x, z) metres, r = resolution.
+
+@final
+class LocalWindow:
+    """A fixed-size world-aligned map window (row from z, column from x).
+
+    Window cell ``(i, j)`` is global cell ``origin_cell + (i, j)``; cell ``(size // 2, size // 2)``
+    is the global cell of the requested centre (eq. gtm_project_app snapped to the global grid).
+    Layers are new arrays of shape (size, size); cells never observed are unknown (all zero).
+    """
+
+    @property
+    def size(self) -> int:
+        """Side in cells."""
+    @property
+    def origin_cell(self) -> tuple[int, int]:
+        """Global cell of window cell (0, 0)."""
+    @property
+    def resolution_m(self) -> float:
+        """Cell side in metres."""
+    @property
+    def traversability(self) -> NDArray[np.float32]:
+        """float32: confidence-weighted count of ground-supported points."""
+    @property
+    def occupancy_logodds(self) -> NDArray[np.float32]:
+        """float32: occupancy log-odds (eq. log_odds_update)."""
+    @property
+    def occupied(self) -> NDArray[np.bool_]:
+        """bool: log-odds > 0."""
+    @property
+    def navigable(self) -> NDArray[np.bool_]:
+        """bool: traversability evidence and not occupied."""
+    @property
+    def known(self) -> NDArray[np.bool_]:
+        """bool: observed at least once (False = unknown)."""
+    @property
+    def count(self) -> NDArray[np.uint32]:
+        """uint32: frames that observed the cell."""
+    @property
+    def value(self) -> NDArray[np.float32]:
+        """float32: fused semantic value."""
+    @property
+    def value_confidence(self) -> NDArray[np.float32]:
+        """float32: accumulated confidence of the value."""
+    @property
+    def features(self) -> NDArray[np.float32] | None:
+        """float32 (size, size, D) unit features, or None if taken without features."""
+    def world_to_window(self, x: float, z: float) -> tuple[int, int] | None:
+        """Window cell of world (x, z) metres, or None outside the window."""
+    def window_to_world(self, row: int, col: int) -> tuple[float, float]:
+        """World (x, z) metres of a window cell centre (eq. gtm_unproject_app)."""
+
+@final
+class GlobalMap:
+    """Unbounded world-aligned Global Top-Down Map in square tiles allocated on demand.
+
+    Layers per cell: traversability evidence, occupancy log-odds with decay ``lambda_occ``,
+    explored flag, observation count, semantic value with confidence, D-dim unit feature with
+    confidence. Defaults match ``graph.config.MappingConfig``. Height bands are metres above the
+    ``floor_y`` given with each frame.
+    """
+
+    def __new__(
+        cls,
+        resolution_m: float = 0.05,
+        tile_size: int = 64,
+        feature_dim: int = 0,
+        lambda_occ: float = 0.98,
+        ground_tolerance_m: float = 0.10,
+        obstacle_min_m: float = 0.15,
+        obstacle_max_m: float = 1.60,
+        occ_hit_logodds: float = 0.85,
+    ) -> GlobalMap: ...
+    @property
+    def resolution_m(self) -> float:
+        """Cell side in metres."""
+    @property
+    def tile_size(self) -> int:
+        """Tile side in cells."""
+    @property
+    def feature_dim(self) -> int:
+        """Dimension D of the semantic feature layer (0 = none)."""
+    @property
+    def tile_count(self) -> int:
+        """Allocated tiles."""
+    @property
+    def bounds(self) -> tuple[float, float, float, float] | None:
+        """``(min_x, min_z, max_x, max_z)`` metres covered by tiles, None when empty."""
+    def integrate(
+        self,
+        points_world: NDArray[np.float32] | NDArray[np.float64],
+        confidence: NDArray[np.float32] | NDArray[np.float64],
+        floor_y: float,
+        values: NDArray[np.float32] | NDArray[np.float64] | None = None,
+        features: NDArray[np.float32] | NDArray[np.float64] | None = None,
+    ) -> dict[str, int]:
+        """Fuses one frame of world points (N, 3) (y up, metres) with confidences (N,) >= 0.
+
+        Points with ``|y - floor_y| <= ground_tolerance_m`` add traversability evidence, points
+        with ``obstacle_min_m <= y - floor_y <= obstacle_max_m`` occupancy log-odds; every
+        observed cell gets ``l = lambda_occ l + l_obs``, count + 1, explored. ``values`` (N,)
+        and ``features`` (N, D) are fused by confidence (features re-normalised). float32 is read
+        without a copy. Returns points_ground / points_obstacle / points_ignored / cells_updated.
+        NaN or empty input raises. GIL released.
+        """
+    def mark_blocked_motion(
+        self,
+        start_xz: tuple[float, float],
+        yaw_rad: float,
+        near_m: float = 0.1,
+        far_m: float = 0.35,
+        half_width_m: float = 0.1,
+        logodds: float = 2.0,
+    ) -> int:
+        """Occupancy evidence ahead of a forward motion that did not move; returns cells marked.
+
+        Yaw: Habitat, about +y, yaw 0 faces -z. The strip of half-width ``half_width_m`` from
+        ``near_m`` to ``far_m`` ahead of ``start_xz`` gets ``logodds``; semantics untouched.
+        """
+    def attenuate_semantics(self, factor: float) -> None:
+        """Multiplies value and the semantic confidences by ``factor`` in [0, 1]."""
+    def local_window(
+        self, center_xz: tuple[float, float], size: int = 480, with_features: bool = False
+    ) -> LocalWindow:
+        """The size x size window centred on the cell of ``center_xz`` (world metres)."""
+    def world_to_cell(self, x: float, z: float) -> tuple[int, int]:
+        """Global cell ``(round(z / r), round(x / r))``."""
+    def cell_to_world(self, row: int, col: int) -> tuple[float, float]:
+        """World (x, z) metres of a global cell centre."""
+    def snapshot_changed(self) -> list[tuple[tuple[int, int], str, bytes]]:
+        """Tiles changed since the last call: ``[(tile key, blake3 hex, bytes)]``, sorted.
+
+        Bytes: little-endian tile layout version 1 (magic "LGTM", u16 version, u16 T, u16 D,
+        u16 0, i32 tile_row, i32 tile_col, then f32 trav, f32 occ, u8 explored, u32 count,
+        f32 value, f32 value_conf, f32 feature_conf, f32 feature (T*T*D), each row-major).
+        """
+    def snapshot_all(self) -> list[tuple[tuple[int, int], str, bytes]]:
+        """Every tile as ``(key, blake3 hex, bytes)``, sorted by key."""
+    def restore(self, tiles: Sequence[tuple[tuple[int, int], str, bytes]], replace: bool = True) -> None:
+        """Restores tiles (all of a snapshot gives a bit-identical map); SnapshotError if corrupt."""
 
 # ---- planning -----------------------------------------------------------------------------
 
@@ -378,4 +527,98 @@ def fmm_distance(
     Source cells are at 0 even when not traversable. ``order``: upwind difference order, 1 or 2
     (as scikit-fmm). ``stop_at=(row, col)``: stop once that cell is settled.
     ``max_distance_m``: stop once the front passes that distance.
+    """
+
+def safe_region(
+    navigable: NDArray[np.bool_],
+    occupied: NDArray[np.bool_],
+    agent_cell: tuple[int, int],
+    d_safe_m: float = 0.25,
+    resolution_m: float = 0.05,
+    snap_radius_m: float = 0.5,
+) -> tuple[NDArray[np.bool_], tuple[int, int] | None]:
+    """Safe reachable region (eq. feasible_region) and its seed cell.
+
+    navigable and not occupied and farther than ``d_safe_m`` from every occupied cell (exact
+    Euclidean distance transform), the 4-connected component of ``agent_cell`` (or of the
+    nearest safe cell within ``snap_radius_m`` when the agent's own cell is not safe).
+    """
+
+def frontiers(region: NDArray[np.bool_], known: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """bool (H, W): region cells with a 4-neighbour that is unknown."""
+
+def semantic_slic(
+    region: NDArray[np.bool_],
+    value: NDArray[np.float32],
+    features: NDArray[np.float32] | None = None,
+    *,
+    step_cells: int = 20,
+    lambda1: float = 20.0,
+    lambda2: float = 10.0,
+    iterations: int = 4,
+    a_min_cells: int = 40,
+) -> tuple[NDArray[np.int32], list[tuple[tuple[int, int], float, int]]]:
+    """Semantic SLIC candidates (eq. semantic_slic_app): ``(labels, [(cell, J, area)])``.
+
+    d = spatial (cells) + lambda1 |dV| + lambda2 (1 - cos F); clusters intersected with the
+    region, split into 8-connected components, those under ``a_min_cells`` dropped; labels int32
+    (H, W) index the kept components (-1 elsewhere); the cell is the component cell nearest its
+    centroid; J is the mean value (eq. new_waypoint_best). ``features``: (H, W, D) unit vectors.
+    """
+
+def select_waypoint(
+    candidates: Sequence[tuple[tuple[float, float], float]],
+    agent_xz: tuple[float, float],
+    previous: tuple[tuple[float, float], float | None, bool, bool] | None = None,
+    history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
+    *,
+    d_wp_m: float = 0.25,
+    d_cyc_pos_m: float = 0.50,
+    d_cyc_wp_m: float = 0.30,
+    hysteresis_margin: float = 0.05,
+) -> dict[str, Any]:
+    """Waypoint selection with hysteresis and loop suppression (world (x, z) metres).
+
+    ``previous``: ``((x, z), updated score or None, reachable, failed)``; ``history``:
+    ``[(agent xz, waypoint xz)]``. Returns ``xz``, ``index``, ``score``, ``reason``
+    ("kept_previous" | "best" | "fallback" | "no_candidate"), ``suppressed``,
+    ``previous_reached``.
+    """
+
+def short_term_goal(
+    distance: NDArray[np.float32], start_cell: tuple[int, int], horizon_cells: float
+) -> tuple[tuple[int, int], float] | None:
+    """Steepest descent of a distance field for ``horizon_cells``: (goal cell, path cells)."""
+
+def discrete_action(
+    agent_xz: tuple[float, float], yaw_rad: float, goal_xz: tuple[float, float], tolerance_deg: float = 15.0
+) -> tuple[str, float]:
+    """("FORWARD" | "TURN_LEFT" | "TURN_RIGHT", heading error rad); Habitat yaw, positive = left."""
+
+def plan_step(
+    window: LocalWindow,
+    agent_xz: tuple[float, float],
+    yaw_rad: float,
+    previous: tuple[tuple[float, float], bool] | None = None,
+    history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
+    *,
+    d_safe_m: float = 0.25,
+    snap_radius_m: float = 0.5,
+    slic_step_cells: int = 20,
+    slic_lambda1: float = 20.0,
+    slic_lambda2: float = 10.0,
+    slic_iterations: int = 4,
+    a_min_cells: int = 40,
+    d_wp_m: float = 0.25,
+    d_cyc_pos_m: float = 0.50,
+    d_cyc_wp_m: float = 0.30,
+    hysteresis_margin: float = 0.05,
+    horizon_m: float = 1.0,
+    turn_tolerance_deg: float = 15.0,
+) -> dict[str, Any]:
+    """One planning step on a window: region, SLIC, selection, FMM (early exit), goal, action.
+
+    ``previous``: ``((x, z), failed)``. Keys: region, region_seed, labels, candidates,
+    selection, waypoint_cell, distance_m (float32 (S, S) metres or None), fmm_settled,
+    goal_cell, goal_xz, path_length_m, action, heading_error_rad, stage_ms. GIL released.
     """

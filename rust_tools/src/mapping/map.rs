@@ -279,7 +279,26 @@ impl GlobalMap {
         floor_y: f32,
         sem: Semantics<'_>,
     ) -> ToolResult<IntegrateStats> {
-        let n = points.len();
+        let flat: Vec<f32> = points.iter().flatten().copied().collect();
+        self.integrate_flat(&flat, confidence, floor_y, sem)
+    }
+
+    /// [`GlobalMap::integrate`] with the points as a flat row-major `(N, 3)` slice (no copy).
+    pub fn integrate_flat(
+        &mut self,
+        points_xyz: &[f32],
+        confidence: &[f32],
+        floor_y: f32,
+        sem: Semantics<'_>,
+    ) -> ToolResult<IntegrateStats> {
+        if points_xyz.len() % 3 != 0 {
+            return Err(ToolError::shape(format!(
+                "points must have shape (N, 3), got {} numbers",
+                points_xyz.len()
+            )));
+        }
+        let points: &[f32] = points_xyz;
+        let n = points.len() / 3;
         let d = self.params.feature_dim;
         if confidence.len() != n {
             return Err(ToolError::shape(format!("{n} points but {} confidences", confidence.len())));
@@ -306,8 +325,8 @@ impl GlobalMap {
                 return Err(ToolError::value(format!("features[{}, {}] is not finite", i / d, i % d)));
             }
         }
-        if let Some(i) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(ToolError::value(format!("points[{i}] is not finite: {:?}", points[i])));
+        if let Some(i) = points.iter().position(|v| !v.is_finite()) {
+            return Err(ToolError::value(format!("points[{}, {}] is not finite", i / 3, i % 3)));
         }
         if let Some(i) = confidence.iter().position(|c| !(c.is_finite() && *c >= 0.0)) {
             return Err(ToolError::value(format!(
@@ -326,7 +345,7 @@ impl GlobalMap {
         let mut index: HashMap<(i64, i64), u32> = HashMap::with_capacity(4096);
         let mut cells: Vec<((i64, i64), CellAcc)> = Vec::with_capacity(4096);
         let mut fsum: Vec<f32> = Vec::new();
-        for (i, p) in points.iter().enumerate() {
+        for (i, p) in points.chunks_exact(3).enumerate() {
             let h = p[1] - floor_y;
             let ground = h.abs() <= bands.ground_tolerance_m;
             let obstacle = h >= bands.obstacle_min_m && h <= bands.obstacle_max_m;

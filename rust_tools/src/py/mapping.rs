@@ -1,8 +1,388 @@
-//! Bindings of `crate::mapping`.
+//! Bindings of `crate::mapping`: the `GlobalMap` class and its `LocalWindow`.
 
+use std::borrow::Cow;
+
+use numpy::ndarray::{Array2, Array3};
+use numpy::{
+    IntoPyArray, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict};
+
+use crate::error::ToolError;
+use crate::mapping::{GlobalMap, HeightBands, LocalWindow, MapParams, Semantics, TileKey};
+
+/// A float argument: a borrowed float32 numpy array, or float64 converted to float32.
+enum FloatArg<'py> {
+    View(PyReadonlyArrayDyn<'py, f32>),
+    Owned(Vec<f32>),
+}
+
+impl FloatArg<'_> {
+    /// Row-major data: borrowed for a C-contiguous float32 array, copied otherwise.
+    fn data(&self) -> Cow<'_, [f32]> {
+        match self {
+            FloatArg::View(ro) => match ro.as_slice() {
+                Ok(s) => Cow::Borrowed(s),
+                Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
+            },
+            FloatArg::Owned(v) => Cow::Borrowed(v),
+        }
+    }
+}
+
+/// Reads a float32 (no copy) or float64 (converted) array with `ndim` dimensions.
+fn floats<'py>(name: &str, obj: &Bound<'py, PyAny>, ndim: usize) -> PyResult<(FloatArg<'py>, Vec<usize>)> {
+    if let Ok(a) = obj.cast::<PyArrayDyn<f32>>() {
+        if a.ndim() == ndim {
+            return Ok((FloatArg::View(a.readonly()), a.shape().to_vec()));
+        }
+    }
+    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if a.ndim() == ndim {
+            let ro = a.readonly();
+            let v = ro.as_array();
+            return Ok((FloatArg::Owned(v.iter().map(|&x| x as f32).collect()), a.shape().to_vec()));
+        }
+    }
+    Err(ToolError::shape(format!(
+        "{name} must be a {ndim}-D numpy array of dtype float32 or float64, got {}",
+        crate::py::planning::describe(obj)
+    ))
+    .into())
+}
+
+/// A fixed-size world-aligned window of the map (row from z, column from x, 0.05 m cells by
+/// default); window cell `(i, j)` is global cell `origin + (i, j)`. Layers are returned as new
+/// numpy arrays of shape (size, size).
+#[pyclass(name = "LocalWindow", module = "rust_tools._core", frozen)]
+pub struct PyLocalWindow {
+    pub inner: LocalWindow,
+    pub resolution_m: f64,
+}
+
+fn grid<'py, T: numpy::Element + Copy>(py: Python<'py>, size: usize, v: &[T]) -> Bound<'py, PyArray2<T>> {
+    Array2::from_shape_vec((size, size), v.to_vec()).expect("window layers are size x size").into_pyarray(py)
+}
+
+#[pymethods]
+impl PyLocalWindow {
+    /// Side of the window in cells.
+    #[getter]
+    fn size(&self) -> usize {
+        self.inner.size
+    }
+    /// Global cell `(row, col)` of window cell (0, 0).
+    #[getter]
+    fn origin_cell(&self) -> (i64, i64) {
+        self.inner.origin
+    }
+    /// Cell side in metres.
+    #[getter]
+    fn resolution_m(&self) -> f64 {
+        self.resolution_m
+    }
+    /// float32: traversability evidence (confidence-weighted ground points).
+    #[getter]
+    fn traversability<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        grid(py, self.inner.size, &self.inner.trav)
+    }
+    /// float32: occupancy log-odds (eq. log_odds_update).
+    #[getter]
+    fn occupancy_logodds<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        grid(py, self.inner.size, &self.inner.occ)
+    }
+    /// bool: occupied (log-odds > 0).
+    #[getter]
+    fn occupied<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        grid(py, self.inner.size, &self.inner.occupied())
+    }
+    /// bool: navigable (traversability evidence and not occupied).
+    #[getter]
+    fn navigable<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        grid(py, self.inner.size, &self.inner.navigable())
+    }
+    /// bool: observed at least once (False = unknown).
+    #[getter]
+    fn known<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        grid(py, self.inner.size, &self.inner.known())
+    }
+    /// uint32: number of frames that observed each cell.
+    #[getter]
+    fn count<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<u32>> {
+        grid(py, self.inner.size, &self.inner.count)
+    }
+    /// float32: fused semantic value.
+    #[getter]
+    fn value<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        grid(py, self.inner.size, &self.inner.value)
+    }
+    /// float32: accumulated confidence of the value.
+    #[getter]
+    fn value_confidence<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        grid(py, self.inner.size, &self.inner.value_conf)
+    }
+    /// float32 (size, size, D) unit features, or None when the window was taken without them.
+    #[getter]
+    fn features<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray3<f32>>> {
+        let (s, d) = (self.inner.size, self.inner.feature_dim);
+        (d > 0).then(|| {
+            Array3::from_shape_vec((s, s, d), self.inner.feature.clone()).expect("s*s*d").into_pyarray(py)
+        })
+    }
+    /// Window cell `(row, col)` of world `(x, z)` metres (eq. gtm_project_app), or None outside.
+    fn world_to_window(&self, x: f64, z: f64) -> Option<(usize, usize)> {
+        crate::planning::step::window_cell(&self.inner, self.resolution_m, [x, z])
+    }
+    /// World `(x, z)` metres of the centre of window cell `(row, col)` (eq. gtm_unproject_app).
+    fn window_to_world(&self, row: usize, col: usize) -> (f64, f64) {
+        let p = crate::planning::step::cell_xz(&self.inner, self.resolution_m, (row, col));
+        (p[0], p[1])
+    }
+}
+
+/// The unbounded world-aligned Global Top-Down Map (paper §Global BEV map), in tiles.
+#[pyclass(name = "GlobalMap", module = "rust_tools._core")]
+pub struct PyGlobalMap {
+    pub inner: GlobalMap,
+}
+
+fn key_bytes(
+    py: Python<'_>,
+    tiles: Vec<(TileKey, [u8; 32], Vec<u8>)>,
+) -> Vec<((i32, i32), String, Bound<'_, PyBytes>)> {
+    tiles
+        .into_iter()
+        .map(|(k, h, b)| (k, h.iter().map(|x| format!("{x:02x}")).collect::<String>(), PyBytes::new(py, &b)))
+        .collect()
+}
+
+fn parse_hash(s: &str) -> Result<[u8; 32], ToolError> {
+    let bad = || ToolError::Snapshot(format!("hash {s:?} is not 64 hex digits"));
+    if s.len() != 64 || !s.is_ascii() {
+        return Err(bad());
+    }
+    let mut out = [0u8; 32];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = u8::from_str_radix(&s[2 * i..2 * i + 2], 16).map_err(|_| bad())?;
+    }
+    Ok(out)
+}
+
+#[pymethods]
+impl PyGlobalMap {
+    /// `GlobalMap(resolution_m=0.05, tile_size=64, feature_dim=0, lambda_occ=0.98, ...)`;
+    /// defaults match graph.config.MappingConfig.
+    #[new]
+    #[pyo3(signature = (resolution_m = 0.05, tile_size = 64, feature_dim = 0, lambda_occ = 0.98,
+                        ground_tolerance_m = 0.10, obstacle_min_m = 0.15, obstacle_max_m = 1.60,
+                        occ_hit_logodds = 0.85))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        resolution_m: f32,
+        tile_size: usize,
+        feature_dim: usize,
+        lambda_occ: f32,
+        ground_tolerance_m: f32,
+        obstacle_min_m: f32,
+        obstacle_max_m: f32,
+        occ_hit_logodds: f32,
+    ) -> PyResult<Self> {
+        let params = MapParams {
+            resolution_m,
+            tile_size,
+            feature_dim,
+            lambda_occ,
+            occ_hit_logodds,
+            bands: HeightBands { ground_tolerance_m, obstacle_min_m, obstacle_max_m },
+            ..Default::default()
+        };
+        Ok(Self { inner: GlobalMap::new(params)? })
+    }
+
+    #[getter]
+    fn resolution_m(&self) -> f32 {
+        self.inner.params().resolution_m
+    }
+    #[getter]
+    fn tile_size(&self) -> usize {
+        self.inner.params().tile_size
+    }
+    #[getter]
+    fn feature_dim(&self) -> usize {
+        self.inner.params().feature_dim
+    }
+    /// Number of allocated tiles.
+    #[getter]
+    fn tile_count(&self) -> usize {
+        self.inner.tile_count()
+    }
+    /// `(min_x, min_z, max_x, max_z)` metres covered by allocated tiles, or None when empty.
+    #[getter]
+    fn bounds(&self) -> Option<(f64, f64, f64, f64)> {
+        self.inner.bounds()
+    }
+
+    /// Fuses one frame of world points; returns counts of ground / obstacle / ignored points and
+    /// updated cells. `points_world`: (N, 3) float32/float64 world frame (y up, metres);
+    /// `confidence`: (N,) >= 0; `floor_y`: floor height the bands are measured from; `values`:
+    /// (N,) semantic values; `features`: (N, D). GIL released.
+    #[pyo3(signature = (points_world, confidence, floor_y, values = None, features = None))]
+    fn integrate<'py>(
+        &mut self,
+        py: Python<'py>,
+        points_world: &Bound<'py, PyAny>,
+        confidence: &Bound<'py, PyAny>,
+        floor_y: f32,
+        values: Option<&Bound<'py, PyAny>>,
+        features: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (pts, ps) = floats("points_world", points_world, 2)?;
+        if ps[1] != 3 {
+            return Err(ToolError::shape(format!("points_world must have shape (N, 3), got {ps:?}")).into());
+        }
+        if ps[0] == 0 {
+            return Err(ToolError::shape("points_world is empty").into());
+        }
+        let (conf, cs) = floats("confidence", confidence, 1)?;
+        if cs[0] != ps[0] {
+            return Err(ToolError::shape(format!("{} points but {} confidences", ps[0], cs[0])).into());
+        }
+        let vals = values.map(|v| floats("values", v, 1)).transpose()?;
+        let feats = features.map(|f| floats("features", f, 2)).transpose()?;
+        if let Some((_, fs)) = &feats {
+            if fs[1] != self.inner.params().feature_dim {
+                return Err(ToolError::shape(format!(
+                    "features must have shape (N, {}), got {fs:?}",
+                    self.inner.params().feature_dim
+                ))
+                .into());
+            }
+        }
+        if let Some((_, vs)) = &vals {
+            if vs[0] != ps[0] {
+                return Err(ToolError::shape(format!("{} points but {} values", ps[0], vs[0])).into());
+            }
+        }
+        let (pts, conf) = (pts.data(), conf.data());
+        let vals = vals.as_ref().map(|(v, _)| v.data());
+        let feats = feats.as_ref().map(|(f, _)| f.data());
+        let map = &mut self.inner;
+        let stats = py.detach(|| {
+            let sem = Semantics { values: vals.as_deref(), features: feats.as_deref() };
+            map.integrate_flat(&pts, &conf, floor_y, sem)
+        })?;
+        let d = PyDict::new(py);
+        d.set_item("points_ground", stats.points_ground)?;
+        d.set_item("points_obstacle", stats.points_obstacle)?;
+        d.set_item("points_ignored", stats.points_ignored)?;
+        d.set_item("cells_updated", stats.cells_updated)?;
+        Ok(d)
+    }
+
+    /// Occupancy evidence along a forward motion from `start_xz` (world metres) with heading
+    /// `yaw_rad` (Habitat: about +y, yaw 0 faces -z) that did not move: the strip of half-width
+    /// `half_width_m` between `near_m` and `far_m` ahead gets `logodds`. Returns cells marked.
+    #[pyo3(signature = (start_xz, yaw_rad, near_m = 0.1, far_m = 0.35, half_width_m = 0.1, logodds = 2.0))]
+    fn mark_blocked_motion(
+        &mut self,
+        start_xz: (f64, f64),
+        yaw_rad: f64,
+        near_m: f64,
+        far_m: f64,
+        half_width_m: f64,
+        logodds: f32,
+    ) -> PyResult<usize> {
+        Ok(self.inner.mark_blocked_motion(
+            [start_xz.0, start_xz.1],
+            yaw_rad,
+            near_m,
+            far_m,
+            half_width_m,
+            logodds,
+        )?)
+    }
+
+    /// Multiplies the semantic value and the value/feature confidences by `factor` in [0, 1]
+    /// (new sub-instruction); geometry and exploration are untouched.
+    fn attenuate_semantics(&mut self, factor: f32) -> PyResult<()> {
+        Ok(self.inner.attenuate_semantics(factor)?)
+    }
+
+    /// The `size x size` window centred on the global cell of `center_xz` (world metres);
+    /// `with_features` also copies the D-dim features. GIL released.
+    #[pyo3(signature = (center_xz, size = 480, with_features = false))]
+    fn local_window(
+        &self,
+        py: Python<'_>,
+        center_xz: (f64, f64),
+        size: usize,
+        with_features: bool,
+    ) -> PyResult<PyLocalWindow> {
+        if !(center_xz.0.is_finite() && center_xz.1.is_finite()) {
+            return Err(ToolError::value("center_xz must be finite").into());
+        }
+        if size == 0 || size > 8192 {
+            return Err(ToolError::value(format!("size must be in [1, 8192], got {size}")).into());
+        }
+        let map = &self.inner;
+        let center = map.world_to_cell(center_xz.0, center_xz.1);
+        let mut win = LocalWindow::default();
+        py.detach(|| map.fill_window(center, size, with_features, &mut win));
+        Ok(PyLocalWindow { inner: win, resolution_m: map.params().resolution_m as f64 })
+    }
+
+    /// Global cell `(row, col)` = `(round(z / r), round(x / r))` of world `(x, z)` metres.
+    fn world_to_cell(&self, x: f64, z: f64) -> PyResult<(i64, i64)> {
+        if !(x.is_finite() && z.is_finite()) {
+            return Err(ToolError::value("x and z must be finite").into());
+        }
+        Ok(self.inner.world_to_cell(x, z))
+    }
+
+    /// World `(x, z)` metres of the centre of global cell `(row, col)`.
+    fn cell_to_world(&self, row: i64, col: i64) -> (f64, f64) {
+        self.inner.cell_to_world(row, col)
+    }
+
+    /// Tiles changed since the previous call as `[((tile_row, tile_col), blake3_hex, bytes)]`,
+    /// sorted by key; bytes follow the documented little-endian tile layout, version 1.
+    fn snapshot_changed<'py>(&mut self, py: Python<'py>) -> Vec<((i32, i32), String, Bound<'py, PyBytes>)> {
+        let tiles = self.inner.snapshot_changed();
+        key_bytes(py, tiles)
+    }
+
+    /// Every tile as `[((tile_row, tile_col), blake3_hex, bytes)]`, sorted by key.
+    fn snapshot_all<'py>(&self, py: Python<'py>) -> Vec<((i32, i32), String, Bound<'py, PyBytes>)> {
+        key_bytes(py, self.inner.snapshot_all())
+    }
+
+    /// Restores `[(key, blake3_hex, bytes)]`; with `replace` the map first drops all tiles.
+    /// Raises SnapshotError (and changes nothing) on a hash mismatch or corrupt bytes.
+    #[pyo3(signature = (tiles, replace = true))]
+    fn restore(&mut self, tiles: Vec<((i32, i32), String, Vec<u8>)>, replace: bool) -> PyResult<()> {
+        let parsed: Vec<(TileKey, [u8; 32], &[u8])> = tiles
+            .iter()
+            .map(|(k, h, b)| parse_hash(h).map(|h| (*k, h, b.as_slice())))
+            .collect::<Result<_, _>>()?;
+        Ok(self.inner.restore(&parsed, replace)?)
+    }
+
+    fn __repr__(&self) -> String {
+        let p = self.inner.params();
+        format!(
+            "GlobalMap(resolution_m={}, tile_size={}, feature_dim={}, tiles={})",
+            p.resolution_m,
+            p.tile_size,
+            p.feature_dim,
+            self.inner.tile_count()
+        )
+    }
+}
 
 /// Registers the mapping classes and functions.
-pub fn register(_m: &Bound<'_, PyModule>) -> PyResult<()> {
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyGlobalMap>()?;
+    m.add_class::<PyLocalWindow>()?;
     Ok(())
 }

@@ -1,14 +1,18 @@
 //! Bindings of `crate::planning`: Fast Marching distance, safe region, SLIC waypoints, local
 //! planner. Also the numpy argument helpers shared with `py::mapping`.
 
-use numpy::{Element, IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArray2};
+use numpy::{Element, IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
+use pyo3::types::PyDict;
+
 use crate::error::ToolError;
-use crate::planning::{self, FmmOptions};
+use crate::planning::local::{PreviousWaypoint, Selection};
+use crate::planning::{self, FmmOptions, PlanParams, SelectParams, SlicParams};
+use crate::py::mapping::PyLocalWindow;
 
 /// Describes a Python object for an error message: `ndarray(float64, shape=(3, 4))` or its type.
-fn describe(obj: &Bound<'_, PyAny>) -> String {
+pub(crate) fn describe(obj: &Bound<'_, PyAny>) -> String {
     let dtype = obj.getattr("dtype").and_then(|d| d.str().map(|s| s.to_string()));
     let shape = obj.getattr("shape").and_then(|s| s.str().map(|s| s.to_string()));
     match (dtype, shape) {
@@ -60,8 +64,327 @@ fn fmm_distance<'py>(
     Ok(out.into_pyarray(py))
 }
 
+fn flat_bool(a: &PyReadonlyArray2<'_, bool>) -> Vec<bool> {
+    let v = a.as_array();
+    match v.as_slice() {
+        Some(s) => s.to_vec(),
+        None => v.iter().copied().collect(),
+    }
+}
+
+fn same_shape(names: &str, a: &[usize], b: &[usize]) -> PyResult<()> {
+    if a != b {
+        return Err(ToolError::shape(format!("{names} differ in shape: {a:?} vs {b:?}")).into());
+    }
+    if a.contains(&0) {
+        return Err(ToolError::shape(format!("{names} are empty ({a:?})")).into());
+    }
+    Ok(())
+}
+
+fn to_grid<'py, T: Element>(py: Python<'py>, h: usize, w: usize, v: Vec<T>) -> Bound<'py, PyArray2<T>> {
+    numpy::ndarray::Array2::from_shape_vec((h, w), v).expect("h*w").into_pyarray(py)
+}
+
+/// Safe reachable region of eq. feasible_region: navigable, not occupied, farther than
+/// `d_safe_m` from every occupied cell (exact EDT), 4-connected component of `agent_cell`.
+/// `navigable`, `occupied`: bool (H, W). Returns `(region bool (H, W), seed cell or None)`; the
+/// seed is the agent's cell, or the nearest safe cell within `snap_radius_m` when the agent's
+/// own cell is not safe.
+#[pyfunction]
+#[pyo3(signature = (navigable, occupied, agent_cell, d_safe_m = 0.25, resolution_m = 0.05, snap_radius_m = 0.5))]
+#[allow(clippy::type_complexity)]
+fn safe_region<'py>(
+    py: Python<'py>,
+    navigable: &Bound<'py, PyAny>,
+    occupied: &Bound<'py, PyAny>,
+    agent_cell: (usize, usize),
+    d_safe_m: f64,
+    resolution_m: f64,
+    snap_radius_m: f64,
+) -> PyResult<(Bound<'py, PyArray2<bool>>, Option<(usize, usize)>)> {
+    let nav = array2::<bool>("navigable", "bool", navigable)?;
+    let occ = array2::<bool>("occupied", "bool", occupied)?;
+    same_shape("navigable and occupied", nav.shape(), occ.shape())?;
+    if !(resolution_m.is_finite() && resolution_m > 0.0) {
+        return Err(ToolError::value("resolution_m must be > 0").into());
+    }
+    let (h, w) = (nav.shape()[0], nav.shape()[1]);
+    let (n, o) = (flat_bool(&nav), flat_bool(&occ));
+    let reg = py.detach(|| {
+        planning::safe_region(
+            h,
+            w,
+            &n,
+            &o,
+            agent_cell,
+            (d_safe_m / resolution_m) as f32,
+            (snap_radius_m / resolution_m) as f32,
+        )
+    })?;
+    Ok((to_grid(py, h, w, reg.mask), reg.seed))
+}
+
+/// Frontier cells: cells of `region` (bool (H, W)) with a 4-neighbour that is not `known`.
+#[pyfunction]
+fn frontiers<'py>(
+    py: Python<'py>,
+    region: &Bound<'py, PyAny>,
+    known: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<bool>>> {
+    let r = array2::<bool>("region", "bool", region)?;
+    let k = array2::<bool>("known", "bool", known)?;
+    same_shape("region and known", r.shape(), k.shape())?;
+    let (h, w) = (r.shape()[0], r.shape()[1]);
+    let out = planning::frontiers(h, w, &flat_bool(&r), &flat_bool(&k))?;
+    Ok(to_grid(py, h, w, out))
+}
+
+type CandidateTuple = ((usize, usize), f32, usize);
+
+/// Semantic SLIC candidates (eq. semantic_slic_app). `region`: bool (H, W); `value`: float32
+/// (H, W); `features`: float32 (H, W, D) unit vectors or None. Returns `(labels int32 (H, W),
+/// [(cell (row, col), score J, area cells)])`: label = index of the kept 8-connected component,
+/// -1 elsewhere; the cell is the component's cell nearest its centroid. GIL released.
+#[pyfunction]
+#[pyo3(signature = (region, value, features = None, *, step_cells = 20, lambda1 = 20.0, lambda2 = 10.0,
+                    iterations = 4, a_min_cells = 40))]
+#[allow(clippy::too_many_arguments)]
+fn semantic_slic<'py>(
+    py: Python<'py>,
+    region: &Bound<'py, PyAny>,
+    value: &Bound<'py, PyAny>,
+    features: Option<&Bound<'py, PyAny>>,
+    step_cells: usize,
+    lambda1: f32,
+    lambda2: f32,
+    iterations: usize,
+    a_min_cells: usize,
+) -> PyResult<(Bound<'py, PyArray2<i32>>, Vec<CandidateTuple>)> {
+    let r = array2::<bool>("region", "bool", region)?;
+    let v = array2::<f32>("value", "float32", value)?;
+    same_shape("region and value", r.shape(), v.shape())?;
+    let (h, w) = (r.shape()[0], r.shape()[1]);
+    let vals: Vec<f32> = v.as_array().iter().copied().collect();
+    if vals.iter().any(|x| !x.is_finite()) {
+        return Err(ToolError::value("value has non-finite entries").into());
+    }
+    let (feat, d) = match features {
+        Some(f) => {
+            let a = f.cast::<numpy::PyArray3<f32>>().map_err(|_| {
+                PyErr::from(ToolError::shape(format!(
+                    "features must be a 3-D numpy array of dtype float32, got {}",
+                    describe(f)
+                )))
+            })?;
+            let ro = a.readonly();
+            let view = ro.as_array();
+            if view.shape()[0] != h || view.shape()[1] != w {
+                return Err(ToolError::shape(format!(
+                    "features {:?} do not match the region ({h}, {w})",
+                    view.shape()
+                ))
+                .into());
+            }
+            let fv: Vec<f32> = view.iter().copied().collect();
+            if fv.iter().any(|x| !x.is_finite()) {
+                return Err(ToolError::value("features have non-finite entries").into());
+            }
+            (fv, view.shape()[2])
+        }
+        None => (Vec::new(), 0),
+    };
+    let reg = flat_bool(&r);
+    let params = SlicParams { step_cells, lambda1, lambda2, iterations, a_min_cells };
+    let res = py.detach(|| planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
+    let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
+    Ok((to_grid(py, h, w, res.labels), cands))
+}
+
+fn selection_dict<'py>(py: Python<'py>, s: &Selection) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("xz", s.xz.map(|p| (p[0], p[1])))?;
+    d.set_item("index", s.index)?;
+    d.set_item("score", s.score)?;
+    d.set_item("reason", s.reason.as_str())?;
+    d.set_item("suppressed", s.suppressed)?;
+    d.set_item("previous_reached", s.previous_reached)?;
+    Ok(d)
+}
+
+/// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details).
+/// `candidates`: `[((x, z), score)]` world metres; `previous`: `((x, z), score or None,
+/// reachable, failed)` or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a dict
+/// with `xz`, `index`, `score`, `reason` ("kept_previous" | "best" | "fallback" |
+/// "no_candidate"), `suppressed`, `previous_reached`.
+#[pyfunction]
+#[pyo3(signature = (candidates, agent_xz, previous = None, history = Vec::new(), *, d_wp_m = 0.25,
+                    d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn select_waypoint<'py>(
+    py: Python<'py>,
+    candidates: Vec<((f64, f64), f64)>,
+    agent_xz: (f64, f64),
+    previous: Option<((f64, f64), Option<f64>, bool, bool)>,
+    history: Vec<((f64, f64), (f64, f64))>,
+    d_wp_m: f64,
+    d_cyc_pos_m: f64,
+    d_cyc_wp_m: f64,
+    hysteresis_margin: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let c: Vec<([f64; 2], f64)> = candidates.iter().map(|((x, z), s)| ([*x, *z], *s)).collect();
+    let h: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
+    let prev = previous.map(|((x, z), score, reachable, failed)| PreviousWaypoint {
+        xz: [x, z],
+        score,
+        reachable,
+        failed,
+    });
+    let p = SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin };
+    let s = planning::select_waypoint(&c, prev, [agent_xz.0, agent_xz.1], &h, &p)?;
+    selection_dict(py, &s)
+}
+
+/// Short-term goal: steepest descent of `distance` (float32 (H, W), +inf outside the region)
+/// from `start_cell` over the 8 neighbours (no corner cutting) for `horizon_cells` cells of
+/// path. Returns `((row, col), path length in cells)` or None when the start is unreachable.
+#[pyfunction]
+fn short_term_goal(
+    distance: &Bound<'_, PyAny>,
+    start_cell: (usize, usize),
+    horizon_cells: f32,
+) -> PyResult<Option<((usize, usize), f32)>> {
+    let d = array2::<f32>("distance", "float32", distance)?;
+    let (h, w) = (d.shape()[0], d.shape()[1]);
+    if h == 0 || w == 0 {
+        return Err(ToolError::shape("distance is empty").into());
+    }
+    if start_cell.0 >= h || start_cell.1 >= w {
+        return Err(ToolError::value(format!("start_cell {start_cell:?} is outside ({h}, {w})")).into());
+    }
+    if !(horizon_cells.is_finite() && horizon_cells >= 0.0) {
+        return Err(ToolError::value("horizon_cells must be finite and >= 0").into());
+    }
+    let v: Vec<f32> = d.as_array().iter().copied().collect();
+    if v.iter().any(|x| x.is_nan()) {
+        return Err(ToolError::value("distance has NaN entries").into());
+    }
+    Ok(planning::short_term_goal(h, w, &v, start_cell, horizon_cells))
+}
+
+/// Discrete controller: heading error `e = wrap(yaw_towards(goal) - yaw_rad)` (Habitat yaw about
+/// +y, yaw 0 faces -z, positive = left); FORWARD when `|e| <= tolerance_deg`, else TURN_LEFT
+/// (e > 0) or TURN_RIGHT. Returns `(action, e in radians)`.
+#[pyfunction]
+#[pyo3(signature = (agent_xz, yaw_rad, goal_xz, tolerance_deg = 15.0))]
+fn discrete_action(
+    agent_xz: (f64, f64),
+    yaw_rad: f64,
+    goal_xz: (f64, f64),
+    tolerance_deg: f64,
+) -> PyResult<(&'static str, f64)> {
+    let (a, e) = planning::discrete_action(
+        [agent_xz.0, agent_xz.1],
+        yaw_rad,
+        [goal_xz.0, goal_xz.1],
+        tolerance_deg.to_radians(),
+    )?;
+    Ok((a.as_str(), e))
+}
+
+/// One planning step on a `LocalWindow`: safe region, semantic SLIC, waypoint selection, FMM
+/// from the waypoint stopped once the agent's cell is settled, short-term goal, action.
+/// `previous`: `((x, z), failed)` of the last waypoint or None; `history`: `[((agent x, z),
+/// (waypoint x, z))]`. Returns a dict: `region` bool (S, S), `labels` int32 (S, S),
+/// `candidates` [((x, z), score)], `selection` (as select_waypoint), `waypoint_cell`,
+/// `distance_m` float32 (S, S) or None, `fmm_settled`, `goal_cell`, `goal_xz`,
+/// `path_length_m`, `action` ("FORWARD" | "TURN_LEFT" | "TURN_RIGHT" | None),
+/// `heading_error_rad`, `stage_ms` {region, slic, select, fmm, goal}. GIL released.
+#[pyfunction]
+#[pyo3(signature = (window, agent_xz, yaw_rad, previous = None, history = Vec::new(), *, d_safe_m = 0.25,
+                    snap_radius_m = 0.5, slic_step_cells = 20, slic_lambda1 = 20.0, slic_lambda2 = 10.0,
+                    slic_iterations = 4, a_min_cells = 40, d_wp_m = 0.25, d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30,
+                    hysteresis_margin = 0.05, horizon_m = 1.0, turn_tolerance_deg = 15.0))]
+#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+fn plan_step<'py>(
+    py: Python<'py>,
+    window: &PyLocalWindow,
+    agent_xz: (f64, f64),
+    yaw_rad: f64,
+    previous: Option<((f64, f64), bool)>,
+    history: Vec<((f64, f64), (f64, f64))>,
+    d_safe_m: f64,
+    snap_radius_m: f64,
+    slic_step_cells: usize,
+    slic_lambda1: f32,
+    slic_lambda2: f32,
+    slic_iterations: usize,
+    a_min_cells: usize,
+    d_wp_m: f64,
+    d_cyc_pos_m: f64,
+    d_cyc_wp_m: f64,
+    hysteresis_margin: f64,
+    horizon_m: f64,
+    turn_tolerance_deg: f64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let params = PlanParams {
+        resolution_m: window.resolution_m,
+        d_safe_m,
+        snap_radius_m,
+        slic: SlicParams {
+            step_cells: slic_step_cells,
+            lambda1: slic_lambda1,
+            lambda2: slic_lambda2,
+            iterations: slic_iterations,
+            a_min_cells,
+        },
+        select: SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin },
+        horizon_m,
+        turn_tolerance_rad: turn_tolerance_deg.to_radians(),
+        fmm_order: 2,
+    };
+    let prev = previous.map(|((x, z), failed)| ([x, z], failed));
+    let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
+    let win = &window.inner;
+    let out =
+        py.detach(|| planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params))?;
+    let s = win.size;
+    let d = PyDict::new(py);
+    d.set_item("region", to_grid(py, s, s, out.region.mask))?;
+    d.set_item("region_seed", out.region.seed)?;
+    d.set_item("labels", to_grid(py, s, s, out.slic.labels))?;
+    let cands: Vec<((f64, f64), f64)> = out.candidates_xz.iter().map(|(p, sc)| ((p[0], p[1]), *sc)).collect();
+    d.set_item("candidates", cands)?;
+    d.set_item("selection", selection_dict(py, &out.selection)?)?;
+    d.set_item("waypoint_cell", out.waypoint_cell)?;
+    if out.distance_m.is_empty() {
+        d.set_item("distance_m", py.None())?;
+    } else {
+        d.set_item("distance_m", to_grid(py, s, s, out.distance_m))?;
+    }
+    d.set_item("fmm_settled", out.fmm_settled)?;
+    d.set_item("goal_cell", out.goal_cell)?;
+    d.set_item("goal_xz", out.goal_xz.map(|p| (p[0], p[1])))?;
+    d.set_item("path_length_m", out.path_length_m)?;
+    d.set_item("action", out.action.map(|a| a.as_str()))?;
+    d.set_item("heading_error_rad", out.heading_error_rad)?;
+    let st = PyDict::new(py);
+    for (k, v) in ["region", "slic", "select", "fmm", "goal"].iter().zip(out.stage_ms) {
+        st.set_item(*k, v)?;
+    }
+    d.set_item("stage_ms", st)?;
+    Ok(d)
+}
+
 /// Registers the planning functions.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fmm_distance, m)?)?;
+    m.add_function(wrap_pyfunction!(safe_region, m)?)?;
+    m.add_function(wrap_pyfunction!(frontiers, m)?)?;
+    m.add_function(wrap_pyfunction!(semantic_slic, m)?)?;
+    m.add_function(wrap_pyfunction!(select_waypoint, m)?)?;
+    m.add_function(wrap_pyfunction!(short_term_goal, m)?)?;
+    m.add_function(wrap_pyfunction!(discrete_action, m)?)?;
+    m.add_function(wrap_pyfunction!(plan_step, m)?)?;
     Ok(())
 }
