@@ -100,3 +100,113 @@ def test_fmm_non_contiguous_views_and_order_one() -> None:
 def test_fmm_bad_inputs(trav: np.ndarray, src: np.ndarray, kwargs: dict[str, object], error: type) -> None:
     with pytest.raises(error):
         rust_tools.fmm_distance(trav, src, **kwargs)  # type: ignore[arg-type]
+
+
+def _corridor_map() -> tuple[np.ndarray, np.ndarray]:
+    occ = np.zeros((80, 80), dtype=bool)
+    occ[40, :60] = True  # a wall with a gap at columns >= 60
+    occ[:, 0] = occ[:, -1] = occ[0, :] = occ[-1, :] = True
+    nav = ~occ
+    return nav, occ
+
+
+def test_safe_region_clearance_matches_scipy_edt() -> None:
+    from scipy import ndimage
+
+    nav, occ = _corridor_map()
+    region, seed = rust_tools.safe_region(nav, occ, (20, 20), d_safe_m=0.25, resolution_m=0.05)
+    assert seed == (20, 20) and region.dtype == np.bool_
+    clearance = ndimage.distance_transform_edt(~occ)
+    assert np.all(clearance[region] > 5.0)
+    # everything with clearance > 5 cells on the agent's side of the wall (4-connected) is in
+    labels, _ = ndimage.label(nav & (clearance > 5.0))
+    assert np.array_equal(region, labels == labels[20, 20])
+    # both sides are connected through the gap
+    assert region[60, 20]
+    known = np.ones_like(nav)
+    known[10:15, 10:15] = False
+    front = rust_tools.frontiers(region, known)
+    assert front.any() and np.all(region[front])
+    assert np.all(~front[20:30, 20:30])
+
+
+def test_semantic_slic_components_are_connected_and_inside() -> None:
+    from scipy import ndimage
+
+    nav, occ = _corridor_map()
+    region, _ = rust_tools.safe_region(nav, occ, (20, 20))
+    value = np.zeros(nav.shape, np.float32)
+    value[50:, :] = 0.9
+    feats = np.zeros((80, 80, 2), np.float32)
+    feats[..., 0] = 1.0
+    labels, cands = rust_tools.semantic_slic(region, value, feats, step_cells=12, a_min_cells=20)
+    assert labels.dtype == np.int32 and cands
+    for i, (cell, score, area) in enumerate(cands):
+        comp = labels == i
+        assert comp.sum() == area >= 20
+        assert np.all(region[comp]) and comp[cell]
+        _, n = ndimage.label(comp, structure=np.ones((3, 3)))
+        assert n == 1
+        assert score == pytest.approx(float(value[comp].mean()), abs=1e-5)
+    best = max(cands, key=lambda c: c[1])
+    assert best[0][0] >= 50
+
+
+def test_select_goal_and_action() -> None:
+    cands = [((2.0, 0.0), 0.5), ((0.0, 3.0), 0.9)]
+    s = rust_tools.select_waypoint(cands, (0.0, 0.0))
+    assert s["index"] == 1 and s["reason"] == "best"
+    kept = rust_tools.select_waypoint(cands, (0.0, 0.0), previous=((2.0, 0.0), 0.88, True, False))
+    assert kept["reason"] == "kept_previous"
+    loop = rust_tools.select_waypoint(cands, (0.0, 0.0), history=[((0.1, 0.0), (0.0, 3.1))])
+    assert loop["index"] == 0 and loop["suppressed"] == 1
+    # yaw 0 faces -z; positive heading error turns left (towards -x)
+    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (0.0, -1.0))[0] == "FORWARD"
+    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (-1.0, 0.0))[0] == "TURN_LEFT"
+    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (1.0, -0.2))[0] == "TURN_RIGHT"
+    trav = np.ones((30, 30), bool)
+    src = np.zeros_like(trav)
+    src[0, 0] = True
+    d = rust_tools.fmm_distance(trav, src)
+    goal = rust_tools.short_term_goal(d, (20, 20), 5.0)
+    assert goal is not None and d[goal[0]] < d[20, 20] and goal[1] >= 5.0
+
+
+def test_plan_step_on_a_map() -> None:
+    m = rust_tools.GlobalMap()
+    xs, zs = np.meshgrid(np.arange(-3, 3, 0.04), np.arange(-3, 3, 0.04))
+    wall = (np.abs(zs) < 0.05) & (xs < 1.5)
+    pts = np.stack([xs, np.where(wall, 0.8, 0.0), zs], -1).reshape(-1, 3).astype(np.float32)
+    vals = np.where(pts[:, 2] < -1.0, 0.9, 0.1).astype(np.float32)
+    m.integrate(pts, np.ones(len(pts), np.float32), 0.0, values=vals)
+    win = m.local_window((-1.0, 1.5), 200)
+    out = rust_tools.plan_step(win, (-1.0, 1.5), 0.0)
+    assert out["action"] in {"FORWARD", "TURN_LEFT", "TURN_RIGHT"}
+    wp = out["selection"]["xz"]
+    assert wp is not None and wp[1] < -1.0
+    assert out["distance_m"].dtype == np.float32 and out["fmm_settled"] > 0
+    assert set(out["stage_ms"]) == {"region", "slic", "select", "fmm", "goal"}
+    again = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, previous=(wp, False))
+    assert again["selection"]["reason"] == "kept_previous"
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.plan_step(win, (50.0, 50.0), 0.0)
+
+
+def test_planner_bad_inputs() -> None:
+    nav, occ = _corridor_map()
+    with pytest.raises(rust_tools.ShapeError):
+        rust_tools.safe_region(nav, occ[:10], (1, 1))
+    with pytest.raises(rust_tools.ShapeError):
+        rust_tools.safe_region(nav.astype(np.uint8), occ, (1, 1))
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.safe_region(nav, occ, (100, 1))
+    with pytest.raises(rust_tools.ShapeError):
+        rust_tools.semantic_slic(nav, np.zeros((80, 80), np.float64))
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.semantic_slic(nav, np.full((80, 80), np.nan, np.float32))
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.discrete_action((0.0, float("nan")), 0.0, (1.0, 1.0))
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0))
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.short_term_goal(np.zeros((4, 4), np.float32), (9, 9), 3.0)

@@ -1,0 +1,142 @@
+"""Bindings of rust_tools' Global Top-Down Map: fusion, windows, motion marks, snapshots, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rust_tools
+
+
+def _frame(rng: np.random.Generator, n: int = 2000) -> tuple[np.ndarray, np.ndarray]:
+    pts = rng.uniform(-3.0, 3.0, size=(n, 3)).astype(np.float32)
+    pts[: n // 2, 1] = 0.0  # floor
+    pts[n // 2 :, 1] = rng.uniform(0.3, 1.2, size=n - n // 2)  # obstacles
+    pts[n // 2 :, 0] = rng.uniform(1.0, 1.1, size=n - n // 2)  # a wall at x in [1.0, 1.1]
+    return pts, rng.uniform(0.2, 1.0, size=n).astype(np.float32)
+
+
+def test_integrate_and_window_layers() -> None:
+    m = rust_tools.GlobalMap(feature_dim=4, tile_size=32)
+    rng = np.random.default_rng(0)
+    pts, conf = _frame(rng)
+    feats = rng.normal(size=(len(pts), 4)).astype(np.float32)
+    vals = np.where(pts[:, 2] < 0.0, 0.9, 0.1).astype(np.float32)
+    stats = m.integrate(pts, conf, 0.0, values=vals, features=feats)
+    assert stats["points_ground"] == 1000 and stats["points_obstacle"] == 1000
+    assert m.tile_count > 0
+    bounds = m.bounds
+    assert bounds is not None and bounds[0] <= -3.0 and bounds[1] <= -3.0
+    assert bounds[2] >= 3.0 and bounds[3] >= 3.0
+    w = m.local_window((0.0, 0.0), 160, with_features=True)
+    assert w.size == 160 and w.origin_cell == (-80, -80)
+    nav, occ, known = w.navigable, w.occupied, w.known
+    assert nav.shape == (160, 160) and nav.dtype == np.bool_
+    assert not np.any(nav & occ)
+    # the wall column is occupied, cells never observed are unknown
+    row, col = w.world_to_window(1.05, 0.5) or (0, 0)
+    assert occ[row, col]
+    far = w.world_to_window(-3.9, -3.9) or (0, 0)
+    assert not known[far]
+    feats_w = w.features
+    assert feats_w is not None and feats_w.shape == (160, 160, 4)
+    norms = np.linalg.norm(feats_w[known], axis=-1)
+    assert np.allclose(norms[norms > 0], 1.0, atol=1e-5)
+    # value fusion: cells at z < 0 carry the high value
+    val = w.value
+    r_neg, c_neg = w.world_to_window(-1.0, -1.5) or (0, 0)
+    r_pos, c_pos = w.world_to_window(-1.0, 1.5) or (0, 0)
+    if known[r_neg, c_neg] and known[r_pos, c_pos]:
+        assert val[r_neg, c_neg] > val[r_pos, c_pos]
+    assert w.window_to_world(80, 80) == (0.0, 0.0)
+    assert m.world_to_cell(0.26, -0.51) == (-10, 5)
+    assert m.cell_to_world(-10, 5) == pytest.approx((0.25, -0.5))
+
+
+def test_float64_points_equal_float32_points() -> None:
+    rng = np.random.default_rng(1)
+    pts, conf = _frame(rng, 500)
+    a, b = rust_tools.GlobalMap(), rust_tools.GlobalMap()
+    a.integrate(pts, conf, 0.0)
+    b.integrate(pts.astype(np.float64), conf.astype(np.float64), 0.0)
+    assert [t[1] for t in a.snapshot_all()] == [t[1] for t in b.snapshot_all()]
+
+
+def test_blocked_motion_and_attenuation() -> None:
+    m = rust_tools.GlobalMap()
+    floor = np.array(
+        [[x, 0.0, z] for x in np.arange(-1, 1, 0.05) for z in np.arange(-1, 1, 0.05)], np.float32
+    )
+    m.integrate(floor, np.ones(len(floor), np.float32), 0.0, values=np.full(len(floor), 0.8, np.float32))
+    assert m.mark_blocked_motion((0.0, 0.0), 0.0) > 0  # yaw 0 faces -z
+    w = m.local_window((0.0, 0.0), 40)
+    ahead = w.world_to_window(0.0, -0.2) or (0, 0)
+    behind = w.world_to_window(0.0, 0.2) or (0, 0)
+    assert w.occupied[ahead] and not w.navigable[ahead]
+    assert w.navigable[behind]
+    before = w.value[behind]
+    m.attenuate_semantics(0.5)
+    after = m.local_window((0.0, 0.0), 40)
+    assert after.value[behind] == pytest.approx(0.5 * before)
+    assert after.traversability[behind] == w.traversability[behind]
+
+
+def test_snapshot_restore_roundtrip_and_corruption() -> None:
+    rng = np.random.default_rng(2)
+    m = rust_tools.GlobalMap(feature_dim=3, tile_size=16)
+    for _ in range(3):
+        pts, conf = _frame(rng, 800)
+        m.integrate(pts, conf, 0.0, features=rng.normal(size=(800, 3)).astype(np.float32))
+    first = m.snapshot_changed()
+    assert len(first) == m.tile_count and m.snapshot_changed() == []
+    m.integrate(np.array([[0.0, 0.0, 0.0]], np.float32), np.ones(1, np.float32), 0.0)
+    second = m.snapshot_changed()
+    assert [k for k, _, _ in second] == [(0, 0)]
+    latest = {k: (h, b) for k, h, b in first + second}
+    fresh = rust_tools.GlobalMap(feature_dim=3, tile_size=16)
+    fresh.restore([(k, h, b) for k, (h, b) in latest.items()])
+    assert fresh.snapshot_all() == m.snapshot_all()
+    key, digest, data = m.snapshot_all()[0]
+    corrupt = bytearray(data)
+    corrupt[40] ^= 0xFF
+    with pytest.raises(rust_tools.SnapshotError):
+        fresh.restore([(key, digest, bytes(corrupt))], replace=False)
+    with pytest.raises(rust_tools.SnapshotError):
+        fresh.restore([(key, "zz" * 32, data)], replace=False)
+    with pytest.raises(rust_tools.SnapshotError):
+        rust_tools.GlobalMap(feature_dim=2, tile_size=16).restore([(key, digest, data)])
+    assert fresh.snapshot_all() == m.snapshot_all()
+
+
+@pytest.mark.parametrize(
+    ("points", "conf", "error"),
+    [
+        (np.zeros((5, 2), np.float32), np.ones(5, np.float32), rust_tools.ShapeError),
+        (np.zeros((0, 3), np.float32), np.ones(0, np.float32), rust_tools.ShapeError),
+        (np.zeros((5, 3), np.int64), np.ones(5, np.float32), rust_tools.ShapeError),
+        (np.zeros((5, 3), np.float32), np.ones(4, np.float32), rust_tools.ShapeError),
+        (np.full((5, 3), np.nan, np.float32), np.ones(5, np.float32), rust_tools.InvalidValueError),
+        (np.zeros((5, 3), np.float32), -np.ones(5, np.float32), rust_tools.InvalidValueError),
+    ],
+)
+def test_integrate_bad_inputs(points: np.ndarray, conf: np.ndarray, error: type) -> None:
+    with pytest.raises(error):
+        rust_tools.GlobalMap().integrate(points, conf, 0.0)
+
+
+def test_bad_construction_and_arguments() -> None:
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.GlobalMap(lambda_occ=0.0)
+    with pytest.raises(rust_tools.InvalidValueError):
+        rust_tools.GlobalMap(resolution_m=float("nan"))
+    m = rust_tools.GlobalMap(feature_dim=2)
+    with pytest.raises(rust_tools.ShapeError):
+        m.integrate(
+            np.zeros((3, 3), np.float32), np.ones(3, np.float32), 0.0, features=np.zeros((3, 5), np.float32)
+        )
+    with pytest.raises(rust_tools.InvalidValueError):
+        m.attenuate_semantics(2.0)
+    with pytest.raises(rust_tools.InvalidValueError):
+        m.local_window((float("nan"), 0.0), 10)
+    with pytest.raises(rust_tools.InvalidValueError):
+        m.mark_blocked_motion((0.0, 0.0), float("inf"))
