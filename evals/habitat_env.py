@@ -10,18 +10,24 @@ episode -> scene path and start state conversion, camera poses, action checking,
 raised when the simulator is missing. :class:`HabitatVLNEnv` itself imports ``habitat_sim`` on
 construction and is a thin loop over ``Simulator.step``.
 
-Interface (as the MuJoCo env): ``reset(options={"episode": Episode})`` -> ``(obs, info)``;
-``step(action)`` with the VLN-CE actions 0 STOP, 1 FORWARD, 2 TURN_LEFT, 3 TURN_RIGHT -> ``(obs,
-reward, terminated, truncated, info)``; ``obs`` holds ``rgb`` uint8 (H, W, 3), ``depth`` float32
-(H, W, 1) metres (when enabled), ``pose`` float64 (4, 4) ``T_cam_to_world`` and ``instruction``;
-``info`` carries the running metrics; ``get_agent_state`` / ``set_agent_state`` snapshot and
-restore the agent. Frames are Habitat's own (world y up, camera along -z, quaternions [x, y, z, w]).
+Interface (as ``LGVLN-House-v0``, :mod:`evals.world.env`): episodes are given at construction
+(a list of :class:`~evals.datasets.r2r_ce.Episode` or an R2R-CE ``{split}.json.gz``);
+``reset(options={"episode_id": i})`` (or the next episode, or a seeded pick with ``seed``) ->
+``(obs, info)``; ``step(action)`` with the VLN-CE actions 0 STOP, 1 FORWARD, 2 TURN_LEFT,
+3 TURN_RIGHT -> ``(obs, reward, terminated, truncated, info)`` with VLN-CE's reward (geodesic
+progress - 0.01, + 2.5 on a successful STOP); ``obs`` holds ``rgb`` uint8 (H, W, 3), ``depth``
+float32 (H, W, 1) metres (when enabled), ``pose`` float64 (7,) = feet position ``(x, y, z)`` and
+rotation ``[x, y, z, w]``, and ``instruction``; ``info`` carries the running metrics of
+:mod:`evals.metrics`, ``collided``, ``episode_id`` and ``scene_id`` (``info["metrics"]``, the full
+record, once the episode ends); ``get_agent_state`` / ``set_agent_state`` snapshot and restore the
+agent. Frames are Habitat's own (world y up, camera along -z, quaternions [x, y, z, w]).
 """
 
 from __future__ import annotations
 
 import importlib
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +35,14 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from evals.datasets.r2r_ce import ACTION_FORWARD, ACTION_STOP, ACTION_TURN_LEFT, ACTION_TURN_RIGHT, Episode
+from evals.datasets.r2r_ce import (
+    ACTION_FORWARD,
+    ACTION_STOP,
+    ACTION_TURN_LEFT,
+    ACTION_TURN_RIGHT,
+    Episode,
+    load_episodes,
+)
 from evals.metrics import EpisodeMetrics, evaluate_episode
 from graph.config import AgentConfig
 
@@ -39,6 +52,9 @@ HABITAT_ACTIONS: dict[int, str] = {
     ACTION_TURN_LEFT: "turn_left",
     ACTION_TURN_RIGHT: "turn_right",
 }
+#: VLN-CE reward terms (habitat-lab / VLN-CE ``SLACK_REWARD``, ``SUCCESS_REWARD``)
+SLACK_REWARD = -0.01
+SUCCESS_REWARD = 2.5
 INSTALL_HINT = (
     "install the `habitat` extra: pip install -c .ci/constraints.txt -e '.[habitat]' (or conda habitat-sim)"
 )
@@ -197,15 +213,53 @@ def start_state(episode: Episode) -> dict[str, list[float]]:
     return {"position": list(episode.start_position), "rotation": list(episode.start_rotation)}
 
 
+def pick_episode_index(
+    episodes: Sequence[Episode], cursor: int, options: dict[str, Any] | None, rng: np.random.Generator | None
+) -> int:
+    """Which episode ``reset`` runs: ``options["episode_id"]``, else a seeded pick, else ``cursor``."""
+    if not episodes:
+        raise ValueError("no episodes")
+    if options and "episode_id" in options:
+        wanted = int(options["episode_id"])
+        for i, ep in enumerate(episodes):
+            if ep.episode_id == wanted:
+                return i
+        raise ValueError(f"unknown episode_id {wanted}")
+    if rng is not None:
+        return int(rng.integers(0, len(episodes)))
+    return cursor % len(episodes)
+
+
+def vlnce_reward(before_m: float, after_m: float, stopped: bool, success: bool) -> float:
+    """VLN-CE's reward: geodesic progress minus 0.01 per action, plus 2.5 on a successful STOP."""
+    progress = before_m - after_m if math.isfinite(before_m) and math.isfinite(after_m) else 0.0
+    return progress + SLACK_REWARD + (SUCCESS_REWARD if stopped and success else 0.0)
+
+
 class HabitatVLNEnv:
     """Drives habitat-sim through R2R-CE episodes (see the module docstring for the interface)."""
 
-    def __init__(self, habitat: HabitatConfig, agent: AgentConfig | None = None) -> None:
+    def __init__(
+        self,
+        habitat: HabitatConfig,
+        episodes: Sequence[Episode] | None = None,
+        episodes_path: str | Path | None = None,
+        agent: AgentConfig | None = None,
+    ) -> None:
         self._hs = require_habitat()
+        if episodes is not None and episodes_path is None:
+            self.episodes = list(episodes)
+        elif episodes_path is not None and episodes is None:
+            self.episodes = load_episodes(episodes_path)
+        else:
+            raise ValueError("give episodes or episodes_path (one of them)")
+        if not self.episodes:
+            raise ValueError("no episodes")
         self.habitat = habitat
         self.agent_config = agent or AgentConfig()
         self._sim: Any = None
         self._scene: Path | None = None
+        self._cursor = 0
         self.episode: Episode | None = None
         self._positions: list[list[float]] = []
         self._actions: list[int] = []
@@ -231,12 +285,16 @@ class HabitatVLNEnv:
         self._sim.pathfinder.find_path(path)
         return float(path.geodesic_distance)
 
+    def _distance_to_goal(self) -> float:
+        assert self.episode is not None
+        return self.geodesic(self._positions[-1], self.episode.goal_position)
+
     def _observe(self, raw: dict[str, Any]) -> dict[str, Any]:
         assert self.episode is not None
         state = self.get_agent_state()
         obs: dict[str, Any] = {
             "rgb": np.ascontiguousarray(raw["rgb"][..., :3], dtype=np.uint8),
-            "pose": camera_pose(state["position"], state["rotation"], self.agent_config.camera.height_m),
+            "pose": np.array([*state["position"], *state["rotation"]], dtype=np.float64),
             "instruction": self.episode.instruction.instruction_text,
         }
         if self.habitat.depth:
@@ -247,10 +305,10 @@ class HabitatVLNEnv:
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, Any], dict[str, Any]]:
-        del seed  # habitat-sim's stepping is deterministic; nothing to seed
-        episode = (options or {}).get("episode")
-        if not isinstance(episode, Episode):
-            raise ValueError("reset needs options={'episode': Episode}")
+        rng = np.random.default_rng(seed) if seed is not None else None
+        index = pick_episode_index(self.episodes, self._cursor, options, rng)
+        self._cursor = index + 1
+        episode = self.episodes[index]
         self._load_scene(episode)
         self.episode = episode
         self.set_agent_state(start_state(episode))
@@ -261,20 +319,24 @@ class HabitatVLNEnv:
     def step(self, action: object) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         a = check_action(action)
         if self.episode is None or self._done:
-            raise RuntimeError("call reset(options={'episode': ...}) before step (the episode has ended)")
+            raise RuntimeError("call reset() before step() (the episode has ended)")
+        before = self._distance_to_goal()
         if a == ACTION_STOP:
             raw = self._sim.get_sensor_observations()
             collided = False
-            self._done = True
         else:
             raw = self._sim.step(HABITAT_ACTIONS[a])
             collided = bool(self._sim.previous_step_collided)
         self._actions.append(a)
         self._collisions.append(collided)
         self._positions.append(self.get_agent_state()["position"])
-        truncated = not self._done and len(self._actions) >= self.agent_config.actions.max_actions
-        self._done = self._done or truncated
-        return self._observe(raw), 0.0, a == ACTION_STOP, truncated, self._info()
+        terminated = a == ACTION_STOP
+        truncated = not terminated and len(self._actions) >= self.agent_config.actions.max_actions
+        self._done = terminated or truncated
+        info = self._info()
+        info["collided"] = collided
+        reward = vlnce_reward(before, float(info["distance_to_goal"]), terminated, info["success"] > 0.0)
+        return self._observe(raw), reward, terminated, truncated, info
 
     def metrics(self) -> EpisodeMetrics:
         if self.episode is None:
@@ -284,7 +346,11 @@ class HabitatVLNEnv:
         )
 
     def _info(self) -> dict[str, Any]:
-        return self.metrics().model_dump()
+        record = self.metrics()
+        info: dict[str, Any] = {**record.model_dump(), "collided": False}
+        if self._done:
+            info["metrics"] = record
+        return info
 
     def get_agent_state(self) -> dict[str, Any]:
         state = self._sim.get_agent(0).get_state()

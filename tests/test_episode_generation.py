@@ -268,3 +268,25 @@ def test_sentence_counts_vary_between_two_and_five() -> None:
     counts = {len([s for s in describe_route(facts, np.random.default_rng(i)).split(".") if s.strip()])
               for i in range(60)}  # fmt: skip
     assert counts <= {2, 3, 4, 5} and len(counts) >= 3
+
+
+def test_ground_truth_replays_exactly_in_the_world_env(val_unseen) -> None:  # type: ignore[no-untyped-def]
+    gymnasium = pytest.importorskip("gymnasium")
+    import evals.world  # noqa: F401  (registers LGVLN-House-v0)
+
+    episodes = list(val_unseen.episodes[:2])
+    env = gymnasium.make("LGVLN-House-v0", episodes=episodes)
+    try:
+        for ep in episodes:
+            gt = val_unseen.ground_truth[ep.episode_id]
+            env.reset(options={"episode_id": ep.episode_id})
+            info: dict[str, object] = {}
+            for action in gt.actions:
+                _, _, terminated, truncated, info = env.step(action)
+                assert not info["collided"]
+            assert terminated and not truncated
+            state = env.unwrapped.get_agent_state()
+            assert [list(p) for p in state.positions[:-1]] == [list(p) for p in gt.locations]
+            assert info["success"] == 1.0 and float(info["spl"]) > 0.9  # type: ignore[arg-type]
+    finally:
+        env.close()

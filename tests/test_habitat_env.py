@@ -18,10 +18,12 @@ from evals.habitat_env import (
     camera_pose,
     check_action,
     habitat_available,
+    pick_episode_index,
     require_habitat,
     scene_path,
     simulator_description,
     start_state,
+    vlnce_reward,
 )
 from graph.config import AgentConfig
 
@@ -34,7 +36,7 @@ def test_missing_simulator_names_the_extra(tmp_path: Path) -> None:
     with pytest.raises(HabitatUnavailableError, match=r"habitat.*extra"):
         require_habitat()
     with pytest.raises(ImportError, match=r"\.\[habitat\]"):
-        HabitatVLNEnv(HabitatConfig(scenes_dir=tmp_path))
+        HabitatVLNEnv(HabitatConfig(scenes_dir=tmp_path), episodes_path=REAL)
 
 
 def test_simulator_description_carries_r2r_ce_settings(tmp_path: Path) -> None:
@@ -78,3 +80,17 @@ def test_actions_outside_the_space_are_refused() -> None:
     for bad in (4, -1, 1.0, True, "1", None):
         with pytest.raises(ValueError, match=r"Discrete\(4\)"):
             check_action(bad)
+
+
+def test_episode_choice_and_reward() -> None:
+    eps = load_episodes(REAL)
+    assert pick_episode_index(eps, 0, {"episode_id": 3}, None) == 2
+    assert pick_episode_index(eps, 4, None, None) == 1
+    picks = {pick_episode_index(eps, 0, None, np.random.default_rng(s)) for s in range(20)}
+    assert picks == {0, 1, 2}
+    with pytest.raises(ValueError, match="unknown episode_id 9"):
+        pick_episode_index(eps, 0, {"episode_id": 9}, None)
+    assert vlnce_reward(5.0, 4.75, False, False) == pytest.approx(0.24)
+    assert vlnce_reward(2.0, 2.0, True, True) == pytest.approx(2.49)
+    assert vlnce_reward(2.0, 2.0, True, False) == pytest.approx(-0.01)
+    assert vlnce_reward(math.inf, 3.0, False, False) == pytest.approx(-0.01)

@@ -195,6 +195,8 @@ class EpisodeDraft:
     goal_object: FurnitureObject
     start_xyz: tuple[float, float, float]
     goal_xyz: tuple[float, float, float]
+    start_rotation: tuple[float, float, float, float]
+    #: the yaw of ``start_rotation``
     start_yaw_rad: float
     geodesic_m: float
     #: taut shortest path (N, 3) on the true grid, start to goal
@@ -270,8 +272,9 @@ class HouseEpisodeSampler:
             start = self._start_xyz(obj, field, rng)
             if start is None:
                 continue
-            yaw = float(rng.uniform(-math.pi, math.pi))
-            draft = self._complete(obj, start, goal, yaw, field)
+            # the follower starts from the yaw the world env reads back from the stored quaternion
+            rotation = yaw_to_quat_xyzw(float(rng.uniform(-math.pi, math.pi)))
+            draft = self._complete(obj, start, goal, rotation, field)
             if draft is not None:
                 return draft
         raise EpisodeGenerationError(f"{self.house.scene_id}: no valid episode in {max_tries} draws")
@@ -281,9 +284,10 @@ class HouseEpisodeSampler:
         obj: FurnitureObject,
         start: tuple[float, float, float],
         goal: tuple[float, float, float],
-        yaw: float,
+        rotation: tuple[float, float, float, float],
         field: NDArray[np.float32],
     ) -> EpisodeDraft | None:
+        yaw = quat_xyzw_to_yaw(rotation)
         row, col = self.grid.world_to_cell(start[0], start[2])
         geodesic = float(field[row, col])
         path = nav.path_from_field(self.grid, field, start, goal)
@@ -296,7 +300,7 @@ class HouseEpisodeSampler:
         except EpisodeGenerationError:
             return None
         reference = resample_reference(path, self.grid.room_at, REFERENCE_SPACING_M)
-        return EpisodeDraft(self.house, obj, start, goal, yaw, geodesic, path, reference, gt)
+        return EpisodeDraft(self.house, obj, start, goal, rotation, yaw, geodesic, path, reference, gt)
 
 
 # ---- reference path ------------------------------------------------------------------------
@@ -351,6 +355,7 @@ def follow_path(
     dense, arcs = densify(plan_path, 0.05)
     goal = np.asarray(plan_path[-1], dtype=np.float64)
     pos = np.asarray(start_xyz, dtype=np.float64)
+    heading_steps = 0  # yaw = start + steps * turn, as the world env keeps it (exact)
     yaw = start_yaw_rad
     locations = [tuple(float(c) for c in pos)]
     actions: list[int] = []
@@ -375,11 +380,13 @@ def follow_path(
         move = slide_move(grid, xz[0], xz[1], step_m * fx, step_m * fz)
         blocked = move.collided
         if err > left_needed or (blocked and err > 0.0):
-            yaw = wrap_angle(yaw + turn_rad)
+            heading_steps += 1
+            yaw = start_yaw_rad + heading_steps * turn_rad
             actions.append(ACTION_TURN_LEFT)
             last_turn = 1
         elif err < -right_needed or (blocked and err < 0.0):
-            yaw = wrap_angle(yaw - turn_rad)
+            heading_steps -= 1
+            yaw = start_yaw_rad + heading_steps * turn_rad
             actions.append(ACTION_TURN_RIGHT)
             last_turn = -1
         elif blocked:
@@ -412,7 +419,7 @@ def _episode(draft: EpisodeDraft, episode_id: int, text: str, vocab: Instruction
             "trajectory_id": episode_id,
             "scene_id": draft.house.scene_id,
             "start_position": draft.start_xyz,
-            "start_rotation": yaw_to_quat_xyzw(draft.start_yaw_rad),
+            "start_rotation": draft.start_rotation,
             "info": {"geodesic_distance": draft.geodesic_m},
             "goals": [{"position": draft.goal_xyz, "radius": GOAL_RADIUS_M}],
             "instruction": {"instruction_text": text, "instruction_tokens": vocab.encode(text)},
