@@ -179,20 +179,33 @@ pub fn reproject(
     let (h, w) = (camera.height, camera.width);
     let m = t_src_cam_to_dst_cam.rotation.matrix() * t_src_cam_to_dst_cam.scale;
     let t = t_src_cam_to_dst_cam.translation;
-    let mut zbuf = Array2::<f64>::from_elem((h, w), f64::INFINITY);
-    let mut from = Array2::<usize>::from_elem((h, w), usize::MAX);
-    for r in 0..h {
-        for c in 0..w {
-            let z = depth_src[[r, c]];
+    // p_dst = Z (a_c M e0 + b_r M e1 - M e2) + t with a_c = (c - cx) / fx, b_r = -(r - cy) / fy
+    let (m0, m1, m2) = (m.column(0).into_owned(), m.column(1).into_owned(), m.column(2).into_owned());
+    let col_dirs: Vec<Vector3<f64>> = (0..w).map(|c| m0 * ((c as f64 - camera.cx) / camera.fx)).collect();
+    let mut zbuf = vec![f64::INFINITY; h * w];
+    let mut from = vec![usize::MAX; h * w];
+    let (wf, hf) = (w as f64, h as f64);
+    for (r, row) in depth_src.outer_iter().enumerate() {
+        let row_dir = m1 * (-(r as f64 - camera.cy) / camera.fy) - m2;
+        for (c, &z) in row.iter().enumerate() {
             if !depth_is_valid(z) {
                 continue;
             }
-            let p = m * camera.backproject_pixel(c as f64, r as f64, f64::from(z)) + t;
-            let Some((u, v, zd)) = camera.project_point(&p) else { continue };
-            let Some((rr, cc)) = camera.pixel_at(u, v) else { continue };
-            if zd < zbuf[[rr, cc]] {
-                zbuf[[rr, cc]] = zd;
-                from[[rr, cc]] = r * w + c;
+            let p = (col_dirs[c] + row_dir) * f64::from(z) + t;
+            let zd = -p.z;
+            if zd.is_nan() || zd <= 0.0 {
+                continue;
+            }
+            let inv = 1.0 / zd;
+            let cc = (camera.fx * p.x * inv + camera.cx + 0.5).floor();
+            let rr = (-camera.fy * p.y * inv + camera.cy + 0.5).floor();
+            if !(cc >= 0.0 && rr >= 0.0 && cc < wf && rr < hf) {
+                continue;
+            }
+            let k = rr as usize * w + cc as usize;
+            if zd < zbuf[k] {
+                zbuf[k] = zd;
+                from[k] = r * w + c;
             }
         }
     }
@@ -202,11 +215,11 @@ pub fn reproject(
     let mut values = values_src.map(|_| Array3::<f32>::zeros((h, w, channels)));
     for r in 0..h {
         for c in 0..w {
-            let k = from[[r, c]];
+            let k = from[r * w + c];
             if k == usize::MAX {
                 continue;
             }
-            let zr = zbuf[[r, c]];
+            let zr = zbuf[r * w + c];
             depth[[r, c]] = zr as f32;
             let zd = depth_dst[[r, c]];
             if !(depth_is_valid(zd) && (zr - f64::from(zd)).abs() <= rel_tol * f64::from(zd)) {
