@@ -123,6 +123,7 @@ def test_segmentation_labels_match_the_spec(renderer: HouseRenderer, house: Hous
             inst = renderer.instances[iid - 1]
             mask = frame.semantic == iid
             p = pts[mask]
+            assert (renderer.instance_room(frame.semantic)[mask] == inst.room).all()
             if inst.object_id is not None:
                 obj = objects[inst.object_id]
                 assert obj.category == inst.category and obj.room == inst.room

@@ -196,6 +196,8 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         self._field: NDArray[np.float32] | None = None
         self._state: AgentState | None = None
         self._last_obs: dict[str, Any] | None = None
+        #: (number of positions seen, their closest geodesic distance to the goal): oracle success
+        self._closest: tuple[int, float] = (0, math.inf)
 
     # ---- houses and episodes ------------------------------------------------------------------
 
@@ -277,6 +279,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
             raise ValueError(f"{where}: the goal cannot be reached from the start")
         self._episode = episode
         self._field = field
+        self._closest = (0, math.inf)
         yaw0 = _yaw_from_quat(episode.start_rotation)
         start = (float(sx), float(episode.start_position[1]), float(sz))
         self._state = AgentState(
@@ -402,6 +405,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         if not self.grid.is_navigable(x, z):
             raise ValueError(f"agent state position ({x:.3f}, {z:.3f}) is not navigable in {state.scene_id}")
         self._state = state
+        self._closest = (0, math.inf)
         self._cursor = (self._by_id[state.episode_id] + 1) % len(self.episodes)
         return self._observe()
 
@@ -452,6 +456,16 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
             success_distance_m=self.config.success_distance_m,
         )
 
+    def _closest_distance(self, state: AgentState) -> float:
+        """Closest geodesic distance to the goal over the trajectory (updated incrementally)."""
+        seen, best = self._closest
+        if seen > len(state.positions):
+            seen, best = 0, math.inf
+        for p in state.positions[seen:]:
+            best = min(best, self._distance(p))
+        self._closest = (len(state.positions), best)
+        return best
+
     def _info(self) -> dict[str, Any]:
         state = self.get_agent_state()
         pts = np.array(state.positions)
@@ -469,7 +483,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
             "distance_to_goal": d_now,
             "success": success,
             "spl": success * shortest / denom if denom > 0.0 else success,
-            "oracle_success": float(min(self._distance(p) for p in state.positions) < radius),
+            "oracle_success": float(self._closest_distance(state) < radius),
             "path_length": length,
             "collisions": int(sum(state.collided)),
             "steps": len(state.actions),

@@ -595,6 +595,12 @@ class HouseRenderer:
         names = np.array([""] + [i.category for i in self.instances], dtype=object)
         return names[semantic]
 
+    def instance_room(self, semantic: NDArray[np.int32]) -> NDArray[np.int16]:
+        """Room index of every pixel of a segmentation (-1 where nothing was hit)."""
+        rooms = np.array([-1] + [i.room for i in self.instances], dtype=np.int16)
+        out: NDArray[np.int16] = rooms[semantic]
+        return out
+
     def close(self) -> None:
         if not self._closed:
             self._closed = True
