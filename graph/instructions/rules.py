@@ -51,6 +51,7 @@ _ATTACH_PREPS = _words("on of with in by near next to and")
 _TRAILING_DIRECTIONS = _words("ahead")
 _PRE_NP_ADVERBS = _words("just directly right immediately straight slightly")
 _STATIC_PREPS = _words("at in on by near beside behind between under above inside with")
+_POSE_VERBS = _words("standing facing looking taking starting leading")
 _LEADING_ADVERBS = _words("just right immediately now")
 _TO_OR_DIRECTION = lx.DIRECTIONS | {"to"}
 _LOCATIVE_PREPS = _words("behind between beside near under above")
@@ -257,7 +258,18 @@ def noun_phrases(toks: Sequence[Tok], lo: int, hi: int) -> list[NounPhrase]:
     nps = [_with_preposition(toks, np, lo) for np in _attach(toks, cores, hi)]
     # a phrase before any verb of its step ("At the top of the stairs, turn left") is scenery
     # far more often than the landmark the step is about; "With the sofa on your left" is kept
-    return [np for np in nps if _verb_before(toks, lo, np.lo) or toks[np.lo].norm == "with"]
+    # so is one that only describes the agent's pose ("standing", "facing", "looking at")
+    return [
+        np
+        for np in nps
+        if (_verb_before(toks, lo, np.lo) or toks[np.lo].norm == "with")
+        and not _after_pose_verb(toks, lo, np.lo)
+    ]
+
+
+def _after_pose_verb(toks: Sequence[Tok], lo: int, i: int) -> bool:
+    v = next((k for k in range(i - 1, lo - 1, -1) if toks[k].pos in {"VERB", "AUX"}), None)
+    return v is not None and toks[v].norm in _POSE_VERBS
 
 
 def _verb_before(toks: Sequence[Tok], lo: int, i: int) -> bool:
