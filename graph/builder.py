@@ -14,7 +14,9 @@ from typing import Any, Literal
 from langgraph.checkpoint.base import BaseCheckpointSaver
 from langgraph.graph import END, START, StateGraph
 from langgraph.graph.state import CompiledStateGraph
+from langgraph.runtime import Runtime
 
+from graph import tracing
 from graph.context import RunContext
 from graph.routing import ROUTERS
 from graph.state import STATE_KEYS, AgentState
@@ -23,9 +25,23 @@ from graph.topology import REGISTRY, SUBGRAPHS, Topology, TopologyError, check_t
 Granularity = Literal["step", "node"]
 
 
-def _add_registered(builder: StateGraph[Any, Any, Any, Any], name: str, node_name: str) -> None:
+def _scoped(subgraph: str, name: str, fn: Any) -> Any:
+    """The node function run inside a tracing scope naming episode, step, subgraph and node."""
+
+    def run(state: AgentState, runtime: Runtime[RunContext]) -> Any:
+        with tracing.scope(episode=state["episode_id"], step=state["step"], subgraph=subgraph, node=name):
+            return fn(state, runtime)
+
+    run.__name__ = name
+    run.__doc__ = fn.__doc__
+    return run
+
+
+def _add_registered(
+    builder: StateGraph[Any, Any, Any, Any], subgraph: str, name: str, node_name: str
+) -> None:
     spec = REGISTRY[name]
-    builder.add_node(node_name, spec.fn, retry_policy=spec.retry)
+    builder.add_node(node_name, _scoped(subgraph, name, spec.fn), retry_policy=spec.retry)
 
 
 def build_subgraph(topo: Topology, subgraph: str) -> CompiledStateGraph[Any, Any, Any, Any]:
@@ -35,7 +51,7 @@ def build_subgraph(topo: Topology, subgraph: str) -> CompiledStateGraph[Any, Any
         AgentState, context_schema=RunContext
     )
     for n in chain:
-        _add_registered(b, n, n)
+        _add_registered(b, subgraph, n, n)
     b.add_edge(START, chain[0])
     for a, c in itertools.pairwise(chain):
         b.add_edge(a, c)
@@ -69,7 +85,7 @@ def build_graph(
             chain = topo.subgraphs[sg]
             names = [f"{sg}.{n}" for n in chain]
             for n, qualified in zip(chain, names, strict=True):
-                _add_registered(b, n, qualified)
+                _add_registered(b, sg, n, qualified)
             for a, c in itertools.pairwise(names):
                 b.add_edge(a, c)
             first[sg], last[sg] = names[0], names[-1]

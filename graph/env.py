@@ -46,8 +46,9 @@ class NavEnvironment(Protocol):
         """The observation at the current agent state (rendering segmentation only if asked)."""
         ...
 
-    def act(self, action: int) -> Observation:
-        """Executes one discrete action and returns the new observation."""
+    def act(self, action: int, *, scan: bool = False) -> Observation:
+        """Executes one discrete action and returns the new observation. ``scan`` turns in place
+        outside the action budget and the metrics (the initial panoramic scan)."""
         ...
 
     def get_agent_state(self) -> dict[str, Any]:
@@ -56,4 +57,8 @@ class NavEnvironment(Protocol):
 
     def set_agent_state(self, state: dict[str, Any]) -> None:
         """Restores a snapshot taken by :meth:`get_agent_state`."""
+        ...
+
+    def metrics(self) -> dict[str, Any]:
+        """The environment's own episode metrics so far (empty when it has none, e.g. a robot)."""
         ...

@@ -35,16 +35,21 @@ class AgentState(TypedDict):
     # per sub-instruction constraint progress (object support, region states, turn references)
     constraint_states: list[dict[str, Any]]
     region_states: dict[str, dict[str, Any]]
-    targets: dict[str, dict[str, Any]]
+    targets: dict[str, list[float]]  # sub-instruction index -> world [x, z] of its localised target
+    # per sub-instruction: detector phrases, region phrases and the relevance query (aligned entities)
+    vocabulary: list[dict[str, Any]]
     # ---- geometry (persistent) ------------------------------------------------------------------
     T_body_to_world: list[float]
     s0: float | None
     scale_estimates: list[float]
     map_manifest: str | None
+    frame_index: int  # frames given to the geometry backend so far (seeds its per-frame noise)
+    geometry_state: dict[str, Any]  # what the registration pipeline needs to resume exactly
     # ---- histories (persistent, bounded) --------------------------------------------------------
     pose_history: list[list[float]]  # [x, z, yaw_rad] per step
     waypoint_history: list[list[float]]  # [x, z, wp_x, wp_z] per waypoint decision
     action_history: list[int]
+    waypoint_progress: list[float]  # geodesic metres to the unchanged active waypoint, per step
     # ---- control (persistent) -------------------------------------------------------------------
     step: int  # actions taken inside the budget (the initial scan is outside it)
     scan_steps: int
@@ -79,15 +84,19 @@ def initial_state(episode_id: str, instruction: str, seed: int) -> AgentState:
         destination=None,
         active_index=0,
         constraint_states=[],
+        vocabulary=[],
         region_states={},
         targets={},
         T_body_to_world=list(IDENTITY_POSE),
         s0=None,
         scale_estimates=[],
         map_manifest=None,
+        frame_index=0,
+        geometry_state={},
         pose_history=[],
         waypoint_history=[],
         action_history=[],
+        waypoint_progress=[],
         step=0,
         scan_steps=0,
         stagnation=0,

@@ -88,6 +88,8 @@ class CheckpointStore:
             raise StoreError(f"{self.path} has store schema {version}, this version reads {SCHEMA_VERSION}")
         serde = JsonPlusSerializer(pickle_fallback=False)
         self.saver = SqliteSaver(self.conn, serde=serde)
+        # the saver's lock guards the shared connection for our blob writes too
+        self.lock = self.saver.lock
         self.saver.setup()
 
     def _check_foreign_tables(self) -> None:
@@ -107,21 +109,23 @@ class CheckpointStore:
         return None if row is None else str(row[0])
 
     def set_meta(self, key: str, value: str) -> None:
-        self.conn.execute("INSERT OR REPLACE INTO lgvln_meta(key, value) VALUES (?, ?)", (key, value))
+        with self.lock:
+            self.conn.execute("INSERT OR REPLACE INTO lgvln_meta(key, value) VALUES (?, ?)", (key, value))
 
     # ---- blobs ----------------------------------------------------------------------------------
     def put_blob(self, data: bytes, digest: str | None = None) -> str:
         """Stores bytes under their content hash (once) and returns the hash."""
         digest = digest or blob_hash(data)
-        self.conn.execute(
-            "INSERT OR IGNORE INTO lgvln_blobs(hash, size, data) VALUES (?, ?, ?)",
-            (digest, len(data), zlib.compress(data, 1)),
-        )
+        with self.lock:
+            self.conn.execute(
+                "INSERT OR IGNORE INTO lgvln_blobs(hash, size, data) VALUES (?, ?, ?)",
+                (digest, len(data), zlib.compress(data, 1)),
+            )
         return digest
 
     def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
         """Stores many ``(hash, bytes)`` pairs in one transaction."""
-        with self.transaction():
+        with self.lock, self.transaction():
             self.conn.executemany(
                 "INSERT OR IGNORE INTO lgvln_blobs(hash, size, data) VALUES (?, ?, ?)",
                 ((h, len(d), zlib.compress(d, 1)) for h, d in items),

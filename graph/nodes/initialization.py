@@ -1,0 +1,236 @@
+"""The initialization subgraph (paper §Initialization Subgraph, Appendix slam_details):
+
+parse_instruction -> align_entities -> initial_scan -> initial_orientation -> commit_map
+
+The 12-heading scan (and the turns of the initial orientation) are outside the action budget and
+the metrics: they turn the agent in place through ``env.act(..., scan=True)``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from langgraph.runtime import Runtime
+
+import rust_tools
+from graph import tracing
+from graph.constraints import StepEvidence, start_sub_instruction
+from graph.context import RunContext
+from graph.env import TURN_LEFT, TURN_RIGHT
+from graph.instructions.schema import InstructionError, LocationConstraint, ObjectConstraint, TurnConstraint
+from graph.nodes.common import (
+    active_sub,
+    body_from_camera,
+    camera_to_body,
+    commit,
+    floor_points,
+    pose_xz_yaw,
+    sim3_to_state,
+)
+from graph.nodes.frames import FrameProducts, fuse, perceive, reconstruct
+from graph.nodes.pipeline_state import export_geometry_state
+from graph.state import AgentState, bounded
+from graph.topology import node
+
+#: extra headings collected when fewer than three scale estimates are valid (Appendix slam_details)
+MAX_EXTRA_HEADINGS = 12
+
+
+@node(
+    "parse_instruction",
+    reads={"instruction"},
+    writes={"sub_instructions", "destination", "phase", "done", "outcome"},
+)
+def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Decomposes the instruction into sub-instructions with constraints (§Instruction Decomposition)."""
+    ctx = runtime.context
+    try:
+        parsed = tracing.call("instructions.parse", ctx.parser.parse, state["instruction"])
+    except InstructionError as exc:
+        return {"phase": "termination", "done": False, "outcome": f"invalid_instruction: {exc}"}
+    return {
+        "sub_instructions": [s.model_dump(mode="json") for s in parsed.sub_instructions],
+        "destination": None if parsed.destination is None else parsed.destination.text,
+    }
+
+
+def _detector_phrase(c: ObjectConstraint) -> str:
+    """The open-vocabulary prompt for a detector: attributes + head, without articles."""
+    return " ".join([*c.attributes, c.head]).strip() or c.phrase.text
+
+
+@node("align_entities", reads={"sub_instructions"}, writes={"vocabulary"})
+def align_entities(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Aligns each sub-instruction's entities with the detector / retrieval vocabulary."""
+    from graph.instructions.schema import SubInstruction
+
+    vocab = []
+    for raw in state["sub_instructions"]:
+        sub = SubInstruction.model_validate(raw)
+        objects = [_detector_phrase(c) for c in sub.constraints if isinstance(c, ObjectConstraint)]
+        regions = [c.region for c in sub.constraints if isinstance(c, LocationConstraint)]
+        landmarks = [lm.text for lm in sub.landmarks]
+        query = (objects or regions or landmarks or [sub.text])[0]
+        vocab.append({"objects": objects, "regions": regions, "query": query, "text": sub.text})
+    return {"vocabulary": vocab}
+
+
+def _metric_scan_frame(ctx: RunContext, f: FrameProducts, s0: float) -> None:
+    """Re-expresses a scan frame taken before s0 was known in metres (in place).
+
+    With the simulator pose (oracle, hybrid) only the depth is rescaled. With our odometry (mono)
+    the registered rotation is kept and the camera put at its scan position ``(0, h_cam, 0)``:
+    the scan turns the agent in place."""
+    if f.frame.scale == s0 and f.frame.registration is None:
+        return
+    h = ctx.config.camera.height_m
+    T = f.T_cam_to_world
+    if f.frame.registration is not None:
+        T = rust_tools.Sim3(1.0, T.quat_xyzw, [0.0, h, 0.0])
+    k = s0 / float(f.frame.scale)
+    pts = (f.frame.points_cam * k).reshape(-1, 3).astype(np.float64)
+    world = T.apply(pts).reshape(f.points_world.shape).astype(np.float32)
+    world[~f.select] = np.nan
+    f.points_world = world
+    f.T_cam_to_world = T
+    f.floor_y = float(T.translation[1]) - h
+    f.floor = floor_points(world, f.select, f.floor_y, ctx.config.mapping.ground_tolerance_m)
+    f.usable = bool(f.select.any())
+
+
+@node(
+    "initial_scan",
+    reads={"phase", "frame_index", "seed", "vocabulary"},
+    writes={
+        "T_body_to_world",
+        "s0",
+        "scale_estimates",
+        "frame_index",
+        "scan_steps",
+        "env_state",
+        "geometry_state",
+        "perception_cache",
+        "pose_history",
+        "phase",
+        "outcome",
+        "recovery_control",
+    },
+)
+def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Metric-scale initialisation from ground planes over T_init headings, then map fusion of the scan."""
+    ctx = runtime.context
+    if state["phase"] == "termination":
+        return {}
+    cfg = ctx.config
+    h = cfg.camera.height_m
+    pipe = ctx.perception.pipeline
+    pipe.reset(camera_to_body(h), episode_seed=state["seed"])
+    n = cfg.registration.init_headings
+    frames: list[FrameProducts] = []
+    fi = state["frame_index"]
+    scale_valid = False
+    for i in range(n + MAX_EXTRA_HEADINGS):
+        if i:
+            tracing.call("env.act", ctx.env.act, TURN_RIGHT, scan=True)
+        frames.append(reconstruct(ctx, state, ctx.env.observe(), fi))
+        fi += 1
+        if i + 1 >= n:
+            if frames[0].frame.scale_valid:  # a metric backend (oracle): nothing to estimate
+                scale_valid = True
+                break
+            scale_valid = bool(tracing.call("perception.finish_scan", pipe.finish_scan))
+            if scale_valid:
+                break
+    turns = len(frames) - 1
+    update: dict[str, Any] = {"frame_index": fi, "scan_steps": turns}
+    s0 = pipe.s0 if pipe.s0 is not None else (1.0 if frames[0].frame.scale_valid else None)
+    if not scale_valid or s0 is None:
+        return {**update, "phase": "termination", "outcome": "scale_not_valid"}
+    vocab = state["vocabulary"][0] if state["vocabulary"] else {}
+    scores: list[float] = []
+    for f in frames[:n]:
+        _metric_scan_frame(ctx, f, float(s0))
+        fuse(ctx, f, None, None)
+        if vocab:
+            p, _ = perceive(ctx, state, f, vocab)
+            scores.append(p.relevance_score)
+    ctx.caches["scan_scores"] = scores
+    # back to the start heading (n turns make a full circle)
+    for _ in range((n - turns % n) % n):
+        tracing.call("env.act", ctx.env.act, TURN_RIGHT, scan=True)
+        update["scan_steps"] += 1
+    return {
+        **update,
+        "s0": s0,
+        "scale_estimates": [float(v) for v in pipe.scale_model.estimates if v is not None],
+        "env_state": ctx.env.get_agent_state(),
+    }
+
+
+@node(
+    "initial_orientation",
+    reads={"sub_instructions", "phase", "env_state", "frame_index"},
+    writes={
+        "env_state",
+        "T_body_to_world",
+        "pose_history",
+        "constraint_states",
+        "geometry_state",
+        "frame_index",
+        "perception_cache",
+        "scan_steps",
+        "phase",
+    },
+)
+def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Faces the heading with the strongest evidence for the first target, unless the first
+    sub-instruction asks for an explicit turn (which then stays an unsatisfied constraint)."""
+    ctx = runtime.context
+    if state["phase"] == "termination":
+        return {}
+    first = active_sub(state)
+    scores: list[float] = list(ctx.caches.get("scan_scores", []))
+    wants_turn = first is not None and any(isinstance(c, TurnConstraint) for c in first.constraints)
+    k = 0
+    if scores and not wants_turn and max(scores) > 0:
+        k = int(np.argmax(scores))  # heading k of the scan: k turns to the right of the start
+    n = len(scores) or 1
+    turns = k if k <= n // 2 else -(n - k)
+    for _ in range(abs(turns)):
+        tracing.call("env.act", ctx.env.act, TURN_RIGHT if turns > 0 else TURN_LEFT, scan=True)
+    # the first frame of navigation becomes the registration reference in metres
+    pipe = ctx.perception.pipeline
+    yaw = -turns * math.radians(ctx.config.actions.turn_deg)
+    T0 = rust_tools.Sim3(
+        1.0, [0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2)], [0.0, ctx.config.camera.height_m, 0.0]
+    )
+    if ctx.perception.uses_odometry:
+        pipe.odometry.reset(T0)
+    env_state = ctx.env.get_agent_state()
+    st = {**state, "env_state": env_state}
+    fp = reconstruct(ctx, st, ctx.env.observe(), state["frame_index"])  # type: ignore[arg-type]
+    T_body = body_from_camera(fp.T_cam_to_world, ctx.config.camera.height_m)
+    pose = sim3_to_state(T_body)
+    x, z, yaw_b = pose_xz_yaw(pose)
+    ev = StepEvidence(x, z, yaw_b, perceived=False)
+    trackers = [start_sub_instruction(first, ev, {})] if first is not None else []
+    geometry_state = export_geometry_state(ctx, {**st, "frame_index": state["frame_index"]})  # type: ignore[typeddict-item]
+    return {
+        "env_state": env_state,
+        "T_body_to_world": pose,
+        "pose_history": bounded([], [x, z, yaw_b]),
+        "constraint_states": trackers,
+        "geometry_state": geometry_state,
+        "frame_index": state["frame_index"] + 1,
+        "perception_cache": {"force": True},
+        "scan_steps": state["scan_steps"] + abs(turns),
+        "phase": "navigation",
+    }
+
+
+@node("commit_map_init", reads=set(), writes={"map_manifest"})
+def commit_map_init(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Stores the map built by the initial scan."""
+    return commit(runtime.context)

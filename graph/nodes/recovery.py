@@ -1,0 +1,249 @@
+"""The recovery subgraph (paper §Recovery Subgraph, Appendix recovery_details, Table recovery_policy):
+
+recovery_level -> recovery_execute -> recovery_check -> commit_map
+
+Levels are progressive: R1 viewpoint (a panorama at the current pose), R2 semantic reset
+(invalidate the current target hypothesis and rebuild it), R3 redirection (a reachable frontier
+as an intermediate target, keeping the instruction). At most R_max attempts, then unrecoverable.
+On success the map, semantic memory and histories stay; the temporary waypoint, pending action and
+stagnation are cleared and perception is forced to refresh.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, cast
+
+import numpy as np
+from langgraph.runtime import Runtime
+
+import rust_tools
+from graph import tracing
+from graph.constraints import StepEvidence
+from graph.context import RunContext
+from graph.env import TURN_LEFT
+from graph.nodes.common import commit, pose_xz_yaw
+from graph.nodes.frames import fuse, perceive
+from graph.nodes.navigation import advance_constraints, geometry_update, plan
+from graph.state import AgentState, bounded
+from graph.topology import node
+
+LEVELS = ("R1_viewpoint", "R2_semantic", "R3_redirect")
+
+
+@node(
+    "recovery_level",
+    reads={"recovery_attempts", "recovery_level"},
+    writes={"recovery_level", "recovery_attempts", "phase", "outcome", "recovery_control"},
+)
+def recovery_level(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Chooses the next level; beyond R_max attempts the episode is unrecoverable."""
+    ctx = runtime.context
+    attempts = state["recovery_attempts"] + 1
+    if attempts > ctx.config.mapping.r_max:
+        return {"phase": "termination", "outcome": "unrecoverable", "recovery_attempts": attempts}
+    level = min(state["recovery_level"], len(LEVELS) - 1)
+    control = dict(state.get("recovery_control") or {})
+    control["level"] = LEVELS[level]
+    return {"recovery_level": level + 1, "recovery_attempts": attempts, "recovery_control": control}
+
+
+def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
+    """R1: turn a full circle observing every heading, fusing geometry and semantic evidence."""
+    n = ctx.config.registration.init_headings
+    st: dict[str, Any] = dict(state)
+    for _ in range(n):
+        if st["step"] >= ctx.config.actions.max_actions:
+            break
+        obs = tracing.call("env.act", ctx.env.act, TURN_LEFT)
+        ctx.scratch.clear()
+        ctx.scratch.obs = obs
+        st["env_state"] = ctx.env.get_agent_state()
+        st["step"] += 1
+        st["action_history"] = bounded(st["action_history"], TURN_LEFT)
+        fp, upd = geometry_update(ctx, st)  # type: ignore[arg-type]
+        st.update(upd)
+        p = None
+        if fp.usable and st["active_index"] < len(st["vocabulary"]):
+            p, digest = perceive(ctx, st, fp, st["vocabulary"][st["active_index"]])  # type: ignore[arg-type]
+            x, z, yaw = pose_xz_yaw(st["T_body_to_world"])
+            st["perception_cache"] = {
+                "active_index": st["active_index"],
+                "x": x,
+                "z": z,
+                "yaw_rad": yaw,
+                "acc_turn_rad": 0.0,
+                "reason": "recovery",
+                "step": st["step"],
+                "value_blob": digest,
+            }
+            ev = StepEvidence(x, z, yaw, perceived=True, objects=p.objects, regions=p.regions)
+            st.update(advance_constraints(ctx, cast(AgentState, st), ev))
+        fuse(ctx, fp, None if p is None else p.value.value, None if p is None else p.value.confidence)
+    ctx.caches["next_obs"] = ctx.scratch.obs
+    return st
+
+
+def _semantic_reset(ctx: RunContext, state: AgentState) -> dict[str, Any]:
+    """R2: drop the current target hypothesis (object support and estimates) and its values."""
+    trackers = [dict(t) for t in state["constraint_states"]]
+    if trackers:
+        t = trackers[-1]
+        t["objects"] = {
+            k: {**v, "events": [], "estimates": [], "min_dist": None, "start_dist": None, "approached": False}
+            for k, v in t["objects"].items()
+        }
+    tracing.call("rust_tools.GlobalMap.attenuate_semantics", ctx.world_map.attenuate_semantics, 0.0)
+    targets = {k: v for k, v in state["targets"].items() if k != str(state["active_index"])}
+    return {"constraint_states": trackers, "targets": targets}
+
+
+def _frontier(ctx: RunContext, state: AgentState) -> list[float] | None:
+    """R3: a reachable frontier of the safe region, preferring new viewpoints (far from the recent
+    trajectory) and, among those, shorter geodesic detours."""
+    m = ctx.config.mapping
+    x, z, _ = pose_xz_yaw(state["T_body_to_world"])
+    win = ctx.world_map.local_window((x, z), m.local_window_cells)
+    agent = win.world_to_window(x, z)
+    if agent is None:
+        return None
+    mask, seed = tracing.call(
+        "rust_tools.safe_region",
+        rust_tools.safe_region,
+        win.navigable,
+        win.occupied,
+        agent,
+        d_safe_m=m.d_safe_m,
+        resolution_m=m.resolution_m,
+    )
+    if seed is None:
+        return None
+    front = tracing.call("rust_tools.frontiers", rust_tools.frontiers, mask, win.known)
+    cells = np.argwhere(front)
+    if len(cells) == 0:
+        return None
+    dist = tracing.call(
+        "rust_tools.fmm_distance", rust_tools.fmm_distance, mask, _one_hot(mask.shape, seed), m.resolution_m
+    )
+    d = dist[cells[:, 0], cells[:, 1]]
+    ok = np.isfinite(d) & (d > 1.0)
+    if not ok.any():
+        return None
+    # prefer frontiers away from the recent trajectory (new viewpoints), then near ones
+    recent = np.array([[p[0], p[1]] for p in state["pose_history"][-20:]])
+    best, best_score = None, -math.inf
+    for (r, c), dd in zip(cells[ok], d[ok], strict=True):
+        wx, wz = win.window_to_world(int(r), int(c))
+        novelty = float(np.min(np.hypot(recent[:, 0] - wx, recent[:, 1] - wz))) if len(recent) else 0.0
+        score = novelty - 0.2 * float(dd)
+        if score > best_score:
+            best, best_score = [float(wx), float(wz)], score
+    return best
+
+
+def _one_hot(shape: tuple[int, ...], cell: tuple[int, int]) -> np.ndarray[Any, np.dtype[np.bool_]]:
+    out = np.zeros(shape, dtype=bool)
+    out[cell] = True
+    return out
+
+
+@node(
+    "recovery_execute",
+    reads={"recovery_control", "constraint_states", "targets", "T_body_to_world", "vocabulary"},
+    writes={
+        "env_state",
+        "step",
+        "action_history",
+        "T_body_to_world",
+        "pose_history",
+        "frame_index",
+        "geometry_state",
+        "perception_cache",
+        "constraint_states",
+        "targets",
+        "recovery_control",
+        "active_index",
+        "region_states",
+        "waypoint",
+    },
+)
+def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Runs the chosen recovery level."""
+    ctx = runtime.context
+    control = dict(state.get("recovery_control") or {})
+    level = control.get("level")
+    if state["phase"] == "termination":
+        return {}
+    if level == "R1_viewpoint":
+        st = _panorama(ctx, state)
+        keys = (
+            "env_state",
+            "step",
+            "action_history",
+            "T_body_to_world",
+            "pose_history",
+            "frame_index",
+            "geometry_state",
+            "perception_cache",
+            "constraint_states",
+            "targets",
+            "active_index",
+            "region_states",
+        )
+        return {k: st[k] for k in keys}
+    if level == "R2_semantic":
+        return {
+            **_semantic_reset(ctx, state),
+            "perception_cache": {**state["perception_cache"], "force": True},
+        }
+    frontier = _frontier(ctx, state)
+    control["frontier"] = frontier
+    return {"recovery_control": control, "waypoint": frontier}
+
+
+@node(
+    "recovery_check",
+    reads={"recovery_control", "step"},
+    writes={
+        "phase",
+        "stagnation",
+        "waypoint",
+        "pending_action",
+        "short_term_goal",
+        "perception_cache",
+        "recovery_control",
+        "waypoint_progress",
+        "outcome",
+    },
+)
+def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Success when a valid reachable waypoint exists again; otherwise the next level."""
+    ctx = runtime.context
+    if state["phase"] == "termination":
+        return {}
+    if state["step"] >= ctx.config.actions.max_actions:
+        return {"phase": "termination"}
+    control = dict(state.get("recovery_control") or {})
+    frontier = control.get("frontier")
+    out = plan(ctx, state, frontier)
+    ok = out["selection"]["xz"] is not None and out["action"] is not None
+    if control.get("level") == "R3_redirect":
+        ok = ok and frontier is not None
+    if not ok:
+        return {"phase": "recovery"}
+    return {
+        "phase": "navigation",
+        "stagnation": 0,
+        "waypoint": frontier,
+        "pending_action": None,
+        "short_term_goal": None,
+        "waypoint_progress": [],
+        "perception_cache": {**state["perception_cache"], "force": True},
+        "recovery_control": {"frontier": frontier} if frontier is not None else None,
+    }
+
+
+@node("commit_map_recovery", reads=set(), writes={"map_manifest"})
+def commit_map_recovery(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Stores the map after recovery."""
+    return commit(runtime.context)

@@ -1,0 +1,61 @@
+"""The termination subgraph: final-target refinement and the episode record.
+
+STOP is issued only when the last sub-instruction is complete and the agent is within the
+final-target distance of its target (decided in navigation), or when the action budget ends.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from langgraph.runtime import Runtime
+
+from graph import tracing
+from graph.context import RunContext
+from graph.env import STOP
+from graph.nodes.common import pose_xz_yaw
+from graph.state import AgentState
+from graph.topology import node
+
+
+@node("refine_target", reads={"targets", "sub_instructions", "T_body_to_world"}, writes={"outcome"})
+def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Names why the episode ends: instruction complete at the target, budget, or an earlier failure."""
+    ctx = runtime.context
+    if state.get("outcome"):
+        return {}
+    n = len(state["sub_instructions"])
+    if n and state["active_index"] >= n:
+        return {"outcome": "instruction_complete"}
+    if state["step"] >= ctx.config.actions.max_actions:
+        return {"outcome": "budget_exhausted"}
+    return {"outcome": "stopped"}
+
+
+@node(
+    "finalize",
+    reads={"outcome", "step", "action_history"},
+    writes={"done", "phase", "record", "env_state", "action_history", "pending_action"},
+)
+def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Calls STOP and writes the episode record (actions, trajectory, the environment's metrics)."""
+    ctx = runtime.context
+    tracing.call("env.act", ctx.env.act, STOP)
+    x, z, yaw = pose_xz_yaw(state["T_body_to_world"])
+    env_state = ctx.env.get_agent_state()
+    n = len(state["sub_instructions"])
+    tgt = state["targets"].get(str(n - 1)) if n else None
+    record = {
+        "episode_id": state["episode_id"],
+        "outcome": state.get("outcome"),
+        "steps": state["step"],
+        "scan_steps": state["scan_steps"],
+        "sub_instructions_done": min(state["active_index"], n),
+        "sub_instructions": n,
+        "recovery_attempts": state["recovery_attempts"],
+        "final_pose_xz_yaw": [x, z, yaw],
+        "target_distance_m": None if tgt is None else math.hypot(x - tgt[0], z - tgt[1]),
+        "metrics": ctx.env.metrics(),
+    }
+    return {"done": True, "phase": "done", "record": record, "env_state": env_state, "pending_action": None}

@@ -1,0 +1,218 @@
+"""Runs, resumes, forks and inspects episodes on the compiled graph with a checkpoint store.
+
+A thread is one episode run. Its checkpoints live in the store's SQLite file (LangGraph's own
+SqliteSaver); the thread's metadata (which episode, profile, topology) is kept beside them so that
+``resume`` can rebuild the environment. Before any invocation from a checkpoint the runner
+restores what the checkpoint refers to but does not contain: the Rust map (from the manifest hash
+in the state) and the agent state inside the environment (re-rendered observations then follow).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from langchain_core.runnables import RunnableConfig
+from langgraph.types import StateSnapshot
+
+from graph.builder import Granularity, build_graph
+from graph.context import RunContext
+from graph.mapstore import restore_map
+from graph.nodes.pipeline_state import restore_geometry_state
+from graph.state import STATE_KEYS, AgentState, initial_state
+from graph.store import CheckpointStore, StoreError
+from graph.topology import SUBGRAPHS, Topology
+
+#: LangGraph's recursion limit must exceed the number of parent steps of the longest episode
+RECURSION_LIMIT = 100_000
+
+
+class RunError(RuntimeError):
+    """A thread that cannot be run, resumed or forked (unknown, finished, or inconsistent)."""
+
+
+@dataclass(frozen=True)
+class HistoryRow:
+    """One checkpoint of a thread, oldest first."""
+
+    checkpoint_id: str
+    step: int
+    subgraph: str | None  # the subgraph that runs next (None when the episode is finished)
+    node: str | None  # the node that runs next (per-node granularity) or the subgraph
+    sub_instruction: int
+    pose: list[float]
+    phase: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "checkpoint_id": self.checkpoint_id,
+            "step": self.step,
+            "subgraph": self.subgraph,
+            "node": self.node,
+            "sub_instruction": self.sub_instruction,
+            "pose": self.pose,
+            "phase": self.phase,
+        }
+
+
+def thread_config(thread: str, checkpoint_id: str | None = None) -> RunnableConfig:
+    conf: dict[str, Any] = {"thread_id": thread}
+    if checkpoint_id is not None:
+        conf["checkpoint_id"] = checkpoint_id
+    return {"configurable": conf, "recursion_limit": RECURSION_LIMIT}
+
+
+class EpisodeRunner:
+    """The compiled graph bound to one context and one store."""
+
+    def __init__(
+        self,
+        ctx: RunContext,
+        store: CheckpointStore,
+        topology: Topology,
+        granularity: Granularity = "step",
+    ) -> None:
+        self.ctx = ctx
+        self.store = store
+        self.topology = topology
+        self.granularity = granularity
+        self.graph = build_graph(topology, store.saver, granularity)
+
+    # ---- thread metadata ------------------------------------------------------------------------
+    def save_thread_meta(self, thread: str, meta: dict[str, Any]) -> None:
+        self.store.set_meta(f"thread:{thread}", json.dumps(meta, sort_keys=True))
+
+    def thread_meta(self, thread: str) -> dict[str, Any]:
+        return load_thread_meta(self.store, thread)
+
+    # ---- running --------------------------------------------------------------------------------
+    def start(
+        self, thread: str, episode_id: str, instruction: str, seed: int, meta: dict[str, Any]
+    ) -> AgentState:
+        if self.graph.get_state(thread_config(thread)).values:
+            raise RunError(
+                f"thread {thread!r} already exists in {self.store.path}; use resume or a new thread"
+            )
+        self.save_thread_meta(thread, meta)
+        self._prepare(None)
+        state = initial_state(episode_id, instruction, seed)
+        out = self.graph.invoke(state, thread_config(thread), context=self.ctx)
+        return _as_state(out)
+
+    def resume(self, thread: str) -> AgentState:
+        """Finishes an interrupted thread; a finished thread returns its final state unchanged."""
+        snap = self.graph.get_state(thread_config(thread))
+        if not snap.values:
+            raise RunError(f"thread {thread!r} has no checkpoints in {self.store.path}")
+        if not snap.next:
+            return _as_state(snap.values)
+        snap = self._step_boundary(thread, snap)
+        self._prepare(_as_state(snap.values))
+        out = self.graph.invoke(None, snap.config, context=self.ctx)
+        return _as_state(out)
+
+    def fork(self, thread: str, checkpoint_id: str, updates: dict[str, Any], new_thread: str) -> AgentState:
+        """Starts ``new_thread`` from a checkpoint of ``thread`` with ``updates`` applied, and runs it."""
+        unknown = set(updates) - STATE_KEYS
+        if unknown:
+            raise RunError(f"unknown state keys {sorted(unknown)}; known: {', '.join(sorted(STATE_KEYS))}")
+        if self.graph.get_state(thread_config(new_thread)).values:
+            raise RunError(f"thread {new_thread!r} already exists; pick a new --thread")
+        snap = self.graph.get_state(thread_config(thread, checkpoint_id))
+        if not snap.values:
+            raise RunError(f"checkpoint {checkpoint_id!r} of thread {thread!r} not found")
+        snap = self._step_boundary(thread, snap)
+        if not snap.next:
+            raise RunError("that checkpoint is the end of the episode; fork from an earlier one")
+        values = {**_as_state(snap.values), **updates}
+        meta = {**self.thread_meta(thread), "forked_from": {"thread": thread, "checkpoint_id": checkpoint_id}}
+        self.save_thread_meta(new_thread, meta)
+        if snap.next[0].split(".")[0] == "initialization":
+            raise RunError("that checkpoint precedes initialization; start a new thread instead of forking")
+        cfg = self.graph.update_state(thread_config(new_thread), values, as_node=self._fork_source())
+        self._prepare(_as_state(values))
+        out = self.graph.invoke(None, {**cfg, "recursion_limit": RECURSION_LIMIT}, context=self.ctx)
+        return _as_state(out)
+
+    # ---- inspection -----------------------------------------------------------------------------
+    def history(self, thread: str) -> list[HistoryRow]:
+        snaps = list(self.graph.get_state_history(thread_config(thread)))
+        if not snaps:
+            raise RunError(f"thread {thread!r} has no checkpoints in {self.store.path}")
+        rows = []
+        for s in reversed(snaps):
+            if not s.values:
+                continue
+            v = s.values
+            nxt = s.next[0] if s.next else None
+            sub = nxt.split(".")[0] if nxt else None
+            rows.append(
+                HistoryRow(
+                    checkpoint_id=str(s.config["configurable"]["checkpoint_id"]),
+                    step=int(v.get("step", 0)),
+                    subgraph=sub,
+                    node=nxt,
+                    sub_instruction=int(v.get("active_index", 0)),
+                    pose=list(v.get("T_body_to_world", [])),
+                    phase=str(v.get("phase", "")),
+                )
+            )
+        return rows
+
+    def snapshots(self, thread: str) -> Iterator[StateSnapshot]:
+        return self.graph.get_state_history(thread_config(thread))
+
+    # ---- internals ------------------------------------------------------------------------------
+    def _fork_source(self) -> str:
+        """The node a fork's state is written as: the end of navigation, whose router sends the
+        episode wherever the (edited) phase says, exactly as the uninterrupted run would."""
+        if self.granularity == "step":
+            return "navigation"
+        return f"navigation.{self.topology.subgraphs['navigation'][-1]}"
+
+    def _step_boundary(self, thread: str, snap: StateSnapshot) -> StateSnapshot:
+        """With per-node checkpoints, the latest checkpoint at or before ``snap`` where a subgraph
+        starts (a resume then re-runs the interrupted step from its first node)."""
+        if self.granularity == "step":
+            return snap
+        starts = {f"{sg}.{self.topology.subgraphs[sg][0]}" for sg in SUBGRAPHS}
+        cur: StateSnapshot | None = snap
+        while cur is not None:
+            if not cur.next or cur.next[0] in starts:
+                return cur
+            parent = cur.parent_config
+            cur = self.graph.get_state(parent) if parent else None
+        raise RunError(f"thread {thread!r} has no checkpoint at a step boundary")
+
+    def _prepare(self, values: AgentState | None) -> None:
+        """Restores the map and the environment's agent state a checkpoint refers to."""
+        self.ctx.scratch.clear()
+        self.ctx.caches.clear()
+        manifest = values.get("map_manifest") if values else None
+        restore_map(self.ctx, self.store, manifest)
+        if values and values.get("env_state"):
+            self.ctx.env.set_agent_state(values["env_state"])
+        if values:
+            restore_geometry_state(self.ctx, values)
+
+
+def load_thread_meta(store: CheckpointStore, thread: str) -> dict[str, Any]:
+    raw = store.meta(f"thread:{thread}")
+    if raw is None:
+        known = ", ".join(store.threads()) or "none"
+        raise RunError(f"unknown thread {thread!r} in {store.path} (threads: {known})")
+    try:
+        meta = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise StoreError(f"metadata of thread {thread!r} is corrupt: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise StoreError(f"metadata of thread {thread!r} is not an object")
+    return meta
+
+
+def _as_state(values: Any) -> AgentState:
+    if not isinstance(values, dict):
+        raise RunError(f"graph returned {type(values).__name__}, expected the state mapping")
+    return values  # type: ignore[return-value]
