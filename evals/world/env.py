@@ -126,8 +126,12 @@ def _yaw_from_quat(q: Sequence[float]) -> float:
     return math.atan2(-fx, -fz)
 
 
-def _quat_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+def quat_from_yaw(yaw: float) -> tuple[float, float, float, float]:
+    """``[x, y, z, w]`` of a rotation by ``yaw`` about +y."""
     return (0.0, math.sin(yaw / 2.0), 0.0, math.cos(yaw / 2.0))
+
+
+_quat_from_yaw = quat_from_yaw
 
 
 def _generated_episodes(split: str, houses: int, per_house: int, seed: int) -> list[Episode]:
@@ -372,9 +376,10 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
     def render(self) -> NDArray[np.uint8] | None:
         if self.render_mode != "rgb_array":
             return None
-        if self._last_obs is None:
+        if self._state is None:
             raise RuntimeError("call reset() first")
-        rgb: NDArray[np.uint8] = self._last_obs["rgb"]
+        obs = self._last_obs if self._last_obs is not None else self._observe()
+        rgb: NDArray[np.uint8] = obs["rgb"]
         return rgb
 
     def close(self) -> None:
@@ -392,6 +397,11 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
 
     def set_agent_state(self, state: AgentState) -> dict[str, Any]:
         """Restores ``state`` (its episode must be one of this env's); returns the observation there."""
+        self.restore_agent_state(state)
+        return self._observe()
+
+    def restore_agent_state(self, state: AgentState) -> None:
+        """As :meth:`set_agent_state` without rendering the observation (cheap; e.g. scan turns)."""
         if state.episode_id not in self._by_id:
             raise ValueError(f"unknown episode_id {state.episode_id}")
         episode = self.episodes[self._by_id[state.episode_id]]
@@ -405,9 +415,9 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         if not self.grid.is_navigable(x, z):
             raise ValueError(f"agent state position ({x:.3f}, {z:.3f}) is not navigable in {state.scene_id}")
         self._state = state
+        self._last_obs = None
         self._closest = (0, math.inf)
         self._cursor = (self._by_id[state.episode_id] + 1) % len(self.episodes)
-        return self._observe()
 
     # ---- observations and metrics -------------------------------------------------------------
 
