@@ -143,9 +143,9 @@ class EmulatedDepthConfig(_Section):
     lowfreq_cells: int = Field(4, gt=0, description="grid cells per side of that field")
     power_sigma: float = Field(0.05, ge=0.0, description="std of the per-frame depth exponent error")
     structure_rho: float = Field(
-        0.9, ge=0.0, lt=1.0, description="AR(1) coefficient over frames of the structure errors"
+        0.99, ge=0.0, lt=1.0, description="AR(1) coefficient over frames of the structure errors"
     )
-    noise_sigma: float = Field(0.01, ge=0.0, description="per-pixel multiplicative noise std")
+    noise_sigma: float = Field(0.005, ge=0.0, description="per-pixel multiplicative noise std")
     conf_edge_rel: float = Field(
         0.02, gt=0.0, description="relative deviation from the 5x5 mean halving confidence"
     )
@@ -211,6 +211,12 @@ class MappingConfig(_Section):
     )
     occ_hit_logodds: float = Field(
         0.85, gt=0.0, description="l_obs of an obstacle hit (eq. log_odds_update); not in the paper"
+    )
+    blind_zone_m: float = Field(
+        1.3,
+        ge=0.0,
+        description="floor under the camera it cannot see (h_cam / tan(vfov/2)) taken as traversable around "
+        "the agent unless observed occupied; ours",
     )
     blocked_motion_logodds: float = Field(
         2.0, gt=0.0, description="occupancy evidence of a forward command that did not move; not in the paper"

@@ -8,6 +8,7 @@ and the recovery panorama call them once per heading.
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -64,6 +65,32 @@ def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_inde
     return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable)
 
 
+#: weight of the blind-zone floor prior relative to observed points (confidence 1)
+BLIND_ZONE_CONFIDENCE = 0.1
+
+
+def blind_zone_points(ctx: RunContext, fp: FrameProducts) -> NDArray[np.float32]:
+    """Floor points on the disk under the camera that it cannot see: the agent stands there, so the
+    floor is taken as traversable (observed obstacles still mask it, occupancy takes precedence)."""
+    r = ctx.config.mapping.blind_zone_m
+    res = ctx.config.mapping.resolution_m
+    cache = ctx.caches.get("blind_disk")
+    if cache is None:
+        step = 0.5 * res  # two samples per cell so that every cell of the disk gets one
+        n = math.ceil(r / step)
+        g = np.arange(-n, n + 1, dtype=np.float32) * step
+        dx, dz = np.meshgrid(g, g)
+        keep = dx**2 + dz**2 <= r * r
+        cache = np.stack([dx[keep], dz[keep]], axis=1)
+        ctx.caches["blind_disk"] = cache
+    t = fp.T_cam_to_world.translation
+    out = np.empty((len(cache), 3), dtype=np.float32)
+    out[:, 0] = cache[:, 0] + float(t[0])
+    out[:, 1] = fp.floor_y
+    out[:, 2] = cache[:, 1] + float(t[2])
+    return out
+
+
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
     """Integrates the frame's selected points (and semantic values on them) into the global map."""
     if not fp.usable:
@@ -76,6 +103,11 @@ def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32
         # values are carried by floor points only (M_nav); elsewhere they say "no value here"
         vals = np.where(fp.floor[sel], values[sel], 0.0).astype(np.float32)
         conf = np.maximum(conf * np.where(fp.floor[sel], value_conf[sel], 1.0), 1e-3).astype(np.float32)
+    blind = blind_zone_points(ctx, fp)
+    pts = np.concatenate([pts, blind])
+    conf = np.concatenate([conf, np.full(len(blind), BLIND_ZONE_CONFIDENCE, np.float32)])
+    if vals is not None:
+        vals = np.concatenate([vals, np.zeros(len(blind), np.float32)])
     stats = tracing.call(
         "rust_tools.GlobalMap.integrate", ctx.world_map.integrate, pts, conf, fp.floor_y, vals
     )

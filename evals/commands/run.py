@@ -1,0 +1,301 @@
+"""``lgvln run``, ``resume``, ``history``, ``fork``, ``trace`` and ``graph check|show``: one episode
+of the LangGraph agent with SQLite checkpoints, exact resume, time travel and tool-call traces."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+DEFAULT_DB = "runs/lgvln.db"
+
+
+def _fail(msg: str) -> int:
+    print(f"lgvln: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _open_store(db: str, must_exist: bool) -> Any:
+    from graph.store import CheckpointStore
+
+    if must_exist and not Path(db).exists():
+        raise FileNotFoundError(f"checkpoint database {db} does not exist")
+    return CheckpointStore(db)
+
+
+def _summary(thread: str, out: dict[str, Any]) -> dict[str, Any]:
+    rec = out.get("record") or {}
+    return {
+        "thread": thread,
+        "episode_id": out.get("episode_id"),
+        "actions": list((out.get("env_state") or {}).get("actions", [])),
+        "outcome": rec.get("outcome") or out.get("outcome"),
+        "steps": out.get("step"),
+        "metrics": rec.get("metrics", {}),
+    }
+
+
+def _print_summary(s: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(s))
+        return
+    m = s["metrics"]
+    print(f"thread {s['thread']}  episode {s['episode_id']}  outcome {s['outcome']}  steps {s['steps']}")
+    if m:
+        print(
+            f"  success {m.get('success')}  spl {m.get('spl', 0):.3f}  "
+            f"oracle_success {m.get('oracle_success')}  "
+            f"distance_to_goal {m.get('distance_to_goal', 0):.2f} m  ndtw {m.get('ndtw', 0):.3f}  "
+            f"path_length {m.get('path_length', 0):.2f} m"
+        )
+
+
+def _guard(fn: Any) -> Any:
+    """Turns the expected failures into one clear line and exit code 2."""
+
+    def run(args: argparse.Namespace) -> int:
+        from evals.agent import AgentSetupError
+        from evals.datasets.r2r_ce import EpisodeFormatError
+        from graph.instructions import InstructionError
+        from graph.profiles import ProfileError
+        from graph.runner import RunError
+        from graph.store import StoreError
+        from graph.topology import TopologyError
+
+        try:
+            code: int = fn(args)
+            return code
+        except (
+            AgentSetupError,
+            EpisodeFormatError,
+            InstructionError,
+            ProfileError,
+            RunError,
+            StoreError,
+            TopologyError,
+            FileNotFoundError,
+        ) as exc:
+            return _fail(str(exc))
+
+    return run
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from evals.agent import RunSpec, build_runner, trace_file
+
+    spec = RunSpec(
+        episode_id=int(args.episode),
+        profile=args.profile,
+        episodes=args.episodes,
+        topology=args.topology,
+        granularity="node" if args.checkpoint_every == "node" else "step",
+    )
+    store = _open_store(args.db, must_exist=False)
+    with store:
+        runner, ep = build_runner(spec, store, trace_path=trace_file(args.db, args.thread))
+        text = ep.instruction.instruction_text
+        runner.ctx.parser.parse(text)  # an empty or garbage instruction fails here, before any checkpoint
+        out = runner.start(
+            args.thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()}
+        )
+        _print_summary(_summary(args.thread, dict(out)), args.json)
+    return 0
+
+
+def cmd_resume(args: argparse.Namespace) -> int:
+    from evals.agent import build_runner, spec_of_thread, trace_file
+
+    with _open_store(args.db, must_exist=True) as store:
+        spec = spec_of_thread(store, args.thread)
+        runner, _ = build_runner(spec, store, trace_path=trace_file(args.db, args.thread))
+        out = runner.resume(args.thread)
+        _print_summary(_summary(args.thread, dict(out)), args.json)
+    return 0
+
+
+def cmd_history(args: argparse.Namespace) -> int:
+    from evals.agent import build_runner, spec_of_thread
+
+    with _open_store(args.db, must_exist=True) as store:
+        spec = spec_of_thread(store, args.thread)
+        runner, _ = build_runner(spec, store)
+        rows = runner.history(args.thread)
+    if args.json:
+        print(json.dumps([r.to_json() for r in rows]))
+        return 0
+    print(f"{'checkpoint_id':38s} {'step':>4s} {'next':24s} {'sub':>3s} {'phase':14s} pose (x, z)")
+    for r in rows:
+        x, z = (r.pose[5], r.pose[7]) if len(r.pose) == 8 else (float("nan"), float("nan"))
+        print(
+            f"{r.checkpoint_id:38s} {r.step:4d} {r.node or '-':24s} {r.sub_instruction:3d} {r.phase:14s} "
+            f"({x:6.2f}, {z:6.2f})"
+        )
+    return 0
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def cmd_fork(args: argparse.Namespace) -> int:
+    from evals.agent import build_runner, spec_of_thread, trace_file
+
+    try:
+        updates = _parse_sets(args.set or [])
+    except ValueError as exc:
+        return _fail(str(exc))
+    with _open_store(args.db, must_exist=True) as store:
+        spec = spec_of_thread(store, args.thread)
+        runner, _ = build_runner(spec, store, trace_path=trace_file(args.db, args.new_thread))
+        out = runner.fork(args.thread, args.checkpoint, updates, args.new_thread)
+        _print_summary(_summary(args.new_thread, dict(out)), args.json)
+    return 0
+
+
+def summary_table(spans: list[Any]) -> dict[str, dict[str, Any]]:
+    """Per tool: call count, total, p50 and p95 milliseconds (the paper's runtime table)."""
+    import numpy as np
+
+    by_tool: dict[str, list[float]] = {}
+    for s in spans:
+        by_tool.setdefault(s.tool, []).append(float(s.duration_ms))
+    return {
+        tool: {
+            "count": len(ms),
+            "total_ms": float(np.sum(ms)),
+            "p50_ms": float(np.percentile(ms, 50)),
+            "p95_ms": float(np.percentile(ms, 95)),
+        }
+        for tool, ms in by_tool.items()
+    }
+
+
+def cmd_trace(args: argparse.Namespace) -> int:
+    from evals.agent import trace_file
+    from graph import tracing
+
+    path = trace_file(args.db, args.thread)
+    if not path.exists():
+        return _fail(f"no trace for thread {args.thread!r} (expected {path})")
+    spans = tracing.read_jsonl(path)
+    if args.step is not None:
+        spans = [s for s in spans if s.step == args.step]
+    if args.summary:
+        stats = summary_table(spans)
+        if args.json:
+            print(json.dumps(stats))
+        else:
+            print(f"{'tool':48s} {'count':>6s} {'total_ms':>10s} {'p50_ms':>8s} {'p95_ms':>8s}")
+            for tool, st in sorted(stats.items(), key=lambda kv: -kv[1]["total_ms"]):
+                print(
+                    f"{tool:48s} {st['count']:6d} {st['total_ms']:10.1f} {st['p50_ms']:8.2f} {st['p95_ms']:8.2f}"
+                )
+        return 0
+    if args.json:
+        print(json.dumps([s.to_json() for s in spans]))
+        return 0
+    last = None
+    for s in spans:
+        where = (s.step, s.subgraph, s.node)
+        if where != last:
+            print(f"step {s.step}  {s.subgraph}.{s.node}")
+            last = where
+        status = "ok" if s.ok else f"ERROR {s.error}"
+        print(f"    {s.tool:44s} {s.duration_ms:8.2f} ms  {status}  {', '.join(s.inputs)[:60]}")
+    return 0
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from graph.nodes import default_topology
+    from graph.routing import ROUTERS
+    from graph.state import STATE_KEYS
+    from graph.topology import check_topology, load_topology
+
+    topo = default_topology()
+    if args.topology:
+        topo = load_topology(args.topology, topo)
+    if args.graph_command == "check":
+        problems = check_topology(topo, STATE_KEYS, ROUTERS)
+        if args.json:
+            print(json.dumps({"ok": not problems, "problems": problems, "topology": topo.as_dict()}))
+        elif problems:
+            print("invalid topology:\n  " + "\n  ".join(problems))
+        else:
+            n = sum(len(v) for v in topo.subgraphs.values())
+            print(f"topology ok: {len(topo.subgraphs)} subgraphs, {n} nodes")
+        return 1 if problems else 0
+    from graph.drawing import draw
+
+    text = draw(topo, args.format, args.out)
+    if text is not None:
+        print(text)
+    return 0
+
+
+def register(sub: Any) -> None:
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--db", default=DEFAULT_DB, help="SQLite checkpoint database (default %(default)s)")
+        p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    p = sub.add_parser("run", help="run one episode of the agent with checkpoints")
+    p.add_argument("--episodes", help="R2R-CE episode file (default: generated val_unseen houses)")
+    p.add_argument("--episode", required=True, help="episode id")
+    p.add_argument("--thread", required=True, help="thread id: the name of this run in the database")
+    p.add_argument("--profile", default="mono", choices=("oracle", "hybrid", "mono", "models"))
+    p.add_argument("--topology", help="TOML/YAML file editing the graph topology")
+    p.add_argument(
+        "--checkpoint-every",
+        choices=("step", "node"),
+        default="step",
+        help="one checkpoint per decision step (default) or per node (debugging)",
+    )
+    common(p)
+    p.set_defaults(func=_guard(cmd_run))
+
+    p = sub.add_parser("resume", help="finish an interrupted thread exactly where it stopped")
+    p.add_argument("thread")
+    common(p)
+    p.set_defaults(func=_guard(cmd_resume))
+
+    p = sub.add_parser("history", help="one row per checkpoint of a thread")
+    p.add_argument("thread")
+    common(p)
+    p.set_defaults(func=_guard(cmd_history))
+
+    p = sub.add_parser("fork", help="start a new thread from an old checkpoint with a changed state")
+    p.add_argument("thread")
+    p.add_argument("--checkpoint", required=True, help="checkpoint id (see lgvln history)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="state value to change (JSON)")
+    p.add_argument("--thread", dest="new_thread", required=True, help="the new thread id")
+    common(p)
+    p.set_defaults(func=_guard(cmd_fork))
+
+    p = sub.add_parser("trace", help="node path and tool calls of a thread, or per-tool timing")
+    p.add_argument("thread")
+    p.add_argument("--step", type=int, help="only this decision step")
+    p.add_argument("--summary", action="store_true", help="count, total, p50, p95 ms per tool")
+    common(p)
+    p.set_defaults(func=_guard(cmd_trace))
+
+    g = sub.add_parser("graph", help="check or draw the graph topology")
+    gs = g.add_subparsers(dest="graph_command", metavar="COMMAND", required=True)
+    c = gs.add_parser("check", help="validate a topology: routes, reads/writes, termination reachable")
+    c.add_argument("--topology", help="TOML/YAML file editing the default topology")
+    c.add_argument("--json", action="store_true", help="print JSON")
+    c.set_defaults(func=_guard(cmd_graph))
+    s = gs.add_parser("show", help="draw the parent graph and its subgraphs")
+    s.add_argument("--topology", help="TOML/YAML file editing the default topology")
+    s.add_argument("--format", choices=("mermaid", "ascii", "png"), default="ascii")
+    s.add_argument("--out", help="PNG output path (format png)")
+    s.set_defaults(func=_guard(cmd_graph))

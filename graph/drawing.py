@@ -1,0 +1,94 @@
+"""Drawings of a topology: Mermaid text, ASCII, or a PNG (drawn with Pillow, no network)."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+from graph.topology import SUBGRAPHS, Topology
+
+
+def mermaid(topo: Topology) -> str:
+    """A Mermaid flowchart: the parent routes between subgraphs, each subgraph its node chain."""
+    lines = ["flowchart TD", "    START([start]) --> initialization"]
+    for sg in SUBGRAPHS:
+        chain = topo.subgraphs.get(sg, [])
+        lines.append(f"    subgraph {sg}")
+        lines.append("        direction LR")
+        for a, b in itertools.pairwise(chain):
+            lines.append(f"        {sg}.{a}[{a}] --> {sg}.{b}[{b}]")
+        if len(chain) == 1:
+            lines.append(f"        {sg}.{chain[0]}[{chain[0]}]")
+        lines.append("    end")
+    for sg, route in topo.routes.items():
+        for t in route.targets:
+            lines.append(f"    {sg} -. {route.router} .-> {t}")
+    lines.append("    termination --> END([end])")
+    return "\n".join(lines)
+
+
+def ascii_art(topo: Topology) -> str:
+    """Each subgraph as a chain of boxes, then the parent routes."""
+    out = []
+    for sg in SUBGRAPHS:
+        chain = topo.subgraphs.get(sg, [])
+        out.append(f"[{sg}]")
+        out.append("    " + " -> ".join(f"({n})" for n in chain))
+    out.append("")
+    out.append("START -> initialization")
+    for sg, route in topo.routes.items():
+        out.append(f"{sg} --{route.router}--> {' | '.join(route.targets)}")
+    out.append("termination -> END")
+    return "\n".join(out)
+
+
+def png(topo: Topology, path: str | Path) -> Path:
+    """Draws the subgraphs as rows of boxes with the parent routes listed under them."""
+    from PIL import Image, ImageDraw
+
+    box_w, box_h, gap, margin = 150, 34, 22, 20
+    width = margin * 2 + max(len(c) for c in topo.subgraphs.values()) * (box_w + gap)
+    row_h = box_h + 50
+    height = margin * 2 + len(SUBGRAPHS) * row_h + 24 * (len(topo.routes) + 2)
+    img = Image.new("RGB", (width, height), "white")
+    d = ImageDraw.Draw(img)
+    colours = {
+        "initialization": "#dbeafe",
+        "navigation": "#dcfce7",
+        "recovery": "#fee2e2",
+        "termination": "#ede9fe",
+    }
+    for i, sg in enumerate(SUBGRAPHS):
+        y = margin + i * row_h
+        d.text((margin, y), sg, fill="black")
+        for j, name in enumerate(topo.subgraphs.get(sg, [])):
+            x = margin + j * (box_w + gap)
+            d.rectangle([x, y + 16, x + box_w, y + 16 + box_h], fill=colours[sg], outline="black")
+            d.text((x + 6, y + 26), name[:22], fill="black")
+            if j:
+                d.line([x - gap, y + 16 + box_h // 2, x, y + 16 + box_h // 2], fill="black", width=2)
+                d.polygon(
+                    [(x, y + 16 + box_h // 2), (x - 6, y + 12 + box_h // 2), (x - 6, y + 20 + box_h // 2)],
+                    fill="black",
+                )
+    y = margin + len(SUBGRAPHS) * row_h
+    d.text((margin, y), "parent routes:", fill="black")
+    for k, (sg, route) in enumerate(topo.routes.items()):
+        d.text(
+            (margin + 10, y + 20 * (k + 1)),
+            f"{sg} --{route.router}--> {' | '.join(route.targets)}",
+            fill="black",
+        )
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    img.save(out)
+    return out
+
+
+def draw(topo: Topology, fmt: str, out: str | None) -> str | None:
+    """Text for ``mermaid``/``ascii`` (returned), or writes a PNG and returns its path."""
+    if fmt == "mermaid":
+        return mermaid(topo)
+    if fmt == "ascii":
+        return ascii_art(topo)
+    return f"wrote {png(topo, out or 'runs/graph.png')}"
