@@ -52,6 +52,8 @@ _TRAILING_DIRECTIONS = _words("ahead")
 _PRE_NP_ADVERBS = _words("just directly right immediately straight slightly")
 _STATIC_PREPS = _words("at in on by near beside behind between under above inside with")
 _POSE_VERBS = _words("standing facing looking taking starting leading")
+#: how far back (tokens) the rules look for a verb of the same step
+_WINDOW = 40
 _LEADING_ADVERBS = _words("just right immediately now")
 _TO_OR_DIRECTION = lx.DIRECTIONS | {"to"}
 _LOCATIVE_PREPS = _words("behind between beside near under above")
@@ -141,8 +143,11 @@ def _takes_complement(toks: Sequence[Tok], i: int, hi: int) -> bool:
 
 
 def seen_verb_or(toks: Sequence[Tok], lo: int, i: int) -> bool:
-    """Whether the clause before token ``i`` holds a verb or a content word (is not empty)."""
-    return any(t.is_word and t.norm not in lx.CONNECTIVES for t in toks[lo:i])
+    """Whether the clause before token ``i`` holds a verb or a content word (is not empty).
+
+    Looks at most ``_WINDOW`` tokens back, which keeps parsing linear in the instruction length.
+    """
+    return any(t.is_word and t.norm not in lx.CONNECTIVES for t in toks[max(lo, i - _WINDOW) : i])
 
 
 def _is_turn_only(toks: Sequence[Tok]) -> bool:
@@ -268,12 +273,13 @@ def noun_phrases(toks: Sequence[Tok], lo: int, hi: int) -> list[NounPhrase]:
 
 
 def _after_pose_verb(toks: Sequence[Tok], lo: int, i: int) -> bool:
-    v = next((k for k in range(i - 1, lo - 1, -1) if toks[k].pos in {"VERB", "AUX"}), None)
+    start = max(lo, i - _WINDOW) - 1
+    v = next((k for k in range(i - 1, start, -1) if toks[k].pos in {"VERB", "AUX"}), None)
     return v is not None and toks[v].norm in _POSE_VERBS
 
 
 def _verb_before(toks: Sequence[Tok], lo: int, i: int) -> bool:
-    return any(t.norm in lx.VERB_FORMS for t in toks[lo:i])
+    return any(t.norm in lx.VERB_FORMS for t in toks[max(lo, i - _WINDOW) : i])
 
 
 def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[NounPhrase]:
@@ -353,7 +359,9 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
         return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)  # "With the sofa on your left, ..."
     if w not in _LANDMARK_PREPS and not multi:
         return np
-    verb_at = next((v for v in range(j - 1, lo - 1, -1) if toks[v].norm in lx.VERB_FORMS), None)
+    verb_at = next(
+        (v for v in range(j - 1, max(lo, j - _WINDOW) - 1, -1) if toks[v].norm in lx.VERB_FORMS), None
+    )
     verb = lx.VERB_FORMS[toks[verb_at].norm] if verb_at is not None else None
     static = w in _STATIC_PREPS or multi
     complement_before = verb_at is not None and any(_np_tail(t) for t in toks[verb_at + 1 : j])
@@ -489,13 +497,14 @@ def _governor(toks: Sequence[Tok], lo: int, np_lo: int) -> tuple[str, str] | Non
 def _entity_constraints(
     text: str, toks: Sequence[Tok], lo: int, hi: int, nps: Iterable[NounPhrase]
 ) -> list[Constraint]:
-    stops = any(lx.VERB_FORMS.get(t.norm) in lx.STOP_VERBS for t in toks[lo:hi])
+    first_stop = next((k for k in range(lo, hi) if lx.VERB_FORMS.get(toks[k].norm) in lx.STOP_VERBS), None)
+    stops = first_stop is not None
     out: list[Constraint] = []
     for np in nps:
         head_tok = toks[np.head]
         gov = _governor(toks, lo, np.core_lo)
         relation, mode = gov if gov is not None else ("approach", "enter")
-        before_stop = any(lx.VERB_FORMS.get(t.norm) in lx.STOP_VERBS for t in toks[lo : np.core_lo])
+        before_stop = first_stop is not None and first_stop < np.core_lo
         if stops and before_stop and relation in {"approach", "pass"}:
             relation, mode = "stop_at", "inside"
         phrase = _span(text, toks, np.core_lo, np.ext_hi)
