@@ -198,9 +198,8 @@ def cmd_trace(args: argparse.Namespace) -> int:
         else:
             print(f"{'tool':48s} {'count':>6s} {'total_ms':>10s} {'p50_ms':>8s} {'p95_ms':>8s}")
             for tool, st in sorted(stats.items(), key=lambda kv: -kv[1]["total_ms"]):
-                print(
-                    f"{tool:48s} {st['count']:6d} {st['total_ms']:10.1f} {st['p50_ms']:8.2f} {st['p95_ms']:8.2f}"
-                )
+                cnt, tot, p50, p95 = st["count"], st["total_ms"], st["p50_ms"], st["p95_ms"]
+                print(f"{tool:48s} {cnt:6d} {tot:10.1f} {p50:8.2f} {p95:8.2f}")
         return 0
     if args.json:
         print(json.dumps([s.to_json() for s in spans]))
