@@ -398,7 +398,8 @@ def punctuation_baseline_starts(instruction: str) -> tuple[int, ...]:
             starts.append(t.start)
     out = [0]
     bounds = sorted(set(starts))
-    for s, nxt in zip(bounds[1:], [*bounds[2:], len(instruction)], strict=True):
+    ends = [*bounds[2:], len(instruction)]
+    for s, nxt in zip(bounds[1:], ends, strict=False):
         before = [t.text.lower() for t in regex_tokens(instruction[out[-1] : s])]
         after = [t.text.lower() for t in regex_tokens(instruction[s:nxt])]
         if _has_word(before) and _has_word(after):

@@ -290,6 +290,12 @@ def test_boundary_matching_within_one_token() -> None:
     assert (d["precision"], d["recall"], d["right_count_share"]) == (0.5, 0.5, 0.0)
 
 
+def test_punctuation_baseline_edge_cases() -> None:
+    assert ev.punctuation_baseline_starts("walk to the door") == (0,)
+    assert ev.punctuation_baseline_starts("Go down the stairs and then turn right.") == (0, 23)
+    assert ev.punctuation_baseline_starts("stop.") == (0,)
+
+
 def test_punctuation_baseline_numbers_by_hand() -> None:
     segmented, _ = ev.load_fgr2r(FGR2R)
     report = ev.evaluate_method("punct", ev.punctuation_baseline, segmented, [])
