@@ -15,11 +15,13 @@ is probed once in a subprocess and OSMesa is used if EGL does not work.
 
 from __future__ import annotations
 
+import atexit
 import functools
 import math
 import os
 import subprocess
 import sys
+import weakref
 from dataclasses import dataclass, field
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -452,6 +454,16 @@ class _Culler:
         return room_ok[self.geom_room] & self._inside(self.centres - camera_xyz, self.radii, yaw)
 
 
+_LIVE: weakref.WeakSet[HouseRenderer] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_all() -> None:
+    # free GL contexts before interpreter shutdown tears down the modules their destructors need
+    for r in list(_LIVE):
+        r.close()
+
+
 class HouseRenderer:
     """Offscreen renderer of one house (one OpenGL context; not thread-safe)."""
 
@@ -506,6 +518,7 @@ class HouseRenderer:
         self._c = -0.5 * c_coef - 0.5
         self._d = -0.5 * d_coef
         self._closed = False
+        _LIVE.add(self)
 
     @property
     def ngeom(self) -> int:
