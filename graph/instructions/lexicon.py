@@ -201,4 +201,4 @@ CLOSED_CLASS: frozenset[str] = word_set(
 )
 
 #: words the tagger may read as nouns that never head a landmark
-NOT_NOUNS: frozenset[str] = word_set("outside inside way left right") - {"left", "right"}
+NOT_NOUNS: frozenset[str] = word_set("outside inside way")

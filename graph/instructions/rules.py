@@ -111,7 +111,7 @@ def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
         if t.norm in lx.CONNECTIVES and prev.norm not in lx.CONNECTIVES:
             if pending_subordinate and t.norm == "then":
                 pending_subordinate = False  # "If you see the table then turn right"
-            elif _verb_after(toks, i, hi) and seen_verb_or(toks, lo, i):
+            elif _verb_after(toks, i, hi) and _seen_word(toks, lo, i):
                 starts.append(i)
                 pending_subordinate = False
             continue
@@ -120,7 +120,7 @@ def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
         if prev.text == ",":
             if pending_subordinate:
                 pending_subordinate = False
-            elif seen_verb_or(toks, lo, i):
+            elif _seen_word(toks, lo, i):
                 starts.append(i)
         elif (
             prev.is_word
@@ -129,7 +129,7 @@ def _clause_starts(toks: Sequence[Tok], lo: int, hi: int) -> list[int]:
         ):
             if pending_subordinate:
                 pending_subordinate = False
-            elif seen_verb_or(toks, lo, i) and (t.tag == "VB" or _takes_complement(toks, i, hi)):
+            elif _seen_word(toks, lo, i) and (t.tag == "VB" or _takes_complement(toks, i, hi)):
                 starts.append(i)
     return starts
 
@@ -142,7 +142,7 @@ def _takes_complement(toks: Sequence[Tok], i: int, hi: int) -> bool:
     return nxt.norm in {"left", "right", "around"} or (toks[i].norm in lx.STOP_VERBS and nxt.pos == "ADP")
 
 
-def seen_verb_or(toks: Sequence[Tok], lo: int, i: int) -> bool:
+def _seen_word(toks: Sequence[Tok], lo: int, i: int) -> bool:
     """Whether the clause before token ``i`` holds a verb or a content word (is not empty).
 
     Looks at most ``_WINDOW`` tokens back, which keeps parsing linear in the instruction length.
