@@ -165,13 +165,22 @@ def summarize(values: Sequence[float]) -> dict[str, float]:
     }
 
 
+def world_points(frame: RenderedFrame, config: AgentConfig) -> NDArray[np.float64]:
+    """Simulator world points (H, W, 3) of a frame's pixels (zeros where the depth is invalid)."""
+    d = frame.depth_m
+    ok = np.isfinite(d) & (d > 0)
+    pts = backproject(np.where(ok, d, 0.0).astype(np.float32), ok, config.camera.hfov_deg).astype(np.float64)
+    out: NDArray[np.float64] = pts @ frame.T_cam_to_world[:3, :3].T + frame.T_cam_to_world[:3, 3]
+    return out
+
+
 def episode_s0(model: EmulatedMonoDepth, episode: RenderedEpisode, config: AgentConfig) -> float | None:
     """s0 from the scan frames, and more frames after them until enough estimates are valid."""
     scale = MetricScale(config)
     for t, f in enumerate(episode.frames):
         if not f.scan and not scale.needs_more_headings:
             break
-        depth, conf, valid = model.predict(f.depth_m, f.rgb, t)
+        depth, conf, valid = model.predict(f.depth_m, f.rgb, t, world_points(f, config))
         pts = backproject(depth, valid, config.camera.hfov_deg)
         scale.observe(GeometryResult(depth, conf, pts, valid, metric=False), t)
     return scale.s0
@@ -201,7 +210,7 @@ def evaluate_depth(episodes: Sequence[RenderedEpisode], config: AgentConfig) -> 
         if s0 is None:
             no_scale += 1
         for t, f in enumerate(ep.frames):
-            depth, _, valid = model.predict(f.depth_m, f.rgb, t)
+            depth, _, valid = model.predict(f.depth_m, f.rgb, t, world_points(f, config))
             mask = valid & np.isfinite(f.depth_m) & (f.depth_m > 0)
             if mask.sum() < 2:
                 continue
@@ -252,7 +261,8 @@ def run_pose(episode: RenderedEpisode, config: AgentConfig, use_filter: bool) ->
         if scanning and not f.scan:
             pipe.finish_scan()
             scanning = False
-        out = pipe.process(Observation(rgb=f.rgb, depth_m=f.depth_m), t)
+        # the simulator pose goes to the depth error model only (see EmulatedMonoGeometry)
+        out = pipe.process(Observation(rgb=f.rgb, depth_m=f.depth_m, T_cam_to_world=f.T_cam_to_world), t)
         if t > 0 and not out.fusion_ok:
             failed += 1
         est.append(out.T_cam_to_world)

@@ -12,9 +12,11 @@ For frame ``t`` of an episode with seed ``e``, with ``d`` the simulator depth in
 1. smoothing across discontinuities: ``d1 = G_sigma * d`` (normalised Gaussian over valid
    pixels, ``smoothing_px``), which mixes foreground and background near edges and leaves
    planes unchanged;
-2. relative-structure error: ``d2 = d_ref (d1 / d_ref)^(1 + g_t) * exp(L_t)`` with ``d_ref`` the
-   frame median, ``g_t ~ N(0, power_sigma)`` a depth-ordering-preserving non-linearity and ``L_t``
-   a smooth random field (bicubic from a ``lowfreq_cells`` grid, std ``lowfreq_sigma``); both
+2. relative-structure error: ``d2 = d_ref (d1 / d_ref)^(1 + g_t) * exp(L_t)`` with ``d_ref = 2 m``,
+   ``g_t ~ N(0, power_sigma)`` a depth-ordering-preserving non-linearity and ``L_t`` a smooth
+   random field of std ``lowfreq_sigma``: attached to the scene (random plane waves over the
+   simulator's world points, wavelengths 1.5-4 m) when the world points are given, else to the
+   image (bicubic from a ``lowfreq_cells`` grid); both
    follow an AR(1) process over frames (``structure_rho``): consecutive, similar views get similar
    errors, as a feed-forward network's would;
 3. pixel noise: ``d3 = d2 (1 + noise_sigma n)``, ``n ~ N(0, 1)``;
@@ -41,6 +43,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from graph.config import EmulatedDepthConfig
+
+#: depth around which the exponent error of step 2 pivots (metres); not in the paper
+REFERENCE_DEPTH_M = 2.0
 
 
 def valid_depth(depth_m: NDArray[np.floating]) -> NDArray[np.bool_]:
@@ -83,6 +88,8 @@ class EmulatedMonoDepth:
         self._drift: list[float] = []
         self._ar_state = 0.0
         self._structure: list[tuple[float, NDArray[np.float32]]] = []
+        self._waves: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._theta: list[float] = []
 
     def log_scale_drift(self, frame_index: int) -> float:
         """``x_t`` of the module docs (AR(1) drift plus an occasional severe jump)."""
@@ -126,10 +133,40 @@ class EmulatedMonoDepth:
                 self._structure.append((a * g_prev + b * g_new, (a * f_prev + b * f_new).astype(np.float32)))
         return self._structure[frame_index]
 
+    def scene_field(self, points_world: NDArray[np.floating], frame_index: int) -> NDArray[np.float32]:
+        """``L_t`` attached to the scene: a sum of random plane waves over world points (H, W, 3),
+        ``cos(th_t) F1(p) + sin(th_t) F2(p)`` with ``th_t`` a random walk (std 0.1 rad per frame),
+        so a surface keeps its error when seen again from a nearby view, as a network's would."""
+        c = self.config
+        if self._waves is None:
+            rng = np.random.default_rng([self.episode_seed, 0x5CE7E])
+            k = 8
+            dirs = rng.normal(size=(2, k, 3))
+            dirs /= np.linalg.norm(dirs, axis=2, keepdims=True)
+            wavelength = rng.uniform(1.5, 4.0, size=(2, k, 1))
+            self._waves = (dirs * (2 * math.pi / wavelength), rng.uniform(0, 2 * math.pi, size=(2, k)))
+        while len(self._theta) <= frame_index:
+            t = len(self._theta)
+            step = float(np.random.default_rng([self.episode_seed, t, 4]).normal(0.0, 0.1))
+            self._theta.append(step if t == 0 else self._theta[-1] + step)
+        omega, phase = self._waves
+        p = np.asarray(points_world, dtype=np.float64).reshape(-1, 3)
+        f = [np.sin(p @ omega[i].T + phase[i]).sum(axis=1) * math.sqrt(2.0 / omega.shape[1]) for i in (0, 1)]
+        th = self._theta[frame_index]
+        field = c.lowfreq_sigma * (math.cos(th) * f[0] + math.sin(th) * f[1])
+        return field.reshape(points_world.shape[:-1]).astype(np.float32)
+
     def predict(
-        self, depth_m: NDArray[np.floating], rgb: NDArray[np.uint8] | None, frame_index: int
+        self,
+        depth_m: NDArray[np.floating],
+        rgb: NDArray[np.uint8] | None,
+        frame_index: int,
+        points_world: NDArray[np.floating] | None = None,
     ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_]]:
-        """``(depth_hat, confidence, valid)`` for simulator depth ``depth_m`` (H, W) in metres."""
+        """``(depth_hat, confidence, valid)`` for simulator depth ``depth_m`` (H, W) in metres.
+
+        With ``points_world`` (H, W, 3), the simulator's world points of the pixels, the smooth
+        error field is attached to the scene (:meth:`scene_field`); without, to the image."""
         d = np.asarray(depth_m, dtype=np.float32)
         if d.ndim != 2:
             raise ValueError(f"depth must have shape (H, W), got {d.shape}")
@@ -142,9 +179,12 @@ class EmulatedMonoDepth:
         rng = np.random.default_rng([self.episode_seed, frame_index, 2])
         d1 = _normalised_blur(d, valid, c.smoothing_px)
         d1 = np.where(valid, np.maximum(d1, 1e-3), 1.0).astype(np.float32)
-        d_ref = float(np.median(d1[valid]))
+        d_ref = REFERENCE_DEPTH_M
         gamma, field = self.structure_error(frame_index)
-        field_img = cv2.resize(field, (w, h), interpolation=cv2.INTER_CUBIC)
+        if points_world is not None:
+            field_img = np.where(valid, self.scene_field(np.nan_to_num(points_world), frame_index), 0.0)
+        else:
+            field_img = cv2.resize(field, (w, h), interpolation=cv2.INTER_CUBIC)
         d2 = d_ref * np.power(d1 / d_ref, 1.0 + gamma) * np.exp(field_img)
         d3 = d2 * (1.0 + c.noise_sigma * rng.standard_normal((h, w)).astype(np.float32))
         depth_hat = (d3 * self.frame_scale(frame_index)).astype(np.float32)

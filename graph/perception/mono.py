@@ -32,7 +32,16 @@ class EmulatedMonoGeometry:
             raise ValueError(
                 "emulated monocular depth degrades the simulator depth: Observation.depth_m is missing"
             )
-        depth, conf, valid = self.model.predict(obs.depth_m, obs.rgb, frame_index)
+        world = None
+        if obs.T_cam_to_world is not None:
+            # the error model may use the simulator pose to attach its errors to the scene; the
+            # pose itself is only passed on in the hybrid profile
+            T = np.asarray(obs.T_cam_to_world, dtype=np.float64)
+            truth = np.asarray(obs.depth_m, dtype=np.float32)
+            ok = np.isfinite(truth) & (truth > 0)
+            pts = backproject(np.where(ok, truth, 0.0).astype(np.float32), ok, self.config.camera.hfov_deg)
+            world = pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+        depth, conf, valid = self.model.predict(obs.depth_m, obs.rgb, frame_index, world)
         points = backproject(depth, valid, self.config.camera.hfov_deg)
         pose = None
         if self.with_pose and obs.T_cam_to_world is not None:
