@@ -154,7 +154,8 @@ class EmulatedMonoDepth:
         f = [np.sin(p @ omega[i].T + phase[i]).sum(axis=1) * math.sqrt(2.0 / omega.shape[1]) for i in (0, 1)]
         th = self._theta[frame_index]
         field = c.lowfreq_sigma * (math.cos(th) * f[0] + math.sin(th) * f[1])
-        return field.reshape(points_world.shape[:-1]).astype(np.float32)
+        out: NDArray[np.float32] = field.reshape(points_world.shape[:-1]).astype(np.float32)
+        return out
 
     def predict(
         self,
