@@ -508,6 +508,35 @@ class GlobalMap:
         """Every tile as ``(key, blake3 hex, bytes)``, sorted by key."""
     def restore(self, tiles: Sequence[tuple[tuple[int, int], str, bytes]], replace: bool = True) -> None:
         """Restores tiles (all of a snapshot gives a bit-identical map); SnapshotError if corrupt."""
+    def plan(
+        self,
+        agent_xz: tuple[float, float],
+        yaw_rad: float,
+        previous: tuple[tuple[float, float], bool] | None = None,
+        history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
+        *,
+        window_cells: int = 480,
+        d_safe_m: float = 0.25,
+        snap_radius_m: float = 0.5,
+        slic_step_cells: int = 20,
+        slic_lambda1: float = 20.0,
+        slic_lambda2: float = 10.0,
+        slic_iterations: int = 4,
+        a_min_cells: int = 40,
+        d_wp_m: float = 0.25,
+        d_cyc_pos_m: float = 0.50,
+        d_cyc_wp_m: float = 0.30,
+        hysteresis_margin: float = 0.05,
+        horizon_m: float = 1.0,
+        turn_tolerance_deg: float = 15.0,
+        with_grids: bool = False,
+    ) -> dict[str, Any]:
+        """``plan_step`` on the ``window_cells`` window around the agent, without copying features.
+
+        SLIC reads the features from the tiles for the region's bounding box only; window
+        buffers are reused across calls. Same dict as ``plan_step``, but the (S, S) arrays
+        region / labels / distance_m are None unless ``with_grids``. GIL released.
+        """
 
 # ---- planning -----------------------------------------------------------------------------
 
@@ -618,7 +647,7 @@ def plan_step(
 ) -> dict[str, Any]:
     """One planning step on a window: region, SLIC, selection, FMM (early exit), goal, action.
 
-    ``previous``: ``((x, z), failed)``. Keys: region, region_seed, labels, candidates,
+    ``previous``: ``((x, z), failed)``. Keys: region, region_area, region_seed, labels, candidates,
     selection, waypoint_cell, distance_m (float32 (S, S) metres or None), fmm_settled,
     goal_cell, goal_xz, path_length_m, action, heading_error_rad, stage_ms. GIL released.
     """

@@ -210,3 +210,27 @@ def test_planner_bad_inputs() -> None:
         rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0))
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.short_term_goal(np.zeros((4, 4), np.float32), (9, 9), 3.0)
+
+
+def test_bench_tools_cases_report_side_by_side() -> None:
+    from evals.commands.bench import run_tool_cases
+
+    results, skipped = run_tool_cases(["fmm", "step"], seed=0, repeats=1)
+    assert not skipped
+    for case in ("fmm", "step"):
+        for key in ("ours_ms", "ref_ms", "ratio"):
+            assert results[f"{case}.{key}"] > 0.0
+    assert results["fmm.max_abs_diff_m"] < 0.05 and results["fmm.same_reach"] == 1.0
+    # the safe region has the same definition in both: exact EDT + 4-connected component
+    assert results["step.region_iou"] == 1.0 and results["step.region_cells"] > 1000
+    assert results["step.fmm_settled"] > 0
+
+
+def test_bench_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    from evals.cli import main
+
+    assert main(["bench", "tools", "--cases", "fmm", "--repeats", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"fmm.ours_ms", "fmm.ref_ms", "fmm.ratio", "fmm.max_abs_diff_m"} <= set(out)

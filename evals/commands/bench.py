@@ -1,64 +1,113 @@
-"""``lgvln bench CASE``: benchmarks that run beside a reference in the same process and print ratios.
+"""``lgvln bench``: micro-benchmarks that run ours and a reference side by side in one process.
 
-Each case is a sub-command of ``bench``; add one with ``_add_case``.
+``lgvln bench tools`` covers the Rust tools: ``fmm`` (fmm_distance vs scikit-fmm), ``ransac``
+(ransac_sim3 vs Open3D, from ``evals.benchmarks.ransac_case``) and ``step`` (one whole
+mapping-and-planning step vs the numpy/scipy/scikit-fmm/scikit-image reference). Each case is a
+function returning flat ``{key: float}``; the JSON output prefixes the keys with the case name
+(``fmm.ratio``). Other groups add their own subcommand with a ``_register_NAME(bench_sub)``
+function listed in ``SUBCOMMANDS``.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 from collections.abc import Callable
 from typing import Any
 
-
-def _print(result: dict[str, Any], as_json: bool) -> None:
-    if as_json:
-        print(json.dumps(result, indent=2))
-        return
-    for key, value in result.items():
-        print(f"{key:44s} {value:.4g}" if isinstance(value, float) else f"{key:44s} {value}")
+CaseFn = Callable[[int, int], dict[str, float]]
 
 
-def _cmd_world(args: argparse.Namespace) -> int:
-    from evals.world.bench import run_world_bench
+def _fmm_case(seed: int, repeats: int) -> dict[str, float]:
+    from evals.benchmarks.fmm_case import run_fmm_case
 
-    _print(run_world_bench(houses=args.houses, steps=args.steps, seed=args.seed), args.json)
+    return run_fmm_case(seed=seed, repeats=repeats)
+
+
+def _ransac_case(seed: int, repeats: int) -> dict[str, float]:
+    from evals.benchmarks import ransac_case
+
+    result: dict[str, float] = ransac_case.run_ransac_case(seed=seed, repeats=repeats)
+    return result
+
+
+def _step_case(seed: int, repeats: int) -> dict[str, float]:
+    from evals.benchmarks.step_case import run_step_case
+
+    return run_step_case(seed=seed, repeats=repeats)
+
+
+#: case name -> (function, module that must exist for the case to run)
+TOOL_CASES: dict[str, tuple[CaseFn, str]] = {
+    "fmm": (_fmm_case, "evals.benchmarks.fmm_case"),
+    "ransac": (_ransac_case, "evals.benchmarks.ransac_case"),
+    "step": (_step_case, "evals.benchmarks.step_case"),
+}
+
+
+def run_tool_cases(names: list[str], seed: int, repeats: int) -> tuple[dict[str, float], dict[str, str]]:
+    """Runs the named cases; returns (flat ``case.key`` results, ``case`` -> reason skipped)."""
+    results: dict[str, float] = {}
+    skipped: dict[str, str] = {}
+    for name in names:
+        fn, module = TOOL_CASES[name]
+        if importlib.util.find_spec(module) is None:
+            skipped[name] = f"{module} is not available yet"
+            continue
+        for key, value in fn(seed, repeats).items():
+            results[f"{name}.{key}"] = float(value)
+    return results, skipped
+
+
+def _print_table(results: dict[str, float], skipped: dict[str, str]) -> None:
+    cases: dict[str, dict[str, float]] = {}
+    for key, value in results.items():
+        case, _, field = key.partition(".")
+        cases.setdefault(case, {})[field] = value
+    for case, fields in cases.items():
+        head = f"{case}: ours {fields['ours_ms']:.2f} ms, reference {fields['ref_ms']:.2f} ms"
+        print(f"{head}, ratio {fields['ratio']:.1f}x")
+        for field, value in fields.items():
+            if field not in {"ours_ms", "ref_ms", "ratio"}:
+                print(f"  {field:28s} {value:.4g}")
+    for case, reason in skipped.items():
+        print(f"{case}: skipped ({reason})")
+
+
+def _cmd_tools(args: argparse.Namespace) -> int:
+    names = args.cases or list(TOOL_CASES)
+    results, skipped = run_tool_cases(names, args.seed, args.repeats)
+    if args.json:
+        out: dict[str, Any] = dict(results)
+        if skipped:
+            out["skipped"] = skipped
+        print(json.dumps(out, indent=2))
+    else:
+        _print_table(results, skipped)
     return 0
 
 
-def _cmd_perception(args: argparse.Namespace) -> int:
-    from evals.perception_bench import run_perception_bench
+def _register_tools(bench_sub: Any) -> None:
+    p = bench_sub.add_parser(
+        "tools",
+        help="rust_tools vs reference implementations: fmm, ransac, step",
+        description="Runs ours and a reference on identical inputs in one process and prints "
+        "per-case median times, the ratio (reference / ours) and accuracy.",
+    )
+    p.add_argument("--cases", nargs="+", choices=sorted(TOOL_CASES), help="cases to run (default: all)")
+    p.add_argument("--repeats", type=int, default=9, help="timed repetitions per case (median reported)")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the generated inputs")
+    p.add_argument("--json", action="store_true", help="print flat JSON (keys like fmm.ratio)")
+    p.set_defaults(func=_cmd_tools)
 
-    _print(run_perception_bench(repeat=args.repeat, seed=args.seed), args.json)
-    return 0
 
-
-def _add_case(cases: Any, name: str, help_text: str, func: Callable[[argparse.Namespace], int]) -> Any:
-    p = cases.add_parser(name, help=help_text, description=help_text)
-    p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.set_defaults(func=func)
-    return p
+#: one function per ``lgvln bench`` subcommand; other groups append theirs here
+SUBCOMMANDS: list[Callable[[Any], None]] = [_register_tools]
 
 
 def register(sub: Any) -> None:
-    p = sub.add_parser("bench", help="benchmarks with a reference run side by side")
-    cases = p.add_subparsers(dest="case", metavar="CASE", required=True)
-    w = _add_case(
-        cases,
-        "world",
-        "house env throughput: steps/s with RGB + depth, segmentation cost, reset time "
-        "(reference: mujoco.Renderer on the same scenes)",
-        _cmd_world,
-    )
-    w.add_argument("--houses", type=int, default=2, help="generated val_unseen houses to use")
-    w.add_argument("--steps", type=int, default=300, help="env steps to time")
-    w.add_argument("--seed", type=int, default=0, help="episode and action seed")
-    pc = _add_case(
-        cases,
-        "perception",
-        "time per call of the perception backends (descriptor, emulated depth, ground plane, Sim(3) "
-        "RANSAC, grounding, oracle detection) beside scikit-image / Open3D / uncached references",
-        _cmd_perception,
-    )
-    pc.add_argument("--repeat", type=int, default=10, help="calls per timing (best of 3)")
-    pc.add_argument("--seed", type=int, default=0, help="episode seed")
+    p = sub.add_parser("bench", help="micro-benchmarks: ours vs a reference, side by side")
+    bench_sub = p.add_subparsers(dest="bench_command", metavar="BENCH", required=True)
+    for add in SUBCOMMANDS:
+        add(bench_sub)

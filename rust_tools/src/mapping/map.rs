@@ -18,8 +18,44 @@
 //! traversability evidence and is not occupied: occupancy masks traversability.
 
 use std::collections::{HashMap, HashSet};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use crate::error::{ToolError, ToolResult};
+
+/// A small multiplicative hasher for integer cell and tile keys (the Firefox / rustc "Fx"
+/// hash): the maps here are keyed by a few integers from our own computations, so the DoS
+/// resistance of the default SipHash buys nothing and costs a third of a frame's fusion time.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct FxHasher(u64);
+
+impl Hasher for FxHasher {
+    #[inline]
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut b = [0u8; 8];
+            b[..chunk.len()].copy_from_slice(chunk);
+            self.write_u64(u64::from_le_bytes(b));
+        }
+    }
+    #[inline]
+    fn write_u64(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+    #[inline]
+    fn write_i64(&mut self, x: i64) {
+        self.write_u64(x as u64);
+    }
+    #[inline]
+    fn write_i32(&mut self, x: i32) {
+        self.write_u64(x as u32 as u64);
+    }
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+type FxBuild = BuildHasherDefault<FxHasher>;
 
 /// Key of a tile: `(tile_row, tile_col)` = `(floor(row / T), floor(col / T))`.
 pub type TileKey = (i32, i32);
@@ -179,8 +215,8 @@ pub struct Semantics<'a> {
 #[derive(Debug, Clone)]
 pub struct GlobalMap {
     params: MapParams,
-    tiles: HashMap<TileKey, Tile>,
-    dirty: HashSet<TileKey>,
+    tiles: HashMap<TileKey, Tile, FxBuild>,
+    dirty: HashSet<TileKey, FxBuild>,
 }
 
 impl PartialEq for GlobalMap {
@@ -198,7 +234,7 @@ impl GlobalMap {
     /// An empty map; fails on parameters outside their domain.
     pub fn new(params: MapParams) -> ToolResult<Self> {
         params.validate()?;
-        Ok(Self { params, tiles: HashMap::new(), dirty: HashSet::new() })
+        Ok(Self { params, tiles: HashMap::default(), dirty: HashSet::default() })
     }
 
     pub fn params(&self) -> &MapParams {
@@ -342,7 +378,8 @@ impl GlobalMap {
         let bands = self.params.bands;
         let inv_r = 1.0 / self.params.resolution_m as f64;
         let mut stats = IntegrateStats::default();
-        let mut index: HashMap<(i64, i64), u32> = HashMap::with_capacity(4096);
+        let mut index: HashMap<(i64, i64), u32, FxBuild> =
+            HashMap::with_capacity_and_hasher(4096, FxBuild::default());
         let mut cells: Vec<((i64, i64), CellAcc)> = Vec::with_capacity(4096);
         let mut fsum: Vec<f32> = Vec::new();
         for (i, p) in points.chunks_exact(3).enumerate() {
@@ -691,6 +728,35 @@ impl GlobalMap {
                         out.feature[dst * d..(dst + len) * d]
                             .copy_from_slice(&tile.feature[src * d..(src + len) * d]);
                     }
+                }
+            }
+        }
+    }
+}
+
+impl GlobalMap {
+    /// Copies the features of the `h x w` block of global cells starting at `origin` into
+    /// `out` (row-major `h * w * D`, zero where no tile exists).
+    pub fn fill_features(&self, origin: (i64, i64), h: usize, w: usize, out: &mut Vec<f32>) {
+        let d = self.params.feature_dim;
+        out.clear();
+        out.resize(h * w * d, 0.0);
+        if d == 0 || h == 0 || w == 0 {
+            return;
+        }
+        let t = self.params.tile_size as i64;
+        let (r0, c0) = origin;
+        let (r1, c1) = (r0 + h as i64, c0 + w as i64);
+        for tr in floor_div(r0, t)..=floor_div(r1 - 1, t) {
+            for tc in floor_div(c0, t)..=floor_div(c1 - 1, t) {
+                let Some(tile) = self.tiles.get(&(tr as i32, tc as i32)) else { continue };
+                let (gr0, gr1) = ((tr * t).max(r0), (tr * t + t).min(r1));
+                let (gc0, gc1) = ((tc * t).max(c0), (tc * t + t).min(c1));
+                let len = (gc1 - gc0) as usize;
+                for gr in gr0..gr1 {
+                    let src = ((gr - tr * t) * t + (gc0 - tc * t)) as usize;
+                    let dst = (gr - r0) as usize * w + (gc0 - c0) as usize;
+                    out[dst * d..(dst + len) * d].copy_from_slice(&tile.feature[src * d..(src + len) * d]);
                 }
             }
         }

@@ -159,6 +159,10 @@ pub fn semantic_slic(
                     }
                     let mut dd =
                         (dr2 + (c as f32 - ctr.c).powi(2)).sqrt() + p.lambda1 * (value[i] - ctr.v).abs();
+                    // the feature term is >= 0: skip it when the cell is already closer elsewhere
+                    if dd >= dist[i] {
+                        continue;
+                    }
                     if use_f {
                         let dot: f32 =
                             feature[i * d..(i + 1) * d].iter().zip(&ctr.f).map(|(a, b)| a * b).sum();

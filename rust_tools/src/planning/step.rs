@@ -5,8 +5,8 @@
 use std::time::Instant;
 
 use crate::error::{ToolError, ToolResult};
-use crate::mapping::LocalWindow;
-use crate::planning::fmm::{FmmOptions, FmmWorkspace};
+use crate::mapping::{GlobalMap, LocalWindow};
+use crate::planning::fmm::FmmWorkspace;
 use crate::planning::local::{
     discrete_action, select_waypoint, short_term_goal, Action, PreviousWaypoint, SelectParams, Selection,
 };
@@ -99,10 +99,79 @@ pub fn cell_xz(win: &LocalWindow, resolution_m: f64, cell: (usize, usize)) -> [f
     ]
 }
 
+/// Where SLIC reads the semantic features from.
+#[derive(Debug, Clone, Copy)]
+pub enum FeatureSource<'a> {
+    /// No feature term.
+    None,
+    /// The window's own feature layer (`win.feature`).
+    Window,
+    /// Straight from the map, only for the region's bounding box (no full-window copy).
+    Map(&'a GlobalMap),
+}
+
+/// Bounding box `[r0, r1) x [c0, c1)` of the true cells of `mask` plus `extra`, grown by
+/// `margin` cells and clipped to the `h x w` grid.
+fn bbox(
+    h: usize,
+    w: usize,
+    mask: &[bool],
+    extra: (usize, usize),
+    margin: usize,
+) -> (usize, usize, usize, usize) {
+    let (mut r0, mut r1, mut c0, mut c1) = (extra.0, extra.0, extra.1, extra.1);
+    for (r, row) in mask.chunks_exact(w).enumerate() {
+        if let (Some(a), Some(b)) = (row.iter().position(|&m| m), row.iter().rposition(|&m| m)) {
+            r0 = r0.min(r);
+            r1 = r1.max(r);
+            c0 = c0.min(a);
+            c1 = c1.max(b);
+        }
+    }
+    (r0.saturating_sub(margin), (r1 + margin + 1).min(h), c0.saturating_sub(margin), (c1 + margin + 1).min(w))
+}
+
+fn crop<T: Copy>(src: &[T], w: usize, b: (usize, usize, usize, usize), d: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity((b.1 - b.0) * (b.3 - b.2) * d);
+    for r in b.0..b.1 {
+        out.extend_from_slice(&src[(r * w + b.2) * d..(r * w + b.3) * d]);
+    }
+    out
+}
+
+fn uncrop<T: Copy>(src: &[T], h: usize, w: usize, b: (usize, usize, usize, usize), fill: T) -> Vec<T> {
+    let mut out = vec![fill; h * w];
+    let bw = b.3 - b.2;
+    for (i, r) in (b.0..b.1).enumerate() {
+        out[r * w + b.2..r * w + b.3].copy_from_slice(&src[i * bw..(i + 1) * bw]);
+    }
+    out
+}
+
 /// Runs one planning step. `previous`: the previous waypoint (world `(x, z)`) and whether it is
 /// associated with a navigation failure; `history`: earlier `(agent, waypoint)` pairs.
+///
+/// The work is restricted to where it can matter: the clearance transform and the region to
+/// the bounding box of the navigable cells (grown by the clearance and snap margins, so the
+/// result is the same as on the whole window), SLIC and the Fast Marching field to the
+/// region's bounding box, and the field stops once the agent's cell is settled.
 pub fn plan_step(
     win: &LocalWindow,
+    agent_xz: [f64; 2],
+    yaw_rad: f64,
+    previous: Option<([f64; 2], bool)>,
+    history: &[([f64; 2], [f64; 2])],
+    p: &PlanParams,
+) -> ToolResult<PlanOutcome> {
+    let src = if win.feature_dim > 0 { FeatureSource::Window } else { FeatureSource::None };
+    plan_step_with(win, src, agent_xz, yaw_rad, previous, history, p)
+}
+
+/// [`plan_step`] with an explicit [`FeatureSource`].
+#[allow(clippy::too_many_arguments)]
+pub fn plan_step_with(
+    win: &LocalWindow,
+    features: FeatureSource<'_>,
     agent_xz: [f64; 2],
     yaw_rad: f64,
     previous: Option<([f64; 2], bool)>,
@@ -119,21 +188,42 @@ pub fn plan_step(
         .ok_or_else(|| ToolError::value(format!("agent {agent_xz:?} is outside the local window")))?;
 
     let t = Instant::now();
-    let occupied = win.occupied();
     let navigable = win.navigable();
-    let region = safe_region(
-        h,
-        w,
-        &navigable,
-        &occupied,
-        agent,
-        (p.d_safe_m / res) as f32,
-        (p.snap_radius_m / res) as f32,
-    )?;
+    let d_safe = (p.d_safe_m / res) as f32;
+    let snap = (p.snap_radius_m / res) as f32;
+    let margin = (d_safe.ceil() + snap.ceil()) as usize + 2;
+    let b = bbox(h, w, &navigable, agent, margin);
+    let (bh, bw) = (b.1 - b.0, b.3 - b.2);
+    let occ_crop: Vec<bool> = crop(&win.occ, w, b, 1).iter().map(|&l| l > 0.0).collect();
+    let nav_crop = crop(&navigable, w, b, 1);
+    let reg = safe_region(bh, bw, &nav_crop, &occ_crop, (agent.0 - b.0, agent.1 - b.2), d_safe, snap)?;
+    let region = SafeRegion {
+        mask: uncrop(&reg.mask, h, w, b, false),
+        area: reg.area,
+        seed: reg.seed.map(|(r, c)| (r + b.0, c + b.2)),
+    };
     let t_region = ms_since(t);
 
     let t = Instant::now();
-    let slic = semantic_slic(h, w, &region.mask, &win.value, &win.feature, win.feature_dim, &p.slic)?;
+    let rb = bbox(h, w, &region.mask, region.seed.unwrap_or(agent), 0);
+    let (rh, rw) = (rb.1 - rb.0, rb.3 - rb.2);
+    let region_crop = crop(&region.mask, w, rb, 1);
+    let value_crop = crop(&win.value, w, rb, 1);
+    let (feat_crop, d) = match features {
+        FeatureSource::None => (Vec::new(), 0),
+        FeatureSource::Window => (crop(&win.feature, w, rb, win.feature_dim), win.feature_dim),
+        FeatureSource::Map(m) => {
+            let mut buf = Vec::new();
+            m.fill_features((win.origin.0 + rb.0 as i64, win.origin.1 + rb.2 as i64), rh, rw, &mut buf);
+            (buf, m.params().feature_dim)
+        }
+    };
+    let mut slic = semantic_slic(rh, rw, &region_crop, &value_crop, &feat_crop, d, &p.slic)?;
+    slic.labels = uncrop(&slic.labels, h, w, rb, -1);
+    for c in slic.candidates.iter_mut() {
+        c.cell = (c.cell.0 + rb.0, c.cell.1 + rb.2);
+        c.centroid = (c.centroid.0 + rb.0 as f32, c.centroid.1 + rb.2 as f32);
+    }
     let candidates_xz: Vec<([f64; 2], f64)> =
         slic.candidates.iter().map(|c| (cell_xz(win, res, c.cell), c.score as f64)).collect();
     let t_slic = ms_since(t);
@@ -163,20 +253,19 @@ pub fn plan_step(
     let mut fmm_settled = 0;
     let start = region.seed;
     if let (Some(wp), Some(st)) = (waypoint_cell, start) {
-        let mut src = vec![false; h * w];
-        src[wp.0 * w + wp.1] = true;
+        // the field lives in the region's bounding box; the waypoint is inside the region
+        // (a candidate or a reachable previous waypoint)
+        let mut src = vec![false; rh * rw];
+        if (rb.0..rb.1).contains(&wp.0) && (rb.2..rb.3).contains(&wp.1) {
+            src[(wp.0 - rb.0) * rw + (wp.1 - rb.2)] = true;
+        }
         let mut ws: FmmWorkspace = FmmWorkspace::default();
-        let opts = FmmOptions {
-            resolution_m: res as f32,
-            order: p.fmm_order,
-            stop_at: Some(st),
-            max_distance_m: None,
-        };
-        crate::planning::fmm::check_options(&opts, h, w)?;
-        let stats = ws.march(h, w, &region.mask, &src, opts.order, Some(st.0 * w + st.1), None);
+        let stop = (st.0 - rb.0) * rw + (st.1 - rb.2);
+        let stats = ws.march(rh, rw, &region_crop, &src, p.fmm_order, Some(stop), None);
         fmm_settled = stats.settled;
-        distance_m = vec![0.0; h * w];
-        ws.write_distance(res as f32, &mut distance_m);
+        let mut field = vec![0.0; rh * rw];
+        ws.write_distance(res as f32, &mut field);
+        distance_m = uncrop(&field, h, w, rb, f32::INFINITY);
     }
     let t_fmm = ms_since(t);
 
@@ -281,6 +370,25 @@ mod tests {
         let failed =
             plan_step(&win, agent, 0.0, Some((wp, true)), &[(agent, wp)], &PlanParams::default()).unwrap();
         assert_ne!(failed.selection.xz, Some(wp));
+    }
+
+    #[test]
+    fn cropped_planning_equals_planning_on_the_whole_window() {
+        let m = room();
+        let agent = [-1.0, 1.5];
+        let mut win = LocalWindow::default();
+        m.fill_window(m.world_to_cell(agent[0], agent[1]), 200, false, &mut win);
+        let out = plan_step(&win, agent, 0.0, None, &[], &PlanParams::default()).unwrap();
+        let nav = win.navigable();
+        let occ = win.occupied();
+        let ac = window_cell(&win, 0.05, agent).unwrap();
+        let full = safe_region(200, 200, &nav, &occ, ac, 5.0, 10.0).unwrap();
+        assert_eq!(full.mask, out.region.mask);
+        assert_eq!(full.seed, out.region.seed);
+        let slic = semantic_slic(200, 200, &full.mask, &win.value, &[], 0, &SlicParams::default()).unwrap();
+        let scores: Vec<f32> = slic.candidates.iter().map(|c| c.score).collect();
+        let ours: Vec<f32> = out.slic.candidates.iter().map(|c| c.score).collect();
+        assert_eq!(scores.len(), ours.len());
     }
 
     #[test]

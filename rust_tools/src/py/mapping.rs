@@ -145,6 +145,8 @@ impl PyLocalWindow {
 #[pyclass(name = "GlobalMap", module = "rust_tools._core")]
 pub struct PyGlobalMap {
     pub inner: GlobalMap,
+    /// Window buffers reused by `plan`, so a step allocates (and page-faults) nothing.
+    scratch: LocalWindow,
 }
 
 fn key_bytes(
@@ -197,7 +199,7 @@ impl PyGlobalMap {
             bands: HeightBands { ground_tolerance_m, obstacle_min_m, obstacle_max_m },
             ..Default::default()
         };
-        Ok(Self { inner: GlobalMap::new(params)? })
+        Ok(Self { inner: GlobalMap::new(params)?, scratch: LocalWindow::default() })
     }
 
     #[getter]
@@ -366,6 +368,77 @@ impl PyGlobalMap {
             .map(|(k, h, b)| parse_hash(h).map(|h| (*k, h, b.as_slice())))
             .collect::<Result<_, _>>()?;
         Ok(self.inner.restore(&parsed, replace)?)
+    }
+
+    /// One planning step straight on the map: the `window_cells` window around the agent
+    /// (without a feature copy; SLIC reads features from the tiles for the region's bounding
+    /// box only, into reused buffers), then the same as `plan_step`. Returns its dict; the
+    /// (S, S) arrays region / labels / distance_m only with `with_grids` (else None).
+    #[pyo3(signature = (agent_xz, yaw_rad, previous = None, history = Vec::new(), *, window_cells = 480,
+                        d_safe_m = 0.25, snap_radius_m = 0.5, slic_step_cells = 20, slic_lambda1 = 20.0,
+                        slic_lambda2 = 10.0, slic_iterations = 4, a_min_cells = 40, d_wp_m = 0.25,
+                        d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05, horizon_m = 1.0,
+                        turn_tolerance_deg = 15.0, with_grids = false))]
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn plan<'py>(
+        &mut self,
+        py: Python<'py>,
+        agent_xz: (f64, f64),
+        yaw_rad: f64,
+        previous: Option<((f64, f64), bool)>,
+        history: Vec<((f64, f64), (f64, f64))>,
+        window_cells: usize,
+        d_safe_m: f64,
+        snap_radius_m: f64,
+        slic_step_cells: usize,
+        slic_lambda1: f32,
+        slic_lambda2: f32,
+        slic_iterations: usize,
+        a_min_cells: usize,
+        d_wp_m: f64,
+        d_cyc_pos_m: f64,
+        d_cyc_wp_m: f64,
+        hysteresis_margin: f64,
+        horizon_m: f64,
+        turn_tolerance_deg: f64,
+        with_grids: bool,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        use crate::planning::step::{plan_step_with, FeatureSource, PlanParams};
+        use crate::planning::{SelectParams, SlicParams};
+        if !(agent_xz.0.is_finite() && agent_xz.1.is_finite()) {
+            return Err(ToolError::value("agent_xz must be finite").into());
+        }
+        if window_cells == 0 || window_cells > 8192 {
+            return Err(
+                ToolError::value(format!("window_cells must be in [1, 8192], got {window_cells}")).into()
+            );
+        }
+        let params = PlanParams {
+            resolution_m: self.inner.params().resolution_m as f64,
+            d_safe_m,
+            snap_radius_m,
+            slic: SlicParams {
+                step_cells: slic_step_cells,
+                lambda1: slic_lambda1,
+                lambda2: slic_lambda2,
+                iterations: slic_iterations,
+                a_min_cells,
+            },
+            select: SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin },
+            horizon_m,
+            turn_tolerance_rad: turn_tolerance_deg.to_radians(),
+            fmm_order: 2,
+        };
+        let prev = previous.map(|((x, z), failed)| ([x, z], failed));
+        let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
+        let (map, win) = (&self.inner, &mut self.scratch);
+        let out = py.detach(|| {
+            map.fill_window(map.world_to_cell(agent_xz.0, agent_xz.1), window_cells, false, win);
+            let src =
+                if map.params().feature_dim > 0 { FeatureSource::Map(map) } else { FeatureSource::None };
+            plan_step_with(win, src, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
+        })?;
+        crate::py::planning::plan_to_dict(py, out, window_cells, with_grids)
     }
 
     fn __repr__(&self) -> String {

@@ -348,16 +348,32 @@ fn plan_step<'py>(
     let win = &window.inner;
     let out =
         py.detach(|| planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params))?;
-    let s = win.size;
+    plan_to_dict(py, out, win.size, true)
+}
+
+/// The dict of `plan_step` / `GlobalMap.plan` from a [`PlanOutcome`] on an `s x s` window.
+/// With `grids = false` the (S, S) arrays `region`, `labels` and `distance_m` are None.
+pub(crate) fn plan_to_dict(
+    py: Python<'_>,
+    out: planning::PlanOutcome,
+    s: usize,
+    grids: bool,
+) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("region", to_grid(py, s, s, out.region.mask))?;
+    if grids {
+        d.set_item("region", to_grid(py, s, s, out.region.mask))?;
+        d.set_item("labels", to_grid(py, s, s, out.slic.labels))?;
+    } else {
+        d.set_item("region", py.None())?;
+        d.set_item("labels", py.None())?;
+    }
+    d.set_item("region_area", out.region.area)?;
     d.set_item("region_seed", out.region.seed)?;
-    d.set_item("labels", to_grid(py, s, s, out.slic.labels))?;
     let cands: Vec<((f64, f64), f64)> = out.candidates_xz.iter().map(|(p, sc)| ((p[0], p[1]), *sc)).collect();
     d.set_item("candidates", cands)?;
     d.set_item("selection", selection_dict(py, &out.selection)?)?;
     d.set_item("waypoint_cell", out.waypoint_cell)?;
-    if out.distance_m.is_empty() {
+    if out.distance_m.is_empty() || !grids {
         d.set_item("distance_m", py.None())?;
     } else {
         d.set_item("distance_m", to_grid(py, s, s, out.distance_m))?;
