@@ -47,6 +47,7 @@ class RunSpec:
     episode_seed: int = 0
     topology: str | None = None
     granularity: Granularity = "step"
+    max_actions: int | None = None  # a shorter action budget than the paper's 150 (tests, demos)
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -80,6 +81,10 @@ def build_runner(
 ) -> tuple[EpisodeRunner, Episode]:
     """An :class:`EpisodeRunner` for one episode, with its environment already at the start."""
     config = config or AgentConfig()
+    if spec.max_actions is not None:
+        config = config.model_copy(
+            update={"actions": config.actions.model_copy(update={"max_actions": spec.max_actions})}
+        )
     episodes = episodes if episodes is not None else load_run_episodes(spec)
     by_id = {e.episode_id: e for e in episodes}
     if spec.episode_id not in by_id:

@@ -91,6 +91,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         topology=args.topology,
         granularity="node" if args.checkpoint_every == "node" else "step",
+        max_actions=args.max_actions,
     )
     store = _open_store(args.db, must_exist=False)
     with store:
@@ -253,6 +254,7 @@ def register(sub: Any) -> None:
     p.add_argument("--thread", required=True, help="thread id: the name of this run in the database")
     p.add_argument("--profile", default="mono", choices=("oracle", "hybrid", "mono", "models"))
     p.add_argument("--topology", help="TOML/YAML file editing the graph topology")
+    p.add_argument("--max-actions", type=int, help="action budget (default: the paper's 150)")
     p.add_argument(
         "--checkpoint-every",
         choices=("step", "node"),
