@@ -20,7 +20,7 @@ EPISODE = ["--episode", "1", "--max-actions", "24"]
 
 
 def _run(args: list[str], timeout: float = 600) -> dict[str, Any]:
-    out = subprocess.run(LGVLN + args, capture_output=True, text=True, timeout=timeout, check=False)
+    out = subprocess.run([*LGVLN, *args], capture_output=True, text=True, timeout=timeout, check=False)
     assert out.returncode == 0, out.stderr[-2000:]
     return json.loads(out.stdout.strip().splitlines()[-1])  # type: ignore[no-any-return]
 
@@ -38,8 +38,19 @@ def _checkpoints(db: Path, thread: str) -> int:
 
 def _kill_after(db: Path, thread: str, n_checkpoints: int, extra: list[str]) -> None:
     proc = subprocess.Popen(
-        LGVLN
-        + ["run", *EPISODE, "--thread", thread, "--db", str(db), "--profile", "oracle", "--json", *extra],
+        [
+            *LGVLN,
+            "run",
+            *EPISODE,
+            "--thread",
+            thread,
+            "--db",
+            str(db),
+            "--profile",
+            "oracle",
+            "--json",
+            *extra,
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -67,7 +78,7 @@ def test_kill_and_resume_is_exact(
 ) -> None:
     db = tmp_path / "k.db"
     _kill_after(db, "k", kill_at, ["--checkpoint-every", granularity])
-    assert 0 < _checkpoints(db, "k")
+    assert _checkpoints(db, "k") > 0
     resumed = _run(["resume", "k", "--db", str(db), "--json"])
     assert resumed["actions"] == reference["actions"]
     assert resumed["metrics"] == reference["metrics"]
