@@ -189,3 +189,30 @@ def test_oracle_geometry_is_metric_with_the_simulator_pose(episode) -> None:  # 
     np.testing.assert_allclose(out.T_cam_to_world.matrix(), f.T_cam_to_world, atol=1e-9)
     world = out.T_cam_to_world.apply(out.points_cam[out.valid].astype(np.float64))
     assert world[:, 1].min() > -0.05  # nothing below the floor
+
+
+def test_profiles_build_and_route_the_pose(episode, grounder: LabelGrounder, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from graph.perception.profiles import MissingWeightsError, build_stack
+
+    f = episode.frames[3]
+    obs = Observation(rgb=f.rgb, depth_m=f.depth_m, T_cam_to_world=f.T_cam_to_world)
+    poses = {}
+    for profile in ("oracle", "hybrid", "mono"):
+        cfg = CFG.model_copy(update={"backends": CFG.backends.model_copy(update={"profile": profile})})
+        stack = build_stack(cfg, grounder)
+        out = stack.geometry.process(obs, 0)
+        assert out.fusion_ok
+        poses[profile] = out.T_cam_to_world.matrix()
+    np.testing.assert_allclose(poses["oracle"], f.T_cam_to_world, atol=1e-9)
+    np.testing.assert_allclose(poses["hybrid"], f.T_cam_to_world, atol=1e-9)
+    assert not np.allclose(poses["mono"], f.T_cam_to_world, atol=1e-3)  # mono never sees the pose
+    cfg = CFG.model_copy(
+        update={
+            "backends": CFG.backends.model_copy(
+                update={"profile": "models", "vggt_dir": str(tmp_path / "nope")}
+            )
+        }
+    )
+    with pytest.raises(MissingWeightsError, match="vggt_dir") as err:
+        build_stack(cfg, grounder)
+    assert "nope" in str(err.value) and "blip2_dir is not set" in str(err.value)

@@ -1,0 +1,105 @@
+"""The perception profiles of DESIGN §5, assembled from the backends of this package.
+
+=========  =========================  ========================  ===========================
+profile    depth                      pose                      semantics
+=========  =========================  ========================  ===========================
+oracle     simulator                  simulator                 grounded simulator labels
+hybrid     emulated monocular         simulator                 grounded simulator labels
+mono       emulated monocular         our Sim(3) registration   grounded simulator labels
+models     VGGT (local weights)       VGGT + our registration   Grounding DINO + SAM 2, BLIP-2
+=========  =========================  ========================  ===========================
+
+The graph calls ``stack.geometry.process(obs, t)`` each step and the semantic backends when
+perception is due; every call is traced (:mod:`graph.tracing`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from graph import tracing
+from graph.config import AgentConfig
+from graph.env import Observation
+from graph.perception.descriptor import EmbeddedDescriptor
+from graph.perception.grounding import LabelGrounder
+from graph.perception.mono import EmulatedMonoGeometry
+from graph.perception.oracle import OracleGeometry, OracleSemantics
+from graph.perception.pipeline import GeometryPipeline
+from graph.perception.protocols import DescriptorBackend, DetectorBackend, RegionBackend, RelevanceBackend
+from graph.perception.types import Instance, RelevanceMap
+
+
+class MissingWeightsError(FileNotFoundError):
+    """A model profile names a weight directory that does not exist (or none at all)."""
+
+
+@dataclass
+class PerceptionStack:
+    """The backends of one profile; semantic calls go through the tracer."""
+
+    profile: str
+    geometry: GeometryPipeline
+    descriptor: DescriptorBackend
+    detector: DetectorBackend
+    relevance_source: RelevanceBackend
+    region: RegionBackend
+
+    def detect(self, obs: Observation, phrases: list[str]) -> list[Instance]:
+        return tracing.call(f"detect.{self.detector.name}", self.detector.detect, obs, phrases)
+
+    def relevance(self, obs: Observation, text: str) -> RelevanceMap:
+        return tracing.call(
+            f"relevance.{self.relevance_source.name}", self.relevance_source.relevance, obs, text
+        )
+
+    def region_probability(self, obs: Observation, region: str) -> float:
+        return tracing.call(f"region.{self.region.name}", self.region.region_probability, obs, region)
+
+
+def check_weight_dirs(config: AgentConfig) -> dict[str, Path]:
+    """The local weight directories of the models profile; a clear error naming each missing one."""
+    b = config.backends
+    named = {
+        "vggt_dir": b.vggt_dir,
+        "cleandift_dir": b.cleandift_dir,
+        "grounding_dino_dir": b.grounding_dino_dir,
+        "sam2_dir": b.sam2_dir,
+        "blip2_dir": b.blip2_dir,
+    }
+    missing = [f"backends.{k} is not set" for k, v in named.items() if not v]
+    missing += [
+        f"backends.{k} = {v!r} does not exist" for k, v in named.items() if v and not Path(v).is_dir()
+    ]
+    if missing:
+        raise MissingWeightsError(
+            "the 'models' profile needs local weights (nothing is downloaded): " + "; ".join(missing)
+        )
+    return {k: Path(v) for k, v in named.items() if v}
+
+
+def build_stack(
+    config: AgentConfig, grounder: LabelGrounder | None = None, episode_seed: int = 0
+) -> PerceptionStack:
+    """The backends of ``config.backends.profile``."""
+    profile = config.backends.profile
+    b = config.backends
+    descriptor = EmbeddedDescriptor(b.descriptor_stride, b.descriptor_radius)
+    if profile == "models":
+        check_weight_dirs(config)
+        raise NotImplementedError(
+            "the 'models' profile's adapters (VGGT, CleanDIFT, Grounding DINO + SAM 2, BLIP-2) are not part "
+            "of this build yet; use the oracle, hybrid or mono profile"
+        )
+    if profile == "oracle":
+        geometry = GeometryPipeline(config, OracleGeometry(config.camera.hfov_deg), None)
+    else:
+        geo = EmulatedMonoGeometry(config, episode_seed, with_pose=profile == "hybrid")
+        geometry = GeometryPipeline(config, geo, descriptor)
+    sem = OracleSemantics(
+        grounder or LabelGrounder(),
+        config.perception.detection_threshold,
+        b.min_instance_px,
+        config.perception.delta_x,
+    )
+    return PerceptionStack(profile, geometry, descriptor, sem, sem, sem)
