@@ -111,3 +111,35 @@ def register(sub: Any) -> None:
     bench_sub = p.add_subparsers(dest="bench_command", metavar="BENCH", required=True)
     for add in SUBCOMMANDS:
         add(bench_sub)
+
+
+def _cmd_graph(args: argparse.Namespace) -> int:
+    from evals.benchmarks.graph_bench import run_graph_bench
+
+    out = run_graph_bench(max_actions=args.max_actions)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for mode, d in (("step (default)", out), ("per_node", out["per_node"])):
+        print(
+            f"{mode:15s} overhead {d['overhead_ms_per_step']:.2f} ms/step (p95 {d['overhead_ms_p95']:.2f}), "
+            f"checkpoint {d['checkpoint_bytes_median'] / 1024:.1f} KB median, "
+            f"{d['db_bytes_per_step'] / 1024:.1f} KB of database per step, {int(d['checkpoints'])} checkpoints"
+        )
+    return 0
+
+
+def _register_graph(bench_sub: Any) -> None:
+    p = bench_sub.add_parser(
+        "graph",
+        help="LangGraph overhead per decision step and checkpoint sizes, per step vs per node",
+        description="Runs one real episode per checkpoint granularity with the SQLite store and "
+        "reports the graph overhead per step (wall time minus traced tool time), checkpoint sizes and "
+        "database growth.",
+    )
+    p.add_argument("--max-actions", type=int, default=40, help="action budget of the benchmark episode")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_graph)
+
+
+SUBCOMMANDS.append(_register_graph)

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import rust_tools
+from graph import tracing
 from graph.context import RunContext
 from graph.env import Observation
 from graph.instructions.schema import SubInstruction
@@ -52,7 +53,7 @@ def pose_xz_yaw(state_pose: list[float]) -> tuple[float, float, float]:
 def current_obs(ctx: RunContext) -> Observation:
     """The observation of this step (rendered once per step at the current agent state)."""
     if ctx.scratch.obs is None:
-        ctx.scratch.obs = ctx.env.observe()
+        ctx.scratch.obs = tracing.call("env.observe", ctx.env.observe)
     return ctx.scratch.obs
 
 

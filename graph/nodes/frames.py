@@ -46,8 +46,12 @@ class FrameProducts:
 
 def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_index: int) -> FrameProducts:
     """Geometry backend + scale + registration, then world points and the fusion masks."""
-    cfg = ctx.config
     frame = ctx.perception.pipeline.process(obs, frame_index)
+    return tracing.call("graph.world_points", _world_points, ctx, obs, frame)
+
+
+def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProducts:
+    cfg = ctx.config
     T = frame.T_cam_to_world
     conf = frame.confidence
     valid = frame.valid & np.isfinite(frame.depth) & (frame.depth > 0)
@@ -180,7 +184,7 @@ def perceive(
     stack = ctx.perception
     obs = fp.obs
     if stack.needs_segmentation and obs.instance_ids is None:
-        obs = ctx.env.observe(semantic=True)
+        obs = tracing.call("env.observe_semantic", ctx.env.observe, semantic=True)
     phrases: list[str] = list(vocab.get("objects", []))
     regions: list[str] = list(vocab.get("regions", []))
     query = str(vocab.get("query", ""))
@@ -203,19 +207,7 @@ def perceive(
         if ref is not None:
             rm = normalise_relevance(visual_reference_map(desc, ref), valid, cfg.delta_x)
             a, q_a = rm.values, rm.reliability
-    e = fuse_evidence(a, q_a, b, q_b, cfg.beta_a, cfg.beta_b)
-    e = _patch_pool(e, cfg.value_patch_px)
-    q_cur = observation_confidence(
-        fp.frame.depth,
-        valid,
-        fp.frame.confidence,
-        max_range_m=cfg.value_max_range_m,
-        pose_reliability=1.0 if fp.frame.fusion_ok else 0.0,
-    )
-    current = ValueFrame(e, q_cur)
-    nav_mask = fp.floor
-    prev = _previous_value(ctx, state)
-    value = _temporal(ctx, current, prev, fp, nav_mask)
+    value = tracing.call("graph.value_fusion", _value, ctx, state, fp, a, q_a, b, q_b)
     # object sightings: robust world position of each detected phrase's best instance
     objects: dict[str, ObjectSighting | None] = {p: None for p in phrases}
     for inst in instances:
@@ -234,12 +226,34 @@ def perceive(
     }
     score = float(max([s.score for s in objects.values() if s is not None], default=0.0))
     score = max(score, float(b[valid].mean()) * q_b if valid.any() else 0.0)
-    digest = None
-    if ctx.store is not None:
-        data = _encode_value_cache(value, fp.frame.depth, fp.T_cam_to_world)
-        digest = ctx.store.put_blob(data)
-        ctx.caches["value_prev"] = (digest, decode_value_cache(data))
+    digest = tracing.call("graph.value_cache", _store_value, ctx, value, fp)
     return Perception(objects, region_p, value, score), digest
+
+
+def _value(
+    ctx: RunContext, state: AgentState, fp: FrameProducts, a: F32, q_a: float, b: F32, q_b: float
+) -> ValueFrame:
+    """Eq. semantic_evidence_fusion, observation confidence, then the temporal update."""
+    cfg = ctx.config.perception
+    e = _patch_pool(fuse_evidence(a, q_a, b, q_b, cfg.beta_a, cfg.beta_b), cfg.value_patch_px)
+    q_cur = observation_confidence(
+        fp.frame.depth,
+        fp.select,
+        fp.frame.confidence,
+        max_range_m=cfg.value_max_range_m,
+        pose_reliability=1.0 if fp.frame.fusion_ok else 0.0,
+    )
+    return _temporal(ctx, ValueFrame(e, q_cur), _previous_value(ctx, state), fp, fp.floor)
+
+
+def _store_value(ctx: RunContext, value: ValueFrame, fp: FrameProducts) -> str | None:
+    """Stores the value cache the next perception event reprojects (content-addressed)."""
+    if ctx.store is None:
+        return None
+    data = _encode_value_cache(value, fp.frame.depth, fp.T_cam_to_world)
+    digest = ctx.store.put_blob(data)
+    ctx.caches["value_prev"] = (digest, decode_value_cache(data))
+    return digest
 
 
 def _temporal(

@@ -44,7 +44,8 @@ def observe(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """The observation at the current agent state (the one the last action returned, or re-rendered)."""
     ctx = runtime.context
     ctx.scratch.clear()
-    ctx.scratch.obs = ctx.caches.pop("next_obs", None) or ctx.env.observe()
+    obs = ctx.caches.pop("next_obs", None)
+    ctx.scratch.obs = obs if obs is not None else tracing.call("env.observe", ctx.env.observe)
     return {}
 
 
