@@ -131,7 +131,7 @@ class EmulatedDepthConfig(_Section):
     episode_scale_max: float = Field(
         2.0, gt=0.0, description="log-uniform range of the unknown episode scale"
     )
-    drift_sigma: float = Field(0.2, ge=0.0, description="stationary std of the per-frame log-scale drift")
+    drift_sigma: float = Field(0.25, ge=0.0, description="stationary std of the per-frame log-scale drift")
     drift_rho: float = Field(
         0.99, ge=0.0, lt=1.0, description="AR(1) coefficient of the log-scale drift per frame"
     )
@@ -139,9 +139,9 @@ class EmulatedDepthConfig(_Section):
     spike_log_mean: float = Field(0.8, description="mean log-scale jump of a severe frame")
     spike_log_std: float = Field(0.4, ge=0.0, description="std of that jump")
     smoothing_px: float = Field(1.5, ge=0.0, description="Gaussian smoothing across depth edges, pixels")
-    lowfreq_sigma: float = Field(0.05, ge=0.0, description="std of the smooth log-depth error field")
+    lowfreq_sigma: float = Field(0.03, ge=0.0, description="std of the smooth log-depth error field")
     lowfreq_cells: int = Field(4, gt=0, description="grid cells per side of that field")
-    power_sigma: float = Field(0.05, ge=0.0, description="std of the per-frame depth exponent error")
+    power_sigma: float = Field(0.04, ge=0.0, description="std of the per-frame depth exponent error")
     structure_rho: float = Field(
         0.99, ge=0.0, lt=1.0, description="AR(1) coefficient over frames of the structure errors"
     )
