@@ -36,13 +36,17 @@ def ineffective_forward(
     poses: list[list[float]], actions: list[int], act: ActionConfig, cfg: FailureConfig
 ) -> bool:
     """At least ``ineffective_forward_count`` forward actions in the window moved less than
-    ``min_forward_ratio`` of the commanded step. ``poses[i+1]`` is the pose after ``actions[i]``."""
-    n = min(cfg.window_steps, len(actions), len(poses) - 1)
+    ``min_forward_ratio`` of the commanded step.
+
+    Histories are aligned at their ends: ``poses[-1]`` is the pose the latest action was taken
+    from, so the action ``actions[-(j + 2)]`` moved the agent from ``poses[-(j + 2)]`` to
+    ``poses[-(j + 1)]`` (the latest action's outcome is judged next step)."""
+    n = min(cfg.window_steps, len(actions) - 1, len(poses) - 1)
     bad = 0
-    for i in range(len(actions) - n, len(actions)):
-        if actions[i] != FORWARD:
+    for j in range(max(0, n)):
+        if actions[-(j + 2)] != FORWARD:
             continue
-        a, b = poses[i], poses[i + 1]
+        a, b = poses[-(j + 2)], poses[-(j + 1)]
         if math.hypot(b[0] - a[0], b[1] - a[1]) < cfg.min_forward_ratio * act.forward_m:
             bad += 1
     return bad >= cfg.ineffective_forward_count

@@ -36,7 +36,7 @@ from graph.scheduling import perception_due, wrap_angle_rad
 from graph.state import AgentState, bounded
 from graph.topology import node
 
-ACTIONS = {"FORWARD": FORWARD, "LEFT": TURN_LEFT, "RIGHT": TURN_RIGHT}
+ACTIONS = {"FORWARD": FORWARD, "TURN_LEFT": TURN_LEFT, "TURN_RIGHT": TURN_RIGHT}
 
 
 @node("observe", reads={"env_state"}, writes=set())
@@ -298,7 +298,7 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     if changed:
         update["waypoint_history"] = bounded(state["waypoint_history"], [x, z, wp[0], wp[1]])
     action = out["action"]
-    update["pending_action"] = ACTIONS.get(str(action), TURN_LEFT) if action is not None else TURN_LEFT
+    update["pending_action"] = TURN_LEFT if action is None else ACTIONS[str(action)]
     return update
 
 
