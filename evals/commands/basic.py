@@ -10,10 +10,7 @@ import os
 import platform
 import subprocess
 import sys
-import time
 from typing import Any
-
-import numpy as np
 
 import rust_tools
 
@@ -110,33 +107,30 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    # Until the world and the graph land, the demo runs the registration slice end to end:
-    # a random rigid scene seen under a random Sim(3), noisy matches, a weighted Umeyama fit.
-    rng = np.random.default_rng(args.seed)
-    src = rng.uniform(-3.0, 3.0, size=(500, 3))
-    q = rng.normal(size=4)
-    truth = rust_tools.Sim3(
-        float(rng.uniform(0.5, 2.0)), list(q / np.linalg.norm(q)), list(rng.normal(size=3))
-    )
-    dst = truth.apply(src) + rng.normal(scale=0.01, size=src.shape)
-    t0 = time.perf_counter()
-    fit = rust_tools.umeyama_sim3(src, dst, np.ones(len(src)))
-    ms = (time.perf_counter() - t0) * 1e3
-    rot_err = np.degrees(np.arccos(np.clip((np.trace(fit.rotation.T @ truth.rotation) - 1) / 2, -1, 1)))
-    result = {
-        "demo": "sim3_registration",
-        "points": len(src),
-        "scale_true": truth.scale,
-        "scale_fit": fit.scale,
-        "rotation_error_deg": float(rot_err),
-        "translation_error_m": float(np.linalg.norm(fit.translation - truth.translation)),
-        "fit_ms": ms,
-    }
+    from evals.demo import run_demo
+
+    result = run_demo(args.profile, args.episode, args.db, args.out)
     if args.json:
         print(json.dumps(result))
-    else:
-        for k, v in result.items():
-            print(f"{k:22s} {v:.6g}" if isinstance(v, float) else f"{k:22s} {v}")
+        return 0
+    m = result["metrics"]
+    print(f"episode {result['episode_id']} in {result['scene_id']} ({result['profile']} profile)")
+    print(f"instruction: {result['instruction']}")
+    print(
+        f"outcome {result['outcome']}, sub-instructions done {result['sub_instructions_done']}, "
+        f"{result['steps']} actions, {result['seconds']:.0f} s"
+    )
+    if m:
+        print(
+            f"success {m['success']:.0f}  spl {m['spl']:.3f}  oracle success {m['oracle_success']:.0f}  "
+            f"distance to goal {m['distance_to_goal']:.2f} m  ndtw {m['ndtw']:.3f}  "
+            f"path {m['path_length']:.2f} m"
+        )
+    print(f"map: {result['map_png']}")
+    print(
+        f"checkpoints: {result['db']} (thread {result['thread']}); try `lgvln history {result['thread']} "
+        f"--db {result['db']}` and `lgvln trace {result['thread']} --db {result['db']} --summary`"
+    )
     return 0
 
 
@@ -149,7 +143,12 @@ def register(sub: Any) -> None:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_doctor)
 
-    p = sub.add_parser("demo", help="run the main job on the embedded default")
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p = sub.add_parser("demo", help="run one full episode of the agent on the embedded default")
+    p.add_argument(
+        "--profile", default="mono", choices=("oracle", "hybrid", "mono"), help="perception profile"
+    )
+    p.add_argument("--episode", type=int, default=1, help="episode id of the generated val_unseen split")
+    p.add_argument("--db", default="runs/demo.db", help="checkpoint database (default %(default)s)")
+    p.add_argument("--out", default="runs/demo", help="where the map picture goes (default %(default)s)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_cmd_demo)
