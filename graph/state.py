@@ -50,6 +50,7 @@ class AgentState(TypedDict):
     waypoint_history: list[list[float]]  # [x, z, wp_x, wp_z] per waypoint decision
     action_history: list[int]
     waypoint_progress: list[float]  # geodesic metres to the unchanged active waypoint, per step
+    failure_log: list[dict[str, Any]]  # what each recovery was triggered by (optional node)
     # ---- control (persistent) -------------------------------------------------------------------
     step: int  # actions taken inside the budget (the initial scan is outside it)
     scan_steps: int
@@ -97,6 +98,7 @@ def initial_state(episode_id: str, instruction: str, seed: int) -> AgentState:
         waypoint_history=[],
         action_history=[],
         waypoint_progress=[],
+        failure_log=[],
         step=0,
         scan_steps=0,
         stagnation=0,

@@ -32,6 +32,26 @@ LEVELS = ("R1_viewpoint", "R2_semantic", "R3_redirect")
 
 
 @node(
+    "record_failure",
+    reads={"recovery_control", "step", "T_body_to_world", "active_index", "failure_log"},
+    writes={"failure_log"},
+)
+def record_failure(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
+    """Optional: logs why recovery started (events, step, pose, sub-instruction). Not in the
+    default topology; insert it before ``recovery_level`` to study failures."""
+    x, z, yaw = pose_xz_yaw(state["T_body_to_world"])
+    entry = {
+        "step": state["step"],
+        "events": list((state.get("recovery_control") or {}).get("events", [])),
+        "sub_instruction": state["active_index"],
+        "x": x,
+        "z": z,
+        "yaw_rad": yaw,
+    }
+    return {"failure_log": bounded(state["failure_log"], entry)}
+
+
+@node(
     "recovery_level",
     reads={"recovery_attempts", "recovery_level"},
     writes={"recovery_level", "recovery_attempts", "phase", "outcome", "recovery_control"},
