@@ -1,0 +1,166 @@
+"""The graph's command line: run, history, fork, trace, graph check/show and the bad inputs."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from evals.cli import main
+
+RUN = ["--episode", "1", "--profile", "oracle", "--max-actions", "10"]
+
+
+@pytest.fixture(scope="module")
+def episode(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, object]]:
+    db = tmp_path_factory.mktemp("cli") / "runs.db"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["run", *RUN, "--thread", "t1", "--db", str(db), "--json"]) == 0
+    return db, json.loads(buf.getvalue().strip().splitlines()[-1])
+
+
+def _json(capsys: pytest.CaptureFixture[str], argv: list[str], code: int = 0) -> object:
+    assert main(argv) == code
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_run_prints_actions_and_metrics(episode: tuple[Path, dict[str, object]]) -> None:
+    _, out = episode
+    assert out["thread"] == "t1" and out["episode_id"] == "1"
+    actions = out["actions"]
+    assert isinstance(actions, list) and actions[-1] == 0 and len(actions) <= 11
+    metrics = out["metrics"]
+    assert isinstance(metrics, dict) and {"success", "spl", "ndtw", "distance_to_goal"} <= set(metrics)
+
+
+def test_history_has_one_checkpoint_per_step(
+    episode: tuple[Path, dict[str, object]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, out = episode
+    rows = _json(capsys, ["history", "t1", "--db", str(db), "--json"])
+    assert isinstance(rows, list)
+    steps = [r["step"] for r in rows]
+    assert steps == sorted(steps) and steps[-1] == out["steps"]
+    nav = [r for r in rows if r["subgraph"] == "navigation"]
+    assert len({r["step"] for r in nav}) == len(nav), "one checkpoint per decision step"
+    assert rows[-1]["node"] is None and rows[0]["subgraph"] == "initialization"
+    conn = sqlite3.connect(db)
+    sizes = [r[0] for r in conn.execute("SELECT LENGTH(checkpoint) FROM checkpoints WHERE thread_id='t1'")]
+    assert max(sizes) < 32 * 1024, "checkpoints stay small: arrays live in the blob store"
+
+
+def test_fork_with_changed_state_runs_a_new_thread(
+    episode: tuple[Path, dict[str, object]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, out = episode
+    rows = _json(capsys, ["history", "t1", "--db", str(db), "--json"])
+    assert isinstance(rows, list)
+    mid = next(r for r in rows if r["subgraph"] == "navigation" and r["step"] == 3)
+    forked = _json(
+        capsys,
+        [
+            "fork",
+            "t1",
+            "--checkpoint",
+            mid["checkpoint_id"],
+            "--set",
+            'phase="recovery"',
+            "--thread",
+            "t2",
+            "--db",
+            str(db),
+            "--json",
+        ],
+    )
+    assert isinstance(forked, dict) and forked["thread"] == "t2"
+    actions = forked["actions"]
+    assert isinstance(actions, list) and isinstance(out["actions"], list)
+    assert actions[:3] == out["actions"][:3], "the fork shares the history before the checkpoint"
+    assert actions != out["actions"], "forcing a recovery changes what happens next"
+    # the original thread is untouched
+    again = _json(capsys, ["resume", "t1", "--db", str(db), "--json"])
+    assert isinstance(again, dict) and again["actions"] == out["actions"]
+
+
+def test_trace_lists_tool_calls(
+    episode: tuple[Path, dict[str, object]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, _ = episode
+    stats = _json(capsys, ["trace", "t1", "--db", str(db), "--summary", "--json"])
+    assert isinstance(stats, dict)
+    for tool in ("rust_tools.plan_step", "rust_tools.GlobalMap.integrate", "env.act"):
+        assert stats[tool]["count"] > 0 and stats[tool]["p95_ms"] >= stats[tool]["p50_ms"]
+    spans = _json(capsys, ["trace", "t1", "--db", str(db), "--step", "2", "--json"])
+    assert isinstance(spans, list) and spans and all(s["step"] == 2 for s in spans)
+    assert {s["subgraph"] for s in spans} <= {"navigation", "recovery", "termination"}
+
+
+def test_bad_inputs_give_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "missing.db"
+    assert main(["resume", "nope", "--db", str(missing)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    junk = tmp_path / "junk.db"
+    junk.write_bytes(b"not a database" * 100)
+    assert main(["history", "x", "--db", str(junk)]) == 2
+    assert "not an SQLite database" in capsys.readouterr().err
+    assert junk.read_bytes() == b"not a database" * 100
+    empty = tmp_path / "empty.db"
+    assert main(["run", *RUN[:2], "--episode", "999999", "--thread", "x", "--db", str(empty)]) == 2
+    assert "unknown episode" in capsys.readouterr().err
+
+
+def test_unknown_thread_and_checkpoint(
+    episode: tuple[Path, dict[str, object]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, _ = episode
+    assert main(["resume", "no-such-thread", "--db", str(db)]) == 2
+    assert "unknown thread" in capsys.readouterr().err
+    assert main(["fork", "t1", "--checkpoint", "bogus", "--thread", "t9", "--db", str(db)]) == 2
+    assert "not found" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "fork",
+                "t1",
+                "--checkpoint",
+                "bogus",
+                "--set",
+                "no_such_key=1",
+                "--thread",
+                "t9",
+                "--db",
+                str(db),
+            ]
+        )
+        == 2
+    )
+    assert "unknown state keys" in capsys.readouterr().err
+
+
+def test_graph_check_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["graph", "check"]) == 0
+    edit = tmp_path / "edit.toml"
+    edit.write_text('[[insert]]\nsubgraph = "recovery"\nbefore = "recovery_level"\nnode = "record_failure"\n')
+    report = _json(capsys, ["graph", "check", "--topology", str(edit), "--json"])
+    assert isinstance(report, dict) and report["ok"]
+    assert report["topology"]["subgraphs"]["recovery"][0] == "record_failure"
+    broken = tmp_path / "broken.yaml"
+    broken.write_text(
+        "subgraphs:\n  navigation: [observe, not_a_node]\nroutes:\n  recovery:\n    router: after_recovery\n"
+        "    targets: [recovery]\n"
+    )
+    report = _json(capsys, ["graph", "check", "--topology", str(broken), "--json"], code=1)
+    assert isinstance(report, dict) and not report["ok"]
+    text = " ".join(report["problems"])
+    assert "not_a_node" in text and "termination is not reachable from 'recovery'" in text
+    assert main(["graph", "show", "--format", "mermaid"]) == 0
+    assert "flowchart TD" in capsys.readouterr().out
+    png = tmp_path / "g.png"
+    assert main(["graph", "show", "--format", "png", "--out", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
