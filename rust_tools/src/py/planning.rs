@@ -64,11 +64,11 @@ fn fmm_distance<'py>(
     Ok(out.into_pyarray(py))
 }
 
-fn flat_bool(a: &PyReadonlyArray2<'_, bool>) -> Vec<bool> {
-    let v = a.as_array();
-    match v.as_slice() {
-        Some(s) => s.to_vec(),
-        None => v.iter().copied().collect(),
+/// Row-major data of a 2-D view: borrowed when C-contiguous, copied otherwise.
+fn flat<'a, T: Element + Copy>(a: &'a PyReadonlyArray2<'_, T>) -> std::borrow::Cow<'a, [T]> {
+    match a.as_slice() {
+        Ok(s) => std::borrow::Cow::Borrowed(s),
+        Err(_) => std::borrow::Cow::Owned(a.as_array().iter().copied().collect()),
     }
 }
 
@@ -110,7 +110,7 @@ fn safe_region<'py>(
         return Err(ToolError::value("resolution_m must be > 0").into());
     }
     let (h, w) = (nav.shape()[0], nav.shape()[1]);
-    let (n, o) = (flat_bool(&nav), flat_bool(&occ));
+    let (n, o) = (flat(&nav), flat(&occ));
     let reg = py.detach(|| {
         planning::safe_region(
             h,
@@ -136,7 +136,7 @@ fn frontiers<'py>(
     let k = array2::<bool>("known", "bool", known)?;
     same_shape("region and known", r.shape(), k.shape())?;
     let (h, w) = (r.shape()[0], r.shape()[1]);
-    let out = planning::frontiers(h, w, &flat_bool(&r), &flat_bool(&k))?;
+    let out = planning::frontiers(h, w, &flat(&r), &flat(&k))?;
     Ok(to_grid(py, h, w, out))
 }
 
@@ -165,7 +165,7 @@ fn semantic_slic<'py>(
     let v = array2::<f32>("value", "float32", value)?;
     same_shape("region and value", r.shape(), v.shape())?;
     let (h, w) = (r.shape()[0], r.shape()[1]);
-    let vals: Vec<f32> = v.as_array().iter().copied().collect();
+    let vals = flat(&v);
     if vals.iter().any(|x| !x.is_finite()) {
         return Err(ToolError::value("value has non-finite entries").into());
     }
@@ -194,7 +194,7 @@ fn semantic_slic<'py>(
         }
         None => (Vec::new(), 0),
     };
-    let reg = flat_bool(&r);
+    let reg = flat(&r);
     let params = SlicParams { step_cells, lambda1, lambda2, iterations, a_min_cells };
     let res = py.detach(|| planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
     let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
@@ -265,7 +265,7 @@ fn short_term_goal(
     if !(horizon_cells.is_finite() && horizon_cells >= 0.0) {
         return Err(ToolError::value("horizon_cells must be finite and >= 0").into());
     }
-    let v: Vec<f32> = d.as_array().iter().copied().collect();
+    let v = flat(&d);
     if v.iter().any(|x| x.is_nan()) {
         return Err(ToolError::value("distance has NaN entries").into());
     }
