@@ -78,6 +78,7 @@ def build_runner(
     config: AgentConfig | None = None,
     episodes: list[Episode] | None = None,
     trace_path: str | Path | None = None,
+    rerun_path: str | Path | None = None,
 ) -> tuple[EpisodeRunner, Episode]:
     """An :class:`EpisodeRunner` for one episode, with its environment already at the start."""
     config = config or AgentConfig()
@@ -115,6 +116,10 @@ def build_runner(
         store=store,
         parser=RuleParser(),
     )
+    if rerun_path is not None:
+        from graph.recording import RerunRecorder
+
+        ctx.recorder = RerunRecorder(rerun_path)
     return EpisodeRunner(ctx, store, topology_for(spec), spec.granularity), episode
 
 

@@ -46,6 +46,7 @@ class RunContext:
     tracer: Tracer
     store: CheckpointStore | None = None
     parser: Any = None  # graph.instructions parser with .parse(text) -> ParsedInstruction
+    recorder: Any = None  # graph.recording.RerunRecorder when --rerun is given
     scratch: StepScratch = field(default_factory=StepScratch)
     caches: dict[str, Any] = field(default_factory=dict)
 

@@ -95,7 +95,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     store = _open_store(args.db, must_exist=False)
     with store:
-        runner, ep = build_runner(spec, store, trace_path=trace_file(args.db, args.thread))
+        runner, ep = build_runner(
+            spec, store, trace_path=trace_file(args.db, args.thread), rerun_path=args.rerun
+        )
         text = ep.instruction.instruction_text
         runner.ctx.parser.parse(text)  # an empty or garbage instruction fails here, before any checkpoint
         out = runner.start(
@@ -255,6 +257,7 @@ def register(sub: Any) -> None:
     p.add_argument("--profile", default="mono", choices=("oracle", "hybrid", "mono", "models"))
     p.add_argument("--topology", help="TOML/YAML file editing the graph topology")
     p.add_argument("--max-actions", type=int, help="action budget (default: the paper's 150)")
+    p.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of every step")
     p.add_argument(
         "--checkpoint-every",
         choices=("step", "node"),

@@ -234,6 +234,7 @@ def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None =
     win = tracing.call(
         "rust_tools.GlobalMap.local_window", ctx.world_map.local_window, (x, z), m.local_window_cells
     )
+    ctx.scratch.values["window"] = win
     wp = goal_override or state.get("waypoint")
     previous = None if wp is None else ((wp[0], wp[1]), False)
     history = [((h[0], h[1]), (h[2], h[3])) for h in state["waypoint_history"]]
@@ -279,6 +280,11 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     control = state.get("recovery_control") or {}
     override = control.get("frontier")
     out = plan(ctx, state, override)
+    if ctx.recorder is not None:
+        fp = ctx.scratch.values.get("frame")
+        if fp is not None:
+            win = ctx.scratch.values.get("window")
+            ctx.recorder.log_step(state["step"], fp, out, win, ctx.config.camera.height_m)
     sel = out["selection"]
     wp = sel["xz"]
     x, z, _ = _evidence_base(state)
