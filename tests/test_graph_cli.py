@@ -101,6 +101,27 @@ def test_trace_lists_tool_calls(
     assert {s["subgraph"] for s in spans} <= {"navigation", "recovery", "termination"}
 
 
+def test_rerun_recording_has_the_step_entities(tmp_path: Path) -> None:
+    rrd = tmp_path / "ep.rrd"
+    db = tmp_path / "r.db"
+    assert (
+        main(["run", *RUN[:4], "--max-actions", "3", "--thread", "r", "--db", str(db), "--rerun", str(rrd)])
+        == 0
+    )
+    data = rrd.read_bytes()
+    assert data[:4] == b"RRF2", "a rerun recording file"
+    for entity in (
+        b"camera/rgb",
+        b"camera/depth",
+        b"world/points",
+        b"world/camera",
+        b"map/layers",
+        b"map/slic",
+        b"world/trajectory",
+    ):
+        assert entity in data, entity
+
+
 def test_bad_inputs_give_clear_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     missing = tmp_path / "missing.db"
     assert main(["resume", "nope", "--db", str(missing)]) == 2
