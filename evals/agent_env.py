@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evals.world.env import AgentState as WorldAgentState
-from evals.world.env import HouseEnv, _quat_from_yaw
+from evals.world.env import HouseEnv, quat_from_yaw
 from graph.env import TURN_LEFT, TURN_RIGHT, Observation
 
 
@@ -97,8 +97,8 @@ class HouseNavEnv:
             st = self.world_state
             heading = st.heading_steps + (1 if action == TURN_LEFT else -1)
             yaw = st.start_yaw_rad + heading * math.radians(self.env.config.turn_deg)
-            self.env.set_agent_state(
-                st.model_copy(update={"heading_steps": heading, "rotation": _quat_from_yaw(yaw)})
+            self.env.restore_agent_state(
+                st.model_copy(update={"heading_steps": heading, "rotation": quat_from_yaw(yaw)})
             )
         elif not self.world_state.done:
             self.env.step(int(action))
@@ -108,7 +108,7 @@ class HouseNavEnv:
         return self.world_state.model_dump(mode="json")
 
     def set_agent_state(self, state: dict[str, Any]) -> None:
-        self.env.set_agent_state(WorldAgentState.model_validate(state))
+        self.env.restore_agent_state(WorldAgentState.model_validate(state))
 
     def metrics(self) -> dict[str, Any]:
         return self.env.episode_metrics().model_dump(mode="json")

@@ -30,7 +30,7 @@ def map_picture(runner: Any, state: dict[str, Any], path: Path, size_cells: int 
     )
     img[win.occupied] = (200, 40, 40)
     scale = 2
-    pic = Image.fromarray(img).resize((size_cells * scale, size_cells * scale), Image.NEAREST)
+    pic = Image.fromarray(img).resize((size_cells * scale, size_cells * scale), Image.Resampling.NEAREST)
     d = ImageDraw.Draw(pic)
     pts = []
     for p in hist:
@@ -57,7 +57,7 @@ def run_demo(profile: str, episode_id: int, db: str, out_dir: str) -> dict[str, 
     with CheckpointStore(db) as store:
         runner, ep = build_runner(spec, store, trace_path=trace_file(db, thread))
         text = ep.instruction.instruction_text
-        final = dict(
+        final: dict[str, Any] = dict(
             runner.start(thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()})
         )
         picture = map_picture(runner, final, Path(out_dir) / f"{thread}_map.png")
