@@ -19,7 +19,7 @@ from graph.context import RunContext
 from graph.instructions import RuleParser
 from graph.mapstore import new_map
 from graph.nodes import default_topology
-from graph.profiles import build_stack
+from graph.perception.profiles import build_stack
 from graph.runner import EpisodeRunner, load_thread_meta
 from graph.store import CheckpointStore
 from graph.topology import Topology, load_topology
@@ -92,7 +92,10 @@ def build_runner(
         some = ", ".join(str(e) for e in sorted(by_id)[:10])
         raise AgentSetupError(f"unknown episode {spec.episode_id}; the episodes here are {some}, ...")
     episode = by_id[spec.episode_id]
-    stack = build_stack(spec.profile, config, episode_seed=episode.episode_id)
+    config = config.model_copy(
+        update={"backends": config.backends.model_copy(update={"profile": spec.profile})}
+    )
+    stack = build_stack(config, episode_seed=episode.episode_id)
     world = WorldConfig.from_agent_config(config)
     env = HouseEnv(episodes=[episode], config=world)
     nav = HouseNavEnv(

@@ -41,7 +41,7 @@ class RunContext:
 
     config: AgentConfig
     env: NavEnvironment
-    perception: Any  # graph.perception.PerceptionStack (typed there; Any keeps this module light)
+    perception: Any  # graph.perception.profiles.PerceptionStack (Any keeps this module light)
     world_map: Any  # rust_tools.GlobalMap
     tracer: Tracer
     store: CheckpointStore | None = None

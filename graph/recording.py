@@ -67,4 +67,6 @@ class RerunRecorder:
                 )
 
     def close(self) -> None:
+        """Flushes everything to the file and closes it."""
         self.stream.flush()
+        self.stream.disconnect()

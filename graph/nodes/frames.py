@@ -46,7 +46,7 @@ class FrameProducts:
 
 def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_index: int) -> FrameProducts:
     """Geometry backend + scale + registration, then world points and the fusion masks."""
-    frame = ctx.perception.pipeline.process(obs, frame_index)
+    frame = ctx.perception.geometry.process(obs, frame_index)
     return tracing.call("graph.world_points", _world_points, ctx, obs, frame)
 
 
@@ -188,12 +188,11 @@ def perceive(
     phrases: list[str] = list(vocab.get("objects", []))
     regions: list[str] = list(vocab.get("regions", []))
     query = str(vocab.get("query", ""))
-    sem = stack.semantics
-    instances = tracing.call(f"perception.detect.{sem.name}", sem.detect, obs, phrases) if phrases else []
+    instances = stack.detect(obs, phrases) if phrases else []
     valid = fp.select
     # B: image-text relevance of the active query
     if query:
-        rel = tracing.call(f"perception.relevance.{sem.name}", sem.relevance, obs, query, valid)
+        rel = stack.relevance(obs, query, valid)
         b, q_b = rel.values, rel.reliability
     else:
         b, q_b = np.zeros(valid.shape, np.float32), 0.0
@@ -220,14 +219,22 @@ def perceive(
         objects[inst.phrase] = ObjectSighting(
             float(inst.score), float(np.median(pts[:, 0])), float(np.median(pts[:, 2]))
         )
-    region_p = {
-        r: float(tracing.call(f"perception.region.{sem.name}", sem.region_probability, obs, r))
-        for r in regions
-    }
+    region_p = {r: float(stack.region_probability(obs, r)) for r in regions}
     score = float(max([s.score for s in objects.values() if s is not None], default=0.0))
     score = max(score, float(b[valid].mean()) * q_b if valid.any() else 0.0)
     digest = tracing.call("graph.value_cache", _store_value, ctx, value, fp)
     return Perception(objects, region_p, value, score), digest
+
+
+def perceive_or_none(
+    ctx: RunContext, state: AgentState, fp: FrameProducts, vocab: dict[str, Any]
+) -> tuple[Perception | None, str | None]:
+    """:func:`perceive`, with a failing backend turned into "no semantic evidence this frame" (the
+    error is in the trace). Used where a frame is one of many (initial scan, recovery panorama)."""
+    try:
+        return perceive(ctx, state, fp, vocab)
+    except Exception:
+        return None, None
 
 
 def _value(

@@ -29,7 +29,7 @@ from graph.nodes.common import (
     pose_xz_yaw,
     sim3_to_state,
 )
-from graph.nodes.frames import FrameProducts, fuse, perceive, reconstruct
+from graph.nodes.frames import FrameProducts, fuse, perceive_or_none, reconstruct
 from graph.nodes.pipeline_state import export_geometry_state
 from graph.state import AgentState, bounded
 from graph.topology import node
@@ -125,7 +125,7 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
         return {}
     cfg = ctx.config
     h = cfg.camera.height_m
-    pipe = ctx.perception.pipeline
+    pipe = ctx.perception.geometry
     pipe.reset(camera_to_body(h), episode_seed=state["seed"])
     n = cfg.registration.init_headings
     frames: list[FrameProducts] = []
@@ -154,8 +154,8 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
         _metric_scan_frame(ctx, f, float(s0))
         fuse(ctx, f, None, None)
         if vocab:
-            p, _ = perceive(ctx, state, f, vocab)
-            scores.append(p.relevance_score)
+            p, _ = perceive_or_none(ctx, state, f, vocab)
+            scores.append(0.0 if p is None else p.relevance_score)
     ctx.caches["scan_scores"] = scores
     # back to the start heading (n turns make a full circle)
     for _ in range((n - turns % n) % n):
@@ -201,7 +201,7 @@ def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict
     for _ in range(abs(turns)):
         tracing.call("env.act", ctx.env.act, TURN_RIGHT if turns > 0 else TURN_LEFT, scan=True)
     # the first frame of navigation becomes the registration reference in metres
-    pipe = ctx.perception.pipeline
+    pipe = ctx.perception.geometry
     yaw = -turns * math.radians(ctx.config.actions.turn_deg)
     T0 = rust_tools.Sim3(
         1.0, [0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2)], [0.0, ctx.config.camera.height_m, 0.0]

@@ -9,6 +9,7 @@ import math
 from typing import Any
 
 from langgraph.runtime import Runtime
+from langgraph.types import RetryPolicy
 
 import rust_tools
 from graph import tracing
@@ -79,8 +80,15 @@ def _evidence_base(state: AgentState) -> tuple[float, float, float]:
     return pose_xz_yaw(state["T_body_to_world"])
 
 
+#: attempts of a semantic perception call before the step goes on without it
+BACKEND_ATTEMPTS = 2
+
+
 @node(
     "perceive",
+    retry=RetryPolicy(
+        max_attempts=BACKEND_ATTEMPTS, initial_interval=0.05, jitter=False, retry_on=lambda exc: True
+    ),
     reads={"perception_cache", "vocabulary", "active_index", "constraint_states", "region_states"},
     writes={"perception_cache"},
 )
@@ -114,7 +122,19 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         cache["acc_turn_rad"] = acc
         return {"perception_cache": cache}
     vocab = state["vocabulary"][state["active_index"]]
-    result, digest = perceive(ctx, state, fp, vocab)
+    try:
+        result, digest = perceive(ctx, state, fp, vocab)
+    except Exception as exc:
+        # a failing semantic backend: retried by the node's RetryPolicy, then a clean failure
+        # (this step goes on without semantic evidence; the cache stays due, so the next step tries again)
+        attempts = ctx.caches.setdefault("perceive_attempts", {})
+        key = (state["episode_id"], state["step"])
+        attempts[key] = attempts.get(key, 0) + 1
+        if attempts[key] < BACKEND_ATTEMPTS:
+            raise
+        cache["acc_turn_rad"] = acc
+        cache["error"] = f"{type(exc).__name__}: {exc}"[:200]
+        return {"perception_cache": cache}
     ctx.scratch.values["perception"] = result
     return {
         "perception_cache": {

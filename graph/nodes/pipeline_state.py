@@ -18,7 +18,7 @@ from graph.state import AgentState
 
 def export_geometry_state(ctx: RunContext, state: AgentState) -> dict[str, Any]:
     """The pipeline's resumable state after the frame of this step was processed."""
-    pipe = ctx.perception.pipeline
+    pipe = ctx.perception.geometry
     odo = pipe.odometry
     prev = dict(state["geometry_state"])
     ref = getattr(odo, "_ref", None)
@@ -43,7 +43,7 @@ def export_geometry_state(ctx: RunContext, state: AgentState) -> dict[str, Any]:
 def restore_geometry_state(ctx: RunContext, state: AgentState) -> None:
     """Puts the pipeline back where the checkpoint left it (called by the runner before resuming)."""
     g = state["geometry_state"]
-    pipe = ctx.perception.pipeline
+    pipe = ctx.perception.geometry
     if not g:
         return
     pipe.s0 = g["s0"]

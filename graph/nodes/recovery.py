@@ -23,7 +23,7 @@ from graph.constraints import StepEvidence
 from graph.context import RunContext
 from graph.env import TURN_LEFT
 from graph.nodes.common import commit, pose_xz_yaw
-from graph.nodes.frames import fuse, perceive
+from graph.nodes.frames import fuse, perceive_or_none
 from graph.nodes.navigation import advance_constraints, geometry_update, plan
 from graph.state import AgentState, bounded
 from graph.topology import node
@@ -85,7 +85,9 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         st.update(upd)
         p = None
         if fp.usable and st["active_index"] < len(st["vocabulary"]):
-            p, digest = perceive(ctx, st, fp, st["vocabulary"][st["active_index"]])  # type: ignore[arg-type]
+            vocab = st["vocabulary"][st["active_index"]]
+            p, digest = perceive_or_none(ctx, cast(AgentState, st), fp, vocab)
+        if p is not None:
             x, z, yaw = pose_xz_yaw(st["T_body_to_world"])
             st["perception_cache"] = {
                 "active_index": st["active_index"],

@@ -18,6 +18,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
 from graph import tracing
 from graph.config import AgentConfig
 from graph.env import Observation
@@ -34,6 +37,24 @@ class MissingWeightsError(FileNotFoundError):
     """A model profile names a weight directory that does not exist (or none at all)."""
 
 
+class ProfileUnavailableError(ValueError):
+    """A profile this build cannot run (the model adapters of ``models`` are not implemented yet)."""
+
+
+_GROUNDER: LabelGrounder | None = None
+
+
+def shared_grounder() -> LabelGrounder:
+    """One label grounder (and sentence embedder) per process: loading the model takes seconds.
+
+    The model is loaded here, eagerly: importing torch after an EGL context exists can crash."""
+    global _GROUNDER
+    if _GROUNDER is None:
+        _GROUNDER = LabelGrounder()
+        _ = _GROUNDER.embedder
+    return _GROUNDER
+
+
 @dataclass
 class PerceptionStack:
     """The backends of one profile; semantic calls go through the tracer."""
@@ -45,12 +66,27 @@ class PerceptionStack:
     relevance_source: RelevanceBackend
     region: RegionBackend
 
+    @property
+    def needs_segmentation(self) -> bool:
+        """The semantic backends read the simulator's instance labels (every profile but models)."""
+        return self.profile != "models"
+
+    @property
+    def privileged_pose(self) -> bool:
+        """The environment must pass the simulator camera pose (oracle, hybrid)."""
+        return self.profile in ("oracle", "hybrid")
+
+    @property
+    def uses_odometry(self) -> bool:
+        """The pose comes from our registration (mono, models)."""
+        return self.profile in ("mono", "models")
+
     def detect(self, obs: Observation, phrases: list[str]) -> list[Instance]:
         return tracing.call(f"detect.{self.detector.name}", self.detector.detect, obs, phrases)
 
-    def relevance(self, obs: Observation, text: str) -> RelevanceMap:
+    def relevance(self, obs: Observation, text: str, valid: NDArray[np.bool_] | None = None) -> RelevanceMap:
         return tracing.call(
-            f"relevance.{self.relevance_source.name}", self.relevance_source.relevance, obs, text
+            f"relevance.{self.relevance_source.name}", self.relevance_source.relevance, obs, text, valid
         )
 
     def region_probability(self, obs: Observation, region: str) -> float:
@@ -87,7 +123,7 @@ def build_stack(
     descriptor = EmbeddedDescriptor(b.descriptor_stride, b.descriptor_radius)
     if profile == "models":
         check_weight_dirs(config)
-        raise NotImplementedError(
+        raise ProfileUnavailableError(
             "the 'models' profile's adapters (VGGT, CleanDIFT, Grounding DINO + SAM 2, BLIP-2) are not part "
             "of this build yet; use the oracle, hybrid or mono profile"
         )
@@ -97,7 +133,7 @@ def build_stack(
         geo = EmulatedMonoGeometry(config, episode_seed, with_pose=profile == "hybrid")
         geometry = GeometryPipeline(config, geo, descriptor)
     sem = OracleSemantics(
-        grounder or LabelGrounder(),
+        grounder or shared_grounder(),
         config.perception.detection_threshold,
         b.min_instance_px,
         config.perception.delta_x,
