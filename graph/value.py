@@ -15,27 +15,6 @@ F32 = NDArray[np.float32]
 EPS = 1e-6
 
 
-def normalise_over_valid(
-    values: NDArray[np.floating], valid: NDArray[np.bool_], delta_x: float
-) -> tuple[F32, float]:
-    """Min-max normalises ``values`` to [0, 1] over ``valid`` pixels (zero elsewhere).
-
-    Returns ``(map, reliability)``: reliability is 0 and the map all zeros when fewer than two
-    pixels are valid or the valid range is below ``delta_x`` (a non-discriminative source,
-    Appendix value_details); otherwise 1.
-    """
-    out = np.zeros(values.shape, dtype=np.float32)
-    finite = valid & np.isfinite(values)
-    if int(finite.sum()) < 2:
-        return out, 0.0
-    v = values[finite].astype(np.float64)
-    lo, hi = float(v.min()), float(v.max())
-    if hi - lo < delta_x:
-        return out, 0.0
-    out[finite] = ((v - lo) / (hi - lo)).astype(np.float32)
-    return out, 1.0
-
-
 def fuse_evidence(a: F32, q_a: float, b: F32, q_b: float, beta_a: float, beta_b: float) -> F32:
     """Eq. semantic_evidence_fusion: ``E = (b_a q_a A + b_b q_b B) / (b_a q_a + b_b q_b + eps)``.
 

@@ -18,11 +18,11 @@ from graph.monitor import (
     no_waypoint_progress,
     spatial_recurrence,
 )
+from graph.perception.relevance import normalise_relevance
 from graph.scheduling import perception_due, wrap_angle_rad
 from graph.value import (
     ValueFrame,
     fuse_evidence,
-    normalise_over_valid,
     observation_confidence,
     temporal_update,
 )
@@ -147,12 +147,12 @@ def test_stagnation_counter_needs_persistent_failure() -> None:
 def test_normalisation_and_range_check() -> None:
     valid = np.ones((4, 4), bool)
     vals = np.arange(16, dtype=np.float32).reshape(4, 4)
-    m, q = normalise_over_valid(vals, valid, delta_x=0.05)
-    assert q == 1.0 and m.min() == 0.0 and m.max() == 1.0
-    flat, q0 = normalise_over_valid(np.full((4, 4), 0.9, np.float32) + vals * 1e-4, valid, delta_x=0.05)
-    assert q0 == 0.0 and not flat.any()  # nearly uniform map is not discriminative
+    r = normalise_relevance(vals, valid, delta_x=0.05)
+    assert r.reliability == 1.0 and r.values.min() == 0.0 and r.values.max() == 1.0
+    flat = normalise_relevance(np.full((4, 4), 0.9, np.float32) + vals * 1e-4, valid, delta_x=0.05)
+    assert flat.reliability == 0.0 and not flat.values.any()  # nearly uniform map is not discriminative
     valid[0, 0] = False
-    m2, _ = normalise_over_valid(vals, valid, 0.05)
+    m2 = normalise_relevance(vals, valid, 0.05).values
     assert m2[0, 0] == 0.0 and m2[0, 1] == 0.0 and m2.max() == 1.0
 
 
