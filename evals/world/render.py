@@ -461,7 +461,10 @@ _LIVE: weakref.WeakSet[HouseRenderer] = weakref.WeakSet()
 def _close_all() -> None:
     # free GL contexts before interpreter shutdown tears down the modules their destructors need
     for r in list(_LIVE):
-        r.close()
+        try:
+            r.close()
+        except Exception:
+            pass
 
 
 class HouseRenderer:
