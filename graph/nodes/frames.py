@@ -75,23 +75,23 @@ BLIND_ZONE_CONFIDENCE = 0.1
 
 def blind_zone_points(ctx: RunContext, fp: FrameProducts) -> NDArray[np.float32]:
     """Floor points on the disk under the camera that it cannot see: the agent stands there, so the
-    floor is taken as traversable (observed obstacles still mask it, occupancy takes precedence)."""
-    r = ctx.config.mapping.blind_zone_m
+    floor is taken as traversable (observed obstacles still mask it, occupancy takes precedence).
+    One point per map cell, at the cell centres around the agent's cell."""
     res = ctx.config.mapping.resolution_m
-    cache = ctx.caches.get("blind_disk")
-    if cache is None:
-        step = 0.5 * res  # two samples per cell so that every cell of the disk gets one
-        n = math.ceil(r / step)
-        g = np.arange(-n, n + 1, dtype=np.float32) * step
-        dx, dz = np.meshgrid(g, g)
-        keep = dx**2 + dz**2 <= r * r
-        cache = np.stack([dx[keep], dz[keep]], axis=1)
-        ctx.caches["blind_disk"] = cache
+    offsets = ctx.caches.get("blind_disk")
+    if offsets is None:
+        n = math.ceil(ctx.config.mapping.blind_zone_m / res)
+        g = np.arange(-n, n + 1, dtype=np.float32)
+        di, dj = np.meshgrid(g, g)
+        keep = di**2 + dj**2 <= n * n
+        offsets = np.stack([dj[keep], di[keep]], axis=1) * res
+        ctx.caches["blind_disk"] = offsets
     t = fp.T_cam_to_world.translation
-    out = np.empty((len(cache), 3), dtype=np.float32)
-    out[:, 0] = cache[:, 0] + float(t[0])
+    cx, cz = round(float(t[0]) / res) * res, round(float(t[2]) / res) * res
+    out = np.empty((len(offsets), 3), dtype=np.float32)
+    out[:, 0] = offsets[:, 0] + cx
     out[:, 1] = fp.floor_y
-    out[:, 2] = cache[:, 1] + float(t[2])
+    out[:, 2] = offsets[:, 1] + cz
     return out
 
 
