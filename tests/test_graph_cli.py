@@ -185,3 +185,21 @@ def test_graph_check_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     png = tmp_path / "g.png"
     assert main(["graph", "show", "--format", "png", "--out", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    ("group", "subs"),
+    [("bench", {"tools", "graph", "world", "perception"}), ("eval", {"instructions", "depth", "pose"})],
+)
+def test_command_groups_list_every_subcommand(
+    group: str, subs: set[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main([group, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    for sub in subs:
+        assert sub in text
+        with pytest.raises(SystemExit):
+            main([group, sub, "--help"])
+        assert "--json" in capsys.readouterr().out

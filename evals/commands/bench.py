@@ -144,3 +144,53 @@ def _register_graph(bench_sub: Any) -> None:
 
 
 SUBCOMMANDS.append(_register_graph)
+
+
+def _print_flat(result: dict[str, Any], as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(result, indent=2))
+        return
+    for key, value in result.items():
+        print(f"{key:44s} {value:.4g}" if isinstance(value, float) else f"{key:44s} {value}")
+
+
+def _cmd_world(args: argparse.Namespace) -> int:
+    from evals.world.bench import run_world_bench
+
+    _print_flat(run_world_bench(houses=args.houses, steps=args.steps, seed=args.seed), args.json)
+    return 0
+
+
+def _register_world(bench_sub: Any) -> None:
+    text = (
+        "house env throughput: steps/s with RGB + depth, segmentation cost, reset time "
+        "(reference: mujoco.Renderer on the same scenes)"
+    )
+    p = bench_sub.add_parser("world", help=text, description=text)
+    p.add_argument("--houses", type=int, default=2, help="generated val_unseen houses to use")
+    p.add_argument("--steps", type=int, default=300, help="env steps to time")
+    p.add_argument("--seed", type=int, default=0, help="episode and action seed")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_cmd_world)
+
+
+def _cmd_perception(args: argparse.Namespace) -> int:
+    from evals.perception_bench import run_perception_bench
+
+    _print_flat(run_perception_bench(repeat=args.repeat, seed=args.seed), args.json)
+    return 0
+
+
+def _register_perception(bench_sub: Any) -> None:
+    text = (
+        "time per call of the perception backends (descriptor, emulated depth, ground plane, Sim(3) "
+        "RANSAC, grounding, oracle detection) beside scikit-image / Open3D / uncached references"
+    )
+    p = bench_sub.add_parser("perception", help=text, description=text)
+    p.add_argument("--repeat", type=int, default=10, help="calls per timing (best of 3)")
+    p.add_argument("--seed", type=int, default=0, help="episode seed")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_cmd_perception)
+
+
+SUBCOMMANDS.extend([_register_world, _register_perception])
