@@ -16,6 +16,7 @@ is probed once in a subprocess and OSMesa is used if EGL does not work.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import functools
 import math
 import os
@@ -461,10 +462,9 @@ _LIVE: weakref.WeakSet[HouseRenderer] = weakref.WeakSet()
 def _close_all() -> None:
     # free GL contexts before interpreter shutdown tears down the modules their destructors need
     for r in list(_LIVE):
-        try:
+        # at exit the EGL display may already be gone: then there is nothing left to free
+        with contextlib.suppress(Exception):
             r.close()
-        except Exception:
-            pass
 
 
 class HouseRenderer:
