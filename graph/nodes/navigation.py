@@ -11,7 +11,6 @@ from typing import Any
 from langgraph.runtime import Runtime
 from langgraph.types import RetryPolicy
 
-import rust_tools
 from graph import tracing
 from graph.constraints import (
     StepEvidence,
@@ -248,24 +247,21 @@ def final_target_reached(ctx: RunContext, state: AgentState) -> bool:
 
 
 def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None = None) -> dict[str, Any]:
-    """Safe region, semantic SLIC, waypoint selection, FMM and the discrete action."""
+    """Safe region, semantic SLIC, waypoint selection, FMM and the discrete action, straight on the
+    map (``GlobalMap.plan``: no copy of the local window; its grids only when recording)."""
     m = ctx.config.mapping
     x, z, yaw = _evidence_base(state)
-    win = tracing.call(
-        "rust_tools.GlobalMap.local_window", ctx.world_map.local_window, (x, z), m.local_window_cells
-    )
-    ctx.scratch.values["window"] = win
     wp = goal_override or state.get("waypoint")
     previous = None if wp is None else ((wp[0], wp[1]), False)
     history = [((h[0], h[1]), (h[2], h[3])) for h in state["waypoint_history"]]
     out = tracing.call(
-        "rust_tools.plan_step",
-        rust_tools.plan_step,
-        win,
+        "rust_tools.GlobalMap.plan",
+        ctx.world_map.plan,
         (x, z),
         yaw,
         previous,
         history,
+        window_cells=m.local_window_cells,
         d_safe_m=m.d_safe_m,
         slic_step_cells=m.slic_step_cells,
         slic_lambda1=m.slic_lambda1,
@@ -274,8 +270,8 @@ def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None =
         d_wp_m=m.d_wp_m,
         d_cyc_pos_m=m.d_cyc_pos_m,
         d_cyc_wp_m=m.d_cyc_wp_m,
+        with_grids=ctx.recorder is not None,
     )
-    ctx.scratch.values["plan"] = out
     result: dict[str, Any] = out
     return result
 
@@ -303,7 +299,8 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     if ctx.recorder is not None:
         fp = ctx.scratch.values.get("frame")
         if fp is not None:
-            win = ctx.scratch.values.get("window")
+            x0, z0, _ = _evidence_base(state)
+            win = ctx.world_map.local_window((x0, z0), ctx.config.mapping.local_window_cells)
             ctx.recorder.log_step(state["step"], fp, out, win, ctx.config.camera.height_m)
     sel = out["selection"]
     wp = sel["xz"]

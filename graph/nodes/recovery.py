@@ -29,6 +29,21 @@ from graph.state import AgentState, bounded
 from graph.topology import node
 
 LEVELS = ("R1_viewpoint", "R2_semantic", "R3_redirect")
+#: what the R1 panorama changes: it acts, observes, maps and tracks constraints like navigation steps
+PANORAMA_WRITES = (
+    "env_state",
+    "step",
+    "action_history",
+    "T_body_to_world",
+    "pose_history",
+    "frame_index",
+    "geometry_state",
+    "perception_cache",
+    "constraint_states",
+    "targets",
+    "active_index",
+    "region_states",
+)
 
 
 @node(
@@ -172,22 +187,7 @@ def _one_hot(shape: tuple[int, ...], cell: tuple[int, int]) -> np.ndarray[Any, n
 @node(
     "recovery_execute",
     reads={"recovery_control", "constraint_states", "targets", "T_body_to_world", "vocabulary"},
-    writes={
-        "env_state",
-        "step",
-        "action_history",
-        "T_body_to_world",
-        "pose_history",
-        "frame_index",
-        "geometry_state",
-        "perception_cache",
-        "constraint_states",
-        "targets",
-        "recovery_control",
-        "active_index",
-        "region_states",
-        "waypoint",
-    },
+    writes={*PANORAMA_WRITES, "recovery_control", "waypoint"},
 )
 def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Runs the chosen recovery level."""
@@ -198,21 +198,7 @@ def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[st
         return {}
     if level == "R1_viewpoint":
         st = _panorama(ctx, state)
-        keys = (
-            "env_state",
-            "step",
-            "action_history",
-            "T_body_to_world",
-            "pose_history",
-            "frame_index",
-            "geometry_state",
-            "perception_cache",
-            "constraint_states",
-            "targets",
-            "active_index",
-            "region_states",
-        )
-        return {k: st[k] for k in keys}
+        return {k: st[k] for k in PANORAMA_WRITES}
     if level == "R2_semantic":
         return {
             **_semantic_reset(ctx, state),
