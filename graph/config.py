@@ -165,13 +165,69 @@ class BackendsConfig(_Section):
         0.55, ge=0.0, lt=1.0, description="ground candidates: image rows below this fraction (level camera)"
     )
     max_correspondences: int = Field(1500, gt=10, description="candidate matches per frame pair")
-    min_instance_px: int = Field(30, gt=0, description="smallest oracle instance reported as a detection")
-    device: str = Field("cpu", description="torch device of the model adapters")
-    vggt_dir: str | None = Field(None, description="local VGGT weights directory")
-    cleandift_dir: str | None = Field(None, description="local CleanDIFT (SD-2.1 UNet) weights directory")
-    grounding_dino_dir: str | None = Field(None, description="local Grounding DINO weights directory")
-    sam2_dir: str | None = Field(None, description="local SAM 2 weights directory")
-    blip2_dir: str | None = Field(None, description="local BLIP-2 weights directory")
+    min_instance_px: int = Field(
+        30, gt=0, description="smallest instance (oracle label or SAM 2 mask) reported as a detection, pixels"
+    )
+    # the models profile (graph.perception.models): local weight directories, nothing is downloaded
+    device: str = Field(
+        "cpu",
+        pattern=r"^(cpu|auto|cuda(:[0-9]+)?)$",
+        description="torch device of the model adapters: cpu, cuda, cuda:N or auto (cuda when available)",
+    )
+    vggt_dir: str | None = Field(
+        None, description="VGGT checkpoint directory (config.json + model.safetensors, or model.pt)"
+    )
+    cleandift_dir: str | None = Field(
+        None,
+        description="SD-2.1 layout (diffusers) directory: the CleanDIFT UNet in unet/, the VAE in vae/",
+    )
+    grounding_dino_dir: str | None = Field(
+        None, description="Grounding DINO model + processor directory (transformers save_pretrained layout)"
+    )
+    sam2_dir: str | None = Field(None, description="SAM 2 model + processor directory (transformers)")
+    blip2_dir: str | None = Field(
+        None,
+        description="BLIP-2 image-text matching model + processor directory (Blip2ForImageTextRetrieval)",
+    )
+    blip2_vqa_dir: str | None = Field(
+        None,
+        description="optional BLIP-2 generative model + processor directory for the region question "
+        "(Blip2ForConditionalGeneration); without it region answers come from image-text matching",
+    )
+    model_batch_size: int = Field(16, gt=0, description="largest batch of one model forward pass; ours")
+    vggt_width_px: int = Field(518, gt=13, description="VGGT input width (its training resolution); ours")
+    cleandift_image_px: int = Field(
+        768, gt=0, description="longer side of the CleanDIFT input (SD-2.1 native resolution); ours"
+    )
+    cleandift_up_blocks: tuple[int, ...] = Field(
+        (1,),
+        min_length=1,
+        description="UNet up-blocks whose outputs are the CleanDIFT features (DIFT's tap); ours",
+    )
+    cleandift_timestep: int = Field(
+        0, ge=0, description="UNet timestep of the noise-free CleanDIFT pass; ours"
+    )
+    cleandift_stride: int = Field(
+        4, gt=0, description="grid step of the CleanDIFT descriptor map at image resolution, pixels; ours"
+    )
+    detection_nms_iou: float = Field(
+        0.5, gt=0.0, le=1.0, description="IoU above which same-phrase Grounding DINO boxes are merged; ours"
+    )
+    max_detections: int = Field(20, gt=0, description="most boxes per frame handed to SAM 2; ours")
+    itm_tile_px: int = Field(
+        96,
+        gt=0,
+        description="side of the context crop BLIP-2 ITM scores around each local region "
+        "(perception.value_patch_px grid); ours",
+    )
+    region_question: str = Field(
+        "Question: is this photo taken inside a {region}? Answer:",
+        description="BLIP-2 VQA wording of the region question; P('yes') is the answer; ours",
+    )
+    region_caption: str = Field(
+        "a photo taken inside a {region}",
+        description="caption BLIP-2 ITM matches when no VQA model is configured; ours",
+    )
 
 
 class MappingConfig(_Section):

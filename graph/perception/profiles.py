@@ -38,7 +38,8 @@ class MissingWeightsError(FileNotFoundError):
 
 
 class ProfileUnavailableError(ValueError):
-    """A profile this build cannot run (the model adapters of ``models`` are not implemented yet)."""
+    """A profile this machine cannot run: a package of the ``models`` profile is not installed, or the
+    configured torch device is not available."""
 
 
 _GROUNDER: LabelGrounder | None = None
@@ -104,6 +105,8 @@ def check_weight_dirs(config: AgentConfig) -> dict[str, Path]:
         "blip2_dir": b.blip2_dir,
     }
     missing = [f"backends.{k} is not set" for k, v in named.items() if not v]
+    if b.blip2_vqa_dir:  # optional: region answers fall back to image-text matching without it
+        named["blip2_vqa_dir"] = b.blip2_vqa_dir
     missing += [
         f"backends.{k} = {v!r} does not exist" for k, v in named.items() if v and not Path(v).is_dir()
     ]
@@ -122,11 +125,7 @@ def build_stack(
     b = config.backends
     descriptor = EmbeddedDescriptor(b.descriptor_stride, b.descriptor_radius)
     if profile == "models":
-        check_weight_dirs(config)
-        raise ProfileUnavailableError(
-            "the 'models' profile's adapters (VGGT, CleanDIFT, Grounding DINO + SAM 2, BLIP-2) are not part "
-            "of this build yet; use the oracle, hybrid or mono profile"
-        )
+        return _models_stack(config)
     if profile == "oracle":
         geometry = GeometryPipeline(config, OracleGeometry(config.camera.hfov_deg), None)
     else:
@@ -139,3 +138,13 @@ def build_stack(
         config.perception.delta_x,
     )
     return PerceptionStack(profile, geometry, descriptor, sem, sem, sem)
+
+
+def _models_stack(config: AgentConfig) -> PerceptionStack:
+    """VGGT + our registration with CleanDIFT filtering; Grounding DINO + SAM 2; BLIP-2 (local weights)."""
+    check_weight_dirs(config)
+    from graph.perception.models import load_models  # torch, transformers, diffusers only for this profile
+
+    m = load_models(config)
+    geometry = GeometryPipeline(config, m.geometry, m.descriptor)
+    return PerceptionStack("models", geometry, m.descriptor, m.detector, m.relevance, m.region)
