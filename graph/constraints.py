@@ -11,6 +11,10 @@ constraint_details). The tracker's state is plain JSON kept in the graph state, 
   number of inside observations; traversal = entered, stayed at least ``kappa_in`` observations,
   then exited. Long-term visitation survives a sub-instruction change, the per-step records reset.
 - Turn: accumulated signed heading change since the sub-instruction started (+ = left, about +y).
+  An explicit turn takes precedence over semantic waypoint selection (paper §Initialization): once
+  the constraints written before it are met, the agent turns towards the middle of the turn's
+  interval (:func:`pending_turn`), and the turn is marked executed when one more turn would not
+  bring it closer, so that later turns of the planner never re-trigger it.
 - Motion: displacement over a window of ``tau`` steps, at least ``eps_disp``; angle to the heading
   at the start: < 15 deg forward, >= 120 deg backward, else left/right from the side. An in-place
   rotation never satisfies a motion constraint and sideways travel never satisfies a turn.
@@ -135,7 +139,63 @@ def start_sub_instruction(
         "objects": objects,
         "regions": regions,
         "satisfied": [False] * len(sub.constraints),
+        "turns_done": [False] * len(sub.constraints),
     }
+
+
+def detector_phrase(c: ObjectConstraint) -> str:
+    """The open-vocabulary prompt for a detector: attributes + head, without articles."""
+    return " ".join([*c.attributes, c.head]).strip() or c.phrase.text
+
+
+def _text_start(c: Any) -> int:
+    return int(c.trigger.start) if isinstance(c, TurnConstraint | MotionConstraint) else int(c.phrase.start)
+
+
+def _turn_direction(c: TurnConstraint, delta_psi_deg: float, turn_step_deg: float) -> int:
+    """+1 (left) or -1 (right) when one more turn brings the heading change closer to the middle
+    of the turn's interval, else 0. A turn around goes left unless it has started to the right."""
+    mid = 0.5 * (c.min_deg + c.max_deg)
+    if c.either_sign and delta_psi_deg < 0.0:
+        mid = -mid
+    sign = 1 if mid > delta_psi_deg else -1
+    closer = abs(delta_psi_deg + sign * turn_step_deg - mid) < abs(delta_psi_deg - mid) - 1e-6
+    return sign if closer else 0
+
+
+def _turn_walk(sub: SubInstruction, tracker: dict[str, Any], turn_step_deg: float) -> tuple[int, int] | None:
+    """The first explicit turn not yet executed whose preceding constraints (in text order) are met,
+    as ``(constraint index, direction)``; direction 0 = it needs no further turn."""
+    done = list(tracker.get("turns_done") or [False] * len(sub.constraints))
+    sat = tracker["satisfied"]
+    order = sorted(range(len(sub.constraints)), key=lambda i: _text_start(sub.constraints[i]))
+    for i in order:
+        c = sub.constraints[i]
+        if isinstance(c, TurnConstraint):
+            if done[i]:
+                continue
+            return i, _turn_direction(c, float(tracker["delta_psi_deg"]), turn_step_deg)
+        if not sat[i]:
+            return None
+    return None
+
+
+def pending_turn(sub: SubInstruction, tracker: dict[str, Any], turn_step_deg: float) -> Literal[1, -1] | None:
+    """The turn to execute now for an explicit turn constraint: +1 = TURN_LEFT, -1 = TURN_RIGHT."""
+    walk = _turn_walk(sub, tracker, turn_step_deg)
+    if walk is None or walk[1] == 0:
+        return None
+    return 1 if walk[1] > 0 else -1
+
+
+def _mark_turns_done(sub: SubInstruction, tracker: dict[str, Any], turn_step_deg: float) -> None:
+    done = list(tracker.get("turns_done") or [False] * len(sub.constraints))
+    while True:
+        walk = _turn_walk(sub, {**tracker, "turns_done": done}, turn_step_deg)
+        if walk is None or walk[1] != 0:
+            break
+        done[walk[0]] = True
+    tracker["turns_done"] = done
 
 
 def _target(obj: dict[str, Any]) -> tuple[float, float] | None:
@@ -210,6 +270,7 @@ def update_sub_instruction(
     region_states: dict[str, dict[str, Any]],
     ev: StepEvidence,
     cfg: PerceptionConfig,
+    turn_step_deg: float = 30.0,
 ) -> bool:
     """Folds one step of evidence into ``tracker`` and ``region_states`` (in place); returns
     whether every constraint of ``sub`` is now satisfied (eq. subinstruction_done). Satisfaction is
@@ -222,8 +283,15 @@ def update_sub_instruction(
     tracker["travel_m"] = float(tracker["travel_m"]) + math.hypot(ev.x - lx, ev.z - lz)
     tracker["last_xz"] = [ev.x, ev.z]
     tracker["recent_xz"] = (tracker["recent_xz"] + [[ev.x, ev.z]])[-(cfg.motion_window_steps + 1) :]
-    for phrase, obj in tracker["objects"].items():
-        _update_object(obj, ev.objects.get(phrase), ev.perceived, ev, cfg)
+    seen: set[str] = set()
+    for c in sub.constraints:
+        if not isinstance(c, ObjectConstraint) or c.phrase.text in seen:
+            continue
+        seen.add(c.phrase.text)
+        # perception reports sightings under the detector prompt; a caller may also key them by
+        # the constraint's own phrase
+        sighting = ev.objects.get(detector_phrase(c), ev.objects.get(c.phrase.text))
+        _update_object(tracker["objects"][c.phrase.text], sighting, ev.perceived, ev, cfg)
     if ev.perceived:
         for region, p in ev.regions.items():
             rec = region_states.setdefault(region, new_region_record())
@@ -253,9 +321,11 @@ def update_sub_instruction(
             (x0, z0), (x1, z1) = tracker["recent_xz"][0], tracker["recent_xz"][-1]
             sat[i] = classify_motion(float(tracker["ref_yaw_rad"]), x1 - x0, z1 - z0, cfg) == c.direction
     tracker["satisfied"] = sat
+    _mark_turns_done(sub, tracker, turn_step_deg)
     if not sub.constraints:
         return float(tracker["travel_m"]) >= cfg.free_travel_m
-    return all(sat)
+    turns = [tracker["turns_done"][i] for i, c in enumerate(sub.constraints) if isinstance(c, TurnConstraint)]
+    return all(sat) and all(turns)
 
 
 def ambiguous(
@@ -277,3 +347,45 @@ def target_position(sub: SubInstruction, tracker: dict[str, Any]) -> tuple[float
             if tgt is not None:
                 return tgt
     return None
+
+
+#: which constraint steers the value map, best first: where the agent must end or arrive, then
+#: what it must pass on the way, then what it must leave behind (inverted relevance)
+_QUERY_PRIORITY: dict[tuple[str, str], int] = {
+    ("object", "stop_at"): 0,
+    ("object", "approach"): 1,
+    ("location", "inside"): 2,
+    ("location", "enter"): 2,
+    ("object", "approach_then_move_away"): 3,
+    ("object", "pass"): 3,
+    ("location", "traverse"): 4,
+    ("location", "visited"): 4,
+    ("location", "exit"): 5,
+    ("object", "move_away"): 6,
+}
+_INVERTED = {("location", "exit"), ("object", "move_away")}
+
+
+def relevance_query(sub: SubInstruction, detector_phrase: dict[int, str]) -> tuple[str, bool]:
+    """The text of the active value query and whether its relevance is inverted.
+
+    An exit ("walk out of the living room") or move-away constraint names the place to leave: its
+    image-text relevance is turned around (1 - B over valid pixels) so the value map draws the agent
+    away from it instead of into it. ``detector_phrase`` gives the detector prompt of object
+    constraints by index."""
+    ranked: list[tuple[int, int, str, bool]] = []
+    for i, c in enumerate(sub.constraints):
+        key: tuple[str, str]
+        if isinstance(c, ObjectConstraint):
+            key = ("object", c.relation)
+            text = detector_phrase.get(i, c.phrase.text)
+        elif isinstance(c, LocationConstraint):
+            key = ("location", c.mode)
+            text = c.region
+        else:
+            continue
+        ranked.append((_QUERY_PRIORITY.get(key, 4), i, text, key in _INVERTED))
+    if ranked:
+        _, _, text, inverted = min(ranked)
+        return text, inverted
+    return (sub.landmarks[0].text if sub.landmarks else sub.text), False

@@ -11,6 +11,8 @@ from graph.constraints import (
     ObjectSighting,
     StepEvidence,
     classify_motion,
+    pending_turn,
+    relevance_query,
     start_sub_instruction,
     update_sub_instruction,
 )
@@ -55,7 +57,9 @@ def _ev(x: float = 0.0, z: float = 0.0, yaw_deg: float = 0.0, **kw: object) -> S
 
 def test_turn_left_by_heading_only() -> None:
     evs = [_ev(yaw_deg=30.0 * i) for i in range(5)]  # 0, 30, 60, 90, 120 deg to the left
-    assert _run(_turn_left(), evs) == [False, True, True, True]
+    # 60 deg meets the interval, but the turn is executed to its middle (90 deg) before the
+    # sub-instruction completes; satisfaction is latched afterwards
+    assert _run(_turn_left(), evs) == [False, False, True, True]
     # turning right never satisfies a left turn
     assert not any(_run(_turn_left(), [_ev(yaw_deg=-30.0 * i) for i in range(5)]))
     # sideways travel to the left without rotation is not a turn
@@ -155,3 +159,74 @@ def test_all_constraints_must_hold() -> None:
     done = _run(sub, evs)
     assert not any(done[:3])  # turned but not yet displaced
     assert done[-1]
+
+
+def _walk(sub: SubInstruction, yaw_steps_deg: list[float]) -> list[int | None]:
+    """The explicit-turn actions the tracker asks for while the heading follows ``yaw_steps_deg``."""
+    regions: dict[str, dict[str, object]] = {}
+    tracker = start_sub_instruction(sub, _ev(yaw_deg=yaw_steps_deg[0]), regions)  # type: ignore[arg-type]
+    out: list[int | None] = [pending_turn(sub, tracker, 30.0)]
+    for yaw in yaw_steps_deg[1:]:
+        update_sub_instruction(sub, tracker, regions, _ev(yaw_deg=yaw), CFG, 30.0)  # type: ignore[arg-type]
+        out.append(pending_turn(sub, tracker, 30.0))
+    return out
+
+
+def test_explicit_turn_is_executed_to_the_middle_of_its_interval_once() -> None:
+    # turn left (60..120): three left turns, then nothing, even after the planner turns back
+    assert _walk(_turn_left(), [0, 30, 60, 90, 60, 30]) == [1, 1, 1, None, None, None]
+    text = "turn right"
+    right = _sub(
+        text, TurnConstraint(trigger=_span(text, "turn right"), direction="right", min_deg=-120, max_deg=-60)
+    )
+    assert _walk(right, [0, -30, -60, -90]) == [-1, -1, -1, None]
+    text = "turn around"
+    around = _sub(
+        text,
+        TurnConstraint(
+            trigger=_span(text, "turn around"), direction="around", min_deg=150, max_deg=210, either_sign=True
+        ),
+    )
+    assert _walk(around, [0, 30, 60, 90, 120, 150, 180]) == [1, 1, 1, 1, 1, 1, None]
+
+
+def test_explicit_turn_waits_for_the_constraints_written_before_it() -> None:
+    text = "walk out of the kitchen and turn left"
+    sub = _sub(
+        text,
+        TurnConstraint(trigger=_span(text, "turn left"), direction="left", min_deg=60, max_deg=120),
+        LocationConstraint(phrase=_span(text, "the kitchen"), region="kitchen", mode="exit"),
+    )
+    regions: dict[str, dict[str, object]] = {}
+    tracker = start_sub_instruction(sub, _ev(), regions)  # type: ignore[arg-type]
+    assert pending_turn(sub, tracker, 30.0) is None  # the exit comes first in the text
+    for _ in range(3):
+        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, regions={"kitchen": 0.9}), CFG)  # type: ignore[arg-type]
+    for _ in range(3):
+        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, regions={"kitchen": 0.1}), CFG)  # type: ignore[arg-type]
+    assert tracker["satisfied"][1]
+    assert pending_turn(sub, tracker, 30.0) == 1
+
+
+def test_value_query_prefers_the_destination_and_inverts_an_exit() -> None:
+    text = "walk out of the kitchen into the hallway"
+    sub = _sub(
+        text,
+        LocationConstraint(phrase=_span(text, "the kitchen"), region="kitchen", mode="exit"),
+        LocationConstraint(phrase=_span(text, "the hallway"), region="hallway", mode="enter"),
+    )
+    assert relevance_query(sub, {}) == ("hallway", False)
+    text = "leave the bedroom"
+    only_exit = _sub(
+        text, LocationConstraint(phrase=_span(text, "the bedroom"), region="bedroom", mode="exit")
+    )
+    assert relevance_query(only_exit, {}) == ("bedroom", True)
+    text = "pass the sofa and stop at the white chair"
+    objs = _sub(
+        text,
+        ObjectConstraint(phrase=_span(text, "the sofa"), head="sofa", relation="pass"),
+        ObjectConstraint(
+            phrase=_span(text, "the white chair"), head="chair", attributes=("white",), relation="stop_at"
+        ),
+    )
+    assert relevance_query(objs, {0: "sofa", 1: "white chair"}) == ("white chair", False)

@@ -179,3 +179,24 @@ def test_textures_give_local_structure(renderer: HouseRenderer, house: HouseSpec
 def test_bad_camera_is_rejected(house: HouseSpec) -> None:
     with pytest.raises(ValueError, match="bad camera"):
         HouseRenderer(house, hfov_deg=200.0)
+
+
+def test_several_live_renderers_keep_metric_depth(house: HouseSpec) -> None:
+    """A renderer created while another is alive (an evaluation worker that runs one episode after
+    another) must see the same depth as one alone: MuJoCo's reverse-z set-up happens only in the
+    first OpenGL context of a process, so renderers share it."""
+    other = generate_house(house.seed + 1)
+    cx, cz = house.rooms[0].center_xz
+    ox, oz = other.rooms[0].center_xz
+    with HouseRenderer(house) as a:
+        alone = a.render((cx, 0.0, cz), 0.3).depth
+        with HouseRenderer(other) as b:
+            b_depth = b.render((ox, 0.0, oz), 0.3).depth
+            again = a.render((cx, 0.0, cz), 0.3).depth
+        with HouseRenderer(house) as c:
+            fresh = c.render((cx, 0.0, cz), 0.3).depth
+    assert alone is not None and b_depth is not None and again is not None and fresh is not None
+    # a room seen from its centre is nowhere near the 50 m far plane
+    assert float(np.median(b_depth)) < 10.0
+    np.testing.assert_array_equal(again, alone)
+    np.testing.assert_array_equal(fresh, alone)

@@ -285,7 +285,8 @@ def _add_door_casings(w: _SceneWriter, house: HouseSpec) -> None:
         half, trim, top = door.width / 2.0, 0.07, DOOR_HEIGHT_M
         for ridx in door.rooms:
             room = house.rooms[ridx]
-            iid = w.instance("door frame", room.index, room.name)
+            # the casing of an open interior door: what a detector (and R2R's annotators) call a door
+            iid = w.instance("door", room.index, room.name)
             mat = w.material("wood", COLOURS["white"] if ridx % 2 else COLOURS["beige"])
             # the side of the wall the room lies on
             side = 1.0 if (room.z0 >= z - 1e-6 if door.axis == "x" else room.x0 >= x - 1e-6) else -1.0
@@ -458,6 +459,21 @@ class _Culler:
 _LIVE: weakref.WeakSet[HouseRenderer] = weakref.WeakSet()
 
 
+#: one OpenGL context per image size, shared by every renderer of the process. MuJoCo sets up its
+#: reverse-z depth (clip control) only in the first context a process creates: a renderer made on a
+#: second context while the first is alive reads a depth buffer at the far plane everywhere (RGB is
+#: fine), so an agent evaluated after another episode in the same process would be blind to
+#: obstacles. Each renderer has its own MjrContext (and offscreen framebuffer) on the shared context.
+_SHARED_GL: dict[tuple[int, int], Any] = {}
+
+
+def _shared_gl_context(width: int, height: int) -> Any:
+    key = (int(width), int(height))
+    if key not in _SHARED_GL:
+        _SHARED_GL[key] = _gl_context(width, height)
+    return _SHARED_GL[key]
+
+
 @atexit.register
 def _close_all() -> None:
     # free GL contexts before interpreter shutdown tears down the modules their destructors need
@@ -465,10 +481,15 @@ def _close_all() -> None:
         # at exit the EGL display may already be gone: then there is nothing left to free
         with contextlib.suppress(Exception):
             r.close()
+    for gl in list(_SHARED_GL.values()):
+        with contextlib.suppress(Exception):
+            gl.free()
+    _SHARED_GL.clear()
 
 
 class HouseRenderer:
-    """Offscreen renderer of one house (one OpenGL context; not thread-safe)."""
+    """Offscreen renderer of one house (its own MjrContext on the process's shared OpenGL context;
+    not thread-safe)."""
 
     def __init__(
         self,
@@ -500,7 +521,7 @@ class HouseRenderer:
         self._geom_instance = np.asarray(scene.geom_instance, dtype=np.int32)
         self._culler = _Culler(house, scene, hfov_deg, self.fovy_deg) if cull else None
         self.data = mujoco.MjData(self.model)
-        self._gl = _gl_context(width, height)
+        self._gl = _shared_gl_context(width, height)
         self._gl.make_current()
         self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
@@ -551,6 +572,8 @@ class HouseRenderer:
         mj.mj_kinematics(self.model, self.data)
         mj.mj_camlight(self.model, self.data)
         self._gl.make_current()
+        # the context is shared: bind this renderer's own offscreen framebuffer
+        mj.mjr_setBuffer(mj.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         mj.mjv_updateScene(
             self.model, self.data, self._opt, None, self._cam, mj.mjtCatBit.mjCAT_ALL, self._scene
         )
@@ -622,7 +645,6 @@ class HouseRenderer:
             self._closed = True
             self._gl.make_current()
             self._ctx.free()
-            self._gl.free()
 
     def __enter__(self) -> HouseRenderer:
         return self

@@ -158,20 +158,22 @@ VERB_RELATIONS: dict[str, tuple[str, str]] = {
     "face": ("approach", "visited"),
 }
 
-#: head nouns that name a region (a location constraint) rather than an object
+#: head nouns that name a region (a location constraint) rather than an object; a doorway, an
+#: opening or an arch is a thing one passes through (an object a detector finds), not a room
 REGION_NOUNS: frozenset[str] = word_set(
     "room bedroom bathroom kitchen hallway hall corridor hallways halls lounge office study "
     "closet area foyer lobby entryway entrance landing porch patio balcony garage basement "
     "attic laundry living dining stairway stairwell staircase stairs stair steps floor level "
-    "deck yard garden courtyard den library gym nursery pantry washroom restroom toilet shower "
+    "deck yard garden courtyard den library gym nursery pantry washroom restroom "
     "spa sauna terrace veranda space corner alcove nook loft mezzanine passage passageway "
-    "walkway aisle atrium hallway outside outdoors house building doorway threshold opening "
-    "archway arch gallery theater theatre bar lounge studio workshop cellar suite wing section"
+    "walkway aisle atrium hallway outside outdoors house building "
+    "gallery theater theatre bar lounge studio workshop cellar suite wing section"
 )
 
 #: noun-phrase heads that are directions or vague places, never landmarks
 NON_LANDMARK_HEADS: frozenset[str] = word_set(
     "left right way side front back middle center centre end top bottom direction turn feet "
+    "spot place position veer "
     "foot degrees degree meters metres inches couple few bit lot one ones you it them there "
     "here other others time"
 )

@@ -264,12 +264,30 @@ def noun_phrases(toks: Sequence[Tok], lo: int, hi: int) -> list[NounPhrase]:
     # a phrase before any verb of its step ("At the top of the stairs, turn left") is scenery
     # far more often than the landmark the step is about; "With the sofa on your left" is kept
     # so is one that only describes the agent's pose ("standing", "facing", "looking at")
+    cue = goal_cue(toks, lo, hi)
     return [
         np
         for np in nps
-        if (_verb_before(toks, lo, np.lo) or toks[np.lo].norm == "with")
+        if (_verb_before(toks, lo, np.lo) or toks[np.lo].norm == "with" or (cue is not None and np.lo >= cue))
         and not _after_pose_verb(toks, lo, np.lo)
     ]
+
+
+#: nouns that open a goal statement ("Your goal is next to the bed", "The destination is the sofa")
+_GOAL_NOUNS = frozenset({"goal", "destination", "target", "endpoint"})
+
+
+def goal_cue(toks: Sequence[Tok], lo: int, hi: int) -> int | None:
+    """One past the cue of a goal statement in [lo, hi): "goal/destination is", "you are done/finished
+    when", "you will end (up)"; ``None`` when the step states no goal. A goal statement has no
+    motion verb, yet its landmarks are where the agent must stop."""
+    for k in range(lo, min(hi - 1, lo + _WINDOW)):
+        w, nxt = toks[k].norm, toks[k + 1].norm
+        if w in _GOAL_NOUNS and nxt in {"is", "will", "being", "lies"}:
+            return k + 2
+        if w in {"done", "finished", "complete"} and nxt in {"when", "once", "if", "at", "by", "near", "in"}:
+            return k + 1
+    return None
 
 
 def _after_pose_verb(toks: Sequence[Tok], lo: int, i: int) -> bool:
@@ -494,22 +512,36 @@ def _governor(toks: Sequence[Tok], lo: int, np_lo: int) -> tuple[str, str] | Non
     return None
 
 
+def _region_name(toks: Sequence[Tok], np: NounPhrase) -> str:
+    """The region a location constraint names: the head with its compound modifiers ("living room",
+    "laundry room", "master bedroom"), without determiners or attached complements. The head alone
+    ("room") would ground to every room of a house."""
+    k = np.head
+    while k - 1 >= np.core_lo and toks[k - 1].is_word and toks[k - 1].pos not in {"DET", "ADP", "PRON"}:
+        if toks[k - 1].norm in lx.ARTICLES:
+            break
+        k -= 1
+    return " ".join(t.norm for t in toks[k : np.head + 1])
+
+
 def _entity_constraints(
     text: str, toks: Sequence[Tok], lo: int, hi: int, nps: Iterable[NounPhrase]
 ) -> list[Constraint]:
     first_stop = next((k for k in range(lo, hi) if lx.VERB_FORMS.get(toks[k].norm) in lx.STOP_VERBS), None)
+    if first_stop is None:
+        first_stop = goal_cue(toks, lo, hi)
     stops = first_stop is not None
     out: list[Constraint] = []
     for np in nps:
         head_tok = toks[np.head]
         gov = _governor(toks, lo, np.core_lo)
         relation, mode = gov if gov is not None else ("approach", "enter")
-        before_stop = first_stop is not None and first_stop < np.core_lo
+        before_stop = first_stop is not None and first_stop <= np.core_lo
         if stops and before_stop and relation in {"approach", "pass"}:
             relation, mode = "stop_at", "inside"
         phrase = _span(text, toks, np.core_lo, np.ext_hi)
         if head_tok.norm in lx.REGION_NOUNS:
-            out.append(LocationConstraint(phrase=phrase, region=head_tok.norm, mode=mode))
+            out.append(LocationConstraint(phrase=phrase, region=_region_name(toks, np), mode=mode))
         else:
             attrs = tuple(
                 t.norm

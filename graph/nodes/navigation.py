@@ -15,6 +15,7 @@ from graph import tracing
 from graph.constraints import (
     StepEvidence,
     ambiguous,
+    pending_turn,
     start_sub_instruction,
     target_position,
     update_sub_instruction,
@@ -182,7 +183,9 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     trackers = [dict(t) for t in state["constraint_states"]]
     regions = {k: dict(v) for k, v in state["region_states"].items()}
     tracker = trackers[-1]
-    done = update_sub_instruction(sub, tracker, regions, ev, ctx.config.perception)
+    done = update_sub_instruction(
+        sub, tracker, regions, ev, ctx.config.perception, ctx.config.actions.turn_deg
+    )
     update: dict[str, Any] = {"constraint_states": trackers, "region_states": regions}
     tgt = target_position(sub, tracker)
     if tgt is not None:
@@ -254,31 +257,59 @@ def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None =
     wp = goal_override or state.get("waypoint")
     previous = None if wp is None else ((wp[0], wp[1]), False)
     history = [((h[0], h[1]), (h[2], h[3])) for h in state["waypoint_history"]]
-    out = tracing.call(
-        "rust_tools.GlobalMap.plan",
-        ctx.world_map.plan,
-        (x, z),
-        yaw,
-        previous,
-        history,
-        window_cells=m.local_window_cells,
-        d_safe_m=m.d_safe_m,
-        slic_step_cells=m.slic_step_cells,
-        slic_lambda1=m.slic_lambda1,
-        slic_lambda2=m.slic_lambda2,
-        a_min_cells=m.a_min_cells,
-        d_wp_m=m.d_wp_m,
-        d_cyc_pos_m=m.d_cyc_pos_m,
-        d_cyc_wp_m=m.d_cyc_wp_m,
-        with_grids=ctx.recorder is not None,
-    )
-    result: dict[str, Any] = out
-    return result
+
+    def call(d_safe_m: float) -> dict[str, Any]:
+        out: dict[str, Any] = tracing.call(
+            "rust_tools.GlobalMap.plan",
+            ctx.world_map.plan,
+            (x, z),
+            yaw,
+            previous,
+            history,
+            window_cells=m.local_window_cells,
+            d_safe_m=d_safe_m,
+            slic_step_cells=m.slic_step_cells,
+            slic_lambda1=m.slic_lambda1,
+            slic_lambda2=m.slic_lambda2,
+            a_min_cells=m.a_min_cells,
+            d_wp_m=m.d_wp_m,
+            d_cyc_pos_m=m.d_cyc_pos_m,
+            d_cyc_wp_m=m.d_cyc_wp_m,
+            with_grids=ctx.recorder is not None,
+        )
+        return out
+
+    out = call(m.d_safe_m)
+    tight = min(m.d_safe_m, ctx.config.actions.agent_radius_m)
+    if out["selection"]["xz"] is None and int(out["region_area"]) < m.a_min_cells and tight < m.d_safe_m:
+        # squeezed between obstacles (a start pose against a wall): the d_safe margin leaves the
+        # agent a pocket smaller than one SLIC component; plan once more with the agent's own
+        # radius as the margin, which still keeps the agent clear of what is mapped
+        out = call(tight)
+    return out
+
+
+def explicit_turn(ctx: RunContext, state: AgentState) -> int | None:
+    """TURN_LEFT / TURN_RIGHT while the active sub-instruction's explicit turn is being executed."""
+    sub = active_sub(state)
+    if sub is None or not state["constraint_states"]:
+        return None
+    sign = pending_turn(sub, state["constraint_states"][-1], ctx.config.actions.turn_deg)
+    return None if sign is None else (TURN_LEFT if sign > 0 else TURN_RIGHT)
 
 
 @node(
     "plan",
-    reads={"T_body_to_world", "waypoint", "waypoint_history", "waypoint_progress", "targets"},
+    reads={
+        "T_body_to_world",
+        "waypoint",
+        "waypoint_history",
+        "waypoint_progress",
+        "targets",
+        "sub_instructions",
+        "active_index",
+        "constraint_states",
+    },
     writes={
         "waypoint",
         "waypoint_history",
@@ -295,6 +326,10 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
         return {"pending_action": STOP, "phase": "termination"}
     control = state.get("recovery_control") or {}
     override = control.get("frontier")
+    turn = explicit_turn(ctx, state) if override is None else None
+    if turn is not None:
+        # an explicit turn of the instruction takes precedence over the semantic waypoint
+        return {"pending_action": turn}
     out = plan(ctx, state, override)
     if ctx.recorder is not None:
         fp = ctx.scratch.values.get("frame")
@@ -314,7 +349,9 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     old = state.get("waypoint")
     changed = old is None or math.hypot(old[0] - wp[0], old[1] - wp[1]) > 1e-6
     progress = [] if changed else list(state["waypoint_progress"])
-    d = out["path_length_m"]
+    # geodesic distance to the waypoint (not the length of the short descent path, which stays at
+    # the planning horizon until the waypoint is near)
+    d = out["waypoint_distance_m"]
     progress = bounded(progress, float(d) if d is not None else math.inf, ctx.config.failure.window_steps * 2)
     update["waypoint"] = wp
     update["waypoint_progress"] = progress

@@ -56,10 +56,12 @@ class SentenceEmbedder:
         keys = [t.strip().lower() for t in texts]
         with self._lock:
             missing = sorted({k for k in keys if k not in self._cache})
-            if missing:
-                vecs = self._model.encode(missing, normalize_embeddings=True, convert_to_numpy=True)
-                for k, v in zip(missing, np.asarray(vecs, dtype=np.float32), strict=True):
-                    self._cache[k] = v
+            for k in missing:
+                # one text per forward pass: a vector must not depend on which other texts shared
+                # its padded batch (floating-point differences would make an episode's result
+                # depend on the episodes run before it in the same process)
+                vec = self._model.encode([k], normalize_embeddings=True, convert_to_numpy=True)
+                self._cache[k] = np.asarray(vec, dtype=np.float32)[0]
             if not keys:
                 return np.zeros((0, self.dim), dtype=np.float32)
             return np.stack([self._cache[k] for k in keys])

@@ -129,18 +129,21 @@ class OracleSemantics:
         return normalise_relevance(self._pixel_scores(obs, text), valid, self.delta_x)
 
     def region_probability(self, obs: Observation, region: str) -> float:
-        """Share of the floor band under the agent (bottom quarter, central half of the image) whose
-        room grounds to ``region``, weighted by the grounded score."""
+        """Grounded score of the rooms the labelled pixels belong to, averaged over the whole image
+        with weights growing towards its bottom rows (nearer surfaces): the walls, floor and
+        furniture around the agent decide, a doorway onto another room seen ahead does not."""
         ids = self._require(obs)
-        h, w = ids.shape
-        band = ids[int(0.75 * h) :, w // 4 : w - w // 4]
-        labelled = band[band >= 0]
-        if labelled.size == 0:
+        h = ids.shape[0]
+        labelled = ids >= 0
+        if not labelled.any():
             return 0.0
-        present = [int(i) for i in np.unique(labelled)]
+        present = [int(i) for i in np.unique(ids[labelled])]
         rooms = {i: instance_room(obs.instances.get(i, {})) for i in present}
         scores = self.grounder.scores(region, [r for r in rooms.values() if r])
         lut = np.zeros(max(present) + 1, dtype=np.float64)
         for i in present:
             lut[i] = scores.get(rooms[i], 0.0)
-        return float(np.clip(lut[labelled].mean(), 0.0, 1.0))
+        row_w = 0.25 + np.arange(h, dtype=np.float64) / max(1, h - 1)
+        w = np.where(labelled, row_w[:, None], 0.0)
+        p = float((lut[np.clip(ids, 0, None)] * w).sum() / w.sum())
+        return float(np.clip(p, 0.0, 1.0))

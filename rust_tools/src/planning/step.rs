@@ -58,6 +58,9 @@ pub struct PlanOutcome {
     /// Geodesic distance to the waypoint, metres, row-major window; `+inf` outside the region
     /// or beyond the agent's settled distance (early exit). Empty without a waypoint.
     pub distance_m: Vec<f32>,
+    /// Geodesic distance from the agent's (seed) cell to the waypoint, metres; `None` without a
+    /// waypoint or when the agent's cell was not reached.
+    pub waypoint_distance_m: Option<f64>,
     pub fmm_settled: usize,
     pub goal_cell: Option<(usize, usize)>,
     pub goal_xz: Option<[f64; 2]>,
@@ -267,6 +270,10 @@ pub fn plan_step_with(
         ws.write_distance(res as f32, &mut field);
         distance_m = uncrop(&field, h, w, rb, f32::INFINITY);
     }
+    let waypoint_distance_m = start
+        .filter(|_| !distance_m.is_empty())
+        .map(|st| distance_m[st.0 * w + st.1] as f64)
+        .filter(|d| d.is_finite());
     let t_fmm = ms_since(t);
 
     let t = Instant::now();
@@ -294,6 +301,7 @@ pub fn plan_step_with(
         selection,
         waypoint_cell,
         distance_m,
+        waypoint_distance_m,
         fmm_settled,
         goal_cell,
         goal_xz,

@@ -297,7 +297,8 @@ fn discrete_action(
 /// `previous`: `((x, z), failed)` of the last waypoint or None; `history`: `[((agent x, z),
 /// (waypoint x, z))]`. Returns a dict: `region` bool (S, S), `labels` int32 (S, S),
 /// `candidates` [((x, z), score)], `selection` (as select_waypoint), `waypoint_cell`,
-/// `distance_m` float32 (S, S) or None, `fmm_settled`, `goal_cell`, `goal_xz`,
+/// `distance_m` float32 (S, S) or None, `waypoint_distance_m` (agent to waypoint, metres, or
+/// None), `fmm_settled`, `goal_cell`, `goal_xz`,
 /// `path_length_m`, `action` ("FORWARD" | "TURN_LEFT" | "TURN_RIGHT" | None),
 /// `heading_error_rad`, `stage_ms` {region, slic, select, fmm, goal}. GIL released.
 #[pyfunction]
@@ -373,6 +374,7 @@ pub(crate) fn plan_to_dict(
     d.set_item("candidates", cands)?;
     d.set_item("selection", selection_dict(py, &out.selection)?)?;
     d.set_item("waypoint_cell", out.waypoint_cell)?;
+    d.set_item("waypoint_distance_m", out.waypoint_distance_m)?;
     if out.distance_m.is_empty() || !grids {
         d.set_item("distance_m", py.None())?;
     } else {
