@@ -79,8 +79,15 @@ def build_runner(
     episodes: list[Episode] | None = None,
     trace_path: str | Path | None = None,
     rerun_path: str | Path | None = None,
+    env: HouseEnv | None = None,
+    topology: Topology | None = None,
 ) -> tuple[EpisodeRunner, Episode]:
-    """An :class:`EpisodeRunner` for one episode, with its environment already at the start."""
+    """An :class:`EpisodeRunner` for one episode, with its environment already at the start.
+
+    ``env``: a :class:`HouseEnv` holding the episode to reuse (its renderer is kept while the house
+    stays the same; the evaluation runner passes one per worker process); ``topology``: a topology
+    object used instead of ``spec.topology`` (evaluation variants and baselines).
+    """
     config = config or AgentConfig()
     if spec.max_actions is not None:
         config = config.model_copy(
@@ -96,8 +103,8 @@ def build_runner(
         update={"backends": config.backends.model_copy(update={"profile": spec.profile})}
     )
     stack = build_stack(config, episode_seed=episode.episode_id)
-    world = WorldConfig.from_agent_config(config)
-    env = HouseEnv(episodes=[episode], config=world)
+    if env is None:
+        env = HouseEnv(episodes=[episode], config=WorldConfig.from_agent_config(config))
     nav = HouseNavEnv(
         env,
         episode.episode_id,
@@ -123,7 +130,8 @@ def build_runner(
         from graph.recording import RerunRecorder
 
         ctx.recorder = RerunRecorder(rerun_path)
-    return EpisodeRunner(ctx, store, topology_for(spec), spec.granularity), episode
+    topo = topology if topology is not None else topology_for(spec)
+    return EpisodeRunner(ctx, store, topo, spec.granularity), episode
 
 
 def trace_file(db: str | Path, thread: str) -> Path:

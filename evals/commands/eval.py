@@ -124,8 +124,115 @@ def add_pose(eval_sub: Any) -> None:
     p.set_defaults(func=_eval_pose)
 
 
+def _eval_nav(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from evals.agent import AgentSetupError
+    from evals.datasets.r2r_ce import EpisodeFormatError
+    from evals.nav_eval import NavEvalError, NavRun, evaluate
+    from graph.store import StoreError
+
+    try:
+        run = NavRun(
+            agent=args.agent,
+            profile=args.profile,
+            variant=args.variant,
+            overrides=tuple(args.set or ()),
+            split=args.split,
+            houses=args.houses,
+            per_house=args.per_house,
+            episodes=args.episodes,
+            episode_seed=args.seed,
+            max_actions=args.max_actions,
+        )
+        result = evaluate(
+            run,
+            args.out,
+            db=args.db,
+            workers=args.workers,
+            limit=args.limit,
+            executor=args.executor,
+            ray_address=args.ray_address,
+        )
+    except (
+        NavEvalError,
+        AgentSetupError,
+        EpisodeFormatError,
+        StoreError,
+        FileNotFoundError,
+        ValueError,
+    ) as exc:
+        print(f"lgvln: error: {exc}", file=sys.stderr)
+        return 2
+    s = result.summary
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    print(
+        f"{s['run']['agent']} ({s['run']['profile'] or '-'}, {s['run']['variant']}) on "
+        f"{s['episodes']} episodes of {s['run']['split']}: SR {s['sr']:.3f}  SPL {s['spl']:.3f}  "
+        f"OSR {s['osr']:.3f}  "
+        f"NE {s['ne_m']:.2f} m  nDTW {s['ndtw']:.3f}  steps {s['steps_mean']:.1f}  "
+        f"{s['sec_per_episode']:.2f} s/episode  ({result.ran} run now, {result.skipped} already done)"
+    )
+    print(f"records in {result.out}/episodes.jsonl, summary in {result.out}/summary.json")
+    return 0
+
+
+def add_nav(eval_sub: Any) -> None:
+    """``lgvln eval nav``: parallel, resumable navigation evaluation with baselines (issue 8)."""
+    from evals.nav_eval import AGENTS, VARIANTS
+
+    p = eval_sub.add_parser(
+        "nav",
+        help="SR / SPL / OSR / NE / nDTW of the graph agent, an ablation or a baseline; parallel, resumable",
+        description="Run navigation episodes in parallel worker processes (or Ray tasks), one JSON line "
+        "per finished episode in OUT/episodes.jsonl and OUT/summary.json. Rerunning the same command after a "
+        "kill skips finished episodes and resumes interrupted graph episodes from their checkpoints. "
+        "Variants: " + "; ".join(f"{k}: {v}" for k, v in VARIANTS.items()),
+    )
+    p.add_argument("--agent", choices=AGENTS, default="lgvln", help="agent (default: %(default)s)")
+    p.add_argument(
+        "--profile",
+        choices=("oracle", "hybrid", "mono", "models"),
+        default="mono",
+        help="perception profile of the graph agents lgvln and frontier (default: %(default)s)",
+    )
+    p.add_argument(
+        "--variant", choices=tuple(VARIANTS), default="default", help="ablation of the graph agent"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="SECTION.KEY=VALUE",
+        help="configuration override of the graph agent (JSON value), e.g. perception.beta_a=0.5; repeatable",
+    )
+    p.add_argument(
+        "--split",
+        default="val_unseen",
+        choices=["train", "val_seen", "val_unseen", "test"],
+        help="split of generated episodes (default: %(default)s)",
+    )
+    p.add_argument("--houses", type=int, default=2, help="generated houses (default: %(default)s)")
+    p.add_argument("--per-house", type=int, default=3, help="episodes per house (default: %(default)s)")
+    p.add_argument("--episodes", help="R2R-CE episode file instead of generated houses")
+    p.add_argument("--seed", type=int, default=0, help="episode generation (and baseline) seed")
+    p.add_argument("--max-actions", type=int, help="action budget (default: the paper's 150)")
+    p.add_argument("--limit", type=int, help="only the first N episodes")
+    p.add_argument("--workers", type=int, default=1, help="parallel workers (default: %(default)s)")
+    p.add_argument(
+        "--executor", choices=("process", "ray"), default="process", help="worker processes or Ray"
+    )
+    p.add_argument("--ray-address", help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--db", help="checkpoint store path or URL (default: OUT/checkpoints.sqlite)")
+    p.add_argument("--out", type=Path, required=True, help="output directory of this run")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=_eval_nav)
+
+
 #: the evaluation sub-commands, in the order of ``lgvln eval --help``
-EVALUATIONS: list[Callable[[Any], None]] = [add_instructions, add_depth, add_pose]
+EVALUATIONS: list[Callable[[Any], None]] = [add_instructions, add_depth, add_pose, add_nav]
 
 
 def register(sub: Any) -> None:

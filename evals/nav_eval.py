@@ -1,0 +1,765 @@
+"""``lgvln eval nav``: parallel, resumable navigation evaluation of the graph, its ablations and the
+baselines (issue 8).
+
+Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, profile, variant) per DIR:
+
+- ``episodes.jsonl``: one JSON object per finished episode, appended and fsynced (see
+  :func:`episode_record` for the keys). A last line cut short by a kill is dropped on the next run.
+- ``summary.json``: ``episodes``, ``sr``, ``spl``, ``osr`` (fractions in [0, 1]), ``ne_m`` (mean final
+  geodesic distance to the goal, m), ``ndtw``, ``sdtw``, ``steps_mean`` (actions incl. STOP),
+  ``sec_per_episode`` (mean worker seconds per episode) and ``run``; means over the selected
+  episodes, in episode-id order, so the numbers do not depend on the worker count.
+- ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget);
+  rerunning into a DIR of another run is an error.
+- graph agents (``lgvln`` and its variants, ``frontier``): checkpoints in ``--db`` (default
+  ``DIR/checkpoints.sqlite``), one thread per episode named ``<variant>/<episode_id>``, and traces
+  beside it (:func:`evals.agent.trace_file`).
+
+Resume: a rerun skips the episodes already in ``episodes.jsonl``; a graph episode with checkpoints
+continues from its last one (``EpisodeRunner.resume``, exact), a simple baseline reruns (it is
+deterministic and takes a fraction of a second).
+
+Workers (``--workers W``) are spawned processes; each builds its :class:`HouseEnv` once and keeps the
+house's renderer across the episodes of that house (episodes are handed out one house at a time).
+Every episode seeds itself from its id, so its actions do not depend on W or on what ran before in
+the process. ``--executor ray`` sends episodes as Ray tasks instead; each task opens the checkpoint
+store from its URL or path (:func:`open_checkpoint_store`), so any worker can resume any episode.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import queue
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from evals.datasets.r2r_ce import Episode
+
+AgentName = Literal["lgvln", "random", "forward", "frontier", "follower"]
+AGENTS: tuple[AgentName, ...] = ("lgvln", "random", "forward", "frontier", "follower")
+GRAPH_AGENTS = ("lgvln", "frontier")
+Executor = Literal["process", "ray"]
+ACTION_NAMES = ("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT")
+
+#: the named ablations of the graph agent: configuration overrides and/or a topology
+VARIANTS: dict[str, str] = {
+    "default": "the paper's graph and configuration",
+    "no_recovery": "R_max = 0: the recovery subgraph only counts the attempt, a detected failure ends the "
+    "episode as unrecoverable",
+    "no_hysteresis": "waypoint hysteresis off (mapping.hysteresis_margin = 0)",
+    "no_scheduling": "semantic perception at every step that changes the pose (tau_p, tau_psi ~ 0)",
+    "beta_a=0": "no descriptor (CleanDIFT) term in the value map (perception.beta_a = 0)",
+    "beta_b=0": "no image-text (BLIP-2) term in the value map (perception.beta_b = 0)",
+}
+_VARIANT_OVERRIDES: dict[str, tuple[str, ...]] = {
+    "default": (),
+    "no_recovery": (),
+    "no_hysteresis": ("mapping.hysteresis_margin=0.0",),
+    # the smallest positive thresholds: every translation or rotation triggers perception
+    "no_scheduling": ("perception.tau_p_m=1e-9", "perception.tau_psi_deg=1e-9"),
+    "beta_a=0": ("perception.beta_a=0.0",),
+    "beta_b=0": ("perception.beta_b=0.0",),
+}
+
+EPISODES_FILE = "episodes.jsonl"
+SUMMARY_FILE = "summary.json"
+RUN_FILE = "run.json"
+DEFAULT_DB_NAME = "checkpoints.sqlite"
+
+
+class NavEvalError(ValueError):
+    """An evaluation that cannot run as asked: bad override, foreign output directory, bad records."""
+
+
+# ---- the run ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NavRun:
+    """What identifies one evaluation run (one output directory)."""
+
+    agent: AgentName
+    profile: str = "mono"
+    variant: str = "default"
+    overrides: tuple[str, ...] = ()
+    split: str = "val_unseen"
+    houses: int = 2
+    per_house: int = 3
+    episodes: str | None = None
+    episode_seed: int = 0
+    max_actions: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.agent not in AGENTS:
+            raise NavEvalError(f"unknown agent {self.agent!r}; known: {', '.join(AGENTS)}")
+        if self.variant not in VARIANTS:
+            raise NavEvalError(f"unknown variant {self.variant!r}; known: {', '.join(VARIANTS)}")
+        if self.agent != "lgvln" and (self.variant != "default" or self.overrides):
+            raise NavEvalError(f"variants and --set apply to the graph agent 'lgvln', not to {self.agent!r}")
+        if self.max_actions is not None and self.max_actions <= 0:
+            raise NavEvalError(f"max_actions must be positive, got {self.max_actions}")
+        config_for(self)  # unknown or invalid overrides fail here, before any work
+
+    @property
+    def uses_graph(self) -> bool:
+        return self.agent in GRAPH_AGENTS
+
+    @property
+    def variant_key(self) -> str:
+        """The variant as recorded: the name, with ``--set`` overrides appended (sorted)."""
+        sets = ",".join(sorted(self.overrides))
+        if not sets:
+            return self.variant
+        return sets if self.variant == "default" else f"{self.variant}+{sets}"
+
+    def run_dict(self) -> dict[str, Any]:
+        """The ``run`` object of every record and of the summary."""
+        return {
+            "agent": self.agent,
+            "profile": self.profile if self.agent in GRAPH_AGENTS else None,
+            "variant": self.variant_key,
+            "split": self.split,
+        }
+
+    def identity(self) -> dict[str, Any]:
+        """Everything that changes the results (kept in ``run.json``; ``--limit`` is not part of it)."""
+        return {
+            "run": self.run_dict(),
+            "episodes": self.episodes,
+            "houses": None if self.episodes else self.houses,
+            "per_house": None if self.episodes else self.per_house,
+            "episode_seed": self.episode_seed,
+            "max_actions": self.max_actions,
+        }
+
+    def thread(self, episode_id: int) -> str:
+        return f"{self.variant_key}/{episode_id}"
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_overrides(config: Any, overrides: Iterable[str]) -> Any:
+    """``config`` (an :class:`AgentConfig`) with ``section.key=value`` overrides, validated.
+
+    Values are JSON (``0.5``, ``true``, ``"mono"``) or plain strings; dotted paths reach nested
+    sections (``backends.emulated_depth.drift_sigma=0.1``). An unknown section or key, or a value the
+    field rejects, is a :class:`NavEvalError` naming what is allowed.
+    """
+    from pydantic import ValidationError
+
+    from graph.config import AgentConfig
+
+    data: dict[str, Any] = config.model_dump()
+    for item in overrides:
+        path, sep, raw = item.partition("=")
+        keys = [k for k in path.strip().split(".") if k]
+        if not sep or len(keys) < 2:
+            raise NavEvalError(f"bad override {item!r}: expected section.key=value, e.g. perception.beta_a=0")
+        node: dict[str, Any] = data
+        for depth, key in enumerate(keys[:-1]):
+            child = node.get(key)
+            if not isinstance(child, dict):
+                where = ".".join(keys[:depth]) or "the configuration"
+                known = ", ".join(k for k, v in node.items() if isinstance(v, dict))
+                raise NavEvalError(
+                    f"bad override {item!r}: {where} has no section {key!r} (sections: {known})"
+                )
+            node = child
+        if keys[-1] not in node or isinstance(node[keys[-1]], dict):
+            known = ", ".join(k for k, v in node.items() if not isinstance(v, dict))
+            raise NavEvalError(
+                f"bad override {item!r}: section {'.'.join(keys[:-1])} has no key {keys[-1]!r} "
+                f"(keys: {known})"
+            )
+        node[keys[-1]] = _parse_value(raw.strip())
+    try:
+        return AgentConfig.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(p) for p in first["loc"])
+        raise NavEvalError(f"bad override: {loc}: {first['msg']}") from None
+
+
+def config_for(run: NavRun) -> Any:
+    """The :class:`AgentConfig` of a run: defaults, the variant's overrides, then ``--set``."""
+    from graph.config import AgentConfig
+
+    config = apply_overrides(AgentConfig(), (*_VARIANT_OVERRIDES[run.variant], *run.overrides))
+    return apply_overrides(config, [f"backends.profile={json.dumps(run.profile)}"])
+
+
+def topology_for_run(run: NavRun) -> Any:
+    from evals.baselines import frontier_topology, no_recovery_topology
+    from graph.nodes import default_topology
+
+    if run.agent == "frontier":
+        return frontier_topology()
+    if run.variant == "no_recovery":
+        return no_recovery_topology()
+    return default_topology()
+
+
+def select_episodes(run: NavRun, limit: int | None = None) -> list[Episode]:
+    """The run's episodes in file / generation order, the first ``limit`` of them."""
+    from evals.agent import RunSpec, load_run_episodes
+
+    spec = RunSpec(
+        episode_id=0,
+        episodes=run.episodes,
+        split=run.split,
+        houses=run.houses,
+        per_house=run.per_house,
+        episode_seed=run.episode_seed,
+    )
+    episodes = load_run_episodes(spec)
+    if limit is not None:
+        if limit <= 0:
+            raise NavEvalError(f"--limit must be positive, got {limit}")
+        episodes = episodes[:limit]
+    if not episodes:
+        raise NavEvalError("no episodes to evaluate")
+    return episodes
+
+
+def open_checkpoint_store(url_or_path: str) -> Any:
+    """The checkpoint store of a URL or path: ``graph.store.open_store`` when the store module has
+    it (server stores such as Postgres for many machines), else the SQLite :class:`CheckpointStore`."""
+    import graph.store
+
+    opener: Callable[[str], Any] | None = getattr(graph.store, "open_store", None)
+    if opener is not None:
+        return opener(url_or_path)
+    return graph.store.CheckpointStore(url_or_path)
+
+
+# ---- one episode --------------------------------------------------------------------------------
+
+
+def episode_record(
+    run: NavRun,
+    episode: Episode,
+    actions: Sequence[int],
+    positions: Sequence[Sequence[float]],
+    metrics: dict[str, Any],
+    outcome: str,
+    sec: float,
+    *,
+    error: str | None = None,
+    subs_done: int | None = None,
+    subs_total: int | None = None,
+    recoveries: int | None = None,
+    thread: str | None = None,
+) -> dict[str, Any]:
+    """One line of ``episodes.jsonl`` (the contract of issue 8)."""
+    return {
+        "run": run.run_dict(),
+        "episode_id": int(episode.episode_id),
+        "scene_id": episode.scene_id,
+        "instruction": episode.instruction.instruction_text,
+        "actions": [ACTION_NAMES[int(a)] for a in actions],
+        "trajectory": [[float(c) for c in p] for p in positions],
+        "metrics": dict(metrics),
+        "outcome": outcome,
+        "error": error,
+        "subs_done": subs_done,
+        "subs_total": subs_total,
+        "recoveries": recoveries,
+        "thread": thread,
+        "sec": round(float(sec), 4),
+    }
+
+
+_GRAPH_OUTCOMES = {
+    "instruction_complete": "stop",
+    "stopped": "stop",
+    "budget_exhausted": "budget",
+    "unrecoverable": "unrecoverable",
+}
+
+
+@dataclass
+class Worker:
+    """What one worker process builds once and reuses across episodes."""
+
+    run: NavRun
+    episodes: list[Episode]
+    db: str
+    config: Any = None
+    topology: Any = None
+    env: Any = None
+    store: Any = None
+    by_id: dict[int, Episode] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        from evals.world.env import HouseEnv, WorldConfig
+
+        self.config = config_for(self.run)
+        if self.run.max_actions is not None:
+            actions = self.config.actions.model_copy(update={"max_actions": self.run.max_actions})
+            self.config = self.config.model_copy(update={"actions": actions})
+        self.by_id = {e.episode_id: e for e in self.episodes}
+        self.env = HouseEnv(episodes=self.episodes, config=WorldConfig.from_agent_config(self.config))
+        if self.run.uses_graph:
+            import evals.baselines  # noqa: F401  (registers the frontier nodes in every process)
+
+            self.topology = topology_for_run(self.run)
+            self.store = open_checkpoint_store(self.db)
+
+    def close(self) -> None:
+        if self.store is not None:
+            self.store.close()
+            self.store = None
+        if self.env is not None:
+            self.env.close()
+
+    def episode(self, episode_id: int) -> dict[str, Any]:
+        """Runs (or resumes) one episode and returns its record; failures become an ``error`` record."""
+        ep = self.by_id[episode_id]
+        t0 = time.perf_counter()
+        try:
+            if self.run.uses_graph:
+                return self._graph_episode(ep, t0)
+            return self._simple_episode(ep, t0)
+        except Exception as exc:  # one broken episode must not end the evaluation: it is recorded
+            return self._error_record(ep, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
+
+    def _simple_episode(self, ep: Episode, t0: float) -> dict[str, Any]:
+        from evals.baselines import run_simple_episode
+
+        agent: Any = self.run.agent
+        res = run_simple_episode(
+            self.env, agent, ep.episode_id, self.config.actions.max_actions, seed=self.run.episode_seed
+        )
+        return episode_record(
+            self.run, ep, res.actions, res.positions, res.metrics, res.outcome, time.perf_counter() - t0
+        )
+
+    def _graph_episode(self, ep: Episode, t0: float) -> dict[str, Any]:
+        from evals.agent import RunSpec, build_runner, trace_file
+        from graph.runner import thread_config
+
+        run = self.run
+        spec = RunSpec(
+            episode_id=ep.episode_id,
+            profile=run.profile,
+            episodes=run.episodes,
+            split=run.split,
+            houses=run.houses,
+            per_house=run.per_house,
+            episode_seed=run.episode_seed,
+            max_actions=run.max_actions,
+        )
+        thread = run.thread(ep.episode_id)
+        runner, _ = build_runner(
+            spec,
+            self.store,
+            config=self.config,
+            episodes=self.episodes,
+            trace_path=trace_file(self.db, thread),
+            env=self.env,
+            topology=self.topology,
+        )
+        try:
+            if runner.graph.get_state(thread_config(thread)).values:
+                out = runner.resume(thread)
+            else:
+                meta = {"spec": spec.to_json(), "nav_run": run.identity()}
+                text = ep.instruction.instruction_text
+                out = runner.start(thread, str(ep.episode_id), text, int(ep.episode_id), meta)
+        finally:
+            for rec in runner.ctx.tracer.recorders:
+                close = getattr(rec, "close", None)
+                if close is not None:
+                    close()
+        record = out.get("record") or {}
+        env_state = out.get("env_state") or {}
+        if not record or "metrics" not in record:
+            raise RuntimeError(f"thread {thread} ended without an episode record")
+        outcome = str(record.get("outcome"))
+        mapped = _GRAPH_OUTCOMES.get(outcome, "error")
+        language = run.agent == "lgvln"
+        return episode_record(
+            run,
+            ep,
+            env_state.get("actions", []),
+            env_state.get("positions", []),
+            record["metrics"],
+            mapped,
+            time.perf_counter() - t0,
+            error=None if mapped != "error" else f"agent outcome {outcome}",
+            subs_done=int(record["sub_instructions_done"]) if language else None,
+            subs_total=int(record["sub_instructions"]) if language else None,
+            recoveries=int(record["recovery_attempts"]) if language else None,
+            thread=thread,
+        )
+
+    def _error_record(self, ep: Episode, error: str, sec: float) -> dict[str, Any]:
+        env = self.env
+        try:
+            current = env.episode.episode_id
+        except RuntimeError:  # no episode started yet
+            current = None
+        if current != ep.episode_id:
+            env.reset(options={"episode_id": ep.episode_id})
+        state = env.get_agent_state()
+        return episode_record(
+            self.run,
+            ep,
+            state.actions,
+            state.positions,
+            env.episode_metrics().model_dump(mode="json"),
+            "error",
+            sec,
+            error=error,
+            thread=self.run.thread(ep.episode_id) if self.run.uses_graph else None,
+        )
+
+
+# ---- records on disk ----------------------------------------------------------------------------
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """The finished episodes of ``episodes.jsonl``. A last line without its newline (the process was
+    killed while writing it) is cut off the file; a broken line before it is an error."""
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data):
+        print(
+            f"lgvln: {path}: dropping an incomplete last line ({len(data) - end} bytes, the run was killed "
+            "while writing it)",
+            file=sys.stderr,
+        )
+        with path.open("r+b") as fh:
+            fh.truncate(end)
+            fh.flush()
+            os.fsync(fh.fileno())
+    records = []
+    for n, line in enumerate(data[:end].splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise NavEvalError(
+                f"{path}:{n}: not a JSON record ({exc}); remove the line or the file"
+            ) from None
+        if not isinstance(rec, dict) or "episode_id" not in rec or "metrics" not in rec:
+            raise NavEvalError(f"{path}:{n}: not an episode record")
+        records.append(rec)
+    return records
+
+
+class RecordWriter:
+    """Appends records to ``episodes.jsonl``, one ``write`` + fsync per line."""
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def write(self, record: dict[str, Any]) -> None:
+        line = (json.dumps(record, separators=(",", ":")) + "\n").encode()
+        os.write(self.fd, line)
+        os.fsync(self.fd)
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The summary of the records (episode-id order; every mean over the same episodes)."""
+    recs = sorted(records, key=lambda r: int(r["episode_id"]))
+    n = len(recs)
+
+    def mean(key: str) -> float:
+        return float(sum(float(r["metrics"][key]) for r in recs) / n) if n else math.nan
+
+    return {
+        "episodes": n,
+        "sr": mean("success"),
+        "spl": mean("spl"),
+        "osr": mean("oracle_success"),
+        "ne_m": mean("distance_to_goal"),
+        "ndtw": mean("ndtw"),
+        "sdtw": mean("sdtw"),
+        "steps_mean": mean("steps_taken"),
+        "sec_per_episode": float(sum(float(r["sec"]) for r in recs) / n) if n else math.nan,
+        "run": run.run_dict(),
+    }
+
+
+def _check_run_dir(out: Path, run: NavRun) -> None:
+    """Writes ``run.json`` for a new directory; a directory of another run is an error."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / RUN_FILE
+    ident = run.identity()
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise NavEvalError(f"{path} is not JSON ({exc}); is {out} an evaluation directory?") from None
+        if old != ident:
+            diff = [k for k in sorted(set(old) | set(ident)) if old.get(k) != ident.get(k)]
+            raise NavEvalError(
+                f"{out} holds another run ({', '.join(f'{k}: {old.get(k)!r}' for k in diff)}; "
+                f"this command: {', '.join(f'{k}: {ident.get(k)!r}' for k in diff)}); use another --out"
+            )
+        return
+    if (out / EPISODES_FILE).exists():
+        raise NavEvalError(f"{out} has {EPISODES_FILE} but no {RUN_FILE}: not a directory of this tool")
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(ident, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)
+
+
+# ---- executors ----------------------------------------------------------------------------------
+
+
+def house_groups(episodes: Sequence[Episode]) -> list[list[int]]:
+    """Episode ids grouped by house in first-appearance order (a worker keeps one house loaded)."""
+    groups: dict[str, list[int]] = {}
+    for ep in episodes:
+        groups.setdefault(ep.scene_id, []).append(ep.episode_id)
+    return list(groups.values())
+
+
+def _worker_main(run: NavRun, episodes: list[Episode], db: str, tasks: Any, results: Any) -> None:
+    """A spawned worker: builds its :class:`Worker` once, runs house groups until the sentinel."""
+    try:
+        worker = Worker(run, episodes, db)
+    except Exception as exc:
+        results.put(("fatal", f"worker setup failed: {type(exc).__name__}: {exc}"))
+        return
+    try:
+        while True:
+            group = tasks.get()
+            if group is None:
+                break
+            for eid in group:
+                results.put(("record", worker.episode(eid)))
+    finally:
+        worker.close()
+
+
+def _run_processes(
+    run: NavRun, episodes: list[Episode], todo: list[Episode], db: str, workers: int
+) -> Iterable[dict[str, Any]]:
+    if workers == 1:
+        worker = Worker(run, episodes, db)
+        try:
+            for ep in todo:
+                yield worker.episode(ep.episode_id)
+        finally:
+            worker.close()
+        return
+    if run.uses_graph:
+        # create the database and its schema once, here: workers opening a new SQLite file at the
+        # same moment race on its setup ("database is locked")
+        open_checkpoint_store(db).close()
+    ctx = mp.get_context("spawn")
+    tasks = ctx.Queue()
+    results = ctx.Queue()
+    groups = house_groups(todo)
+    for g in groups:
+        tasks.put(g)
+    n = min(workers, len(groups))
+    for _ in range(n):
+        tasks.put(None)
+    procs = [
+        ctx.Process(target=_worker_main, args=(run, episodes, db, tasks, results), daemon=True)
+        for _ in range(n)
+    ]
+    for p in procs:
+        p.start()
+    try:
+        remaining = len(todo)
+        while remaining:
+            try:
+                kind, payload = results.get(timeout=1.0)
+            except queue.Empty:
+                if not any(p.is_alive() for p in procs):
+                    raise NavEvalError("every worker process exited before the evaluation finished") from None
+                continue
+            if kind == "fatal":
+                raise NavEvalError(str(payload))
+            remaining -= 1
+            yield payload
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=10)
+        for q in (tasks, results):
+            q.close()
+            q.join_thread()
+
+
+_RAY_WORKER: dict[str, Worker] = {}
+
+
+def _ray_episode(run: NavRun, episodes: list[Episode], db: str, episode_id: int) -> dict[str, Any]:
+    """A Ray task: one episode, with the worker process's :class:`Worker` built once and reused."""
+    key = json.dumps([run.identity(), run.variant_key, db])
+    worker = _RAY_WORKER.get(key)
+    if worker is None:
+        for old in _RAY_WORKER.values():
+            old.close()
+        _RAY_WORKER.clear()
+        worker = _RAY_WORKER[key] = Worker(run, episodes, db)
+    return worker.episode(episode_id)
+
+
+def _run_ray(
+    run: NavRun, episodes: list[Episode], todo: list[Episode], db: str, workers: int, address: str | None
+) -> Iterable[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError:
+        raise NavEvalError(
+            "--executor ray needs the 'distributed' extra (pip install 'lg-vln[distributed]')"
+        ) from None
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=workers)
+    task = ray.remote(num_cpus=1)(_ray_episode)
+    eps_ref = ray.put(episodes)
+    pending = [task.remote(run, eps_ref, db, ep.episode_id) for ep in todo]
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        for ref in done:
+            yield ray.get(ref)
+
+
+# ---- the command --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NavEvalResult:
+    summary: dict[str, Any]
+    ran: int
+    skipped: int
+    out: Path
+
+
+def evaluate(
+    run: NavRun,
+    out: str | Path,
+    *,
+    db: str | None = None,
+    workers: int = 1,
+    limit: int | None = None,
+    executor: Executor = "process",
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> NavEvalResult:
+    """Evaluates ``run`` into ``out``, resuming what a killed earlier call left (see the module doc)."""
+    from tqdm import tqdm
+
+    if workers <= 0:
+        raise NavEvalError(f"--workers must be positive, got {workers}")
+    out_dir = Path(out)
+    _check_run_dir(out_dir, run)
+    db_path = db or str(out_dir / DEFAULT_DB_NAME)
+    episodes = select_episodes(run, limit)
+    wanted = {e.episode_id for e in episodes}
+    jsonl = out_dir / EPISODES_FILE
+    done = {int(r["episode_id"]): r for r in read_records(jsonl) if int(r["episode_id"]) in wanted}
+    todo = [e for e in episodes if e.episode_id not in done]
+    bar = tqdm(
+        total=len(episodes),
+        initial=len(done),
+        desc=f"{run.agent}/{run.variant_key}",
+        unit="ep",
+        file=sys.stderr,
+        disable=not progress,
+        dynamic_ncols=True,
+    )
+    successes = sum(float(r["metrics"]["success"]) for r in done.values())
+
+    def _sr() -> str:
+        return f"{successes / max(1, len(done)):.3f}"
+
+    bar.set_postfix(SR=_sr())
+    writer = RecordWriter(jsonl)
+    try:
+        if todo:
+            stream = (
+                _run_ray(run, episodes, todo, db_path, workers, ray_address)
+                if executor == "ray"
+                else _run_processes(run, episodes, todo, db_path, workers)
+            )
+            for rec in stream:
+                writer.write(rec)
+                done[int(rec["episode_id"])] = rec
+                successes += float(rec["metrics"]["success"])
+                bar.update(1)
+                bar.set_postfix(SR=_sr())
+    finally:
+        writer.close()
+        bar.close()
+    summary = summarize(run, [done[e.episode_id] for e in episodes])
+    tmp = out_dir / (SUMMARY_FILE + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(out_dir / SUMMARY_FILE)
+    return NavEvalResult(summary, ran=len(todo), skipped=len(episodes) - len(todo), out=out_dir)
+
+
+def run_nav_eval(
+    *,
+    agent: str,
+    out: str | Path,
+    profile: str = "mono",
+    variant: str = "default",
+    overrides: Sequence[str] = (),
+    split: str = "val_unseen",
+    houses: int = 2,
+    per_house: int = 3,
+    episodes: str | None = None,
+    seed: int = 0,
+    max_actions: int | None = None,
+    workers: int = 1,
+    limit: int | None = None,
+    db: str | None = None,
+    executor: Executor = "process",
+    ray_address: str | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """``lgvln eval nav`` as a function of its options (for ``lgvln report``); returns the summary."""
+    run = NavRun(
+        agent=agent,  # type: ignore[arg-type]
+        profile=profile,
+        variant=variant,
+        overrides=tuple(overrides),
+        split=split,
+        houses=houses,
+        per_house=per_house,
+        episodes=episodes,
+        episode_seed=seed,
+        max_actions=max_actions,
+    )
+    result = evaluate(
+        run,
+        out,
+        db=db,
+        workers=workers,
+        limit=limit,
+        executor=executor,
+        ray_address=ray_address,
+        progress=progress,
+    )
+    return result.summary
