@@ -343,3 +343,14 @@ def test_ray_executor_matches_the_process_executor(tmp_path: Path) -> None:
     assert _no_time(dist.summary) == _no_time(local.summary)
     a, b = _records(tmp_path / "local"), _records(tmp_path / "ray")
     assert {k: r["actions"] for k, r in a.items()} == {k: r["actions"] for k, r in b.items()}
+
+
+def test_nav_is_listed_with_help_and_json(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "--help"])
+    assert exc.value.code == 0 and "nav" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["eval", "nav", "--help"])
+    text = capsys.readouterr().out
+    for option in ("--json", "--workers", "--executor", "--variant", "--set", "--db", "--out", "no_recovery"):
+        assert option in text
