@@ -512,6 +512,12 @@ def _governor(toks: Sequence[Tok], lo: int, np_lo: int) -> tuple[str, str] | Non
     return None
 
 
+#: things one walks through rather than towards or away from
+_PASSAGES = frozenset(
+    {"door", "doors", "doorway", "doorways", "opening", "archway", "arch", "entrance", "exit", "gate"}
+)
+
+
 def _region_name(toks: Sequence[Tok], np: NounPhrase) -> str:
     """The region a location constraint names: the head with its compound modifiers ("living room",
     "laundry room", "master bedroom"), without determiners or attached complements. The head alone
@@ -539,6 +545,9 @@ def _entity_constraints(
         before_stop = first_stop is not None and first_stop <= np.core_lo
         if stops and before_stop and relation in {"approach", "pass"}:
             relation, mode = "stop_at", "inside"
+        if relation == "move_away" and head_tok.norm in _PASSAGES:
+            # "head out the door": one leaves a room through a door, not away from it
+            relation = "pass"
         phrase = _span(text, toks, np.core_lo, np.ext_hi)
         if head_tok.norm in lx.REGION_NOUNS:
             out.append(LocationConstraint(phrase=phrase, region=_region_name(toks, np), mode=mode))

@@ -22,6 +22,7 @@ from graph.constraints import (
 )
 from graph.context import RunContext
 from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from graph.instructions.schema import LocationConstraint, SubInstruction
 from graph.monitor import assess
 from graph.nodes.common import (
     active_sub,
@@ -84,6 +85,28 @@ def _evidence_base(state: AgentState) -> tuple[float, float, float]:
 BACKEND_ATTEMPTS = 2
 
 
+def value_vocabulary(
+    state: AgentState, sub: SubInstruction, tracker: dict[str, Any] | None
+) -> dict[str, Any]:
+    """The active sub-instruction's vocabulary, with the value query of the next one once only
+    traversals remain and their regions have been entered: a traversal is completed by leaving
+    the region, and the way out that matters is the one towards what comes next."""
+    i = state["active_index"]
+    vocab: dict[str, Any] = state["vocabulary"][i]
+    if tracker is None or i + 1 >= len(state["vocabulary"]):
+        return vocab
+    open_constraints = [c for c, ok in zip(sub.constraints, tracker["satisfied"], strict=False) if not ok]
+    if not open_constraints or not all(
+        isinstance(c, LocationConstraint) and c.mode == "traverse" for c in open_constraints
+    ):
+        return vocab
+    regions = tracker["regions"]
+    if not all(regions.get(c.region, {}).get("entered") for c in open_constraints):  # type: ignore[union-attr]
+        return vocab
+    nxt = state["vocabulary"][i + 1]
+    return {**vocab, "query": nxt["query"], "invert": nxt.get("invert", False)}
+
+
 @node(
     "perceive",
     retry=RetryPolicy(
@@ -121,7 +144,7 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     if not decision.due or not fp.usable or sub is None:
         cache["acc_turn_rad"] = acc
         return {"perception_cache": cache}
-    vocab = state["vocabulary"][state["active_index"]]
+    vocab = value_vocabulary(state, sub, tracker)
     try:
         result, digest = perceive(ctx, state, fp, vocab)
     except Exception as exc:
