@@ -5,6 +5,7 @@ ranges, batching, devices, errors. The real checkpoints have the same layout and
 from __future__ import annotations
 
 import importlib.util
+import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -153,7 +154,31 @@ def _make_sam2(path: Path) -> None:
     tf.Sam2Processor(image_processor=image_processor).save_pretrained(path)
 
 
-def _blip2_config(image_token_index: int | None) -> Any:
+def _text_config(kind: str) -> Any:
+    if kind == "t5":  # encoder-decoder language model (the flan-t5 BLIP-2 checkpoints)
+        return tf.T5Config(
+            vocab_size=len(WORDS) + 1,
+            d_model=32,
+            d_kv=8,
+            d_ff=37,
+            num_layers=1,
+            num_decoder_layers=1,
+            num_heads=2,
+            decoder_start_token_id=0,
+            pad_token_id=0,
+        )
+    return tf.OPTConfig(  # decoder-only language model (the opt BLIP-2 checkpoints)
+        vocab_size=len(WORDS) + 1,
+        hidden_size=32,
+        num_hidden_layers=1,
+        ffn_dim=37,
+        num_attention_heads=2,
+        max_position_embeddings=64,
+        word_embed_proj_dim=32,
+    )
+
+
+def _blip2_config(image_token_index: int | None, text: str = "opt") -> Any:
     return tf.Blip2Config(
         vision_config=tf.Blip2VisionConfig(
             hidden_size=32,
@@ -173,15 +198,7 @@ def _blip2_config(image_token_index: int | None) -> Any:
             max_position_embeddings=64,
             use_qformer_text_input=True,
         ),
-        text_config=tf.OPTConfig(
-            vocab_size=len(WORDS) + 1,
-            hidden_size=32,
-            num_hidden_layers=1,
-            ffn_dim=37,
-            num_attention_heads=2,
-            max_position_embeddings=64,
-            word_embed_proj_dim=32,
-        ),
+        text_config=_text_config(text),
         num_query_tokens=4,
         image_text_hidden_size=16,
         image_token_index=image_token_index,
@@ -197,12 +214,12 @@ def _make_blip2_itm(path: Path) -> None:
     )
 
 
-def _make_blip2_vqa(path: Path) -> None:
+def _make_blip2_vqa(path: Path, text: str = "opt") -> None:
     tok = _tokenizer(path / "tok")
     image_processor = tf.BlipImageProcessor(size={"height": 32, "width": 32})
     processor = tf.Blip2Processor(image_processor=image_processor, tokenizer=tok, num_query_tokens=4)
     torch.manual_seed(0)
-    model = tf.Blip2ForConditionalGeneration(_blip2_config(tok.convert_tokens_to_ids("<image>")))
+    model = tf.Blip2ForConditionalGeneration(_blip2_config(tok.convert_tokens_to_ids("<image>"), text))
     model.save_pretrained(path)
     processor.save_pretrained(path)
 
@@ -239,6 +256,7 @@ def dirs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "sam2_dir": _make_sam2,
         "blip2_dir": _make_blip2_itm,
         "blip2_vqa_dir": _make_blip2_vqa,
+        "blip2_vqa_t5_dir": lambda p: _make_blip2_vqa(p, "t5"),
         "cleandift_dir": _make_cleandift,
     }
     out = {}
@@ -332,6 +350,23 @@ def test_detector_prompt_tokens_match_the_processor(detector: GroundedSam2Detect
     assert ids.tolist() == detector.gd_processor.tokenizer(prompt.text)["input_ids"]
 
 
+def test_box_conversion_matches_the_library_post_processing(detector: GroundedSam2Detector) -> None:
+    prompt = build_prompt(["red sofa", "chair"])
+    inputs = detector.gd_processor(images=[_frame(0)], text=[prompt.text], return_tensors="pt")
+    with torch.inference_mode():
+        out = detector.gd_model(**inputs)
+    ref = detector.gd_processor.post_process_grounded_object_detection(
+        out, inputs["input_ids"], threshold=0.0, text_threshold=0.0, target_sizes=[(H, W)]
+    )[0]
+    ours = cxcywh_to_xyxy(out.pred_boxes[0].numpy(), H, W)
+    # the library does not clip to the image; compare where its boxes are inside
+    lib = ref["boxes"].numpy()
+    inside = (lib[:, 0] >= 0) & (lib[:, 1] >= 0) & (lib[:, 2] <= W) & (lib[:, 3] <= H)
+    assert inside.any()
+    np.testing.assert_allclose(ours[inside], lib[inside], atol=1e-3)
+    np.testing.assert_allclose(ours, np.clip(lib, 0, [W, H, W, H]), atol=1e-3)
+
+
 def test_detector_instances(detector: GroundedSam2Detector, monkeypatch: pytest.MonkeyPatch) -> None:
     frames = [_frame(1), _frame(2)]
     phrases = ["red sofa", "chair"]
@@ -415,10 +450,14 @@ def test_blip2_relevance(matcher: Blip2Matcher) -> None:
 
 def test_blip2_region_answers(dirs: dict[str, Path], matcher: Blip2Matcher) -> None:
     vqa = Blip2Vqa(dirs["blip2_vqa_dir"])
-    assert vqa.answer_ids == (WORDS.index("yes"), WORDS.index("no"))
+    vqa_t5 = Blip2Vqa(dirs["blip2_vqa_t5_dir"])
+    assert not vqa.encoder_decoder and vqa_t5.encoder_decoder
+    assert vqa.answer_ids == vqa_t5.answer_ids == (WORDS.index("yes"), WORDS.index("no"))
     frames = [_frame(5), _frame(6), _frame(7)]
+    question = "Question: is this photo taken inside a {region}? Answer:"
     for region in (
-        Blip2Region(matcher, vqa, "Question: is this photo taken inside a {region}? Answer:", "{region}"),
+        Blip2Region(matcher, vqa, question, "{region}"),
+        Blip2Region(matcher, vqa_t5, question, "{region}"),
         Blip2Region(matcher, None, "{region}?", "a photo taken inside a {region}"),
     ):
         batched = region.region_probability_frames(frames, "kitchen")
@@ -508,6 +547,23 @@ def test_vggt_adapter_contract(dirs: dict[str, Path]) -> None:
         assert np.median(np.abs(g.depth - expect)) < 0.02
 
 
+def test_vggt_and_cleandift_feed_our_geometry_pipeline(dirs: dict[str, Path]) -> None:
+    from graph.perception.pipeline import GeometryPipeline
+
+    cfg = AgentConfig()
+    geo = VggtGeometry(dirs["vggt_dir"], cfg.camera.hfov_deg, loader=lambda _p: _VggtContract())
+    desc = CleanDiftDescriptor(dirs["cleandift_dir"], image_px=64, stride=4)
+    pipe = GeometryPipeline(cfg, geo, desc)
+    for t, seed in enumerate((13, 14)):
+        frame = pipe.process(Observation(rgb=_frame(seed)), t)
+        # scale-free depth in the working unit, CleanDIFT descriptors for the registration filter;
+        # the stand-in's geometry is not a real scene, so registration may fail, as a flag, not a crash
+        assert frame.error is None, frame.error
+        assert frame.descriptors is not None and frame.descriptors.features.shape[:2] == (H // 4, W // 4)
+        assert frame.depth.shape == (H, W) and frame.valid.all() and frame.scale > 0.0
+        assert t == 0 or frame.registration is not None
+
+
 def test_vggt_missing_package_is_a_clear_error(dirs: dict[str, Path]) -> None:
     if importlib.util.find_spec("vggt") is not None:
         pytest.skip("vggt is installed here")
@@ -519,14 +575,18 @@ def test_vggt_missing_package_is_a_clear_error(dirs: dict[str, Path]) -> None:
 # ---- the profile ------------------------------------------------------------------------------
 
 
-def test_build_stack_models_profile(dirs: dict[str, Path]) -> None:
+def test_build_stack_models_profile(dirs: dict[str, Path], caplog: pytest.LogCaptureFixture) -> None:
     base = AgentConfig()
-    backends = base.backends.model_copy(
-        update={"profile": "models", "cleandift_image_px": 64, **{k: str(v) for k, v in dirs.items()}}
+    weights = {k: str(v) for k, v in dirs.items() if k in type(base.backends).model_fields}
+    backends = type(base.backends).model_validate(
+        {**base.backends.model_dump(), "profile": "models", "cleandift_image_px": 64, **weights}
     )
     perception = base.perception.model_copy(update={"detection_threshold": 0.0, "delta_x": 0.0})
     cfg = base.model_copy(update={"backends": backends, "perception": perception})
-    stack = build_stack(cfg)
+    with caplog.at_level(logging.WARNING, logger="graph.perception.models"):
+        stack = build_stack(cfg)
+    vggt_missing = importlib.util.find_spec("vggt") is None
+    assert ("vggt package is missing" in caplog.text) == vggt_missing
     assert stack.profile == "models" and not stack.needs_segmentation and stack.uses_odometry
     obs = Observation(rgb=_frame(12))
     instances = stack.detect(obs, ["chair", "red sofa"])
@@ -536,7 +596,7 @@ def test_build_stack_models_profile(dirs: dict[str, Path]) -> None:
     p = stack.region_probability(obs, "kitchen")
     assert 0.0 <= p <= 1.0 and stack.region.name == "blip2-vqa"
     assert stack.descriptor.describe(obs.rgb).features.shape[:2] == (H // 4, W // 4)
-    if importlib.util.find_spec("vggt") is None:
+    if vggt_missing:
         frame = stack.geometry.process(obs, 0)  # VGGT is not installed here: a failed frame, no crash
         assert frame.error is not None and "vggt" in frame.error.lower() and not frame.fusion_ok
     missing = cfg.model_copy(

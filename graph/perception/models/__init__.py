@@ -18,6 +18,8 @@ only for the ``models`` profile.
 
 from __future__ import annotations
 
+import importlib.util
+import logging
 from dataclasses import dataclass
 
 from graph.config import AgentConfig
@@ -25,7 +27,7 @@ from graph.perception.models.blip2 import Blip2Matcher, Blip2Region, Blip2Releva
 from graph.perception.models.cleandift import CleanDiftDescriptor
 from graph.perception.models.common import resolve_device, weight_dir
 from graph.perception.models.grounded_sam2 import GroundedSam2Detector
-from graph.perception.models.vggt import VggtGeometry
+from graph.perception.models.vggt import VGGT_INSTALL_HINT, VggtGeometry
 
 __all__ = [
     "Blip2Matcher",
@@ -55,6 +57,10 @@ def load_models(config: AgentConfig) -> ModelBackends:
     """Builds every adapter from ``config.backends`` (VGGT itself loads on its first frame)."""
     b = config.backends
     resolve_device(b.device)  # a bad or unavailable device fails before any weights are read
+    if importlib.util.find_spec("vggt") is None:
+        logging.getLogger(__name__).warning(
+            "the vggt package is missing: every frame's reconstruction will fail. %s", VGGT_INSTALL_HINT
+        )
     matcher = Blip2Matcher(weight_dir(b.blip2_dir, "blip2_dir"), b.device, b.model_batch_size)
     vqa = None
     if b.blip2_vqa_dir:
