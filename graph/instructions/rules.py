@@ -631,7 +631,7 @@ class RuleParser:
         ranges = self.boundaries(text, toks)
         if not ranges:  # words without any usable token run: one honest segment
             lo, hi = _trim(toks, 0, len(toks))
-            ranges = [(lo, hi)]
+            ranges = [(lo, hi) if lo < hi else (0, len(toks))]
         subs: list[SubInstruction] = []
         all_landmarks: list[CharSpan] = []
         for lo, hi in ranges:
