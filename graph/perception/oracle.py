@@ -40,6 +40,32 @@ def instance_room(info: Mapping[str, Any]) -> str:
     return clean_label(str(room)) if room is not None else ""
 
 
+#: score factor of an instance none of whose attributes matches the colour or material a phrase
+#: names ("the green painting" seen on a red one): below the detection threshold, as a detector
+#: that reads colour would score it; an instance without attributes is not penalised
+ATTRIBUTE_MISMATCH = 0.2
+
+
+def attribute_words(instances: Mapping[int, Mapping[str, Any]]) -> frozenset[str]:
+    """Every word of every instance attribute in the scene ("dark brown" -> dark, brown)."""
+    out: set[str] = set()
+    for info in instances.values():
+        for a in info.get("attributes", ()) or ():
+            out.update(str(a).lower().split())
+    return frozenset(out)
+
+
+def attribute_agreement(phrase: str, info: Mapping[str, Any], vocabulary: frozenset[str]) -> float:
+    """1 when the phrase names no known attribute word or the instance has none; else between
+    ATTRIBUTE_MISMATCH (no named attribute word matches) and 1 (all match)."""
+    named = [w for w in phrase.lower().split() if w in vocabulary]
+    have = {w for a in (info.get("attributes", ()) or ()) for w in str(a).lower().split()}
+    if not named or not have:
+        return 1.0
+    share = sum(w in have for w in named) / len(named)
+    return ATTRIBUTE_MISMATCH + (1.0 - ATTRIBUTE_MISMATCH) * share
+
+
 class OracleGeometry:
     """Simulator depth (metric), confidence 1 on valid pixels, simulator pose."""
 
@@ -97,10 +123,11 @@ class OracleSemantics:
         if not labels or not phrases:
             return []
         best: dict[int, tuple[float, str]] = {}
+        words = attribute_words(obs.instances)
         for phrase in phrases:
             scores = self.grounder.scores(phrase, labels.values())
             for i, lab in labels.items():
-                s = scores.get(lab, 0.0)
+                s = scores.get(lab, 0.0) * attribute_agreement(phrase, obs.instances.get(i, {}), words)
                 if s >= self.detection_threshold and s > best.get(i, (-1.0, ""))[0]:
                     best[i] = (s, phrase)
         out = []
@@ -120,8 +147,10 @@ class OracleSemantics:
         cat_scores = self.grounder.scores(text, [c for c in cats.values() if c])
         room_scores = self.grounder.scores(text, [r for r in rooms.values() if r])
         lut = np.zeros(int(ids.max()) + 2 if ids.size else 1, dtype=np.float64)
+        words = attribute_words(obs.instances)
         for i in present:
-            lut[i] = max(cat_scores.get(cats[i], 0.0), room_scores.get(rooms[i], 0.0))
+            agree = attribute_agreement(text, obs.instances.get(i, {}), words)
+            lut[i] = max(cat_scores.get(cats[i], 0.0) * agree, room_scores.get(rooms[i], 0.0))
         per_pixel: NDArray[np.float64] = np.where(ids >= 0, lut[np.clip(ids, 0, None)], 0.0)
         return per_pixel
 
