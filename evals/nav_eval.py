@@ -7,7 +7,8 @@ Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, prof
   :func:`episode_record` for the keys). A last line cut short by a kill is dropped on the next run.
 - ``summary.json``: ``episodes``, ``sr``, ``spl``, ``osr`` (fractions in [0, 1]), ``ne_m`` (mean final
   geodesic distance to the goal, m), ``ndtw``, ``sdtw``, ``steps_mean`` (actions incl. STOP),
-  ``sec_per_episode`` (mean worker seconds per episode) and ``run``; means over the selected
+  ``sec_per_episode`` (mean worker seconds per episode; a resumed episode counts only the time of
+  its resumed part) and ``run``; means over the selected
   episodes, in episode-id order, so the numbers do not depend on the worker count.
 - ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget);
   rerunning into a DIR of another run is an error.
