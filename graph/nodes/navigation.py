@@ -298,6 +298,11 @@ def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None =
             d_wp_m=m.d_wp_m,
             d_cyc_pos_m=m.d_cyc_pos_m,
             d_cyc_wp_m=m.d_cyc_wp_m,
+            snap_radius_m=m.snap_radius_m,
+            slic_iterations=m.slic_iterations,
+            hysteresis_margin=m.hysteresis_margin,
+            horizon_m=m.planning_horizon_m,
+            turn_tolerance_deg=m.turn_tolerance_deg,
             with_grids=ctx.recorder is not None,
         )
         return out
