@@ -16,7 +16,7 @@ import rust_tools
 
 #: optional extras of pyproject.toml and the module that shows each is installed
 EXTRAS: dict[str, list[str]] = {
-    "models": ["transformers", "diffusers"],
+    "models": ["transformers", "diffusers", "torchvision"],
     "llm": ["langchain_openai", "langchain_anthropic", "langchain_ollama"],
     "habitat": ["habitat_sim"],
     "distributed": ["ray"],
