@@ -418,7 +418,8 @@ def _scatter(
     rng = np.random.default_rng(0)
     idx: NDArray[np.int64] = rng.choice(len(g), size=min(max_points, len(g)), replace=False)
     for i in idx.tolist():
-        cv2.circle(img, px(float(g[i]), float(p[i])), 1, (40, 80, 200), -1)
+        if g[i] <= top and p[i] <= top:  # the axes end at the 99th percentile (x 1.05)
+            cv2.circle(img, px(float(g[i]), float(p[i])), 1, (40, 80, 200), -1)
     cv2.line(img, px(0, 0), px(top, top), (20, 20, 20), 1, cv2.LINE_AA)
     for k in range(0, 20, 2):  # dashed band edges
         a, b = k / 20 * top, (k + 1) / 20 * top

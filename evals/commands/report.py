@@ -73,7 +73,12 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--out", required=True, help="report directory")
     p.add_argument("--runs", help="root of the run directories (default OUT/runs)")
-    p.add_argument("--split", default="val_unseen", help="split of missing runs (default %(default)s)")
+    p.add_argument(
+        "--split",
+        default="val_unseen",
+        choices=("train", "val_seen", "val_unseen", "test"),
+        help="split of missing runs (default %(default)s)",
+    )
     p.add_argument("--houses", type=_positive, default=2, help="houses of missing runs (default %(default)s)")
     p.add_argument("--per-house", type=_positive, default=3, help="episodes per house (default %(default)s)")
     p.add_argument("--workers", type=_positive, default=1, help="worker processes of missing runs")
