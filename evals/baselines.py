@@ -101,8 +101,10 @@ def run_simple_episode(
     done = False
     while not done:
         state = env.get_agent_state()
-        action = policy.act() if len(state.actions) < max_actions else ACTION_STOP
-        if action == ACTION_STOP and len(state.actions) < max_actions:
+        # the last action of the budget is STOP (see ActionConfig.budget_spent)
+        spent = len(state.actions) >= max_actions - 1
+        action = ACTION_STOP if spent else policy.act()
+        if action == ACTION_STOP and not spent:
             outcome = "stop"
         _, _, terminated, truncated, _ = env.step(action)
         done = bool(terminated or truncated)
@@ -236,7 +238,7 @@ def frontier_plan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
 @node("frontier_monitor", reads={"step", "phase"}, writes={"phase"})
 def frontier_monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Frontier baseline: termination once the action budget is used up (no failure detection)."""
-    if state["phase"] != "termination" and state["step"] >= runtime.context.config.actions.max_actions:
+    if state["phase"] != "termination" and runtime.context.config.actions.budget_spent(state["step"]):
         return {"phase": "termination"}
     return {}
 

@@ -37,6 +37,12 @@ class ActionConfig(_Section):
     agent_radius_m: float = Field(0.1, gt=0.0, description="agent cylinder radius, R2R-CE")
     success_distance_m: float = Field(3.0, gt=0.0, description="success radius, R2R-CE")
 
+    def budget_spent(self, steps_taken: int) -> bool:
+        """The next action must be the final STOP. STOP is one of the ``max_actions`` actions: an
+        episode counts as a success only when the agent stops inside the radius within its budget
+        (VLN-CE's success), so the last action of the budget is kept for STOP."""
+        return steps_taken >= self.max_actions - 1
+
 
 class RegistrationConfig(_Section):
     """Geometric reconstruction and registration (tab:hyperparams, Appendix slam_details)."""
@@ -71,6 +77,35 @@ class RegistrationConfig(_Section):
     )
     scale_max: float = Field(
         20.0, gt=0.0, description="s_max of the admissible scale interval; not in the paper"
+    )
+    # not in the paper: the commanded action (a 30 deg turn, a 0.25 m step) as a motion prior that
+    # pre-filters correspondences and validates the registered motion (graph.perception.registration)
+    prior_rotation_gate_deg: float = Field(
+        8.0,
+        gt=0.0,
+        description="registered rotation accepted within this of the commanded one; not in the paper",
+    )
+    prior_translation_gate_m: float = Field(
+        0.15,
+        gt=0.0,
+        description="registered displacement accepted within this of the commanded one; not in the paper",
+    )
+    planar_motion: bool = Field(
+        True,
+        description="registered poses keep a level camera at the start height (one floor, camera mounted "
+        "level as in VLN-CE); False for multi-floor scenes; not in the paper",
+    )
+    prior_step_ratio_max: float = Field(
+        3.0,
+        gt=1.0,
+        description="registered step length accepted within [1/r, r] of the commanded one (the working "
+        "unit is only as metric as s0); not in the paper",
+    )
+    prior_match_gate_m: float = Field(
+        0.40,
+        gt=0.0,
+        description="candidate matches farther than this (plus 15 % of their depth) from where the commanded "
+        "motion puts them are dropped before RANSAC; not in the paper",
     )
 
 

@@ -355,16 +355,17 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     control = state.get("recovery_control") or {}
     override = control.get("frontier")
     turn = explicit_turn(ctx, state) if override is None else None
-    if turn is not None:
-        # an explicit turn of the instruction takes precedence over the semantic waypoint
-        return {"pending_action": turn}
-    out = plan(ctx, state, override)
-    if ctx.recorder is not None:
+    out = plan(ctx, state, override) if turn is None or ctx.recorder is not None else None
+    if ctx.recorder is not None and out is not None:
         fp = ctx.scratch.values.get("frame")
         if fp is not None:
             x0, z0, _ = _evidence_base(state)
             win = ctx.world_map.local_window((x0, z0), ctx.config.mapping.local_window_cells)
             ctx.recorder.log_step(state["step"], fp, out, win, ctx.config.camera.height_m)
+    if turn is not None or out is None:
+        # an explicit turn of the instruction takes precedence over the semantic waypoint (the
+        # plan above only feeds a recording)
+        return {"pending_action": turn}
     sel = out["selection"]
     wp = sel["xz"]
     x, z, _ = _evidence_base(state)
@@ -422,7 +423,7 @@ def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     ctx = runtime.context
     if state["phase"] == "termination":
         return {}
-    if state["step"] >= ctx.config.actions.max_actions:
+    if ctx.config.actions.budget_spent(state["step"]):
         return {"phase": "termination"}
     sub = active_sub(state)
     tracker = state["constraint_states"][-1] if state["constraint_states"] else {}

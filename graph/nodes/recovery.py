@@ -88,7 +88,7 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
     n = ctx.config.registration.init_headings
     st: dict[str, Any] = dict(state)
     for _ in range(n):
-        if st["step"] >= ctx.config.actions.max_actions:
+        if ctx.config.actions.budget_spent(st["step"]):
             break
         obs = tracing.call("env.act", ctx.env.act, TURN_LEFT)
         ctx.scratch.clear()
@@ -229,7 +229,7 @@ def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     ctx = runtime.context
     if state["phase"] == "termination":
         return {}
-    if state["step"] >= ctx.config.actions.max_actions:
+    if ctx.config.actions.budget_spent(state["step"]):
         return {"phase": "termination"}
     control = dict(state.get("recovery_control") or {})
     frontier = control.get("frontier")

@@ -28,7 +28,7 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     n = len(state["sub_instructions"])
     if n and state["active_index"] >= n:
         return {"outcome": "instruction_complete"}
-    if state["step"] >= ctx.config.actions.max_actions:
+    if ctx.config.actions.budget_spent(state["step"]):
         return {"outcome": "budget_exhausted"}
     return {"outcome": "stopped"}
 
