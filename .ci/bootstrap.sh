@@ -12,7 +12,8 @@ PY="${PYTHON:-python3}"
 say() { printf '[setup] %s\n' "$*" >&2; }
 
 # ---- 1. system packages -------------------------------------------------------------------
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 libusb-1.0-0 libgomp1)
+# postgresql: the server the Postgres checkpoint-store test starts a throwaway cluster of
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1 libgl1-mesa-dri libosmesa6 libusb-1.0-0 libgomp1 postgresql)
 missing=()
 for p in "${APT_PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

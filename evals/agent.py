@@ -21,7 +21,7 @@ from graph.mapstore import new_map
 from graph.nodes import default_topology
 from graph.perception.profiles import build_stack
 from graph.runner import EpisodeRunner, load_thread_meta
-from graph.store import CheckpointStore
+from graph.store import CheckpointStoreBase
 from graph.topology import Topology, load_topology
 
 #: the embedded default: generated val_unseen houses (seed range of that split)
@@ -74,7 +74,7 @@ def topology_for(spec: RunSpec) -> Topology:
 
 def build_runner(
     spec: RunSpec,
-    store: CheckpointStore,
+    store: CheckpointStoreBase,
     config: AgentConfig | None = None,
     episodes: list[Episode] | None = None,
     trace_path: str | Path | None = None,
@@ -141,5 +141,5 @@ def trace_file(db: str | Path, thread: str) -> Path:
     return p.with_name(p.name + ".traces") / f"{safe}.jsonl"
 
 
-def spec_of_thread(store: CheckpointStore, thread: str) -> RunSpec:
+def spec_of_thread(store: CheckpointStoreBase, thread: str) -> RunSpec:
     return RunSpec.from_json(load_thread_meta(store, thread)["spec"])

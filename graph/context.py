@@ -18,7 +18,7 @@ from graph.env import NavEnvironment, Observation
 from graph.tracing import Tracer
 
 if TYPE_CHECKING:
-    from graph.store import CheckpointStore
+    from graph.store import CheckpointStoreBase
 
 
 @dataclass
@@ -44,7 +44,7 @@ class RunContext:
     perception: Any  # graph.perception.profiles.PerceptionStack (Any keeps this module light)
     world_map: Any  # rust_tools.GlobalMap
     tracer: Tracer
-    store: CheckpointStore | None = None
+    store: CheckpointStoreBase | None = None
     parser: Any = None  # graph.instructions parser with .parse(text) -> ParsedInstruction
     recorder: Any = None  # graph.recording.RerunRecorder when --rerun is given
     scratch: StepScratch = field(default_factory=StepScratch)

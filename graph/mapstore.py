@@ -1,8 +1,10 @@
 """The Rust global map beside the checkpoints: tiles stored content-addressed, state keeps a hash.
 
-After each step :func:`commit_map` writes the tiles changed since the last commit into the blob
-store and a manifest ``{"r,c": [blob_hash, tile_hash]}`` of every tile; the manifest's own hash
-goes into the state (``map_manifest``). :func:`restore_map` rebuilds a bit-identical map from it.
+After each step :func:`commit_map` writes the tiles changed since the last commit (the map's own
+change set: only dirty tiles are serialised) into the blob store under the BLAKE3 hash the Rust map
+computed for them, together with a manifest ``{"r,c": tile_hash}`` of every tile, in one
+transaction; the manifest's own hash goes into the state (``map_manifest``). :func:`restore_map`
+rebuilds a bit-identical map from it (the Rust side checks every tile against its hash again).
 """
 
 from __future__ import annotations
@@ -11,13 +13,14 @@ from typing import TYPE_CHECKING, Any
 
 import rust_tools
 from graph.config import AgentConfig
-from graph.store import StoreError, blob_hash
+from graph.store import StoreError, blob_hash, json_bytes
 
 if TYPE_CHECKING:
     from graph.context import RunContext
-    from graph.store import CheckpointStore
+    from graph.store import CheckpointStoreBase
 
-MANIFEST_VERSION = 1
+#: 2: one hash per tile (blob address = tile hash, BLAKE3); 1 had a separate blake2b blob hash
+MANIFEST_VERSION = 2
 
 
 def new_map(config: AgentConfig) -> rust_tools.GlobalMap:
@@ -36,24 +39,26 @@ def new_map(config: AgentConfig) -> rust_tools.GlobalMap:
 
 
 def commit_map(ctx: RunContext) -> str | None:
-    """Stores the tiles changed since the last commit and returns the new manifest hash."""
+    """Stores the tiles changed since the last commit and the new manifest (one transaction);
+    returns the manifest's hash."""
     store = ctx.store
     if store is None:
         return None
-    manifest: dict[str, list[str]] = ctx.caches.setdefault("map_manifest", {})
-    changed = ctx.world_map.snapshot_changed()
-    items = []
-    for (tr, tc), tile_hash, data in changed:
-        raw = bytes(data)
-        digest = blob_hash(raw)
-        items.append((digest, raw))
-        manifest[f"{tr},{tc}"] = [digest, tile_hash]
-    if items:
-        store.put_blobs(items)
-    return store.put_json({"version": MANIFEST_VERSION, "tiles": manifest})
+    manifest: dict[str, str] = ctx.caches.setdefault("map_manifest", {})
+    items: list[tuple[str, bytes]] = []
+    for (tr, tc), tile_hash, data in ctx.world_map.snapshot_changed():
+        items.append((tile_hash, data))
+        manifest[f"{tr},{tc}"] = tile_hash
+    doc = json_bytes({"version": MANIFEST_VERSION, "tiles": manifest})
+    digest = blob_hash(doc)
+    items.append((digest, doc))
+    # compression and the transaction overlap the next step; the checkpoint that will hold this
+    # manifest is written only after them (graph.store's flush barrier)
+    store.put_blobs(items, background=True)
+    return digest
 
 
-def restore_map(ctx: RunContext, store: CheckpointStore, manifest_hash: str | None) -> None:
+def restore_map(ctx: RunContext, store: CheckpointStoreBase, manifest_hash: str | None) -> None:
     """Replaces ``ctx.world_map`` with the map of a manifest (an empty map when None)."""
     ctx.world_map = new_map(ctx.config)
     ctx.caches["map_manifest"] = {}
@@ -67,11 +72,14 @@ def restore_map(ctx: RunContext, store: CheckpointStore, manifest_hash: str | No
     ):
         raise StoreError(f"map manifest {manifest_hash} is not a version-{MANIFEST_VERSION} manifest")
     tiles = []
-    manifest: dict[str, list[str]] = {}
-    for key, (digest, tile_hash) in doc["tiles"].items():
-        tr, tc = (int(v) for v in str(key).split(","))
-        tiles.append(((tr, tc), str(tile_hash), store.get_blob(str(digest))))
-        manifest[str(key)] = [str(digest), str(tile_hash)]
+    manifest: dict[str, str] = {}
+    for key, tile_hash in doc["tiles"].items():
+        try:
+            tr, tc = (int(v) for v in str(key).split(","))
+        except ValueError as exc:
+            raise StoreError(f"map manifest {manifest_hash}: bad tile key {key!r}") from exc
+        tiles.append(((tr, tc), str(tile_hash), store.get_blob(str(tile_hash))))
+        manifest[str(key)] = str(tile_hash)
     try:
         ctx.world_map.restore(tiles, replace=True)
     except rust_tools.SnapshotError as exc:

@@ -22,7 +22,7 @@ from graph.context import RunContext
 from graph.mapstore import restore_map
 from graph.nodes.pipeline_state import restore_geometry_state
 from graph.state import STATE_KEYS, AgentState, initial_state
-from graph.store import CheckpointStore, StoreError
+from graph.store import CheckpointStoreBase, StoreError
 from graph.topology import SUBGRAPHS, Topology
 
 #: LangGraph's recursion limit must exceed the number of parent steps of the longest episode
@@ -70,7 +70,7 @@ class EpisodeRunner:
     def __init__(
         self,
         ctx: RunContext,
-        store: CheckpointStore,
+        store: CheckpointStoreBase,
         topology: Topology,
         granularity: Granularity = "step",
     ) -> None:
@@ -93,7 +93,7 @@ class EpisodeRunner:
     ) -> AgentState:
         if self.graph.get_state(thread_config(thread)).values:
             raise RunError(
-                f"thread {thread!r} already exists in {self.store.path}; use resume or a new thread"
+                f"thread {thread!r} already exists in {self.store.location}; use resume or a new thread"
             )
         self.save_thread_meta(thread, meta)
         self._prepare(None)
@@ -105,7 +105,7 @@ class EpisodeRunner:
         """Finishes an interrupted thread; a finished thread returns its final state unchanged."""
         snap = self.graph.get_state(thread_config(thread))
         if not snap.values:
-            raise RunError(f"thread {thread!r} has no checkpoints in {self.store.path}")
+            raise RunError(f"thread {thread!r} has no checkpoints in {self.store.location}")
         if not snap.next:
             return _as_state(snap.values)
         snap = self._step_boundary(thread, snap)
@@ -140,7 +140,7 @@ class EpisodeRunner:
     def history(self, thread: str) -> list[HistoryRow]:
         snaps = list(self.graph.get_state_history(thread_config(thread)))
         if not snaps:
-            raise RunError(f"thread {thread!r} has no checkpoints in {self.store.path}")
+            raise RunError(f"thread {thread!r} has no checkpoints in {self.store.location}")
         rows = []
         for s in reversed(snaps):
             if not s.values:
@@ -198,11 +198,11 @@ class EpisodeRunner:
             restore_geometry_state(self.ctx, values)
 
 
-def load_thread_meta(store: CheckpointStore, thread: str) -> dict[str, Any]:
+def load_thread_meta(store: CheckpointStoreBase, thread: str) -> dict[str, Any]:
     raw = store.meta(f"thread:{thread}")
     if raw is None:
         known = ", ".join(store.threads()) or "none"
-        raise RunError(f"unknown thread {thread!r} in {store.path} (threads: {known})")
+        raise RunError(f"unknown thread {thread!r} in {store.location} (threads: {known})")
     try:
         meta = json.loads(raw)
     except json.JSONDecodeError as exc:

@@ -1,30 +1,51 @@
-"""The checkpoint database: LangGraph's SqliteSaver plus a content-addressed blob store in one file.
+"""The checkpoint store: LangGraph's own checkpointer plus a content-addressed blob store beside it.
 
 Large arrays never enter LangGraph state (DESIGN §4). Map tiles and other arrays are stored here as
-``hash -> zlib-compressed bytes`` (blake2b of the raw bytes), written once however many checkpoints
-refer to them; the state keeps only the hash of a small JSON manifest. Nothing is pickled: the
-checkpoint serializer refuses pickle and the blobs are plain bytes whose layout the reader checks.
+``hash -> bytes`` (hex BLAKE3-256 of the raw bytes, the hash the Rust map already computes for its
+tiles), written once however many checkpoints refer to them; the state keeps only the hash of a
+small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) when that saves
+space. Nothing is pickled: the checkpoint serializer refuses pickle and the blobs are plain bytes
+whose layout the reader checks.
+
+Writes can go to a background writer (``put_blobs(..., background=True)``, what the per-step map
+commit uses): compression and the database transaction then overlap the next step, as LangGraph's
+own checkpoint writes do. Ordering is kept by a barrier: the checkpointer flushes every pending
+blob before it writes a checkpoint or a task's writes, so a checkpoint never refers to a blob that
+is not stored, whenever the process dies; reads see pending blobs.
+
+Two backends share one interface, :class:`CheckpointStoreBase`, and one opener, :func:`open_store`:
+
+- a file path: :class:`CheckpointStore`, one SQLite file (LangGraph's ``SqliteSaver``), the default;
+- a ``postgresql://`` URL: :class:`PostgresStore` (LangGraph's ``PostgresSaver``, the ``postgres``
+  extra), a server store many workers can share.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sqlite3
-import zlib
-from collections.abc import Iterable, Iterator
+import threading
+import urllib.parse
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import zstandard
+from langgraph.checkpoint.base import BaseCheckpointSaver
 from langgraph.checkpoint.serde.jsonplus import JsonPlusSerializer
 from langgraph.checkpoint.sqlite import SqliteSaver
+
+import rust_tools
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _BLOB_SCHEMA = """
 CREATE TABLE IF NOT EXISTS lgvln_blobs (
     hash TEXT PRIMARY KEY,
     size INTEGER NOT NULL,
+    codec INTEGER NOT NULL,
     data BLOB NOT NULL
 );
 CREATE TABLE IF NOT EXISTS lgvln_meta (
@@ -32,16 +53,207 @@ CREATE TABLE IF NOT EXISTS lgvln_meta (
     value TEXT NOT NULL
 );
 """
-SCHEMA_VERSION = "1"
+_PG_SCHEMA = (
+    "CREATE TABLE IF NOT EXISTS lgvln_blobs (hash TEXT PRIMARY KEY, size BIGINT NOT NULL, "
+    "codec SMALLINT NOT NULL, data BYTEA NOT NULL)",
+    "CREATE TABLE IF NOT EXISTS lgvln_meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+)
+#: 2: BLAKE3 content addresses and a codec column (1 was blake2b + zlib)
+SCHEMA_VERSION = "2"
+
+CODEC_RAW = 0
+CODEC_ZSTD = 1
+#: blobs shorter than this are stored as they are (compression would cost more than it saves)
+COMPRESS_MIN_BYTES = 512
+ZSTD_LEVEL = 1
+
+_POSTGRES_SCHEMES = ("postgresql://", "postgres://")
 
 
 class StoreError(RuntimeError):
-    """The database cannot be used: not SQLite, corrupt, foreign, or a missing blob."""
+    """The database cannot be used: not a store, corrupt, foreign, unreachable, or a missing blob."""
 
 
 def blob_hash(data: bytes) -> str:
-    """Content address of raw bytes (hex blake2b, 128 bit)."""
-    return hashlib.blake2b(data, digest_size=16).hexdigest()
+    """Content address of raw bytes: hex BLAKE3-256 (the map tiles' own hash)."""
+    return rust_tools.blake3_hex(data)
+
+
+def json_bytes(value: Any) -> bytes:
+    """Canonical JSON (sorted keys, no spaces), so equal values share a content address."""
+    return json.dumps(value, sort_keys=True, separators=(",", ":")).encode()
+
+
+def encode_blob(data: bytes) -> tuple[int, bytes]:
+    """``(codec, payload)``: zstd for blobs it shrinks, the raw bytes otherwise."""
+    if len(data) < COMPRESS_MIN_BYTES:
+        return CODEC_RAW, data
+    packed = zstandard.compress(data, ZSTD_LEVEL)
+    return (CODEC_ZSTD, packed) if len(packed) < len(data) else (CODEC_RAW, data)
+
+
+def decode_blob(digest: str, size: int, codec: int, payload: bytes, where: str) -> bytes:
+    """The raw bytes of a stored blob, checked against its size and content hash."""
+    if codec == CODEC_RAW:
+        data = payload
+    elif codec == CODEC_ZSTD:
+        try:
+            data = zstandard.decompress(payload, max_output_size=size)
+        except zstandard.ZstdError as exc:
+            raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+    else:
+        raise StoreError(f"blob {digest} in {where} has unknown codec {codec}")
+    if len(data) != size or blob_hash(data) != digest:
+        raise StoreError(f"blob {digest} in {where} is corrupt: it does not match its hash")
+    return data
+
+
+class CheckpointStoreBase(ABC):
+    """What the runner and the nodes need of a store: the LangGraph checkpointer (``saver``, to pass
+    to ``compile(checkpointer=...)``), content-addressed blobs and string metadata.
+
+    Use as a context manager or call :meth:`close`. Every method is safe to call while the graph's
+    background thread writes checkpoints: both go through ``lock`` (the saver's own lock).
+    """
+
+    saver: BaseCheckpointSaver[Any]
+    lock: threading.Lock
+    #: where the store lives, for messages (a path, or a URL without its password)
+    location: str
+
+    def _init_writer(self) -> None:
+        self._writer: ThreadPoolExecutor | None = None
+        self._pending: dict[str, bytes] = {}
+        self._pending_lock = threading.Lock()
+        self._futures: list[Future[None]] = []
+
+    # ---- backend primitives ---------------------------------------------------------------------
+    @abstractmethod
+    def _write_blobs(self, rows: Sequence[tuple[str, int, int, bytes]]) -> None:
+        """Inserts ``(hash, size, codec, payload)`` rows in one transaction, keeping existing ones."""
+
+    @abstractmethod
+    def _read_blob(self, digest: str) -> tuple[int, int, bytes] | None:
+        """``(size, codec, payload)`` of a blob, or None."""
+
+    @abstractmethod
+    def meta(self, key: str) -> str | None: ...
+
+    @abstractmethod
+    def set_meta(self, key: str, value: str) -> None: ...
+
+    @abstractmethod
+    def has_blob(self, digest: str) -> bool: ...
+
+    @abstractmethod
+    def blob_bytes(self) -> int:
+        """Stored (compressed) bytes of all blobs."""
+
+    @abstractmethod
+    def threads(self) -> list[str]:
+        """Thread ids that have checkpoints, sorted."""
+
+    @abstractmethod
+    def close(self) -> None: ...
+
+    # ---- blobs ----------------------------------------------------------------------------------
+    def put_blob(self, data: bytes, digest: str | None = None) -> str:
+        """Stores bytes under their content hash (once) and returns the hash."""
+        digest = digest or blob_hash(data)
+        self.put_blobs([(digest, data)])
+        return digest
+
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], background: bool = False) -> None:
+        """Stores many ``(hash, bytes)`` pairs in one transaction. The hashes are the callers'
+        (e.g. the map's tile hashes); :meth:`get_blob` checks them on every read. With
+        ``background`` the compression and the transaction run on the store's writer thread
+        (in submission order); the next checkpoint write, :meth:`flush` and :meth:`close` wait
+        for them."""
+        batch = list(items)
+        if not batch:
+            return
+        if not background:
+            self._write_blobs([(d, len(b), *encode_blob(b)) for d, b in batch])
+            return
+        with self._pending_lock:
+            for digest, data in batch:
+                self._pending[digest] = data
+            if self._writer is None:
+                self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lgvln-blobs")
+            self._futures.append(self._writer.submit(self._write_pending, batch))
+
+    def _write_pending(self, batch: list[tuple[str, bytes]]) -> None:
+        try:
+            self._write_blobs([(d, len(b), *encode_blob(b)) for d, b in batch])
+        finally:
+            with self._pending_lock:
+                for digest, _ in batch:
+                    self._pending.pop(digest, None)
+
+    def flush(self) -> None:
+        """Waits until every background blob write is stored; raises the first that failed."""
+        with self._pending_lock:
+            futures, self._futures = self._futures, []
+        errors = [e for e in (f.exception() for f in futures) if e is not None]
+        if errors:
+            raise StoreError(f"writing blobs to {self.location} failed: {errors[0]}") from errors[0]
+
+    def _stop_writer(self) -> None:
+        try:
+            self.flush()
+        finally:
+            if self._writer is not None:
+                self._writer.shutdown(wait=True)
+                self._writer = None
+
+    def get_blob(self, digest: str) -> bytes:
+        with self._pending_lock:
+            pending = self._pending.get(digest)
+        if pending is not None:
+            return pending
+        row = self._read_blob(digest)
+        if row is None:
+            raise StoreError(f"blob {digest} is missing from {self.location}")
+        size, codec, payload = row
+        return decode_blob(digest, size, codec, payload, self.location)
+
+    def put_json(self, value: Any) -> str:
+        """Stores a JSON document (sorted keys, so equal values share a hash)."""
+        return self.put_blob(json_bytes(value))
+
+    def get_json(self, digest: str) -> Any:
+        return json.loads(self.get_blob(digest))
+
+    def _check_schema_version(self) -> None:
+        version = self.meta("schema_version")
+        if version != SCHEMA_VERSION:
+            raise StoreError(
+                f"{self.location} has store schema {version}, this version reads {SCHEMA_VERSION}"
+            )
+
+    def __enter__(self) -> CheckpointStoreBase:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _FlushBlobsFirst:
+    """Checkpointer mixin: stores pending blobs before a checkpoint or writes that may refer to them."""
+
+    blob_store: CheckpointStoreBase
+
+    def put(self, config: Any, checkpoint: Any, metadata: Any, new_versions: Any) -> Any:
+        self.blob_store.flush()
+        return super().put(config, checkpoint, metadata, new_versions)  # type: ignore[misc]
+
+    def put_writes(self, config: Any, writes: Any, task_id: str, task_path: str = "") -> None:
+        self.blob_store.flush()
+        super().put_writes(config, writes, task_id, task_path)  # type: ignore[misc]
+
+
+class _SqliteSaver(_FlushBlobsFirst, SqliteSaver):
+    """LangGraph's SqliteSaver, storing our pending blobs first."""
 
 
 def _check_file(path: Path) -> None:
@@ -58,19 +270,23 @@ def _check_file(path: Path) -> None:
         raise StoreError(f"{path} is not an SQLite database (bad header); refusing to touch it")
 
 
-class CheckpointStore:
-    """One SQLite file holding LangGraph checkpoints and the content-addressed blobs they refer to.
-
-    Use as a context manager or call :meth:`close`. ``saver`` is the LangGraph checkpointer to pass
-    to ``compile(checkpointer=...)``.
-    """
+class CheckpointStore(CheckpointStoreBase):
+    """One SQLite file holding LangGraph checkpoints and the content-addressed blobs they refer to
+    (WAL journal, ``synchronous=NORMAL``)."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        self.location = str(self.path)
         _check_file(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.conn = sqlite3.connect(str(self.path), check_same_thread=False, isolation_level=None)
+            saver = _SqliteSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
+            saver.blob_store = self
+            self.saver = saver
+            # the saver's lock guards the shared connection for our blob writes too
+            self.lock = saver.lock
+            self._init_writer()
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute("PRAGMA synchronous=NORMAL")
             status = self.conn.execute("PRAGMA quick_check").fetchone()
@@ -81,15 +297,9 @@ class CheckpointStore:
             self.conn.execute(
                 "INSERT OR IGNORE INTO lgvln_meta(key, value) VALUES ('schema_version', ?)", (SCHEMA_VERSION,)
             )
+            self._check_schema_version()
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{self.path} is not a usable checkpoint database: {exc}") from exc
-        version = self.meta("schema_version")
-        if version != SCHEMA_VERSION:
-            raise StoreError(f"{self.path} has store schema {version}, this version reads {SCHEMA_VERSION}")
-        serde = JsonPlusSerializer(pickle_fallback=False)
-        self.saver = SqliteSaver(self.conn, serde=serde)
-        # the saver's lock guards the shared connection for our blob writes too
-        self.lock = self.saver.lock
         self.saver.setup()
 
     def _check_foreign_tables(self) -> None:
@@ -103,58 +313,36 @@ class CheckpointStore:
                 "use another --db file"
             )
 
-    # ---- metadata -------------------------------------------------------------------------------
     def meta(self, key: str) -> str | None:
-        row = self.conn.execute("SELECT value FROM lgvln_meta WHERE key = ?", (key,)).fetchone()
+        with self.lock:
+            row = self.conn.execute("SELECT value FROM lgvln_meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else str(row[0])
 
     def set_meta(self, key: str, value: str) -> None:
         with self.lock:
             self.conn.execute("INSERT OR REPLACE INTO lgvln_meta(key, value) VALUES (?, ?)", (key, value))
 
-    # ---- blobs ----------------------------------------------------------------------------------
-    def put_blob(self, data: bytes, digest: str | None = None) -> str:
-        """Stores bytes under their content hash (once) and returns the hash."""
-        digest = digest or blob_hash(data)
-        with self.lock:
-            self.conn.execute(
-                "INSERT OR IGNORE INTO lgvln_blobs(hash, size, data) VALUES (?, ?, ?)",
-                (digest, len(data), zlib.compress(data, 1)),
-            )
-        return digest
-
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
-        """Stores many ``(hash, bytes)`` pairs in one transaction."""
+    def _write_blobs(self, rows: Sequence[tuple[str, int, int, bytes]]) -> None:
         with self.lock, self.transaction():
             self.conn.executemany(
-                "INSERT OR IGNORE INTO lgvln_blobs(hash, size, data) VALUES (?, ?, ?)",
-                ((h, len(d), zlib.compress(d, 1)) for h, d in items),
+                "INSERT OR IGNORE INTO lgvln_blobs(hash, size, codec, data) VALUES (?, ?, ?, ?)", rows
             )
 
-    def get_blob(self, digest: str) -> bytes:
-        row = self.conn.execute("SELECT size, data FROM lgvln_blobs WHERE hash = ?", (digest,)).fetchone()
-        if row is None:
-            raise StoreError(f"blob {digest} is missing from {self.path}")
-        try:
-            data = zlib.decompress(row[1])
-        except zlib.error as exc:
-            raise StoreError(f"blob {digest} in {self.path} is corrupt: {exc}") from exc
-        if len(data) != row[0] or blob_hash(data) != digest:
-            raise StoreError(f"blob {digest} in {self.path} does not match its hash")
-        return data
+    def _read_blob(self, digest: str) -> tuple[int, int, bytes] | None:
+        with self.lock:
+            row = self.conn.execute(
+                "SELECT size, codec, data FROM lgvln_blobs WHERE hash = ?", (digest,)
+            ).fetchone()
+        return None if row is None else (int(row[0]), int(row[1]), bytes(row[2]))
 
     def has_blob(self, digest: str) -> bool:
-        return self.conn.execute("SELECT 1 FROM lgvln_blobs WHERE hash = ?", (digest,)).fetchone() is not None
-
-    def put_json(self, value: Any) -> str:
-        """Stores a JSON document (sorted keys, so equal values share a hash)."""
-        return self.put_blob(json.dumps(value, sort_keys=True, separators=(",", ":")).encode())
-
-    def get_json(self, digest: str) -> Any:
-        return json.loads(self.get_blob(digest))
+        with self.lock:
+            row = self.conn.execute("SELECT 1 FROM lgvln_blobs WHERE hash = ?", (digest,)).fetchone()
+        return row is not None
 
     def blob_bytes(self) -> int:
-        row = self.conn.execute("SELECT COALESCE(SUM(LENGTH(data)), 0) FROM lgvln_blobs").fetchone()
+        with self.lock:
+            row = self.conn.execute("SELECT COALESCE(SUM(LENGTH(data)), 0) FROM lgvln_blobs").fetchone()
         return int(row[0])
 
     @contextmanager
@@ -168,14 +356,151 @@ class CheckpointStore:
         self.conn.execute("COMMIT")
 
     def threads(self) -> list[str]:
-        rows = self.conn.execute("SELECT DISTINCT thread_id FROM checkpoints ORDER BY thread_id").fetchall()
+        with self.lock:
+            rows = self.conn.execute(
+                "SELECT DISTINCT thread_id FROM checkpoints ORDER BY thread_id"
+            ).fetchall()
         return [str(r[0]) for r in rows]
 
     def close(self) -> None:
         self.conn.close()
 
-    def __enter__(self) -> CheckpointStore:
-        return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+def _redact(url: str) -> str:
+    """The URL without its password (for messages)."""
+    parts = urllib.parse.urlsplit(url)
+    if parts.password is None:
+        return url
+    host = parts.hostname or ""
+    netloc = f"{parts.username}@{host}" if parts.username else host
+    if parts.port is not None:
+        netloc += f":{parts.port}"
+    return urllib.parse.urlunsplit(parts._replace(netloc=netloc))
+
+
+class PostgresStore(CheckpointStoreBase):
+    """Checkpoints in PostgreSQL through LangGraph's ``PostgresSaver``; blobs and metadata in the
+    tables ``lgvln_blobs`` / ``lgvln_meta`` of the same database (one connection, autocommit).
+    Needs the ``postgres`` extra (langgraph-checkpoint-postgres, psycopg)."""
+
+    def __init__(self, url: str, connect_timeout_s: int = 10) -> None:
+        self.location = _redact(url)
+        try:
+            import psycopg
+            from langgraph.checkpoint.postgres import PostgresSaver
+            from psycopg.rows import dict_row
+        except ImportError as exc:
+            raise StoreError(
+                f"{self.location}: a PostgreSQL store needs the postgres extra "
+                "(pip install 'lg-vln[postgres]')"
+            ) from exc
+        self._db_error: type[Exception] = psycopg.Error
+        try:
+            self.conn: psycopg.Connection[dict[str, Any]] = psycopg.Connection.connect(
+                url,
+                autocommit=True,
+                prepare_threshold=0,
+                row_factory=dict_row,
+                connect_timeout=connect_timeout_s,
+            )
+        except psycopg.Error as exc:
+            raise StoreError(
+                f"cannot connect to the checkpoint server {self.location}: {exc}".strip()
+            ) from exc
+        try:
+
+            class _PostgresSaver(_FlushBlobsFirst, PostgresSaver):
+                """LangGraph's PostgresSaver, storing our pending blobs first."""
+
+            saver = _PostgresSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
+            saver.blob_store = self
+            self.saver = saver
+            self.lock = saver.lock
+            self._init_writer()
+            self.saver.setup()
+            with self.lock:
+                for stmt in _PG_SCHEMA:
+                    self.conn.execute(stmt)
+                self.conn.execute(
+                    "INSERT INTO lgvln_meta(key, value) VALUES ('schema_version', %s) ON CONFLICT DO NOTHING",
+                    (SCHEMA_VERSION,),
+                )
+            self._check_schema_version()
+        except psycopg.Error as exc:
+            self.conn.close()
+            raise StoreError(f"{self.location} is not a usable checkpoint database: {exc}") from exc
+        except StoreError:
+            self.conn.close()
+            raise
+
+    @contextmanager
+    def _errors(self) -> Iterator[None]:
+        try:
+            yield
+        except self._db_error as exc:
+            raise StoreError(f"checkpoint server {self.location}: {exc}") from exc
+
+    def meta(self, key: str) -> str | None:
+        with self.lock, self._errors():
+            row = self.conn.execute("SELECT value FROM lgvln_meta WHERE key = %s", (key,)).fetchone()
+        return None if row is None else str(row["value"])
+
+    def set_meta(self, key: str, value: str) -> None:
+        with self.lock, self._errors():
+            self.conn.execute(
+                "INSERT INTO lgvln_meta(key, value) VALUES (%s, %s) "
+                "ON CONFLICT (key) DO UPDATE SET value = EXCLUDED.value",
+                (key, value),
+            )
+
+    def _write_blobs(self, rows: Sequence[tuple[str, int, int, bytes]]) -> None:
+        with self.lock, self._errors(), self.conn.transaction(), self.conn.cursor() as cur:
+            cur.executemany(
+                "INSERT INTO lgvln_blobs(hash, size, codec, data) VALUES (%s, %s, %s, %s) "
+                "ON CONFLICT (hash) DO NOTHING",
+                rows,
+            )
+
+    def _read_blob(self, digest: str) -> tuple[int, int, bytes] | None:
+        with self.lock, self._errors():
+            row = self.conn.execute(
+                "SELECT size, codec, data FROM lgvln_blobs WHERE hash = %s", (digest,)
+            ).fetchone()
+        return None if row is None else (int(row["size"]), int(row["codec"]), bytes(row["data"]))
+
+    def has_blob(self, digest: str) -> bool:
+        with self.lock, self._errors():
+            row = self.conn.execute("SELECT 1 AS one FROM lgvln_blobs WHERE hash = %s", (digest,)).fetchone()
+        return row is not None
+
+    def blob_bytes(self) -> int:
+        with self.lock, self._errors():
+            row = self.conn.execute("SELECT COALESCE(SUM(LENGTH(data)), 0) AS n FROM lgvln_blobs").fetchone()
+        return 0 if row is None else int(row["n"])
+
+    def threads(self) -> list[str]:
+        with self.lock, self._errors():
+            rows = self.conn.execute(
+                "SELECT DISTINCT thread_id FROM checkpoints ORDER BY thread_id"
+            ).fetchall()
+        return [str(r["thread_id"]) for r in rows]
+
+    def close(self) -> None:
+        try:
+            self._stop_writer()
+        finally:
+            self.conn.close()
+
+
+def is_server_url(url_or_path: str) -> bool:
+    """Whether ``--db`` names a PostgreSQL server (``postgresql://`` / ``postgres://``)."""
+    return url_or_path.startswith(_POSTGRES_SCHEMES)
+
+
+def open_store(url_or_path: str) -> CheckpointStoreBase:
+    """The store a ``--db`` value names: a ``postgresql://user:pw@host:port/db`` URL opens a
+    :class:`PostgresStore`, anything else is the path of an SQLite :class:`CheckpointStore`
+    (created when missing). Raises :class:`StoreError` when it cannot be used."""
+    if is_server_url(url_or_path):
+        return PostgresStore(url_or_path)
+    return CheckpointStore(url_or_path)

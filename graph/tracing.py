@@ -13,7 +13,18 @@ Usage::
         reg = tracing.call("rust_tools.ransac_sim3", rust_tools.ransac_sim3, src, dst)
 
 The wrapper costs a few microseconds per call; tracing never changes a call's result, and an
-exception raised by the wrapped function is recorded and re-raised unchanged.
+exception raised by the wrapped function is recorded and re-raised unchanged. A recorder that
+fails (a closed file, an unreachable exporter) is reported once with a warning and never breaks
+the call.
+
+OpenTelemetry: when the user configures an OTLP endpoint (the standard environment variable
+``OTEL_EXPORTER_OTLP_ENDPOINT`` or ``OTEL_EXPORTER_OTLP_TRACES_ENDPOINT``, or
+:func:`configure_otel` / ``lgvln run --otel-endpoint``), every span is also exported as an OTel
+span through an :class:`OtelRecorder` (the ``otel`` extra): same name (the tool), start and end
+time, attributes ``lgvln.episode``, ``lgvln.step``, ``lgvln.subgraph``, ``lgvln.node``,
+``lgvln.tool``, ``lgvln.inputs`` (shapes / digests), ``lgvln.duration_ms``, ``lgvln.result`` and
+``lgvln.error``, and an error status when the call raised. LangSmith accepts OTLP, so it is one
+such endpoint (see the README).
 """
 
 from __future__ import annotations
@@ -24,8 +35,10 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 import threading
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
@@ -215,6 +228,7 @@ class Tracer:
     def __init__(self, recorders: list[Recorder] | None = None, enabled: bool = True) -> None:
         self.recorders: list[Recorder] = list(recorders or [])
         self.enabled = enabled
+        self._failed_recorders: set[int] = set()
 
     def call(self, tool: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
         """Runs ``fn(*args, **kwargs)`` and records a span named ``tool``."""
@@ -255,7 +269,20 @@ class Tracer:
             error=error,
         )
         for r in self.recorders:
-            r.record(span)
+            try:
+                r.record(span)
+            except Exception as exc:  # a broken recorder must not break the traced call
+                self._recorder_failed(r, exc)
+
+    def _recorder_failed(self, recorder: Recorder, exc: Exception) -> None:
+        """Warns once per recorder whose ``record`` raised (e.g. a closed JSONL file)."""
+        if id(recorder) not in self._failed_recorders:
+            self._failed_recorders.add(id(recorder))
+            warnings.warn(
+                f"trace recorder {type(recorder).__name__} failed ({exc}); its spans are dropped",
+                RuntimeWarning,
+                stacklevel=4,
+            )
 
 
 # TraceScope is a frozen dataclass, so sharing the default instance is safe
@@ -266,14 +293,142 @@ _SCOPE: contextvars.ContextVar[TraceScope] = contextvars.ContextVar(
 _TRACER = Tracer([MemoryRecorder()])
 
 
+class TracingConfigError(RuntimeError):
+    """Trace export was asked for but cannot be set up (e.g. the otel extra is missing)."""
+
+
+#: instrumentation scope name of the exported spans
+OTEL_SCOPE = "lgvln.graph.tracing"
+
+
+def _otel_attributes(span: Span) -> dict[str, Any]:
+    attrs: dict[str, Any] = {
+        "lgvln.tool": span.tool,
+        "lgvln.inputs": list(span.inputs),
+        "lgvln.duration_ms": span.duration_ms,
+    }
+    optional = {
+        "lgvln.episode": span.episode,
+        "lgvln.step": span.step,
+        "lgvln.subgraph": span.subgraph,
+        "lgvln.node": span.node,
+        "lgvln.result": span.result,
+        "lgvln.error": span.error,
+    }
+    attrs.update({k: v for k, v in optional.items() if v is not None})
+    return attrs
+
+
+class OtelRecorder:
+    """Exports every span as an OpenTelemetry span (needs the ``otel`` extra).
+
+    ``provider``: an SDK ``TracerProvider`` to export through (tests pass one with an in-memory
+    exporter); without it, a provider with a batching OTLP/HTTP exporter is made: ``endpoint`` is
+    the collector's base URL (``/v1/traces`` is appended), else the standard ``OTEL_EXPORTER_OTLP_*``
+    environment variables apply (endpoint, headers, timeout); the service name is ``lgvln`` unless
+    ``OTEL_SERVICE_NAME`` says otherwise. The provider flushes at interpreter exit.
+    """
+
+    def __init__(self, provider: Any = None, endpoint: str | None = None) -> None:
+        try:
+            from opentelemetry.sdk.resources import Resource
+            from opentelemetry.sdk.trace import TracerProvider
+            from opentelemetry.sdk.trace.export import BatchSpanProcessor
+            from opentelemetry.trace import Status, StatusCode
+        except ImportError as exc:
+            raise TracingConfigError(
+                "OpenTelemetry export needs the otel extra (pip install 'lg-vln[otel]')"
+            ) from exc
+        self._status, self._error_code = Status, StatusCode.ERROR
+        if provider is None:
+            try:
+                from opentelemetry.exporter.otlp.proto.http.trace_exporter import OTLPSpanExporter
+            except ImportError as exc:
+                raise TracingConfigError(
+                    "OTLP export needs opentelemetry-exporter-otlp-proto-http (the otel extra)"
+                ) from exc
+            service = {} if os.environ.get("OTEL_SERVICE_NAME") else {"service.name": "lgvln"}
+            provider = TracerProvider(resource=Resource.create(service))
+            url = endpoint.rstrip("/") + "/v1/traces" if endpoint else None
+            provider.add_span_processor(BatchSpanProcessor(OTLPSpanExporter(endpoint=url)))
+        self.provider = provider
+        self._tracer = provider.get_tracer(OTEL_SCOPE)
+
+    def record(self, span: Span) -> None:
+        start_ns = int(span.started_unix_s * 1e9)
+        end_ns = start_ns + int(span.duration_ms * 1e6)
+        otel = self._tracer.start_span(span.tool, attributes=_otel_attributes(span), start_time=start_ns)
+        if span.error is not None:
+            otel.set_status(self._status(self._error_code, span.error))
+        otel.end(end_time=end_ns)
+
+    def flush(self, timeout_ms: int = 30_000) -> bool:
+        """Exports what is buffered; False when it did not finish in time."""
+        return bool(self.provider.force_flush(timeout_ms))
+
+    def shutdown(self) -> None:
+        self.provider.shutdown()
+
+
+_OTEL: OtelRecorder | None = None
+
+
+def otel_requested() -> bool:
+    """Whether the environment asks for OTLP export (an OTLP endpoint is set, the SDK not disabled)."""
+    if os.environ.get("OTEL_SDK_DISABLED", "").strip().lower() == "true":
+        return False
+    return bool(
+        os.environ.get("OTEL_EXPORTER_OTLP_TRACES_ENDPOINT") or os.environ.get("OTEL_EXPORTER_OTLP_ENDPOINT")
+    )
+
+
+def configure_otel(provider: Any = None, endpoint: str | None = None) -> OtelRecorder:
+    """Turns OpenTelemetry export on for this process (see :class:`OtelRecorder`); the current and
+    every later tracer installed with :func:`set_tracer` exports its spans. Replaces (and shuts
+    down) a previous configuration."""
+    global _OTEL
+    previous, _OTEL = _OTEL, OtelRecorder(provider, endpoint)
+    if previous is not None:
+        _TRACER.recorders[:] = [r for r in _TRACER.recorders if r is not previous]
+        previous.shutdown()
+    _attach_otel(_TRACER)
+    return _OTEL
+
+
+def otel_recorder() -> OtelRecorder | None:
+    """The process's OTel recorder, made from the environment on first use when it asks for one."""
+    if _OTEL is None and otel_requested():
+        configure_otel()
+    return _OTEL
+
+
+def disable_otel() -> None:
+    """Stops exporting: flushes and shuts the recorder down and detaches it from the tracer."""
+    global _OTEL
+    if _OTEL is None:
+        return
+    _TRACER.recorders[:] = [r for r in _TRACER.recorders if r is not _OTEL]
+    _OTEL.shutdown()
+    _OTEL = None
+
+
+def _attach_otel(tracer: Tracer) -> None:
+    rec = otel_recorder()
+    if rec is not None and not any(r is rec for r in tracer.recorders):
+        tracer.recorders.append(rec)
+
+
 def get_tracer() -> Tracer:
     """The process-wide tracer (by default one in-memory recorder)."""
     return _TRACER
 
 
 def set_tracer(tracer: Tracer) -> Tracer:
-    """Installs ``tracer`` process-wide and returns the previous one."""
+    """Installs ``tracer`` process-wide and returns the previous one. When OpenTelemetry export is
+    configured (:func:`configure_otel` or the ``OTEL_EXPORTER_OTLP_*`` environment), the tracer
+    also gets the process's :class:`OtelRecorder`."""
     global _TRACER
+    _attach_otel(tracer)
     previous, _TRACER = _TRACER, tracer
     return previous
 

@@ -23,6 +23,7 @@ __all__ = [
     "__version__",
     "align_trajectory",
     "ate_rmse",
+    "blake3_hex",
     "camera_to_world",
     "dense_descriptor",
     "discrete_action",
@@ -420,6 +421,10 @@ class LocalWindow:
     def window_to_world(self, row: int, col: int) -> tuple[float, float]:
         """World (x, z) metres of a window cell centre (eq. gtm_unproject_app)."""
 
+def blake3_hex(data: bytes) -> str:
+    """Hex BLAKE3-256 of ``data`` (64 lowercase hex digits): the content address of map tiles and
+    of every blob in the checkpoint store. GIL released for inputs of 256 KiB or more."""
+
 @final
 class GlobalMap:
     """Unbounded world-aligned Global Top-Down Map in square tiles allocated on demand.
@@ -472,6 +477,30 @@ class GlobalMap:
         and ``features`` (N, D) are fused by confidence (features re-normalised). float32 is read
         without a copy. Returns points_ground / points_obstacle / points_ignored / cells_updated.
         NaN or empty input raises. GIL released.
+        """
+    def integrate_pixels(
+        self,
+        points_world: NDArray[np.float32] | NDArray[np.float64],
+        confidence: NDArray[np.float32] | NDArray[np.float64],
+        select: NDArray[np.bool_],
+        floor_y: float,
+        values: NDArray[np.float32] | NDArray[np.float64] | None = None,
+        value_confidence: NDArray[np.float32] | NDArray[np.float64] | None = None,
+        floor: NDArray[np.bool_] | None = None,
+        floor_disk: tuple[float, float, int, float] | None = None,
+    ) -> dict[str, int]:
+        """Selects and fuses one frame given on its pixel grid.
+
+        ``points_world`` (..., 3) world frame (y up, metres; NaN allowed where not selected),
+        ``confidence`` (...) >= 0 and ``select`` (...) bool share the pixel grid (e.g. (H, W)).
+        The selected pixels are fused in row-major order, exactly as ``integrate`` of
+        ``points_world[select]``. With ``values``, ``value_confidence`` (...) and ``floor`` (...)
+        bool (all three or none), floor pixels carry their value with weight
+        ``max(confidence * value_confidence, 1e-3)``, the other selected pixels value 0 with weight
+        ``max(confidence, 1e-3)``. ``floor_disk = (center_x_m, center_z_m, radius_cells,
+        confidence)`` then adds one floor point at ``floor_y`` on each cell centre ``(a, b)`` cells
+        from the centre with ``a^2 + b^2 <= radius_cells^2`` (a along x outer, b along z inner),
+        value 0. Returns the counts of ``integrate``. GIL released.
         """
     def mark_blocked_motion(
         self,

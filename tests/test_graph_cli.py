@@ -94,7 +94,7 @@ def test_trace_lists_tool_calls(
     db, _ = episode
     stats = _json(capsys, ["trace", "t1", "--db", str(db), "--summary", "--json"])
     assert isinstance(stats, dict)
-    for tool in ("rust_tools.GlobalMap.plan", "rust_tools.GlobalMap.integrate", "env.act"):
+    for tool in ("rust_tools.GlobalMap.plan", "rust_tools.GlobalMap.integrate_pixels", "env.act"):
         assert stats[tool]["count"] > 0 and stats[tool]["p95_ms"] >= stats[tool]["p50_ms"]
     spans = _json(capsys, ["trace", "t1", "--db", str(db), "--step", "2", "--json"])
     assert isinstance(spans, list) and spans and all(s["step"] == 2 for s in spans)

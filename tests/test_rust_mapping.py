@@ -140,3 +140,104 @@ def test_bad_construction_and_arguments() -> None:
         m.local_window((float("nan"), 0.0), 10)
     with pytest.raises(rust_tools.InvalidValueError):
         m.mark_blocked_motion((0.0, 0.0), float("inf"))
+
+
+# ---- integrate_pixels: selection, floor values and the blind-zone disk in one call ---------------
+
+
+def _reference_fusion(
+    m: rust_tools.GlobalMap,
+    points_hw3: np.ndarray,
+    conf_hw: np.ndarray,
+    select: np.ndarray,
+    floor_y: float,
+    semantics: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+    disk: tuple[float, float, int, float],
+) -> dict[str, int]:
+    """The numpy glue integrate_pixels replaced (graph.nodes.frames.fuse before it moved to Rust)."""
+    pts = points_hw3[select]
+    conf = conf_hw[select].astype(np.float32)
+    vals = None
+    if semantics is not None:
+        values, value_conf, floor = semantics
+        vals = np.where(floor[select], values[select], 0.0).astype(np.float32)
+        conf = np.maximum(conf * np.where(floor[select], value_conf[select], 1.0), 1e-3).astype(np.float32)
+    cx, cz, n, disk_conf = disk
+    g = np.arange(-n, n + 1, dtype=np.float32)
+    di, dj = np.meshgrid(g, g)
+    keep = di**2 + dj**2 <= n * n
+    offsets = np.stack([dj[keep], di[keep]], axis=1) * m.resolution_m
+    blind = np.empty((len(offsets), 3), dtype=np.float32)
+    blind[:, 0] = offsets[:, 0] + np.float32(cx)
+    blind[:, 1] = floor_y
+    blind[:, 2] = offsets[:, 1] + np.float32(cz)
+    pts = np.concatenate([pts, blind])
+    conf = np.concatenate([conf, np.full(len(blind), disk_conf, np.float32)])
+    if vals is not None:
+        vals = np.concatenate([vals, np.zeros(len(blind), np.float32)])
+    return m.integrate(pts, conf, floor_y, vals)
+
+
+def _pixel_frame(seed: int, h: int, w: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    pts = np.stack(
+        [rng.uniform(-2, 2, (h, w)), rng.uniform(-0.3, 1.5, (h, w)), rng.uniform(-2, 2, (h, w))], axis=-1
+    ).astype(np.float32)
+    select = rng.uniform(size=(h, w)) < 0.7
+    pts[~select] = np.nan
+    return {
+        "points": pts,
+        "conf": rng.uniform(0.0, 1.0, (h, w)).astype(np.float32),
+        "select": select,
+        "values": rng.uniform(0.0, 1.0, (h, w)).astype(np.float32),
+        "value_conf": np.where(rng.uniform(size=(h, w)) < 0.2, 0.0, rng.uniform(0, 1, (h, w))).astype(
+            np.float32
+        ),
+        "floor": np.abs(pts[..., 1]) <= 0.1,
+    }
+
+
+@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("with_values", [False, True])
+def test_integrate_pixels_equals_the_numpy_glue_bit_for_bit(seed: int, with_values: bool) -> None:
+    f = _pixel_frame(seed, 24 + seed, 31)
+    disk = (0.35 + 0.05 * seed, -0.6, 3 + seed % 3, 0.1)
+    ref = rust_tools.GlobalMap(tile_size=16)
+    rust = rust_tools.GlobalMap(tile_size=16)
+    for k in range(3):  # successive frames, so the decay and running means are compared too
+        g = _pixel_frame(seed * 10 + k, 24 + seed, 31) if k else f
+        semk = (g["values"], g["value_conf"], g["floor"]) if with_values else None
+        a = _reference_fusion(ref, g["points"], g["conf"], g["select"], 0.0, semk, disk)
+        kw = {"values": semk[0], "value_confidence": semk[1], "floor": semk[2]} if semk else {}
+        b = rust.integrate_pixels(g["points"], g["conf"], g["select"], 0.0, floor_disk=disk, **kw)
+        assert a == b
+    assert [t[1] for t in ref.snapshot_all()] == [t[1] for t in rust.snapshot_all()]
+
+
+def test_integrate_pixels_bad_inputs() -> None:
+    f = _pixel_frame(0, 8, 9)
+    m = rust_tools.GlobalMap()
+    with pytest.raises(rust_tools.ShapeError, match="match select"):
+        m.integrate_pixels(f["points"][:, :-1], f["conf"], f["select"], 0.0)
+    with pytest.raises(rust_tools.ShapeError, match="dtype bool"):
+        m.integrate_pixels(f["points"], f["conf"], f["select"].astype(np.uint8), 0.0)
+    with pytest.raises(rust_tools.InvalidValueError, match="all or none"):
+        m.integrate_pixels(f["points"], f["conf"], f["select"], 0.0, values=f["values"])
+    with pytest.raises(rust_tools.InvalidValueError, match="not finite"):
+        m.integrate_pixels(f["points"], f["conf"], np.ones_like(f["select"]), 0.0)  # NaN points selected
+    with pytest.raises(rust_tools.InvalidValueError, match="radius"):
+        m.integrate_pixels(f["points"], f["conf"], f["select"], 0.0, floor_disk=(0.0, 0.0, 10_000, 0.1))
+    assert m.tile_count == 0
+    # a float64 confidence equals its float32 cast
+    a, b = rust_tools.GlobalMap(), rust_tools.GlobalMap()
+    a.integrate_pixels(f["points"], f["conf"], f["select"], 0.0)
+    b.integrate_pixels(f["points"], f["conf"].astype(np.float64), f["select"], 0.0)
+    assert [t[1] for t in a.snapshot_all()] == [t[1] for t in b.snapshot_all()]
+
+
+def test_blake3_hex_is_the_tile_hash() -> None:
+    m = rust_tools.GlobalMap()
+    m.integrate(np.zeros((1, 3), np.float32), np.ones(1, np.float32), 0.0)
+    (_, tile_hash, data) = m.snapshot_all()[0]
+    assert rust_tools.blake3_hex(bytes(data)) == tile_hash
+    assert rust_tools.blake3_hex(b"") == "af1349b9f5f9a1a6a0404dea36dcc9499bcb25c9adc112b7cc9a93cae41f3262"

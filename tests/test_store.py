@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import sqlite3
 from pathlib import Path
+from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from graph.store import CheckpointStore, StoreError, blob_hash
@@ -66,3 +68,106 @@ def test_truncated_database_is_a_clear_error(tmp_path: Path) -> None:
         store = CheckpointStore(path)
         for row in store.conn.execute("SELECT hash FROM lgvln_blobs"):
             store.get_blob(row[0])
+
+
+def test_codecs_small_raw_large_zstd(tmp_path: Path) -> None:
+    from graph.store import CODEC_RAW, CODEC_ZSTD, COMPRESS_MIN_BYTES
+
+    with CheckpointStore(tmp_path / "c.db") as store:
+        small = store.put_blob(b"s" * (COMPRESS_MIN_BYTES - 1))
+        large = store.put_blob(b"tile" * 4000)
+        noise = store.put_blob(np.random.default_rng(0).bytes(4096))  # incompressible: kept raw
+        codec = dict(store.conn.execute("SELECT hash, codec FROM lgvln_blobs").fetchall())
+        assert codec[small] == CODEC_RAW and codec[large] == CODEC_ZSTD and codec[noise] == CODEC_RAW
+        stored = store.conn.execute(
+            "SELECT LENGTH(data) FROM lgvln_blobs WHERE hash = ?", (large,)
+        ).fetchone()
+        assert stored[0] < 16000 // 10
+        assert store.get_blob(large) == b"tile" * 4000
+        store.conn.execute("UPDATE lgvln_blobs SET codec = 7 WHERE hash = ?", (small,))
+        with pytest.raises(StoreError, match="unknown codec"):
+            store.get_blob(small)
+
+
+def test_older_schema_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "old.db"
+    with CheckpointStore(path) as store:
+        store.set_meta("schema_version", "1")
+    with pytest.raises(StoreError, match="store schema 1"):
+        CheckpointStore(path)
+
+
+def test_open_store_picks_the_backend(tmp_path: Path) -> None:
+    from graph.store import CheckpointStoreBase, is_server_url, open_store
+
+    with open_store(str(tmp_path / "x.db")) as store:
+        assert isinstance(store, CheckpointStore) and isinstance(store, CheckpointStoreBase)
+        assert store.location == str(tmp_path / "x.db")
+    assert is_server_url("postgresql://u@h/db") and is_server_url("postgres://h/db")
+    assert not is_server_url(str(tmp_path / "postgresql.db"))
+
+
+def test_commit_map_writes_changed_tiles_and_the_manifest_once(tmp_path: Path) -> None:
+    import rust_tools
+    from graph.config import AgentConfig
+    from graph.mapstore import commit_map, new_map, restore_map
+
+    with CheckpointStore(tmp_path / "m.db") as store:
+        # a context holder with the three things commit_map uses (store, caches, world map)
+        ctx = SimpleNamespace(store=store, caches={}, world_map=new_map(AgentConfig()), config=AgentConfig())
+        rng = np.random.default_rng(1)
+        pts = rng.uniform(-4, 4, (3000, 3)).astype(np.float32)
+        pts[:, 1] = 0.0
+        ctx.world_map.integrate(pts, np.ones(3000, np.float32), 0.0)
+        first = commit_map(ctx)  # type: ignore[arg-type]
+        store.flush()  # the commit writes in the background
+        n_tiles = ctx.world_map.tile_count
+        assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 1
+        assert commit_map(ctx) == first  # nothing changed: same manifest, nothing new written  # type: ignore[arg-type]
+        store.flush()
+        assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 1
+        ctx.world_map.integrate(np.array([[0.01, 0.0, 0.01]], np.float32), np.ones(1, np.float32), 0.0)
+        second = commit_map(ctx)  # type: ignore[arg-type]
+        store.flush()
+        assert second != first
+        assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 3
+        tiles = store.get_json(second)["tiles"]
+        assert len(tiles) == n_tiles and all(store.has_blob(h) for h in tiles.values())
+        # restoring the manifest gives the same map, bit for bit
+        want = [t[1] for t in ctx.world_map.snapshot_all()]
+        restore_map(ctx, store, first)  # type: ignore[arg-type]
+        assert [t[1] for t in ctx.world_map.snapshot_all()] != want
+        restore_map(ctx, store, second)  # type: ignore[arg-type]
+        assert [t[1] for t in ctx.world_map.snapshot_all()] == want
+        # a manifest naming a tampered tile is refused
+        h = next(iter(tiles.values()))
+        store.conn.execute("UPDATE lgvln_blobs SET data = ?, codec = 0 WHERE hash = ?", (b"x" * 10, h))
+        with pytest.raises(StoreError):
+            restore_map(ctx, store, second)  # type: ignore[arg-type]
+        assert isinstance(ctx.world_map, rust_tools.GlobalMap)
+
+
+def test_background_blobs_are_readable_at_once_and_stored_before_any_checkpoint(tmp_path: Path) -> None:
+    from langgraph.checkpoint.base import empty_checkpoint
+
+    with CheckpointStore(tmp_path / "bg.db") as store:
+        items = [(blob_hash(bytes([i]) * 2000), bytes([i]) * 2000) for i in range(20)]
+        store.put_blobs(items, background=True)
+        assert all(store.get_blob(h) == d for h, d in items)  # pending blobs are visible
+        # the checkpointer writes a checkpoint only after the pending blobs are stored
+        store.put_blobs([(blob_hash(b"late" * 300), b"late" * 300)], background=True)
+        cfg = {"configurable": {"thread_id": "t", "checkpoint_ns": ""}}
+        store.saver.put(cfg, empty_checkpoint(), {"step": 0}, {})  # type: ignore[arg-type]
+        n = store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0]
+        assert n == 21
+    with CheckpointStore(tmp_path / "bg.db") as store:  # and they are really in the file
+        assert store.get_blob(items[7][0]) == items[7][1]
+
+
+def test_a_failed_background_write_surfaces(tmp_path: Path) -> None:
+    store = CheckpointStore(tmp_path / "f.db")
+    store.conn.close()  # every write now fails
+    store.put_blobs([(blob_hash(b"x" * 600), b"x" * 600)], background=True)
+    with pytest.raises(StoreError, match="writing blobs"):
+        store.flush()
+    store.close()

@@ -125,7 +125,8 @@ def _cmd_graph(args: argparse.Namespace) -> int:
             f"{mode:15s} overhead {d['overhead_ms_per_step']:.2f} ms/step (p95 {d['overhead_ms_p95']:.2f}), "
             f"checkpoint {d['checkpoint_bytes_median'] / 1024:.1f} KB median, "
             f"{d['db_bytes_per_step'] / 1024:.1f} KB of database per step, "
-            f"{int(d['checkpoints'])} checkpoints"
+            f"{int(d['checkpoints'])} checkpoints; LangGraph floor {d['langgraph_floor_ms_per_step']:.2f} "
+            f"ms/step (overhead / floor {d['overhead_over_floor']:.2f})"
         )
     return 0
 

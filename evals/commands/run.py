@@ -18,11 +18,35 @@ def _fail(msg: str) -> int:
 
 
 def _open_store(db: str, must_exist: bool) -> Any:
-    from graph.store import CheckpointStore
+    """The store ``--db`` names (an SQLite path, or a postgresql:// URL: see graph.store.open_store)."""
+    from graph.store import is_server_url, open_store
 
-    if must_exist and not Path(db).exists():
+    if must_exist and not is_server_url(db) and not Path(db).exists():
         raise FileNotFoundError(f"checkpoint database {db} does not exist")
-    return CheckpointStore(db)
+    return open_store(db)
+
+
+def _trace_base(db: str) -> str:
+    """Traces go beside an SQLite file; for a server store, under runs/ named after the server's
+    database (``runs/<host>_<port>_<dbname>``, no credentials)."""
+    import urllib.parse
+
+    from graph.store import is_server_url
+
+    if not is_server_url(db):
+        return db
+    u = urllib.parse.urlsplit(db)
+    name = f"{u.hostname or 'local'}_{u.port or 5432}_{u.path.strip('/') or 'postgres'}"
+    return str(Path("runs") / "".join(c if c.isalnum() or c in "-_." else "_" for c in name))
+
+
+def _setup_otel(args: argparse.Namespace) -> None:
+    """OpenTelemetry export of every trace span: --otel-endpoint, else the OTEL_EXPORTER_OTLP_*
+    environment (read when the runner installs its tracer)."""
+    from graph import tracing
+
+    if getattr(args, "otel_endpoint", None):
+        tracing.configure_otel(endpoint=args.otel_endpoint)
 
 
 def _summary(thread: str, out: dict[str, Any]) -> dict[str, Any]:
@@ -63,6 +87,7 @@ def _guard(fn: Any) -> Any:
         from graph.runner import RunError
         from graph.store import StoreError
         from graph.topology import TopologyError
+        from graph.tracing import TracingConfigError
 
         try:
             code: int = fn(args)
@@ -75,6 +100,7 @@ def _guard(fn: Any) -> Any:
             RunError,
             StoreError,
             TopologyError,
+            TracingConfigError,
             FileNotFoundError,
         ) as exc:
             return _fail(str(exc))
@@ -93,10 +119,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         granularity="node" if args.checkpoint_every == "node" else "step",
         max_actions=args.max_actions,
     )
+    _setup_otel(args)
     store = _open_store(args.db, must_exist=False)
     with store:
         runner, ep = build_runner(
-            spec, store, trace_path=trace_file(args.db, args.thread), rerun_path=args.rerun
+            spec, store, trace_path=trace_file(_trace_base(args.db), args.thread), rerun_path=args.rerun
         )
         text = ep.instruction.instruction_text
         runner.ctx.parser.parse(text)  # an empty or garbage instruction fails here, before any checkpoint
@@ -110,9 +137,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_resume(args: argparse.Namespace) -> int:
     from evals.agent import build_runner, spec_of_thread, trace_file
 
+    _setup_otel(args)
     with _open_store(args.db, must_exist=True) as store:
         spec = spec_of_thread(store, args.thread)
-        runner, _ = build_runner(spec, store, trace_path=trace_file(args.db, args.thread))
+        runner, _ = build_runner(spec, store, trace_path=trace_file(_trace_base(args.db), args.thread))
         out = runner.resume(args.thread)
         _print_summary(_summary(args.thread, dict(out)), args.json)
     return 0
@@ -158,9 +186,10 @@ def cmd_fork(args: argparse.Namespace) -> int:
         updates = _parse_sets(args.set or [])
     except ValueError as exc:
         return _fail(str(exc))
+    _setup_otel(args)
     with _open_store(args.db, must_exist=True) as store:
         spec = spec_of_thread(store, args.thread)
-        runner, _ = build_runner(spec, store, trace_path=trace_file(args.db, args.new_thread))
+        runner, _ = build_runner(spec, store, trace_path=trace_file(_trace_base(args.db), args.new_thread))
         out = runner.fork(args.thread, args.checkpoint, updates, args.new_thread)
         _print_summary(_summary(args.new_thread, dict(out)), args.json)
     return 0
@@ -188,7 +217,7 @@ def cmd_trace(args: argparse.Namespace) -> int:
     from evals.agent import trace_file
     from graph import tracing
 
-    path = trace_file(args.db, args.thread)
+    path = trace_file(_trace_base(args.db), args.thread)
     if not path.exists():
         return _fail(f"no trace for thread {args.thread!r} (expected {path})")
     spans = tracing.read_jsonl(path)
@@ -247,8 +276,21 @@ def cmd_graph(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--db", default=DEFAULT_DB, help="SQLite checkpoint database (default %(default)s)")
+        p.add_argument(
+            "--db",
+            default=DEFAULT_DB,
+            help="checkpoint store: an SQLite file path, or a postgresql://user:pw@host:port/db URL "
+            "(postgres extra) (default %(default)s)",
+        )
         p.add_argument("--json", action="store_true", help="print the result as JSON")
+
+    def otel(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--otel-endpoint",
+            metavar="URL",
+            help="also export every trace span to this OTLP/HTTP collector (base URL; otel extra); "
+            "default: the OTEL_EXPORTER_OTLP_ENDPOINT environment, if set",
+        )
 
     p = sub.add_parser("run", help="run one episode of the agent with checkpoints")
     p.add_argument("--episodes", help="R2R-CE episode file (default: generated val_unseen houses)")
@@ -265,11 +307,13 @@ def register(sub: Any) -> None:
         help="one checkpoint per decision step (default) or per node (debugging)",
     )
     common(p)
+    otel(p)
     p.set_defaults(func=_guard(cmd_run))
 
     p = sub.add_parser("resume", help="finish an interrupted thread exactly where it stopped")
     p.add_argument("thread")
     common(p)
+    otel(p)
     p.set_defaults(func=_guard(cmd_resume))
 
     p = sub.add_parser("history", help="one row per checkpoint of a thread")
@@ -283,6 +327,7 @@ def register(sub: Any) -> None:
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="state value to change (JSON)")
     p.add_argument("--thread", dest="new_thread", required=True, help="the new thread id")
     common(p)
+    otel(p)
     p.set_defaults(func=_guard(cmd_fork))
 
     p = sub.add_parser("trace", help="node path and tool calls of a thread, or per-tool timing")

@@ -73,47 +73,35 @@ def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProduct
 BLIND_ZONE_CONFIDENCE = 0.1
 
 
-def blind_zone_points(ctx: RunContext, fp: FrameProducts) -> NDArray[np.float32]:
-    """Floor points on the disk under the camera that it cannot see: the agent stands there, so the
-    floor is taken as traversable (observed obstacles still mask it, occupancy takes precedence).
-    One point per map cell, at the cell centres around the agent's cell."""
+def blind_zone_disk(ctx: RunContext, fp: FrameProducts) -> tuple[float, float, int, float]:
+    """The floor disk under the camera that it cannot see: the agent stands there, so the floor is
+    taken as traversable (observed obstacles still mask it, occupancy takes precedence). As
+    ``GlobalMap.integrate_pixels``'s ``floor_disk``: one point per map cell centre within
+    ``ceil(blind_zone_m / resolution_m)`` cells of the agent's cell."""
     res = ctx.config.mapping.resolution_m
-    offsets = ctx.caches.get("blind_disk")
-    if offsets is None:
-        n = math.ceil(ctx.config.mapping.blind_zone_m / res)
-        g = np.arange(-n, n + 1, dtype=np.float32)
-        di, dj = np.meshgrid(g, g)
-        keep = di**2 + dj**2 <= n * n
-        offsets = np.stack([dj[keep], di[keep]], axis=1) * res
-        ctx.caches["blind_disk"] = offsets
+    radius_cells = math.ceil(ctx.config.mapping.blind_zone_m / res)
     t = fp.T_cam_to_world.translation
     cx, cz = round(float(t[0]) / res) * res, round(float(t[2]) / res) * res
-    out = np.empty((len(offsets), 3), dtype=np.float32)
-    out[:, 0] = offsets[:, 0] + cx
-    out[:, 1] = fp.floor_y
-    out[:, 2] = offsets[:, 1] + cz
-    return out
+    return cx, cz, radius_cells, BLIND_ZONE_CONFIDENCE
 
 
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
-    """Integrates the frame's selected points (and semantic values on them) into the global map."""
+    """Integrates the frame's selected points (semantic values on its floor points) and the blind
+    zone disk into the global map: one Rust call, which does the selection too."""
     if not fp.usable:
         return {"fused": False}
-    sel = fp.select
-    pts = fp.points_world[sel]
-    conf = fp.frame.confidence[sel].astype(np.float32)
-    vals = None
-    if values is not None and value_conf is not None:
-        # values are carried by floor points only (M_nav); elsewhere they say "no value here"
-        vals = np.where(fp.floor[sel], values[sel], 0.0).astype(np.float32)
-        conf = np.maximum(conf * np.where(fp.floor[sel], value_conf[sel], 1.0), 1e-3).astype(np.float32)
-    blind = blind_zone_points(ctx, fp)
-    pts = np.concatenate([pts, blind])
-    conf = np.concatenate([conf, np.full(len(blind), BLIND_ZONE_CONFIDENCE, np.float32)])
-    if vals is not None:
-        vals = np.concatenate([vals, np.zeros(len(blind), np.float32)])
+    with_values = values is not None and value_conf is not None
     stats = tracing.call(
-        "rust_tools.GlobalMap.integrate", ctx.world_map.integrate, pts, conf, fp.floor_y, vals
+        "rust_tools.GlobalMap.integrate_pixels",
+        ctx.world_map.integrate_pixels,
+        fp.points_world,
+        fp.frame.confidence,
+        fp.select,
+        fp.floor_y,
+        values=values if with_values else None,
+        value_confidence=value_conf if with_values else None,
+        floor=fp.floor if with_values else None,
+        floor_disk=blind_zone_disk(ctx, fp),
     )
     return {"fused": True, **dict(stats)}
 

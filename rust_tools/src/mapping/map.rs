@@ -211,6 +211,45 @@ pub struct Semantics<'a> {
     pub features: Option<&'a [f32]>,
 }
 
+/// Per-pixel semantics carried by the floor pixels of a [`PixelFrame`] (the navigable mask).
+#[derive(Debug, Clone, Copy)]
+pub struct FloorValues<'a> {
+    /// `(N,)` semantic value of each pixel, in [0, 1].
+    pub values: &'a [f32],
+    /// `(N,)` confidence of each pixel's value, >= 0; it scales the pixel's weight.
+    pub confidence: &'a [f32],
+    /// `(N,)` pixels on the floor band: only these carry their value.
+    pub floor: &'a [bool],
+}
+
+/// One frame on its pixel grid, before selection (see [`GlobalMap::integrate_pixels`]).
+#[derive(Debug, Clone, Copy)]
+pub struct PixelFrame<'a> {
+    /// `(N, 3)` row-major world points `(x, y, z)` (y up, metres); unselected pixels are not
+    /// read, so they may hold NaN.
+    pub points_xyz: &'a [f32],
+    /// `(N,)` weight of each pixel's point.
+    pub confidence: &'a [f32],
+    /// `(N,)` the pixels to fuse.
+    pub select: &'a [bool],
+    pub floor_values: Option<FloorValues<'a>>,
+}
+
+/// A prior disk of floor points, one at each cell centre within `radius_cells` of a centre cell
+/// (the blind zone under the camera, which the agent stands on).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FloorDisk {
+    /// World `(x, z)` metres of the centre cell's centre.
+    pub center_xz: [f32; 2],
+    /// Cells `(a, b)` with `a^2 + b^2 <= radius_cells^2` around the centre get a point.
+    pub radius_cells: u32,
+    /// Weight of each disk point (observed points weigh their confidence).
+    pub confidence: f32,
+}
+
+/// Smallest weight of a selected point whose value confidence scaled its weight to ~0.
+pub const MIN_VALUE_WEIGHT: f32 = 1e-3;
+
 /// The unbounded world-aligned map.
 #[derive(Debug, Clone)]
 pub struct GlobalMap {
@@ -459,6 +498,88 @@ impl GlobalMap {
             stats.cells_updated += 1;
         }
         Ok(stats)
+    }
+
+    /// Selects and fuses one frame given on its pixel grid, then a prior floor disk: the points
+    /// of the selected pixels in pixel order, weighted by their confidence; with `floor_values`,
+    /// floor pixels carry their value and weigh `max(confidence * value_confidence,`
+    /// [`MIN_VALUE_WEIGHT`]`)`, other selected pixels carry value 0 (no semantic value there)
+    /// and weigh `max(confidence, MIN_VALUE_WEIGHT)`; then the `disk` points at height
+    /// `floor_y` with value 0. Exactly [`GlobalMap::integrate_flat`] of those points.
+    pub fn integrate_pixels(
+        &mut self,
+        frame: PixelFrame<'_>,
+        floor_y: f32,
+        disk: Option<FloorDisk>,
+    ) -> ToolResult<IntegrateStats> {
+        let n = frame.select.len();
+        if frame.points_xyz.len() != 3 * n {
+            return Err(ToolError::shape(format!(
+                "{n} pixels but {} point coordinates (expected {})",
+                frame.points_xyz.len(),
+                3 * n
+            )));
+        }
+        if frame.confidence.len() != n {
+            return Err(ToolError::shape(format!("{n} pixels but {} confidences", frame.confidence.len())));
+        }
+        if let Some(fv) = frame.floor_values {
+            let lens = [fv.values.len(), fv.confidence.len(), fv.floor.len()];
+            if lens.iter().any(|&l| l != n) {
+                return Err(ToolError::shape(format!(
+                    "{n} pixels but values / value confidences / floor mask of lengths {lens:?}"
+                )));
+            }
+        }
+        let disk_offsets = match disk {
+            Some(d) => {
+                if !(d.center_xz.iter().all(|v| v.is_finite())
+                    && d.confidence.is_finite()
+                    && d.confidence >= 0.0)
+                {
+                    return Err(ToolError::value(
+                        "floor disk centre and confidence must be finite, confidence >= 0",
+                    ));
+                }
+                disk_offsets(d.radius_cells)?
+            }
+            None => Vec::new(),
+        };
+        let k = frame.select.iter().filter(|&&s| s).count();
+        let total = k + disk_offsets.len();
+        let mut pts: Vec<f32> = Vec::with_capacity(3 * total);
+        let mut conf: Vec<f32> = Vec::with_capacity(total);
+        let mut vals: Option<Vec<f32>> = frame.floor_values.map(|_| Vec::with_capacity(total));
+        for (i, _) in frame.select.iter().enumerate().filter(|(_, s)| **s) {
+            pts.extend_from_slice(&frame.points_xyz[3 * i..3 * i + 3]);
+            let c = frame.confidence[i];
+            match (frame.floor_values, vals.as_mut()) {
+                (Some(fv), Some(v)) => {
+                    let (value, w) =
+                        if fv.floor[i] { (fv.values[i], c * fv.confidence[i]) } else { (0.0, c) };
+                    v.push(value);
+                    // NaN stays NaN so that validation reports it
+                    conf.push(if w.is_nan() { w } else { w.max(MIN_VALUE_WEIGHT) });
+                }
+                _ => conf.push(c),
+            }
+        }
+        if let Some(d) = disk {
+            let r = self.params.resolution_m;
+            for (a, b) in disk_offsets {
+                pts.extend_from_slice(&[
+                    a as f32 * r + d.center_xz[0],
+                    floor_y,
+                    b as f32 * r + d.center_xz[1],
+                ]);
+                conf.push(d.confidence);
+                if let Some(v) = vals.as_mut() {
+                    v.push(0.0);
+                }
+            }
+        }
+        let sem = Semantics { values: vals.as_deref(), features: None };
+        self.integrate_flat(&pts, &conf, floor_y, sem)
     }
 
     /// Motion-consistency mark (paper §Global BEV map): a forward command from `start_xz` with
@@ -813,6 +934,28 @@ impl LocalWindow {
     }
 }
 
+/// Largest accepted [`FloorDisk::radius_cells`] (a 10 m disk at 5 cm cells).
+pub const MAX_DISK_RADIUS_CELLS: u32 = 200;
+
+/// Cell offsets `(a, b)` (a along x, b along z) with `a^2 + b^2 <= r^2`, `a` outer, `b` inner.
+fn disk_offsets(radius_cells: u32) -> ToolResult<Vec<(i32, i32)>> {
+    if radius_cells > MAX_DISK_RADIUS_CELLS {
+        return Err(ToolError::value(format!(
+            "floor disk radius {radius_cells} cells exceeds {MAX_DISK_RADIUS_CELLS}"
+        )));
+    }
+    let n = radius_cells as i32;
+    let mut out = Vec::with_capacity((4 * n * n + 4 * n + 1) as usize);
+    for a in -n..=n {
+        for b in -n..=n {
+            if a * a + b * b <= n * n {
+                out.push((a, b));
+            }
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -994,6 +1137,104 @@ mod tests {
         // wrong key
         assert!(matches!(fresh.restore(&[((99, 99), *h, b)], false), Err(ToolError::Snapshot(_))));
         assert!(fresh == m, "failed restores change nothing");
+    }
+
+    #[test]
+    fn disk_offsets_are_the_cells_within_the_radius() {
+        assert_eq!(disk_offsets(0).unwrap(), vec![(0, 0)]);
+        let d = disk_offsets(2).unwrap();
+        // 13 cells: the centre, 4 at distance 1, 4 at sqrt 2, 4 at 2
+        assert_eq!(d.len(), 13);
+        assert_eq!(d[0], (-2, 0), "a outer, b inner");
+        assert!(d.iter().all(|(a, b)| a * a + b * b <= 4));
+        assert!(matches!(disk_offsets(MAX_DISK_RADIUS_CELLS + 1), Err(ToolError::Value(_))));
+    }
+
+    #[test]
+    fn integrate_pixels_checks_its_inputs() {
+        let mut m = map(0);
+        let pts = [0.0f32; 6];
+        let frame =
+            PixelFrame { points_xyz: &pts, confidence: &[1.0], select: &[true, true], floor_values: None };
+        assert!(matches!(m.integrate_pixels(frame, 0.0, None), Err(ToolError::Shape(_))));
+        let sel = [true, false];
+        let frame =
+            PixelFrame { points_xyz: &pts, confidence: &[1.0, 1.0], select: &sel, floor_values: None };
+        let nan_disk = FloorDisk { center_xz: [f32::NAN, 0.0], radius_cells: 1, confidence: 0.1 };
+        assert!(matches!(m.integrate_pixels(frame, 0.0, Some(nan_disk)), Err(ToolError::Value(_))));
+        let fv = FloorValues { values: &[0.5], confidence: &[1.0, 1.0], floor: &sel };
+        let frame = PixelFrame { floor_values: Some(fv), ..frame };
+        assert!(matches!(m.integrate_pixels(frame, 0.0, None), Err(ToolError::Shape(_))));
+        // a NaN value confidence on a selected floor pixel is reported, not clamped away
+        let fv = FloorValues { values: &[0.5, 0.5], confidence: &[f32::NAN, 1.0], floor: &sel };
+        let frame = PixelFrame { floor_values: Some(fv), ..frame };
+        assert!(matches!(m.integrate_pixels(frame, 0.0, None), Err(ToolError::Value(_))));
+        assert_eq!(m.tile_count(), 0, "failed integrations change nothing");
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(32))]
+        /// integrate_pixels == integrate_flat of the points gathered by hand (same order)
+        #[test]
+        fn integrate_pixels_is_select_then_integrate(
+            seed in any::<u64>(), n in 1usize..300, with_values in any::<bool>(), radius in 0u32..6,
+        ) {
+            use rand::{Rng, SeedableRng};
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+            let floor_y = 0.3f32;
+            let mut pts = vec![f32::NAN; 3 * n];
+            let mut conf = vec![0.0f32; n];
+            let mut select = vec![false; n];
+            let mut floor = vec![false; n];
+            let mut values = vec![0.0f32; n];
+            let mut vconf = vec![0.0f32; n];
+            for i in 0..n {
+                select[i] = rng.random::<f32>() < 0.7;
+                if select[i] {
+                    pts[3 * i] = rng.random_range(-2.0..2.0);
+                    pts[3 * i + 1] = floor_y + rng.random_range(-0.2..1.0);
+                    pts[3 * i + 2] = rng.random_range(-2.0..2.0);
+                }
+                conf[i] = rng.random_range(0.0..1.0);
+                floor[i] = rng.random::<f32>() < 0.5;
+                values[i] = rng.random_range(0.0..1.0);
+                vconf[i] = if rng.random::<f32>() < 0.2 { 0.0 } else { rng.random_range(0.0..1.0) };
+            }
+            let disk = FloorDisk { center_xz: [0.35, -0.4], radius_cells: radius, confidence: 0.1 };
+            let fv = FloorValues { values: &values, confidence: &vconf, floor: &floor };
+            let frame = PixelFrame {
+                points_xyz: &pts, confidence: &conf, select: &select,
+                floor_values: with_values.then_some(fv),
+            };
+            let mut a = map(0);
+            let sa = a.integrate_pixels(frame, floor_y, Some(disk)).unwrap();
+            // the reference: gather by hand
+            let (mut p, mut c, mut v) = (Vec::new(), Vec::new(), Vec::new());
+            for i in (0..n).filter(|&i| select[i]) {
+                p.extend_from_slice(&pts[3 * i..3 * i + 3]);
+                if with_values {
+                    v.push(if floor[i] { values[i] } else { 0.0 });
+                    c.push((conf[i] * if floor[i] { vconf[i] } else { 1.0 }).max(1e-3));
+                } else {
+                    c.push(conf[i]);
+                }
+            }
+            let r = radius as i32;
+            for a in -r..=r {
+                for b in -r..=r {
+                    if a * a + b * b <= r * r {
+                        p.extend_from_slice(&[a as f32 * 0.05 + 0.35, floor_y, b as f32 * 0.05 - 0.4]);
+                        c.push(0.1);
+                        v.push(0.0);
+                    }
+                }
+            }
+            let mut b = map(0);
+            let sem = Semantics { values: with_values.then_some(v.as_slice()), features: None };
+            let sb = b.integrate_flat(&p, &c, floor_y, sem).unwrap();
+            prop_assert_eq!(sa, sb);
+            prop_assert!(a == b, "maps differ");
+        }
     }
 
     #[test]

@@ -2,4 +2,7 @@
 
 pub mod map;
 
-pub use map::{GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, Semantics, TileKey};
+pub use map::{
+    FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
+    Semantics, TileKey, MIN_VALUE_WEIGHT,
+};

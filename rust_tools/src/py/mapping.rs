@@ -10,7 +10,10 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
 use crate::error::ToolError;
-use crate::mapping::{GlobalMap, HeightBands, LocalWindow, MapParams, Semantics, TileKey};
+use crate::mapping::{
+    FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
+    Semantics, TileKey,
+};
 
 /// A float argument: a borrowed float32 numpy array, or float64 converted to float32.
 enum FloatArg<'py> {
@@ -50,6 +53,34 @@ fn floats<'py>(name: &str, obj: &Bound<'py, PyAny>, ndim: usize) -> PyResult<(Fl
         crate::py::planning::describe(obj)
     ))
     .into())
+}
+
+/// Reads a boolean array: its row-major data (borrowed when C-contiguous) and shape.
+fn bools<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<(PyReadonlyArrayDyn<'py, bool>, Vec<usize>)> {
+    match obj.cast::<PyArrayDyn<bool>>() {
+        Ok(a) => Ok((a.readonly(), a.shape().to_vec())),
+        Err(_) => Err(ToolError::shape(format!(
+            "{name} must be a numpy array of dtype bool, got {}",
+            crate::py::planning::describe(obj)
+        ))
+        .into()),
+    }
+}
+
+fn bool_data<'a>(ro: &'a PyReadonlyArrayDyn<'_, bool>) -> Cow<'a, [bool]> {
+    match ro.as_slice() {
+        Ok(s) => Cow::Borrowed(s),
+        Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
+    }
+}
+
+fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("points_ground", stats.points_ground)?;
+    d.set_item("points_obstacle", stats.points_obstacle)?;
+    d.set_item("points_ignored", stats.points_ignored)?;
+    d.set_item("cells_updated", stats.cells_updated)?;
+    Ok(d)
 }
 
 /// A fixed-size world-aligned window of the map (row from z, column from x, 0.05 m cells by
@@ -274,12 +305,84 @@ impl PyGlobalMap {
             let sem = Semantics { values: vals.as_deref(), features: feats.as_deref() };
             map.integrate_flat(&pts, &conf, floor_y, sem)
         })?;
-        let d = PyDict::new(py);
-        d.set_item("points_ground", stats.points_ground)?;
-        d.set_item("points_obstacle", stats.points_obstacle)?;
-        d.set_item("points_ignored", stats.points_ignored)?;
-        d.set_item("cells_updated", stats.cells_updated)?;
-        Ok(d)
+        stats_dict(py, stats)
+    }
+
+    /// Selects and fuses one frame given on its pixel grid (`GlobalMap::integrate_pixels`):
+    /// `points_world` (..., 3) float32/float64 world frame (y up, metres; NaN allowed where not
+    /// selected), `confidence` (...) >= 0 and `select` (...) bool over the same pixel grid (any
+    /// leading shape, e.g. (H, W)). The selected pixels' points are fused in row-major order;
+    /// with `values`, `value_confidence` (...) float and `floor` (...) bool (all three or none),
+    /// floor pixels carry their value with weight `max(confidence * value_confidence, 1e-3)` and
+    /// other selected pixels value 0 with weight `max(confidence, 1e-3)`. `floor_disk =
+    /// (center_x_m, center_z_m, radius_cells, confidence)` then adds a floor point at height
+    /// `floor_y` on every cell centre within `radius_cells` cells of the centre (value 0).
+    /// Returns the counts of `integrate`. GIL released.
+    #[pyo3(signature = (points_world, confidence, select, floor_y, values = None, value_confidence = None,
+                        floor = None, floor_disk = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn integrate_pixels<'py>(
+        &mut self,
+        py: Python<'py>,
+        points_world: &Bound<'py, PyAny>,
+        confidence: &Bound<'py, PyAny>,
+        select: &Bound<'py, PyAny>,
+        floor_y: f32,
+        values: Option<&Bound<'py, PyAny>>,
+        value_confidence: Option<&Bound<'py, PyAny>>,
+        floor: Option<&Bound<'py, PyAny>>,
+        floor_disk: Option<(f64, f64, u32, f32)>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let (sel, grid_shape) = bools("select", select)?;
+        let (pts, ps) = floats("points_world", points_world, grid_shape.len() + 1)?;
+        if ps[..ps.len() - 1] != grid_shape[..] || ps[ps.len() - 1] != 3 {
+            return Err(ToolError::shape(format!(
+                "points_world must have shape {grid_shape:?} + [3] to match select, got {ps:?}"
+            ))
+            .into());
+        }
+        let (conf, cs) = floats("confidence", confidence, grid_shape.len())?;
+        if cs != grid_shape {
+            return Err(
+                ToolError::shape(format!("confidence has shape {cs:?}, select {grid_shape:?}")).into()
+            );
+        }
+        let semantics = match (values, value_confidence, floor) {
+            (None, None, None) => None,
+            (Some(v), Some(vc), Some(f)) => {
+                let (v, vs) = floats("values", v, grid_shape.len())?;
+                let (vc, vcs) = floats("value_confidence", vc, grid_shape.len())?;
+                let (f, fs) = bools("floor", f)?;
+                if vs != grid_shape || vcs != grid_shape || fs != grid_shape {
+                    return Err(ToolError::shape(format!(
+                        "values {vs:?}, value_confidence {vcs:?} and floor {fs:?} must match select {grid_shape:?}"
+                    ))
+                    .into());
+                }
+                Some((v, vc, f))
+            }
+            _ => {
+                return Err(ToolError::value(
+                    "values, value_confidence and floor go together: give all or none",
+                )
+                .into())
+            }
+        };
+        let disk = floor_disk.map(|(x, z, radius_cells, confidence)| FloorDisk {
+            center_xz: [x as f32, z as f32],
+            radius_cells,
+            confidence,
+        });
+        let (pts, conf, sel) = (pts.data(), conf.data(), bool_data(&sel));
+        let sem = semantics.as_ref().map(|(v, vc, f)| (v.data(), vc.data(), bool_data(f)));
+        let map = &mut self.inner;
+        let stats = py.detach(|| {
+            let floor_values =
+                sem.as_ref().map(|(v, vc, f)| FloorValues { values: v, confidence: vc, floor: f });
+            let frame = PixelFrame { points_xyz: &pts, confidence: &conf, select: &sel, floor_values };
+            map.integrate_pixels(frame, floor_y, disk)
+        })?;
+        stats_dict(py, stats)
     }
 
     /// Occupancy evidence along a forward motion from `start_xz` (world metres) with heading
@@ -453,9 +556,26 @@ impl PyGlobalMap {
     }
 }
 
+/// Inputs at least this long are hashed with the GIL released (about 0.1 ms of work); shorter
+/// ones keep it, since handing the GIL to another thread costs more than they take.
+const HASH_DETACH_BYTES: usize = 256 * 1024;
+
+/// Hex BLAKE3-256 of `data` (64 lowercase hex digits): the content address of map tiles and of
+/// every blob in the checkpoint store. GIL released for inputs of 256 KiB or more.
+#[pyfunction]
+fn blake3_hex(py: Python<'_>, data: &[u8]) -> String {
+    let h = if data.len() >= HASH_DETACH_BYTES {
+        py.detach(|| GlobalMap::hash_bytes(data))
+    } else {
+        GlobalMap::hash_bytes(data)
+    };
+    h.iter().map(|x| format!("{x:02x}")).collect()
+}
+
 /// Registers the mapping classes and functions.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyGlobalMap>()?;
     m.add_class::<PyLocalWindow>()?;
+    m.add_function(wrap_pyfunction!(blake3_hex, m)?)?;
     Ok(())
 }
