@@ -38,7 +38,8 @@ from graph.perception.camera import backproject
 from graph.perception.descriptor import EmbeddedDescriptor
 from graph.perception.emulated_depth import EmulatedMonoDepth
 from graph.perception.mono import EmulatedMonoGeometry
-from graph.perception.pipeline import GeometryPipeline
+from graph.perception.pipeline import FrameGeometry, GeometryPipeline
+from graph.perception.registration import yaw_rotation_sim3
 from graph.perception.scale import MetricScale
 from graph.perception.types import GeometryResult
 
@@ -66,6 +67,7 @@ class RenderedFrame:
     depth_m: NDArray[np.float32]
     T_cam_to_world: NDArray[np.float64]
     scan: bool
+    action: int | None = None  # the action executed just before this frame (None for the first)
 
 
 @dataclass
@@ -88,15 +90,16 @@ def _vec3(v: Sequence[float]) -> Vec3:
 
 def trajectory_poses(
     episode: Episode, actions: Sequence[int], locations: Sequence[Sequence[float]], config: AgentConfig
-) -> list[tuple[Vec3, float, bool]]:
-    """(position, yaw, is_scan) per frame: the T_init-heading scan, then the ground-truth actions."""
+) -> list[tuple[Vec3, float, bool, int | None]]:
+    """(position, yaw, is_scan, action before the frame) per frame: the T_init-heading scan (TURN_LEFT),
+    then the ground-truth actions."""
     turn = math.radians(config.actions.turn_deg)
     yaw = quat_xyzw_to_yaw(episode.start_rotation)
     pos = _vec3(episode.start_position)
-    out: list[tuple[Vec3, float, bool]] = []
+    out: list[tuple[Vec3, float, bool, int | None]] = []
     for k in range(config.registration.init_headings):
-        out.append((pos, yaw + k * turn, True))
-    out.append((pos, yaw, False))  # after the last scan turn, back at the start heading
+        out.append((pos, yaw + k * turn, True, None if k == 0 else ACTION_TURN_LEFT))
+    out.append((pos, yaw, False, ACTION_TURN_LEFT))  # after the last scan turn, back at the start heading
     for i, a in enumerate(actions):
         if a == ACTION_STOP:
             break
@@ -106,7 +109,7 @@ def trajectory_poses(
             yaw -= turn
         elif a == ACTION_FORWARD and i + 1 < len(locations):
             pos = _vec3(locations[i + 1])
-        out.append((pos, yaw, False))
+        out.append((pos, yaw, False, int(a)))
     return out
 
 
@@ -121,10 +124,11 @@ def rendered_episodes(
         house = house_from_scene_id(ep.scene_id)
         out = RenderedEpisode(ep.episode_id, ep.scene_id)
         with HouseRenderer(house, cam.width_px, cam.height_px, cam.hfov_deg, cam.height_m) as renderer:
-            for pos, yaw, scan in trajectory_poses(ep, gt.actions, gt.locations, config)[:max_frames]:
+            for pos, yaw, scan, act in trajectory_poses(ep, gt.actions, gt.locations, config)[:max_frames]:
                 f = renderer.render(pos, yaw, depth=True)
                 assert f.depth is not None
-                out.frames.append(RenderedFrame(f.rgb, f.depth, camera_pose(pos, yaw, cam.height_m), scan))
+                T = camera_pose(pos, yaw, cam.height_m)
+                out.frames.append(RenderedFrame(f.rgb, f.depth, T, scan, act))
         yield out
 
 
@@ -247,22 +251,43 @@ class PoseRun:
     frames: int
 
 
-def run_pose(episode: RenderedEpisode, config: AgentConfig, use_filter: bool) -> PoseRun:
-    """Our mono pipeline over one episode, starting at the ground-truth first pose."""
+def run_pose(
+    episode: RenderedEpisode, config: AgentConfig, use_filter: bool, use_motion_prior: bool = True
+) -> PoseRun:
+    """Our mono pipeline over one episode, starting at the ground-truth first pose.
+
+    With ``use_motion_prior`` (the agent's way, graph.nodes.initialization) the pipeline is told
+    each commanded action, the scan headings are loop closed (``GeometryPipeline.scan_headings``)
+    and odometry restarts in metres at the start pose once the scan is back at its first heading;
+    without, the frames are registered one after the other with no prior (the paper's bare
+    pipeline)."""
     geometry = EmulatedMonoGeometry(config, episode.episode_id)
     desc = EmbeddedDescriptor(config.backends.descriptor_stride, config.backends.descriptor_radius)
     pipe = GeometryPipeline(config, geometry, desc, use_descriptor_filter=use_filter)
     T0 = rust_tools.Sim3.from_matrix(episode.frames[0].T_cam_to_world, 1e-6)
     pipe.reset(T0, episode_seed=episode.episode_id)
-    est, gt = [], []
+    est: list[rust_tools.Sim3] = []
+    gt: list[rust_tools.Sim3] = []
+    scan: list[FrameGeometry] = []
     failed = 0
     scanning = True
     for t, f in enumerate(episode.frames):
         if scanning and not f.scan:
             pipe.finish_scan()
             scanning = False
+            if use_motion_prior:
+                headings = pipe.scan_headings(
+                    scan, [g.rgb for g in episode.frames[: len(scan)]], ACTION_TURN_LEFT
+                )
+                if headings is not None:
+                    est[: len(scan)] = [T0 @ yaw_rotation_sim3(h, [0.0, 0.0, 0.0]) for h in headings]
+                pipe.odometry.reset(T0)  # back at the first heading: navigation starts here
         # the simulator pose goes to the depth error model only (see EmulatedMonoGeometry)
-        out = pipe.process(Observation(rgb=f.rgb, depth_m=f.depth_m, T_cam_to_world=f.T_cam_to_world), t)
+        obs = Observation(rgb=f.rgb, depth_m=f.depth_m, T_cam_to_world=f.T_cam_to_world)
+        actions = ([] if f.action is None else [f.action]) if use_motion_prior else None
+        out = pipe.process(obs, t, actions)
+        if scanning:
+            scan.append(out)
         if t > 0 and not out.fusion_ok:
             failed += 1
         est.append(out.T_cam_to_world)

@@ -223,3 +223,98 @@ def _wall_geometry(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarr
     d = np.full((n, n), 2.0, np.float32)
     v = np.ones((n, n), bool)
     return d, np.ones((n, n), np.float32), backproject(d, v, HFOV), v, False
+
+
+# ---- motion prior, loop closure, odometry units ------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT  # noqa: E402
+from graph.perception.registration import (  # noqa: E402
+    MonoOdometry,
+    close_yaw_loop,
+    motion_prior,
+    wrap_angle,
+    yaw_rad,
+    yaw_rotation_sim3,
+)
+
+
+def test_motion_prior_of_the_discrete_actions() -> None:
+    left = motion_prior([(TURN_LEFT, False)], CFG).T_cur_to_prev
+    forward_cam = left.rotation @ np.array([0.0, 0.0, -1.0])
+    assert forward_cam[0] < -0.49 and abs(yaw_rad(left.rotation) - math.radians(CFG.actions.turn_deg)) < 1e-9
+    right = motion_prior([(TURN_RIGHT, False)], CFG).T_cur_to_prev
+    assert abs(yaw_rad(right.rotation) + math.radians(CFG.actions.turn_deg)) < 1e-9
+    full = motion_prior([(TURN_LEFT, False)] * 12, CFG).T_cur_to_prev
+    np.testing.assert_allclose(full.matrix(), np.eye(4), atol=1e-9)
+    # a step then a turn ends 0.25 m ahead; a turn then a step ends 0.25 m ahead of the turned camera
+    a = motion_prior([(FORWARD, False), (TURN_LEFT, False)], CFG).T_cur_to_prev.translation
+    b = motion_prior([(TURN_LEFT, False), (FORWARD, False)], CFG).T_cur_to_prev.translation
+    np.testing.assert_allclose(a, [0.0, 0.0, -CFG.actions.forward_m], atol=1e-12)
+    assert b[0] < -0.1 and np.linalg.norm(b) == pytest.approx(CFG.actions.forward_m)
+    bumped = motion_prior([(FORWARD, True)], CFG)
+    assert bumped.translation_slack_m == pytest.approx(CFG.actions.forward_m / 2)
+    still = motion_prior([], CFG).T_cur_to_prev
+    assert (
+        still.matrix() == pytest.approx(np.eye(4))
+        and motion_prior([(STOP, False)], CFG).translation_slack_m == 0
+    )
+    with pytest.raises(ValueError, match="unknown action"):
+        motion_prior([(7, False)], CFG)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(3, 16),
+    bias_deg=st.floats(-3.0, 3.0),
+    sign=st.sampled_from([-1.0, 1.0]),
+    jitter=st.lists(st.floats(-5.0, 5.0), min_size=16, max_size=16),
+)
+def test_close_yaw_loop_removes_a_constant_bias(
+    n: int, bias_deg: float, sign: float, jitter: list[float]
+) -> None:
+    """Turns of any size summing to one full circle, each measured with the same bias: closing the
+    loop gives the true headings back exactly (the bias is what a chained registration accumulates)."""
+    base = [sign * 2 * math.pi / n + math.radians(j) for j in jitter[: n - 1]]
+    true = [*base, sign * 2 * math.pi - sum(base)]
+    measured = [t + math.radians(bias_deg) for t in true]
+    headings = close_yaw_loop(measured)
+    expected = np.cumsum([0.0, *true[:-1]])
+    assert len(headings) == n
+    np.testing.assert_allclose(headings, expected, atol=1e-9)
+    # without the closure the last heading would be off by (n - 1) biases
+    assert abs(sum(measured[:-1]) - expected[-1]) == pytest.approx(
+        abs(math.radians(bias_deg)) * (n - 1), abs=1e-9
+    )
+    with pytest.raises(ValueError):
+        close_yaw_loop([1.0])
+    assert wrap_angle(3 * math.pi) == pytest.approx(-math.pi)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    yaw=st.floats(-3.0, 3.0),
+    x=st.floats(-5.0, 5.0),
+    z=st.floats(-5.0, 5.0),
+    s=st.floats(0.5, 2.0),
+    k=st.floats(0.2, 5.0),
+)
+def test_odometry_rescale_makes_the_world_metric_about_the_start(
+    yaw: float, x: float, z: float, s: float, k: float
+) -> None:
+    """s0 replaces the provisional unit: the start pose stays and every world point scales by k about
+    it (so a scan in place keeps its geometry and later steps are metric)."""
+    start = yaw_rotation_sim3(0.3, [1.0, 1.25, -2.0])
+    odo = MonoOdometry(CFG)
+    odo.reset(start)
+    cur = start @ rust_tools.Sim3(s, yaw_rotation_sim3(yaw, [0, 0, 0]).quat_xyzw, [x, 0.1, z])
+    odo.T_cam_to_world = cur
+    p = np.array([[0.3, -0.2, -2.0], [1.0, 0.5, -4.0]])
+    before = cur.apply(p)  # points in the old unit
+    odo.rescale(1.0, k)
+    after = odo.T_cam_to_world.apply(p * k)  # the same pixels in the new unit
+    centre = start.translation
+    np.testing.assert_allclose(after, centre + k * (before - centre), atol=1e-8)
+    np.testing.assert_allclose(odo._T_origin.matrix(), start.matrix(), atol=1e-12)

@@ -216,3 +216,32 @@ def test_profiles_build_and_route_the_pose(episode, grounder: LabelGrounder, tmp
     with pytest.raises(MissingWeightsError, match="vggt_dir") as err:
         build_stack(cfg, grounder)
     assert "nope" in str(err.value) and "blip2_dir is not set" in str(err.value)
+
+
+def _heading_errors_deg(run) -> tuple[list[float], list[float]]:  # type: ignore[no-untyped-def]
+    """Absolute and step-to-step heading errors (degrees) of the estimated vs the true camera."""
+    from graph.perception.registration import rotation_angle_deg
+
+    absolute = [rotation_angle_deg(e.rotation.T @ g.rotation) for e, g in zip(run.est, run.gt, strict=True)]
+    steps = []
+    for t in range(1, len(run.est)):
+        rel_e = run.est[t - 1].rotation.T @ run.est[t].rotation
+        rel_g = run.gt[t - 1].rotation.T @ run.gt[t].rotation
+        steps.append(rotation_angle_deg(rel_e.T @ rel_g))
+    return absolute, steps
+
+
+def test_no_rotation_drift_over_the_scan_and_steps(episode) -> None:  # type: ignore[no-untyped-def]
+    """The 12-heading scan (30 deg turns in place, several of them on weakly textured views) and the
+    first steps of the path: with the commanded actions as motion prior and the scan loop closed,
+    no step loses a turn and the heading stays within a few degrees of the truth. (Without them, a
+    failed turn kept the previous pose, 30 deg off, and the scan drifted by ~8 deg.)"""
+    run = _run(episode, True)
+    absolute, steps = _heading_errors_deg(run)
+    assert episode.scan_frames == CFG.registration.init_headings and len(run.est) == 32
+    assert max(steps) < 2.5, steps
+    assert max(absolute) < 5.5, absolute
+    # level camera: no tilt creeps in
+    assert all(abs(T.rotation[1, 1] - 1.0) < 1e-9 for T in run.est)
+    # the prior is a gate, not a replacement: most frames are registered
+    assert run.failed <= len(run.est) // 3

@@ -14,7 +14,6 @@ from typing import Any
 import numpy as np
 from langgraph.runtime import Runtime
 
-import rust_tools
 from graph import tracing
 from graph.constraints import StepEvidence, start_sub_instruction
 from graph.context import RunContext
@@ -31,6 +30,8 @@ from graph.nodes.common import (
 )
 from graph.nodes.frames import FrameProducts, fuse, perceive_or_none, reconstruct
 from graph.nodes.pipeline_state import export_geometry_state
+from graph.perception.pipeline import GeometryPipeline
+from graph.perception.registration import yaw_rotation_sim3
 from graph.state import AgentState, bounded
 from graph.topology import node
 
@@ -77,18 +78,19 @@ def align_entities(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     return {"vocabulary": vocab}
 
 
-def _metric_scan_frame(ctx: RunContext, f: FrameProducts, s0: float) -> None:
+def _metric_scan_frame(ctx: RunContext, f: FrameProducts, s0: float, yaw_rad: float | None) -> None:
     """Re-expresses a scan frame taken before s0 was known in metres (in place).
 
     With the simulator pose (oracle, hybrid) only the depth is rescaled. With our odometry (mono)
-    the registered rotation is kept and the camera put at its scan position ``(0, h_cam, 0)``:
-    the scan turns the agent in place."""
+    the camera is put at its scan position ``(0, h_cam, 0)`` (the scan turns the agent in place)
+    with the loop-closed registered heading ``yaw_rad`` of :func:`_scan_headings`, level (the
+    camera is mounted level and turns about the vertical)."""
     if f.frame.scale == s0 and f.frame.registration is None:
         return
     h = ctx.config.camera.height_m
     T = f.T_cam_to_world
-    if f.frame.registration is not None:
-        T = rust_tools.Sim3(1.0, T.quat_xyzw, [0.0, h, 0.0])
+    if f.frame.registration is not None and yaw_rad is not None:
+        T = yaw_rotation_sim3(yaw_rad, [0.0, h, 0.0])
     k = s0 / float(f.frame.scale)
     pts = (f.frame.points_cam * k).reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(f.points_world.shape).astype(np.float32)
@@ -98,6 +100,21 @@ def _metric_scan_frame(ctx: RunContext, f: FrameProducts, s0: float) -> None:
     f.floor_y = float(T.translation[1]) - h
     f.floor = floor_points(world, f.select, f.floor_y, ctx.config.mapping.ground_tolerance_m)
     f.usable = bool(f.select.any())
+
+
+def _scan_headings(ctx: RunContext, frames: list[FrameProducts]) -> list[float] | None:
+    """Registered, loop-closed headings of the n scan frames (GeometryPipeline.scan_headings);
+    None without our odometry (simulator pose)."""
+    if not ctx.perception.uses_odometry:
+        return None
+    pipe: GeometryPipeline = ctx.perception.geometry
+    return tracing.call(
+        "perception.scan_headings",
+        pipe.scan_headings,
+        [f.frame for f in frames],
+        [f.obs.rgb for f in frames],
+        TURN_RIGHT,
+    )
 
 
 @node(
@@ -134,6 +151,7 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
     for i in range(n + MAX_EXTRA_HEADINGS):
         if i:
             tracing.call("env.act", ctx.env.act, TURN_RIGHT, scan=True)
+            pipe.command(TURN_RIGHT)  # the motion prior of registration
         frames.append(reconstruct(ctx, state, ctx.env.observe(), fi))
         fi += 1
         if i + 1 >= n:
@@ -150,8 +168,10 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
         return {**update, "phase": "termination", "outcome": "scale_not_valid"}
     vocab = state["vocabulary"][0] if state["vocabulary"] else {}
     scores: list[float] = []
-    for f in frames[:n]:
-        _metric_scan_frame(ctx, f, float(s0))
+    headings = _scan_headings(ctx, frames[:n])
+    ctx.caches["scan_headings_rad"] = headings
+    for i, f in enumerate(frames[:n]):
+        _metric_scan_frame(ctx, f, float(s0), None if headings is None else headings[i])
         fuse(ctx, f, None, None)
         if vocab:
             p, _ = perceive_or_none(ctx, state, f, vocab)
@@ -203,9 +223,10 @@ def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict
     # the first frame of navigation becomes the registration reference in metres
     pipe = ctx.perception.geometry
     yaw = -turns * math.radians(ctx.config.actions.turn_deg)
-    T0 = rust_tools.Sim3(
-        1.0, [0.0, math.sin(yaw / 2), 0.0, math.cos(yaw / 2)], [0.0, ctx.config.camera.height_m, 0.0]
-    )
+    headings = ctx.caches.get("scan_headings_rad")
+    if headings and k < len(headings):
+        yaw = float(headings[k])  # the registered heading the scan map was fused with
+    T0 = yaw_rotation_sim3(yaw, [0.0, ctx.config.camera.height_m, 0.0])
     if ctx.perception.uses_odometry:
         pipe.odometry.reset(T0)
     env_state = ctx.env.get_agent_state()

@@ -13,6 +13,8 @@ reported as a failed frame, never raised into the graph.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +25,16 @@ from graph import tracing
 from graph.config import AgentConfig
 from graph.env import Observation
 from graph.perception.protocols import DescriptorBackend, GeometryBackend
-from graph.perception.registration import FrameRecord, MatchMethod, MonoOdometry
+from graph.perception.registration import (
+    FrameRecord,
+    MatchMethod,
+    MonoOdometry,
+    close_yaw_loop,
+    motion_prior,
+    register_with_prior,
+    wrap_angle,
+    yaw_rad,
+)
 from graph.perception.scale import MetricScale
 from graph.perception.types import DescriptorMap, GeometryResult, RegistrationResult
 
@@ -84,6 +95,13 @@ class GeometryPipeline:
         self.s0: float | None = None
         self._working_scale: float | None = None
         self.scan_done = False
+        self.pending_actions: list[tuple[int, bool]] = []
+
+    def command(self, action: int, collided: bool = False) -> None:
+        """Notes an action executed since the last :meth:`process` (and whether it collided): the
+        actions noted until the next frame make up its motion prior; :meth:`process` clears them.
+        Every ``env.act`` between two processed frames must be noted, or the prior is wrong."""
+        self.pending_actions.append((int(action), bool(collided)))
 
     def finish_scan(self) -> bool:
         """Called after the T_init headings: fixes s0 if enough estimates are valid; returns scale_valid."""
@@ -103,8 +121,23 @@ class GeometryPipeline:
         if old is not None:
             self.odometry.rescale(old, s0)
 
-    def process(self, obs: Observation, frame_index: int) -> FrameGeometry:
-        """Reconstructs, estimates scale until s0 is fixed, and registers one frame."""
+    def process(
+        self, obs: Observation, frame_index: int, actions: Sequence[int] | None = None
+    ) -> FrameGeometry:
+        """Reconstructs, estimates scale until s0 is fixed, and registers one frame.
+
+        ``actions``: the discrete actions executed since the previous processed frame (graph.env
+        FORWARD / TURN_LEFT / TURN_RIGHT / STOP; the last one collided if ``obs.collided``), else
+        those noted with :meth:`command`; with neither the motion is unknown. Their motion is the
+        prior of registration (graph.perception.registration)."""
+        if actions is not None:
+            done = [(int(a), False) for a in actions]
+            if done:
+                done[-1] = (done[-1][0], obs.collided)
+        else:
+            done = self.pending_actions
+        self.pending_actions = []
+        prior = None if actions is None and not done else motion_prior(done, self.config)
         try:
             geo = tracing.call(f"geometry.{self.geometry.name}", self.geometry.reconstruct, obs, frame_index)
         except Exception as exc:  # a backend that raises must not crash the agent
@@ -136,7 +169,7 @@ class GeometryPipeline:
             ok = True
         else:
             record = FrameRecord(obs.rgb, geo, desc, scale)
-            reg = tracing.call("perception.register", self.odometry.step, record, frame_index)
+            reg = tracing.call("perception.register", self.odometry.step, record, frame_index, prior)
             pose = self.odometry.T_cam_to_world
             ok = reg.ok
         return FrameGeometry(
@@ -152,6 +185,63 @@ class GeometryPipeline:
             registration=reg,
             descriptors=desc,
         )
+
+    def register_frames(
+        self,
+        prev: FrameGeometry,
+        rgb_prev: NDArray[np.uint8],
+        cur: FrameGeometry,
+        rgb_cur: NDArray[np.uint8],
+        action: int,
+    ) -> rust_tools.Sim3 | None:
+        """``T_prev_to_cur`` between two already processed frames of this episode (e.g. the last and
+        the first heading of the initial scan, to close its loop), validated against the motion of the
+        commanded ``action`` between them; None if they do not register or disagree with it."""
+        prior = motion_prior([(action, False)], self.config)
+        if prev.registration is None or cur.registration is None:
+            return None
+        records = [
+            FrameRecord(
+                rgb,
+                GeometryResult(f.depth, f.confidence, f.points_cam, f.valid, metric=False),
+                f.descriptors,
+                1.0,
+            )
+            for f, rgb in ((prev, rgb_prev), (cur, rgb_cur))
+        ]
+        return register_with_prior(
+            records[0],
+            records[1],
+            prior,
+            self.config,
+            self.use_descriptor_filter,
+            self.odometry.method,
+            seed=cur.frame_index,
+        )
+
+    def scan_headings(
+        self, frames: Sequence[FrameGeometry], rgbs: Sequence[NDArray[np.uint8]], turn_action: int
+    ) -> list[float] | None:
+        """Loop-closed headings (radians about +y, the first 0) of a scan in place: ``frames`` were
+        taken one ``turn_action`` apart around a full circle, so the last one is one turn before the
+        first. Registering the last frame to the first closes the loop, and the error the chained
+        registrations accumulated (about a degree per turn with the emulated depth, of one sign in
+        an episode) is spread over the turns (``close_yaw_loop``). A closing registration that fails
+        or disagrees with the commanded turn counts as the commanded turn. None when the poses are
+        not ours (a metric backend with the simulator pose) or there are fewer than two frames."""
+        if len(frames) < 2 or any(f.registration is None for f in frames):
+            return None
+        steps = [
+            wrap_angle(yaw_rad(a.T_cam_to_world.rotation.T @ b.T_cam_to_world.rotation))
+            for a, b in itertools.pairwise(frames)
+        ]
+        closing = self.register_frames(frames[-1], rgbs[-1], frames[0], rgbs[0], turn_action)
+        if closing is None:
+            prior = motion_prior([(turn_action, False)], self.config)
+            last = wrap_angle(yaw_rad(prior.T_cur_to_prev.rotation))
+        else:
+            last = wrap_angle(yaw_rad(closing.inverse().rotation))
+        return close_yaw_loop([*steps, last])
 
     def _metric(self, geo: GeometryResult, frame_index: int) -> FrameGeometry:
         if geo.T_cam_to_world is None:

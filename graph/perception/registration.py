@@ -14,16 +14,34 @@ For each new frame:
    fused and to the ground points, not to the correspondences), weights
    ``min(C, C') * gamma`` (eq. app_matching_weight), via ``rust_tools.filter_correspondences``;
    without descriptor filtering gamma is 1 (the paper's "w/o CleanDIFT" row);
-4. ``rust_tools.ransac_sim3``: RANSAC (inlier threshold 0.10 m), local optimisation and a
-   Cauchy-IRLS refinement, accepted with at least N_min inliers and ``|log s| <= eps_s``.
+4. with a motion prior (below): candidates farther than ``prior_match_gate_m`` (+ 15 % of their
+   depth) from where the commanded motion puts them are dropped;
+5. ``rust_tools.ransac_sim3``: RANSAC (inlier threshold 0.10 m), local optimisation and a
+   Cauchy-IRLS refinement, accepted with at least N_min inliers and ``|log s| <= eps_s``;
+6. with a motion prior, the registered motion must agree with it (rotation within
+   ``prior_rotation_gate_deg``; displacement within ``prior_translation_gate_m`` across the
+   commanded direction, its length within ``prior_step_ratio_max`` of the commanded one, see
+   ``MonoOdometry._agrees``) or with no motion at all (an action that had no effect);
+7. with ``planar_motion``, the accepted pose keeps only the level camera's heading and its
+   height (``MonoOdometry._planar``).
 
-On failure the previous pose is kept and the frame must not be fused (``ok=False``); the
-reference frame stays the last registered one, and after two failures in a row the current
-frame becomes the reference (with the kept pose) so that tracking can resume.
+Motion prior (not in the paper, standard in visual odometry): the agent knows the action it
+commanded between two frames (TURN_LEFT / TURN_RIGHT by ``turn_deg`` in place, FORWARD by
+``forward_m``, less after a collision) -- its own actuation, not the simulator pose. Without it
+a weakly textured view (a wall filling the image during the scan) or a depth-scale spike fails
+registration, the pose is kept, and a whole 30 deg turn is lost; wrong matches that happen to
+agree with each other can also pass RANSAC with a rotation that is off by degrees.
+
+On failure the frame must not be fused (``ok=False``). The pose is the commanded motion applied
+to the previous pose when a prior is known, else the previous pose is kept (Appendix
+slam_details); the reference frame stays the last registered one, and after two failures in a
+row the current frame becomes the reference (with that pose) so that tracking can resume.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -33,6 +51,7 @@ from numpy.typing import NDArray
 
 import rust_tools
 from graph.config import AgentConfig
+from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from graph.perception.descriptor import descriptor_similarity
 from graph.perception.types import DescriptorMap, GeometryResult, RegistrationResult
 
@@ -132,6 +151,95 @@ class FrameRecord:
     scale: float  # multiplies geometry.points_cam to get the working (metric once s0 is known) unit
 
 
+_IDENTITY = rust_tools.Sim3.identity()
+
+
+@dataclass(frozen=True)
+class MotionPrior:
+    """The commanded motion between two consecutive frames (the agent's own action).
+
+    ``T_cur_to_prev``: rigid, metric: the current camera pose in the previous camera frame
+    (camera x right, y up, looking along -z). ``translation_slack_m`` widens the translation gate
+    where the outcome is uncertain (a FORWARD step that collided moved somewhere in [0, forward_m]).
+    """
+
+    T_cur_to_prev: rust_tools.Sim3
+    translation_slack_m: float = 0.0
+
+
+def action_prior(action: int, collided: bool, config: AgentConfig) -> MotionPrior:
+    """The prior of one discrete VLN-CE action.
+
+    TURN_LEFT turns about camera +y by ``+turn_deg`` (counter-clockwise seen from above), TURN_RIGHT
+    by ``-turn_deg``, FORWARD moves ``forward_m`` along -z (half of it, +- half, after a collision),
+    STOP does not move."""
+    act = config.actions
+    if action in (TURN_LEFT, TURN_RIGHT):
+        half = math.radians(act.turn_deg if action == TURN_LEFT else -act.turn_deg) / 2.0
+        return MotionPrior(rust_tools.Sim3(1.0, [0.0, math.sin(half), 0.0, math.cos(half)], [0.0, 0.0, 0.0]))
+    if action == FORWARD:
+        if collided:
+            step = act.forward_m / 2.0
+            return MotionPrior(rust_tools.Sim3(1.0, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -step]), step)
+        return MotionPrior(rust_tools.Sim3(1.0, [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, -act.forward_m]))
+    if action == STOP:
+        return MotionPrior(rust_tools.Sim3.identity())
+    raise ValueError(f"unknown action {action}")
+
+
+def motion_prior(actions: Sequence[tuple[int, bool]], config: AgentConfig) -> MotionPrior:
+    """The prior of the ``(action, collided)`` executed one after the other between two frames
+    (none: the agent did not move)."""
+    T = rust_tools.Sim3.identity()
+    slack = 0.0
+    for action, collided in actions:
+        p = action_prior(action, collided, config)
+        T = T @ p.T_cur_to_prev
+        slack += p.translation_slack_m
+    return MotionPrior(T, slack)
+
+
+def rotation_angle_deg(R: NDArray[np.float64]) -> float:
+    """Angle of a rotation matrix (3, 3), degrees."""
+    c = (float(np.trace(R)) - 1.0) / 2.0
+    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
+
+
+def yaw_rad(R: NDArray[np.float64]) -> float:
+    """Heading about world +y of a rotation (3, 3); 0 looks along -z (Habitat)."""
+    return math.atan2(float(R[0, 2]), float(R[2, 2]))
+
+
+def yaw_rotation_sim3(yaw: float, translation: list[float]) -> rust_tools.Sim3:
+    """A rigid transform rotating by ``yaw`` about +y (a level camera)."""
+    return rust_tools.Sim3(1.0, [0.0, math.sin(yaw / 2.0), 0.0, math.cos(yaw / 2.0)], translation)
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` in [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def close_yaw_loop(step_yaws_rad: list[float]) -> list[float]:
+    """Headings of a turn in place that comes back to its start, with the loop closed.
+
+    ``step_yaws_rad``: the n measured heading increments around the circle (the last one closes
+    it: from the last heading back to the first). Their sum must be a whole number of turns; the
+    difference (the accumulated registration error) is spread equally over the n increments, the
+    least-squares solution of a pose graph on a cycle with equal weights. Returns the n headings
+    relative to the first (the first is 0); the closing increment only constrains them."""
+    n = len(step_yaws_rad)
+    if n < 2:
+        raise ValueError(f"a loop needs at least two increments, got {n}")
+    total = float(sum(step_yaws_rad))
+    residual = total - 2.0 * math.pi * round(total / (2.0 * math.pi))
+    fix = residual / n
+    headings = [0.0]
+    for d in step_yaws_rad[:-1]:
+        headings.append(headings[-1] + d - fix)
+    return headings
+
+
 def _sample(img: NDArray[np.generic], uv: NDArray[np.float64]) -> NDArray[np.generic]:
     h, w = img.shape[:2]
     cols = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
@@ -147,8 +255,12 @@ def register_pair(
     use_descriptor: bool,
     method: MatchMethod = "orb+dis",
     seed: int = 0,
+    T_prev_to_cur_prior: rust_tools.Sim3 | None = None,
 ) -> RegistrationResult:
-    """One inter-frame registration ``x_cur ≈ s R x_prev + t`` (eq. sim3_correspondence)."""
+    """One inter-frame registration ``x_cur ≈ s R x_prev + t`` (eq. sim3_correspondence).
+
+    ``T_prev_to_cur_prior`` (in the records' working units), the motion the commanded action
+    predicts, drops candidates inconsistent with it before RANSAC (step 4 of the module docs)."""
     reg = config.registration
     n_max = config.backends.max_correspondences
     if method == "orb+dis":
@@ -183,10 +295,20 @@ def register_pair(
         )
     src = _sample(g0.points_cam, uv0[keep]).astype(np.float64) * prev.scale
     dst = _sample(g1.points_cam, uv1[keep]).astype(np.float64) * cur.scale
+    w_keep = weights[keep]
+    if T_prev_to_cur_prior is not None:
+        gate = reg.prior_match_gate_m + 0.15 * np.linalg.norm(dst, axis=1)
+        near = np.linalg.norm(dst - T_prev_to_cur_prior.apply(src), axis=1) <= gate
+        src, dst, w_keep = src[near], dst[near], w_keep[near]
+        n_keep = int(near.sum())
+        if n_keep < reg.min_inliers:
+            return RegistrationResult(
+                False, None, n_cand, n_keep, 0, f"only {n_keep} correspondences agree with the motion prior"
+            )
     r = rust_tools.ransac_sim3(
         src,
         dst,
-        weights[keep],
+        w_keep,
         inlier_threshold_m=reg.ransac_inlier_m,
         seed=seed,
         max_log_scale=reg.eps_scale,
@@ -196,6 +318,34 @@ def register_pair(
     if not r.ok:
         return RegistrationResult(False, None, n_cand, n_keep, int(r.num_inliers), r.reason, extras)
     return RegistrationResult(True, r.transform.matrix(), n_cand, n_keep, int(r.num_inliers), "ok", extras)
+
+
+def register_with_prior(
+    prev: FrameRecord,
+    cur: FrameRecord,
+    prior: MotionPrior,
+    config: AgentConfig,
+    use_descriptor: bool,
+    method: MatchMethod = "orb+dis",
+    seed: int = 0,
+) -> rust_tools.Sim3 | None:
+    """``T_prev_to_cur`` registered between two frames (working units) if it agrees with the
+    commanded motion ``prior`` (the gates of :class:`MonoOdometry`), else None."""
+    reg = config.registration
+    prior_prev_to_cur = prior.T_cur_to_prev.inverse()
+    try:
+        res = register_pair(prev, cur, config, use_descriptor, method, seed, prior_prev_to_cur)
+    except (rust_tools.RustToolsError, cv2.error, ValueError):
+        return None
+    if not res.ok or res.T_prev_to_cur is None:
+        return None
+    T = rust_tools.Sim3.from_matrix(res.T_prev_to_cur, 1e-5)
+    T_cur_to_prev = T.inverse()
+    rot = rotation_angle_deg(T_cur_to_prev.rotation.T @ prior.T_cur_to_prev.rotation)
+    dist = float(np.linalg.norm(T_cur_to_prev.translation - prior.T_cur_to_prev.translation))
+    if rot > reg.prior_rotation_gate_deg or dist > reg.prior_translation_gate_m + prior.translation_slack_m:
+        return None
+    return T
 
 
 class MonoOdometry:
@@ -216,6 +366,7 @@ class MonoOdometry:
 
     def reset(self, T_cam_to_world: rust_tools.Sim3) -> None:
         self.T_cam_to_world = T_cam_to_world
+        self._T_origin = T_cam_to_world
         self._ref: FrameRecord | None = None
         self._T_ref_to_world = T_cam_to_world
         self._failures = 0
@@ -223,36 +374,111 @@ class MonoOdometry:
         self.failed_frames = 0
 
     def rescale(self, old_scale: float, new_scale: float) -> None:
-        """The working unit changes (e.g. s0 became known): keep world points where they are."""
-        if self._ref is None or old_scale == new_scale:
+        """The working unit changes (s0 became known): the world built in the old unit becomes
+        metric. The world is scaled by ``k = new / old`` about the start pose (where both units
+        meet), so the start pose stays, later poses move, and every pose maps the frame's points in
+        the new unit to the same (now metric) world points as before, scaled by k."""
+        if old_scale == new_scale:
             return
         k = new_scale / old_scale
-        self._ref.scale *= k
-        self._T_ref_to_world = self._T_ref_to_world @ rust_tools.Sim3(1.0 / k)
-        self.T_cam_to_world = self.T_cam_to_world @ rust_tools.Sim3(1.0 / k)
+        about_start = self._T_origin @ rust_tools.Sim3(k) @ self._T_origin.inverse()
+        if self._ref is not None:
+            self._ref.scale *= k
+        self._T_ref_to_world = about_start @ self._T_ref_to_world @ rust_tools.Sim3(1.0 / k)
+        self.T_cam_to_world = about_start @ self.T_cam_to_world @ rust_tools.Sim3(1.0 / k)
 
-    def step(self, record: FrameRecord, frame_index: int) -> RegistrationResult:
-        """Registers ``record`` against the reference frame and updates ``T_cam_to_world``."""
+    def _planar(self, T: rust_tools.Sim3) -> rust_tools.Sim3:
+        """``T`` with the level camera's degrees of freedom only: its heading about +y, and its
+        height kept at the start pose's (the agent walks on one floor with a camera mounted level
+        at h_cam, the constraint the ground-plane scale relies on as well). Tilt and height
+        errors of a registration would otherwise accumulate and bend the map's floor."""
+        t = T.translation
+        height = float(self._T_origin.translation[1])
+        level = yaw_rotation_sim3(yaw_rad(T.rotation), [float(t[0]), height, float(t[2])])
+        return rust_tools.Sim3(T.scale, level.quat_xyzw, list(level.translation))
+
+    def _predict(self, prior: MotionPrior) -> rust_tools.Sim3:
+        """``T_cam_to_world`` of the current frame if it moved exactly as commanded."""
+        T_prev = self.T_cam_to_world
+        step = prior.T_cur_to_prev
+        # a metric displacement in the previous camera frame is 1/s of a unit of that frame
+        local = rust_tools.Sim3(1.0, step.quat_xyzw, list(step.translation / T_prev.scale))
+        return T_prev @ local
+
+    def _agrees(self, T_cur: rust_tools.Sim3, T_pred: rust_tools.Sim3, prior: MotionPrior) -> str | None:
+        """None if the registered pose agrees with the commanded motion, else why not.
+
+        Rotation: within ``prior_rotation_gate_deg``. Displacement from the previous pose: for a
+        turn in place at most ``prior_translation_gate_m``; for a step, along the commanded
+        direction (perpendicular part within the same gate) with a length between 1 / r and r
+        times the commanded one, ``r = prior_step_ratio_max``: the working unit is metres only as
+        far as the ground-plane s0 is right, so the length is a weak check (0 after a collision).
+        The gates grow with the number of frames since the reference."""
+        reg = self.config.registration
+        n = self._failures + 1  # frames since the reference (failures reset together with it)
+        rot = rotation_angle_deg(T_cur.rotation.T @ T_pred.rotation)
+        if rot > reg.prior_rotation_gate_deg * n:
+            return f"registered rotation is {rot:.1f} deg off the commanded motion"
+        start = self.T_cam_to_world.translation
+        moved = T_cur.translation - start
+        commanded = T_pred.translation - start
+        length = float(np.linalg.norm(commanded))
+        gate = reg.prior_translation_gate_m * n
+        if length < 1e-9:
+            dist = float(np.linalg.norm(moved))
+            return None if dist <= gate else f"moved {dist:.2f} m on a turn in place"
+        along = float(moved @ commanded) / length
+        across = float(np.linalg.norm(moved - along * commanded / length))
+        r = reg.prior_step_ratio_max
+        low = 0.0 if prior.translation_slack_m > 0 else length / r
+        if across > gate or not low <= along <= (length + prior.translation_slack_m) * r:
+            return f"moved {along:.2f} along / {across:.2f} across the commanded {length:.2f} step"
+        return None
+
+    def step(
+        self, record: FrameRecord, frame_index: int, prior: MotionPrior | None = None
+    ) -> RegistrationResult:
+        """Registers ``record`` against the reference frame and updates ``T_cam_to_world``.
+
+        ``prior``: the commanded motion since the previous frame (None if unknown)."""
         self.frames += 1
         if self._ref is None:
             self._ref = record
             self._T_ref_to_world = self.T_cam_to_world
             return RegistrationResult(True, np.eye(4), 0, 0, 0, "first frame")
+        T_pred = None if prior is None else self._predict(prior)
+        T_ref_to_cur_prior = None if T_pred is None else T_pred.inverse() @ self._T_ref_to_world
         try:
             res = register_pair(
-                self._ref, record, self.config, self.use_descriptor, self.method, seed=frame_index
+                self._ref,
+                record,
+                self.config,
+                self.use_descriptor,
+                self.method,
+                seed=frame_index,
+                T_prev_to_cur_prior=T_ref_to_cur_prior,
             )
         except (rust_tools.RustToolsError, cv2.error, ValueError) as exc:
             res = RegistrationResult(False, None, 0, 0, 0, f"{type(exc).__name__}: {exc}")
         if res.ok and res.T_prev_to_cur is not None:
             T_ref_to_cur = rust_tools.Sim3.from_matrix(res.T_prev_to_cur, 1e-5)
-            self.T_cam_to_world = self._T_ref_to_world @ T_ref_to_cur.inverse()
-            self._ref = record
-            self._T_ref_to_world = self.T_cam_to_world
-            self._failures = 0
-            return res
+            T_cur = self._T_ref_to_world @ T_ref_to_cur.inverse()
+            why = None if T_pred is None or prior is None else self._agrees(T_cur, T_pred, prior)
+            if why is not None and self._agrees(T_cur, self.T_cam_to_world, MotionPrior(_IDENTITY)) is None:
+                why = None  # the commanded motion did not happen (e.g. the episode had ended)
+            if why is None:
+                self.T_cam_to_world = self._planar(T_cur) if self.config.registration.planar_motion else T_cur
+                self._ref = record
+                self._T_ref_to_world = self.T_cam_to_world
+                self._failures = 0
+                return res
+            res = RegistrationResult(
+                False, None, res.n_candidates, res.n_filtered, res.n_inliers, why, res.extras
+            )
         self.failed_frames += 1
         self._failures += 1
+        if T_pred is not None:
+            self.T_cam_to_world = T_pred  # dead reckoning on the commanded motion; not fused
         if self._failures >= self.max_consecutive_failures:
             # tracking is lost: restart from the current frame at the kept pose
             self._ref = record
