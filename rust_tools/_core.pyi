@@ -677,6 +677,7 @@ def plan_step(
     """One planning step on a window: region, SLIC, selection, FMM (early exit), goal, action.
 
     ``previous``: ``((x, z), failed)``. Keys: region, region_area, region_seed, labels, candidates,
-    selection, waypoint_cell, distance_m (float32 (S, S) metres or None), fmm_settled,
+    selection, waypoint_cell, distance_m (float32 (S, S) metres or None), waypoint_distance_m
+    (float metres from the agent to the waypoint, or None), fmm_settled,
     goal_cell, goal_xz, path_length_m, action, heading_error_rad, stage_ms. GIL released.
     """

@@ -182,6 +182,9 @@ def perceive(
     if query:
         rel = stack.relevance(obs, query, valid)
         b, q_b = rel.values, rel.reliability
+        if vocab.get("invert") and q_b > 0.0:
+            # the place to leave: its complement over valid pixels attracts (see relevance_query)
+            b = np.where(valid, 1.0 - b, 0.0).astype(np.float32)
     else:
         b, q_b = np.zeros(valid.shape, np.float32), 0.0
     # A: dense similarity to the visual reference of the detected target (shared descriptor)

@@ -15,7 +15,7 @@ import numpy as np
 from langgraph.runtime import Runtime
 
 from graph import tracing
-from graph.constraints import StepEvidence, start_sub_instruction
+from graph.constraints import StepEvidence, detector_phrase, relevance_query, start_sub_instruction
 from graph.context import RunContext
 from graph.env import TURN_LEFT, TURN_RIGHT
 from graph.instructions.schema import InstructionError, LocationConstraint, ObjectConstraint, TurnConstraint
@@ -57,11 +57,6 @@ def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[s
     }
 
 
-def _detector_phrase(c: ObjectConstraint) -> str:
-    """The open-vocabulary prompt for a detector: attributes + head, without articles."""
-    return " ".join([*c.attributes, c.head]).strip() or c.phrase.text
-
-
 @node("align_entities", reads={"sub_instructions"}, writes={"vocabulary"})
 def align_entities(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Aligns each sub-instruction's entities with the detector / retrieval vocabulary."""
@@ -70,11 +65,15 @@ def align_entities(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     vocab = []
     for raw in state["sub_instructions"]:
         sub = SubInstruction.model_validate(raw)
-        objects = [_detector_phrase(c) for c in sub.constraints if isinstance(c, ObjectConstraint)]
+        prompts = {
+            i: detector_phrase(c) for i, c in enumerate(sub.constraints) if isinstance(c, ObjectConstraint)
+        }
+        objects = list(prompts.values())
         regions = [c.region for c in sub.constraints if isinstance(c, LocationConstraint)]
-        landmarks = [lm.text for lm in sub.landmarks]
-        query = (objects or regions or landmarks or [sub.text])[0]
-        vocab.append({"objects": objects, "regions": regions, "query": query, "text": sub.text})
+        query, invert = relevance_query(sub, prompts)
+        vocab.append(
+            {"objects": objects, "regions": regions, "query": query, "invert": invert, "text": sub.text}
+        )
     return {"vocabulary": vocab}
 
 
