@@ -13,7 +13,7 @@
   checkpoints, resume and the episode record are exactly the graph agent's.
 
 The first three run on the :class:`evals.world.env.HouseEnv` directly (:func:`run_simple_episode`)
-and, like the graph, STOP once the action budget (``AgentConfig.actions.max_actions``) is used up.
+and, like the graph, end without STOP once the action budget (``AgentConfig.actions.max_actions``) is used up.
 """
 
 from __future__ import annotations
@@ -101,10 +101,11 @@ def run_simple_episode(
     done = False
     while not done:
         state = env.get_agent_state()
-        # the last action of the budget is STOP (see ActionConfig.budget_spent)
-        spent = len(state.actions) >= max_actions - 1
-        action = ACTION_STOP if spent else policy.act()
-        if action == ACTION_STOP and not spent:
+        # out of budget: the episode ends without STOP (see ActionConfig.budget_spent)
+        if len(state.actions) >= max_actions:
+            break
+        action = policy.act()
+        if action == ACTION_STOP:
             outcome = "stop"
         _, _, terminated, truncated, _ = env.step(action)
         done = bool(terminated or truncated)

@@ -38,10 +38,10 @@ class ActionConfig(_Section):
     success_distance_m: float = Field(3.0, gt=0.0, description="success radius, R2R-CE")
 
     def budget_spent(self, steps_taken: int) -> bool:
-        """The next action must be the final STOP. STOP is one of the ``max_actions`` actions: an
-        episode counts as a success only when the agent stops inside the radius within its budget
-        (VLN-CE's success), so the last action of the budget is kept for STOP."""
-        return steps_taken >= self.max_actions - 1
+        """No action is left. The episode then ends without STOP: as in VLN-CE, success needs a
+        STOP the agent chose within its ``max_actions`` actions, so running out of budget near the
+        goal is not a success (oracle success still counts it)."""
+        return steps_taken >= self.max_actions
 
 
 class RegistrationConfig(_Section):

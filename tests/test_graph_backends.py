@@ -47,9 +47,9 @@ def test_crashing_semantic_backend_is_retried_then_skipped(tmp_path: Path) -> No
             "c", str(ep.episode_id), ep.instruction.instruction_text, 1, {"spec": spec.to_json()}
         )
     assert out["done"] and out["record"] is not None
-    # the whole budget instead of a crash: five moves, and STOP as the sixth action
-    assert out["step"] == 5, "the episode used its whole budget instead of crashing"
-    assert out["record"]["metrics"]["steps_taken"] == 6
+    # the whole budget instead of a crash; out of budget, the episode ends without STOP
+    assert out["step"] == 6, "the episode used its whole budget instead of crashing"
+    assert out["record"]["metrics"]["steps_taken"] == 6 and out["record"]["metrics"]["success"] == 0.0
     assert bad.calls >= 2
     errors = [s for s in mem.spans if s.error and "crashing" in s.tool]
     assert errors and all("RuntimeError" in (s.error or "") for s in errors)

@@ -79,8 +79,10 @@ def _check_record(rec: dict[str, Any], max_actions: int) -> None:
     assert set(rec) == RECORD_KEYS
     EpisodeMetrics.model_validate(rec["metrics"])
     assert set(rec["actions"]) <= {"STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT"}
-    assert rec["actions"][-1] == "STOP" and "STOP" not in rec["actions"][:-1]
-    assert len(rec["actions"]) <= max_actions + 1
+    # STOP ends an episode; one that ran out of budget ends without it (VLN-CE: no success)
+    assert "STOP" not in rec["actions"][:-1]
+    assert (rec["actions"][-1] == "STOP") == (rec["outcome"] == "stop")
+    assert len(rec["actions"]) <= max_actions
     assert len(rec["trajectory"]) == len(rec["actions"]) + 1
     assert rec["metrics"]["steps_taken"] == len(rec["actions"])
     assert rec["outcome"] in ("stop", "budget", "unrecoverable", "error")
@@ -221,7 +223,8 @@ def test_baselines_record_like_the_graph(tmp_path: Path) -> None:
         s, _ = summaries[agent]
         assert s["sr"] <= 0.25 and s["ne_m"] > follower["ne_m"] + 1.0
     _, fw = summaries["forward"]
-    assert all(r["outcome"] == "budget" and len(r["actions"]) == 121 for r in fw.values())
+    assert all(r["outcome"] == "budget" and len(r["actions"]) == 120 for r in fw.values())
+    assert all(r["metrics"]["success"] == 0.0 for r in fw.values())
 
 
 def test_frontier_runs_on_the_graph(tmp_path: Path) -> None:

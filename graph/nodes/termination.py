@@ -39,9 +39,12 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     writes={"done", "phase", "record", "env_state", "action_history", "pending_action"},
 )
 def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Calls STOP and writes the episode record (actions, trajectory, the environment's metrics)."""
+    """Calls STOP (unless the budget ran out: the episode then ends without it, see
+    ``ActionConfig.budget_spent``) and writes the episode record (actions, trajectory, the
+    environment's metrics)."""
     ctx = runtime.context
-    tracing.call("env.act", ctx.env.act, STOP)
+    if state.get("outcome") != "budget_exhausted":
+        tracing.call("env.act", ctx.env.act, STOP)
     x, z, yaw = pose_xz_yaw(state["T_body_to_world"])
     env_state = ctx.env.get_agent_state()
     n = len(state["sub_instructions"])
