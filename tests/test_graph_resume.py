@@ -86,6 +86,7 @@ def test_kill_and_resume_is_exact(
 
 
 def test_reference_run_is_a_real_episode(reference: dict[str, Any]) -> None:
-    assert reference["actions"][-1] == 0, "the episode ends with STOP"
+    # an episode ends with STOP unless its budget ran out (then it ends without: no success)
+    assert (reference["actions"][-1] == 0) == (reference["outcome"] != "budget_exhausted")
     assert reference["steps"] == 24 or reference["outcome"] != "budget_exhausted"
     assert set(reference["metrics"]) >= {"success", "spl", "ndtw", "distance_to_goal", "path_length"}

@@ -77,3 +77,17 @@ def floor_points(
     with np.errstate(invalid="ignore"):
         out: NDArray[np.bool_] = valid & (np.abs(y - floor_y) <= tolerance_m)
     return out
+
+
+def execute(ctx: RunContext, action: int) -> Observation:
+    """Executes one navigation action (inside the budget) and tells the geometry pipeline about it:
+    the commanded motion is the prior of the next registration (the agent knows what it did; see
+    ``GeometryPipeline.command``). Every non-scan ``env.act`` goes through here."""
+    obs: Observation = tracing.call("env.act", ctx.env.act, int(action))
+    ctx.perception.geometry.command(int(action), bool(obs.collided))
+    return obs
+
+
+def pending_commands(ctx: RunContext) -> list[list[int]]:
+    """The actions noted since the last processed frame, as checkpointable ``[action, collided]``."""
+    return [[int(a), int(c)] for a, c in ctx.perception.geometry.pending_actions]

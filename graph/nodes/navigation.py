@@ -29,6 +29,8 @@ from graph.nodes.common import (
     body_from_camera,
     commit,
     current_obs,
+    execute,
+    pending_commands,
     pose_xz_yaw,
     sim3_to_state,
 )
@@ -393,8 +395,8 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
 
 @node(
     "act",
-    reads={"pending_action", "step", "action_history"},
-    writes={"env_state", "step", "action_history", "last_outcome", "pending_action"},
+    reads={"pending_action", "step", "action_history", "geometry_state"},
+    writes={"env_state", "step", "action_history", "last_outcome", "pending_action", "geometry_state"},
 )
 def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Executes the pending action and writes its outcome back (paper eq. graph_transition)."""
@@ -402,9 +404,11 @@ def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     action = state.get("pending_action")
     if action is None or action == STOP:
         return {}
-    obs = tracing.call("env.act", ctx.env.act, int(action))
+    obs = execute(ctx, int(action))
     ctx.caches["next_obs"] = obs
     return {
+        # the commanded motion awaiting the next frame's registration survives a resume
+        "geometry_state": {**state["geometry_state"], "pending_actions": pending_commands(ctx)},
         "env_state": ctx.env.get_agent_state(),
         "step": state["step"] + 1,
         "action_history": bounded(state["action_history"], int(action)),

@@ -54,6 +54,7 @@ def restore_geometry_state(ctx: RunContext, state: AgentState) -> None:
     odo._T_ref_to_world = sim3_from_state(g["T_ref_to_world"])
     odo._failures = int(g["failures"])
     odo._ref = None
+    pipe.pending_actions = [(int(a), bool(c)) for a, c in g.get("pending_actions", [])]
     if g.get("ref_env_state") is None or pipe.geometry is None:
         return
     here = ctx.env.get_agent_state()

@@ -22,7 +22,7 @@ from graph import tracing
 from graph.constraints import StepEvidence
 from graph.context import RunContext
 from graph.env import TURN_LEFT
-from graph.nodes.common import commit, pose_xz_yaw
+from graph.nodes.common import commit, execute, pose_xz_yaw
 from graph.nodes.frames import fuse, perceive_or_none
 from graph.nodes.navigation import advance_constraints, geometry_update, plan
 from graph.state import AgentState, bounded
@@ -90,7 +90,7 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
     for _ in range(n):
         if ctx.config.actions.budget_spent(st["step"]):
             break
-        obs = tracing.call("env.act", ctx.env.act, TURN_LEFT)
+        obs = execute(ctx, TURN_LEFT)
         ctx.scratch.clear()
         ctx.scratch.obs = obs
         st["env_state"] = ctx.env.get_agent_state()
