@@ -34,7 +34,8 @@ def test_run_prints_actions_and_metrics(episode: tuple[Path, dict[str, object]])
     _, out = episode
     assert out["thread"] == "t1" and out["episode_id"] == "1"
     actions = out["actions"]
-    assert isinstance(actions, list) and actions[-1] == 0 and len(actions) <= 11
+    # a short budget (RUN): the episode stops, or runs out of actions and ends without STOP
+    assert isinstance(actions, list) and len(actions) <= 10 and 0 not in actions[:-1]
     metrics = out["metrics"]
     assert isinstance(metrics, dict) and {"success", "spl", "ndtw", "distance_to_goal"} <= set(metrics)
 
