@@ -108,8 +108,14 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from evals.demo import run_demo
+    from graph.store import StoreError
 
-    result = run_demo(args.profile, args.episode, args.db, args.out)
+    try:
+        result = run_demo(args.profile, args.episode, args.db, args.out)
+    except StoreError as exc:
+        # e.g. a database written by an older version: say so, do not touch it
+        print(f"lgvln demo: {exc} (give another --db, or remove that file)", file=sys.stderr)
+        return 2
     if args.json:
         print(json.dumps(result))
         return 0
