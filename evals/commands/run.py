@@ -126,10 +126,15 @@ def cmd_run(args: argparse.Namespace) -> int:
             spec, store, trace_path=trace_file(_trace_base(args.db), args.thread), rerun_path=args.rerun
         )
         text = ep.instruction.instruction_text
-        runner.ctx.parser.parse(text)  # an empty or garbage instruction fails here, before any checkpoint
-        out = runner.start(
-            args.thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()}
-        )
+        try:
+            runner.ctx.parser.parse(text)  # an empty or garbage instruction fails here, before any checkpoint
+            out = runner.start(
+                args.thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()}
+            )
+        finally:
+            if runner.ctx.recorder is not None:
+                # the recording is written by a background thread: flush it before returning
+                runner.ctx.recorder.close()
         _print_summary(_summary(args.thread, dict(out)), args.json)
     return 0
 
