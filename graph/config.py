@@ -8,7 +8,7 @@ Nodes read this object from the runtime context; they hold no magic numbers.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -329,6 +329,26 @@ class MappingConfig(_Section):
     turn_tolerance_deg: float = Field(
         15.0, gt=0.0, description="controller heading tolerance for FORWARD (half a turn); not in the paper"
     )
+
+    def plan_settings(self) -> dict[str, Any]:
+        """Every setting of ``rust_tools.GlobalMap.plan`` this section holds (one mapping for the
+        agent and the benchmarks, so a setting cannot be forgotten at one call site)."""
+        return {
+            "window_cells": self.local_window_cells,
+            "d_safe_m": self.d_safe_m,
+            "snap_radius_m": self.snap_radius_m,
+            "slic_step_cells": self.slic_step_cells,
+            "slic_lambda1": self.slic_lambda1,
+            "slic_lambda2": self.slic_lambda2,
+            "slic_iterations": self.slic_iterations,
+            "a_min_cells": self.a_min_cells,
+            "d_wp_m": self.d_wp_m,
+            "d_cyc_pos_m": self.d_cyc_pos_m,
+            "d_cyc_wp_m": self.d_cyc_wp_m,
+            "hysteresis_margin": self.hysteresis_margin,
+            "horizon_m": self.planning_horizon_m,
+            "turn_tolerance_deg": self.turn_tolerance_deg,
+        }
 
 
 class FailureConfig(_Section):

@@ -23,13 +23,14 @@ if TYPE_CHECKING:
 MANIFEST_VERSION = 2
 
 
-def new_map(config: AgentConfig) -> rust_tools.GlobalMap:
-    """An empty map with the configuration's resolution, tiles, decay and height bands."""
+def new_map(config: AgentConfig, feature_dim: int = 0) -> rust_tools.GlobalMap:
+    """An empty map with the configuration's resolution, tiles, decay and height bands
+    (``feature_dim`` dense feature channels per cell; the agent keeps none)."""
     m = config.mapping
     return rust_tools.GlobalMap(
         resolution_m=m.resolution_m,
         tile_size=m.tile_cells,
-        feature_dim=0,
+        feature_dim=feature_dim,
         lambda_occ=m.lambda_occ,
         ground_tolerance_m=m.ground_tolerance_m,
         obstacle_min_m=m.obstacle_min_m,

@@ -23,24 +23,12 @@ import numpy as np
 import rust_tools
 from evals.benchmarks.step_reference import DenseMap, reference_plan
 from evals.benchmarks.step_scene import FEATURE_DIM, Frame, initial_scan, render
-from graph.config import MappingConfig
+from graph.config import AgentConfig, MappingConfig
+from graph.mapstore import new_map
 
 AGENT_XZ = (-1.5, -0.3)
 YAW_RAD = 0.0
 SCAN_POSITIONS = ((-1.5, 1.5), (1.5, 1.5))
-
-
-def _new_map(cfg: MappingConfig) -> rust_tools.GlobalMap:
-    return rust_tools.GlobalMap(
-        resolution_m=cfg.resolution_m,
-        tile_size=cfg.tile_cells,
-        feature_dim=FEATURE_DIM,
-        lambda_occ=cfg.lambda_occ,
-        ground_tolerance_m=cfg.ground_tolerance_m,
-        obstacle_min_m=cfg.obstacle_min_m,
-        obstacle_max_m=cfg.obstacle_max_m,
-        occ_hit_logodds=cfg.occ_hit_logodds,
-    )
 
 
 def _ours_step(
@@ -52,20 +40,7 @@ def _ours_step(
     out = m.plan(
         AGENT_XZ,
         YAW_RAD,
-        window_cells=cfg.local_window_cells,
-        d_safe_m=cfg.d_safe_m,
-        snap_radius_m=cfg.snap_radius_m,
-        slic_step_cells=cfg.slic_step_cells,
-        slic_lambda1=cfg.slic_lambda1,
-        slic_lambda2=cfg.slic_lambda2,
-        slic_iterations=cfg.slic_iterations,
-        a_min_cells=cfg.a_min_cells,
-        d_wp_m=cfg.d_wp_m,
-        d_cyc_pos_m=cfg.d_cyc_pos_m,
-        d_cyc_wp_m=cfg.d_cyc_wp_m,
-        hysteresis_margin=cfg.hysteresis_margin,
-        horizon_m=cfg.planning_horizon_m,
-        turn_tolerance_deg=cfg.turn_tolerance_deg,
+        **cfg.plan_settings(),
         with_grids=with_grids,
     )
     t3 = time.perf_counter()
@@ -101,7 +76,7 @@ def run_step_case(seed: int = 0, repeats: int = 7) -> dict[str, float]:
     """Keys ours_ms, ref_ms, ratio, ours_<stage>_ms, ref_<stage>_ms, region_iou, same_action."""
     del seed  # the scene is deterministic
     cfg = MappingConfig()
-    ours_map, ref_map = _new_map(cfg), DenseMap(cfg, FEATURE_DIM)
+    ours_map, ref_map = new_map(AgentConfig(mapping=cfg), FEATURE_DIM), DenseMap(cfg, FEATURE_DIM)
     for f in (frame for xz in SCAN_POSITIONS for frame in initial_scan(xz)):
         ours_map.integrate(f.points_world, f.confidence, 0.0, values=f.values, features=f.features)
         ref_map.integrate(f.points_world, f.confidence, 0.0, f.values, f.features)
