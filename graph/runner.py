@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from langchain_core.runnables import RunnableConfig
+from langgraph.constants import START
 from langgraph.types import StateSnapshot
 
 from graph.builder import Granularity, build_graph
@@ -104,13 +105,19 @@ class EpisodeRunner:
     def resume(self, thread: str) -> AgentState:
         """Finishes an interrupted thread; a finished thread returns its final state unchanged."""
         snap = self.graph.get_state(thread_config(thread))
-        if not snap.values:
+        if not snap.values and not due_nodes(snap):
             raise RunError(f"thread {thread!r} has no checkpoints in {self.store.location}")
-        if not snap.next:
+        if not due_nodes(snap):
             return _as_state(snap.values)
         snap = self._step_boundary(thread, snap)
-        self._prepare(_as_state(snap.values))
-        out = self.graph.invoke(None, snap.config, context=self.ctx)
+        if _has_stored_writes(snap):
+            # the interrupted step had stored some of its writes: resume from a copy of the
+            # checkpoint (LangGraph's fork), where the step runs again in full against the restored
+            # environment; resuming in place would hand the stored writes back without re-acting
+            snap = self.graph.get_state(self.graph.update_state(snap.config, None, as_node="__copy__"))
+        # killed before the first step was stored: only the input checkpoint holds the episode
+        self._prepare(_as_state(snap.values) if snap.values else None)
+        out = self.graph.invoke(None, {**snap.config, "recursion_limit": RECURSION_LIMIT}, context=self.ctx)
         return _as_state(out)
 
     def fork(self, thread: str, checkpoint_id: str, updates: dict[str, Any], new_thread: str) -> AgentState:
@@ -124,12 +131,13 @@ class EpisodeRunner:
         if not snap.values:
             raise RunError(f"checkpoint {checkpoint_id!r} of thread {thread!r} not found")
         snap = self._step_boundary(thread, snap)
-        if not snap.next:
+        due = due_nodes(snap)
+        if not due:
             raise RunError("that checkpoint is the end of the episode; fork from an earlier one")
-        values = {**_as_state(snap.values), **updates}
+        values = {**self._values_before_tasks(snap), **updates}
         meta = {**self.thread_meta(thread), "forked_from": {"thread": thread, "checkpoint_id": checkpoint_id}}
         self.save_thread_meta(new_thread, meta)
-        if snap.next[0].split(".")[0] == "initialization":
+        if due[0].split(".")[0] == "initialization":
             raise RunError("that checkpoint precedes initialization; start a new thread instead of forking")
         cfg = self.graph.update_state(thread_config(new_thread), values, as_node=self._fork_source())
         self._prepare(_as_state(values))
@@ -146,7 +154,8 @@ class EpisodeRunner:
             if not s.values:
                 continue
             v = s.values
-            nxt = s.next[0] if s.next else None
+            due = due_nodes(s)
+            nxt = due[0] if due else None
             sub = nxt.split(".")[0] if nxt else None
             rows.append(
                 HistoryRow(
@@ -172,15 +181,27 @@ class EpisodeRunner:
             return "navigation"
         return f"navigation.{self.topology.subgraphs['navigation'][-1]}"
 
+    def _values_before_tasks(self, snap: StateSnapshot) -> AgentState:
+        """The state a checkpoint itself holds. ``snap.values`` also has the stored writes of the
+        checkpoint's tasks applied (the state after them, while ``snap`` says they are still due)."""
+        if not _has_stored_writes(snap):
+            return _as_state(snap.values)
+        saved = self.store.saver.get_tuple(snap.config)
+        if saved is None:
+            raise RunError(f"checkpoint {snap.config['configurable'].get('checkpoint_id')} vanished")
+        channels = saved.checkpoint["channel_values"]
+        return _as_state({k: v for k, v in channels.items() if k in STATE_KEYS})
+
     def _step_boundary(self, thread: str, snap: StateSnapshot) -> StateSnapshot:
         """With per-node checkpoints, the latest checkpoint at or before ``snap`` where a subgraph
         starts (a resume then re-runs the interrupted step from its first node)."""
         if self.granularity == "step":
             return snap
-        starts = {f"{sg}.{self.topology.subgraphs[sg][0]}" for sg in SUBGRAPHS}
+        starts = {START, *(f"{sg}.{self.topology.subgraphs[sg][0]}" for sg in SUBGRAPHS)}
         cur: StateSnapshot | None = snap
         while cur is not None:
-            if not cur.next or cur.next[0] in starts:
+            due = due_nodes(cur)
+            if not due or due[0] in starts:
                 return cur
             parent = cur.parent_config
             cur = self.graph.get_state(parent) if parent else None
@@ -196,6 +217,20 @@ class EpisodeRunner:
             self.ctx.env.set_agent_state(values["env_state"])
         if values:
             restore_geometry_state(self.ctx, values)
+
+
+def due_nodes(snap: StateSnapshot) -> tuple[str, ...]:
+    """The nodes a checkpoint still has to run. LangGraph's ``snap.next`` leaves out a task whose
+    writes were stored before the process died (the checkpoint after it was not): the thread then
+    looks finished while it is not. Its task list still names it; a resume re-runs it, because the
+    runner restores the environment to the checkpoint and addresses the checkpoint by id, and
+    LangGraph then executes the task again instead of reusing its stored writes."""
+    return tuple(t.name for t in snap.tasks) or tuple(snap.next)
+
+
+def _has_stored_writes(snap: StateSnapshot) -> bool:
+    """Whether some task due at the checkpoint finished (or failed) and stored its writes."""
+    return any(t.result is not None or t.error is not None for t in snap.tasks)
 
 
 def load_thread_meta(store: CheckpointStoreBase, thread: str) -> dict[str, Any]:
