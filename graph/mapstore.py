@@ -53,9 +53,8 @@ def commit_map(ctx: RunContext) -> str | None:
     doc = json_bytes({"version": MANIFEST_VERSION, "tiles": manifest})
     digest = blob_hash(doc)
     items.append((digest, doc))
-    # compression and the transaction overlap the next step; the checkpoint that will hold this
-    # manifest is written only after them (graph.store's flush barrier)
-    store.put_blobs(items, background=True)
+    # stored now, before the node returns: the writes and checkpoint naming the manifest come later
+    store.put_blobs(items)
     return digest
 
 

@@ -7,11 +7,10 @@ small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) wh
 space. Nothing is pickled: the checkpoint serializer refuses pickle and the blobs are plain bytes
 whose layout the reader checks.
 
-Writes can go to a background writer (``put_blobs(..., background=True)``, what the per-step map
-commit uses): compression and the database transaction then overlap the next step, as LangGraph's
-own checkpoint writes do. Ordering is kept by a barrier: the checkpointer flushes every pending
-blob before it writes a checkpoint or a task's writes, so a checkpoint never refers to a blob that
-is not stored, whenever the process dies; reads see pending blobs.
+Blobs are written synchronously, in one transaction per call, by the node that produced them, so
+they are stored before the task's writes and the checkpoint that name them: whenever the process
+dies, no checkpoint refers to a blob that is not in the store. (An earlier background writer with
+a flush barrier before each checkpoint made no measurable difference in ``lgvln bench graph``.)
 
 Two backends share one interface, :class:`CheckpointStoreBase`, and one opener, :func:`open_store`:
 
@@ -28,7 +27,6 @@ import threading
 import urllib.parse
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -121,12 +119,6 @@ class CheckpointStoreBase(ABC):
     #: where the store lives, for messages (a path, or a URL without its password)
     location: str
 
-    def _init_writer(self) -> None:
-        self._writer: ThreadPoolExecutor | None = None
-        self._pending: dict[str, bytes] = {}
-        self._pending_lock = threading.Lock()
-        self._futures: list[Future[None]] = []
-
     # ---- backend primitives ---------------------------------------------------------------------
     @abstractmethod
     def _write_blobs(self, rows: Sequence[tuple[str, int, int, bytes]]) -> None:
@@ -163,54 +155,14 @@ class CheckpointStoreBase(ABC):
         self.put_blobs([(digest, data)])
         return digest
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]], background: bool = False) -> None:
+    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
         """Stores many ``(hash, bytes)`` pairs in one transaction. The hashes are the callers'
-        (e.g. the map's tile hashes); :meth:`get_blob` checks them on every read. With
-        ``background`` the compression and the transaction run on the store's writer thread
-        (in submission order); the next checkpoint write, :meth:`flush` and :meth:`close` wait
-        for them."""
+        (e.g. the map's tile hashes); :meth:`get_blob` checks them on every read."""
         batch = list(items)
-        if not batch:
-            return
-        if not background:
+        if batch:
             self._write_blobs([(d, len(b), *encode_blob(b)) for d, b in batch])
-            return
-        with self._pending_lock:
-            for digest, data in batch:
-                self._pending[digest] = data
-            if self._writer is None:
-                self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lgvln-blobs")
-            self._futures.append(self._writer.submit(self._write_pending, batch))
-
-    def _write_pending(self, batch: list[tuple[str, bytes]]) -> None:
-        try:
-            self._write_blobs([(d, len(b), *encode_blob(b)) for d, b in batch])
-        finally:
-            with self._pending_lock:
-                for digest, _ in batch:
-                    self._pending.pop(digest, None)
-
-    def flush(self) -> None:
-        """Waits until every background blob write is stored; raises the first that failed."""
-        with self._pending_lock:
-            futures, self._futures = self._futures, []
-        errors = [e for e in (f.exception() for f in futures) if e is not None]
-        if errors:
-            raise StoreError(f"writing blobs to {self.location} failed: {errors[0]}") from errors[0]
-
-    def _stop_writer(self) -> None:
-        try:
-            self.flush()
-        finally:
-            if self._writer is not None:
-                self._writer.shutdown(wait=True)
-                self._writer = None
 
     def get_blob(self, digest: str) -> bytes:
-        with self._pending_lock:
-            pending = self._pending.get(digest)
-        if pending is not None:
-            return pending
         row = self._read_blob(digest)
         if row is None:
             raise StoreError(f"blob {digest} is missing from {self.location}")
@@ -238,24 +190,6 @@ class CheckpointStoreBase(ABC):
         self.close()
 
 
-class _FlushBlobsFirst:
-    """Checkpointer mixin: stores pending blobs before a checkpoint or writes that may refer to them."""
-
-    blob_store: CheckpointStoreBase
-
-    def put(self, config: Any, checkpoint: Any, metadata: Any, new_versions: Any) -> Any:
-        self.blob_store.flush()
-        return super().put(config, checkpoint, metadata, new_versions)  # type: ignore[misc]
-
-    def put_writes(self, config: Any, writes: Any, task_id: str, task_path: str = "") -> None:
-        self.blob_store.flush()
-        super().put_writes(config, writes, task_id, task_path)  # type: ignore[misc]
-
-
-class _SqliteSaver(_FlushBlobsFirst, SqliteSaver):
-    """LangGraph's SqliteSaver, storing our pending blobs first."""
-
-
 def _check_file(path: Path) -> None:
     if not path.exists():
         return
@@ -281,12 +215,9 @@ class CheckpointStore(CheckpointStoreBase):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.conn = sqlite3.connect(str(self.path), check_same_thread=False, isolation_level=None)
-            saver = _SqliteSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
-            saver.blob_store = self
-            self.saver = saver
+            self.saver = SqliteSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
             # the saver's lock guards the shared connection for our blob writes too
-            self.lock = saver.lock
-            self._init_writer()
+            self.lock = self.saver.lock
             self.conn.execute("PRAGMA journal_mode=WAL")
             self.conn.execute("PRAGMA synchronous=NORMAL")
             status = self.conn.execute("PRAGMA quick_check").fetchone()
@@ -323,10 +254,13 @@ class CheckpointStore(CheckpointStoreBase):
             self.conn.execute("INSERT OR REPLACE INTO lgvln_meta(key, value) VALUES (?, ?)", (key, value))
 
     def _write_blobs(self, rows: Sequence[tuple[str, int, int, bytes]]) -> None:
-        with self.lock, self.transaction():
-            self.conn.executemany(
-                "INSERT OR IGNORE INTO lgvln_blobs(hash, size, codec, data) VALUES (?, ?, ?, ?)", rows
-            )
+        try:
+            with self.lock, self.transaction():
+                self.conn.executemany(
+                    "INSERT OR IGNORE INTO lgvln_blobs(hash, size, codec, data) VALUES (?, ?, ?, ?)", rows
+                )
+        except sqlite3.Error as exc:
+            raise StoreError(f"writing blobs to {self.location} failed: {exc}") from exc
 
     def _read_blob(self, digest: str) -> tuple[int, int, bytes] | None:
         with self.lock:
@@ -408,15 +342,9 @@ class PostgresStore(CheckpointStoreBase):
                 f"cannot connect to the checkpoint server {self.location}: {exc}".strip()
             ) from exc
         try:
-
-            class _PostgresSaver(_FlushBlobsFirst, PostgresSaver):
-                """LangGraph's PostgresSaver, storing our pending blobs first."""
-
-            saver = _PostgresSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
-            saver.blob_store = self
+            saver = PostgresSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
             self.saver = saver
             self.lock = saver.lock
-            self._init_writer()
             self.saver.setup()
             with self.lock:
                 for stmt in _PG_SCHEMA:
@@ -486,10 +414,7 @@ class PostgresStore(CheckpointStoreBase):
         return [str(r["thread_id"]) for r in rows]
 
     def close(self) -> None:
-        try:
-            self._stop_writer()
-        finally:
-            self.conn.close()
+        self.conn.close()
 
 
 def is_server_url(url_or_path: str) -> bool:

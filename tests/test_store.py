@@ -120,15 +120,12 @@ def test_commit_map_writes_changed_tiles_and_the_manifest_once(tmp_path: Path) -
         pts[:, 1] = 0.0
         ctx.world_map.integrate(pts, np.ones(3000, np.float32), 0.0)
         first = commit_map(ctx)  # type: ignore[arg-type]
-        store.flush()  # the commit writes in the background
         n_tiles = ctx.world_map.tile_count
         assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 1
         assert commit_map(ctx) == first  # nothing changed: same manifest, nothing new written  # type: ignore[arg-type]
-        store.flush()
         assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 1
         ctx.world_map.integrate(np.array([[0.01, 0.0, 0.01]], np.float32), np.ones(1, np.float32), 0.0)
         second = commit_map(ctx)  # type: ignore[arg-type]
-        store.flush()
         assert second != first
         assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 3
         tiles = store.get_json(second)["tiles"]
@@ -147,27 +144,10 @@ def test_commit_map_writes_changed_tiles_and_the_manifest_once(tmp_path: Path) -
         assert isinstance(ctx.world_map, rust_tools.GlobalMap)
 
 
-def test_background_blobs_are_readable_at_once_and_stored_before_any_checkpoint(tmp_path: Path) -> None:
-    from langgraph.checkpoint.base import empty_checkpoint
-
-    with CheckpointStore(tmp_path / "bg.db") as store:
-        items = [(blob_hash(bytes([i]) * 2000), bytes([i]) * 2000) for i in range(20)]
-        store.put_blobs(items, background=True)
-        assert all(store.get_blob(h) == d for h, d in items)  # pending blobs are visible
-        # the checkpointer writes a checkpoint only after the pending blobs are stored
-        store.put_blobs([(blob_hash(b"late" * 300), b"late" * 300)], background=True)
-        cfg = {"configurable": {"thread_id": "t", "checkpoint_ns": ""}}
-        store.saver.put(cfg, empty_checkpoint(), {"step": 0}, {})  # type: ignore[arg-type]
-        n = store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0]
-        assert n == 21
-    with CheckpointStore(tmp_path / "bg.db") as store:  # and they are really in the file
-        assert store.get_blob(items[7][0]) == items[7][1]
-
-
-def test_a_failed_background_write_surfaces(tmp_path: Path) -> None:
+def test_a_failed_blob_write_is_a_store_error(tmp_path: Path) -> None:
     store = CheckpointStore(tmp_path / "f.db")
     store.conn.close()  # every write now fails
-    store.put_blobs([(blob_hash(b"x" * 600), b"x" * 600)], background=True)
-    with pytest.raises(StoreError, match="writing blobs"):
-        store.flush()
+    with pytest.raises(StoreError):
+        store.put_blobs([(blob_hash(b"x" * 600), b"x" * 600)])
     store.close()
+
