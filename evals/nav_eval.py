@@ -349,7 +349,8 @@ class Worker:
 
     def _graph_episode(self, ep: Episode, t0: float) -> dict[str, Any]:
         from evals.agent import RunSpec, build_runner, trace_file
-        from graph.runner import thread_config
+        from graph import tracing
+        from graph.runner import due_nodes, thread_config
 
         run = self.run
         spec = RunSpec(
@@ -373,7 +374,8 @@ class Worker:
             topology=self.topology,
         )
         try:
-            if runner.graph.get_state(thread_config(thread)).values:
+            snap = runner.graph.get_state(thread_config(thread))
+            if snap.values or due_nodes(snap):  # a thread killed after its input checkpoint has no values
                 out = runner.resume(thread)
             else:
                 meta = {"spec": spec.to_json(), "nav_run": run.identity()}
@@ -384,6 +386,8 @@ class Worker:
                 close = getattr(rec, "close", None)
                 if close is not None:
                     close()
+            # the closed recorders must not stay the process's tracer
+            tracing.set_tracer(tracing.Tracer([tracing.MemoryRecorder()]))
         record = out.get("record") or {}
         env_state = out.get("env_state") or {}
         if not record or "metrics" not in record:
