@@ -116,6 +116,24 @@ def test_relative_motion_is_not_a_turn(parser: RuleParser) -> None:
     assert not any(isinstance(c, TurnConstraint) for c in cs)
 
 
+def test_a_turn_at_a_landmark_reaches_the_landmark_first(parser: RuleParser) -> None:
+    def kinds(text: str) -> list[tuple[str, str | None]]:
+        (sub,) = parser.parse(text).sub_instructions
+        return [
+            (type(c).__name__, getattr(c, "relation", None) or getattr(c, "mode", None))
+            for c in sub.constraints
+        ]
+
+    # the door / kitchen is where the turn happens: reached first, not a stop after turning
+    assert kinds("Make a left at the door") == [("ObjectConstraint", "approach"), ("TurnConstraint", None)]
+    assert kinds("Turn right at the kitchen") == [("LocationConstraint", "enter"), ("TurnConstraint", None)]
+    # a turn followed by a goal keeps its order
+    assert kinds("Turn left and walk to the door") == [
+        ("TurnConstraint", None),
+        ("ObjectConstraint", "approach"),
+    ]
+
+
 def test_location_modes(parser: RuleParser) -> None:
     p = parser.parse("Exit the bedroom. Walk through the kitchen. Wait inside the bathroom.")
     modes = [

@@ -583,6 +583,41 @@ def _merge_approach_then_leave(cs: list[Constraint]) -> list[Constraint]:
     return out
 
 
+def _turns_at_landmarks(
+    text: str, directions: list[Constraint], entities: list[Constraint]
+) -> list[Constraint]:
+    """Directions first, then entities, except a landmark that says where a turn happens ("turn
+    left at the door", "make a right at the kitchen"): it is reached first (approach / enter) and
+    the turn follows it, instead of a turn on the spot and a stop at the landmark."""
+    at_turn: dict[int, Constraint] = {}
+    rest: list[Constraint] = []
+    for c in entities:
+        k = next(
+            (
+                k
+                for k, t in enumerate(directions)
+                if isinstance(t, TurnConstraint)
+                and k not in at_turn
+                and isinstance(c, ObjectConstraint | LocationConstraint)
+                and t.trigger.end <= c.phrase.start
+                and text[t.trigger.end : c.phrase.start].strip().lower() == "at"
+            ),
+            None,
+        )
+        if k is None:
+            rest.append(c)
+        elif isinstance(c, ObjectConstraint):
+            at_turn[k] = c.model_copy(update={"relation": "approach"})
+        else:
+            at_turn[k] = c.model_copy(update={"mode": "enter"})
+    out: list[Constraint] = []
+    for k, t in enumerate(directions):
+        if k in at_turn:
+            out.append(at_turn[k])
+        out.append(t)
+    return out + rest
+
+
 # --------------------------------------------------------------------------- the parser
 
 
@@ -637,8 +672,10 @@ class RuleParser:
         for lo, hi in ranges:
             nps = noun_phrases(toks, lo, hi)
             landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps]
-            constraints = _directions(text, toks, lo, hi, self.config) + _entity_constraints(
-                text, toks, lo, hi, nps
+            constraints = _turns_at_landmarks(
+                text,
+                _directions(text, toks, lo, hi, self.config),
+                _entity_constraints(text, toks, lo, hi, nps),
             )
             span = _span(text, toks, lo, hi)
             subs.append(
