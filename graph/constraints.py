@@ -152,6 +152,24 @@ def _text_start(c: Any) -> int:
     return int(c.trigger.start) if isinstance(c, TurnConstraint | MotionConstraint) else int(c.phrase.start)
 
 
+def execution_order(sub: SubInstruction) -> list[int]:
+    """The constraint indices in the order they are carried out: text order, except that a landmark
+    saying where a turn happens ("turn left at the door") comes before its turn, since the agent
+    reaches the door and then turns. Whichever parser produced ``sub``."""
+    key = {i: float(_text_start(c)) for i, c in enumerate(sub.constraints)}
+    for i, c in enumerate(sub.constraints):
+        if not isinstance(c, ObjectConstraint | LocationConstraint):
+            continue
+        for t in sub.constraints:
+            if not isinstance(t, TurnConstraint) or t.trigger.end > c.phrase.start:
+                continue
+            between = sub.text[t.trigger.end - sub.start : c.phrase.start - sub.start]
+            if between.strip().lower() == "at":
+                key[i] = t.trigger.start - 0.5
+                break
+    return sorted(key, key=lambda i: key[i])
+
+
 def _turn_direction(c: TurnConstraint, delta_psi_deg: float, turn_step_deg: float) -> int:
     """+1 (left) or -1 (right) when one more turn brings the heading change closer to the middle
     of the turn's interval, else 0. A turn around goes left unless it has started to the right."""
@@ -168,8 +186,7 @@ def _turn_walk(sub: SubInstruction, tracker: dict[str, Any], turn_step_deg: floa
     as ``(constraint index, direction)``; direction 0 = it needs no further turn."""
     done = list(tracker.get("turns_done") or [False] * len(sub.constraints))
     sat = tracker["satisfied"]
-    order = sorted(range(len(sub.constraints)), key=lambda i: _text_start(sub.constraints[i]))
-    for i in order:
+    for i in execution_order(sub):
         c = sub.constraints[i]
         if isinstance(c, TurnConstraint):
             if done[i]:

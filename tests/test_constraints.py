@@ -208,6 +208,25 @@ def test_explicit_turn_waits_for_the_constraints_written_before_it() -> None:
     assert pending_turn(sub, tracker, 30.0) == 1
 
 
+def test_a_turn_at_a_landmark_waits_until_the_landmark_is_reached() -> None:
+    text = "make a left at the door"
+    sub = _sub(
+        text,
+        TurnConstraint(trigger=_span(text, "make a left"), direction="left", min_deg=60, max_deg=120),
+        ObjectConstraint(phrase=_span(text, "the door"), head="door", relation="approach"),
+    )
+    regions: dict[str, dict[str, object]] = {}
+    tracker = start_sub_instruction(sub, _ev(), regions)  # type: ignore[arg-type]
+    far = ObjectSighting(x=4.0, z=0.0, score=0.9)
+    for _ in range(3):
+        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, objects={"door": far}), CFG)  # type: ignore[arg-type]
+    assert pending_turn(sub, tracker, 30.0) is None  # the door is 4 m away: no turn yet
+    for _ in range(3):
+        update_sub_instruction(sub, tracker, regions, _ev(x=3.5, perceived=True, objects={"door": far}), CFG)  # type: ignore[arg-type]
+    assert tracker["satisfied"][1]
+    assert pending_turn(sub, tracker, 30.0) == 1
+
+
 def test_value_query_prefers_the_destination_and_inverts_an_exit() -> None:
     text = "walk out of the kitchen into the hallway"
     sub = _sub(

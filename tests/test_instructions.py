@@ -117,17 +117,19 @@ def test_relative_motion_is_not_a_turn(parser: RuleParser) -> None:
 
 
 def test_a_turn_at_a_landmark_reaches_the_landmark_first(parser: RuleParser) -> None:
+    from graph.constraints import execution_order
+
     def kinds(text: str) -> list[tuple[str, str | None]]:
         (sub,) = parser.parse(text).sub_instructions
         return [
             (type(c).__name__, getattr(c, "relation", None) or getattr(c, "mode", None))
-            for c in sub.constraints
+            for c in (sub.constraints[i] for i in execution_order(sub))
         ]
 
     # the door / kitchen is where the turn happens: reached first, not a stop after turning
     assert kinds("Make a left at the door") == [("ObjectConstraint", "approach"), ("TurnConstraint", None)]
     assert kinds("Turn right at the kitchen") == [("LocationConstraint", "enter"), ("TurnConstraint", None)]
-    # a turn followed by a goal keeps its order
+    # otherwise text order: a turn, then a goal
     assert kinds("Turn left and walk to the door") == [
         ("TurnConstraint", None),
         ("ObjectConstraint", "approach"),

@@ -586,36 +586,22 @@ def _merge_approach_then_leave(cs: list[Constraint]) -> list[Constraint]:
 def _turns_at_landmarks(
     text: str, directions: list[Constraint], entities: list[Constraint]
 ) -> list[Constraint]:
-    """Directions first, then entities, except a landmark that says where a turn happens ("turn
-    left at the door", "make a right at the kitchen"): it is reached first (approach / enter) and
-    the turn follows it, instead of a turn on the spot and a stop at the landmark."""
-    at_turn: dict[int, Constraint] = {}
-    rest: list[Constraint] = []
+    """Directions, then entities. A landmark that says where a turn happens ("turn left at the
+    door", "make a right at the kitchen") is reached (approach / enter), not a place to stop: the
+    turn follows it (``graph.constraints.execution_order`` puts it before the turn)."""
+    out = list(directions)
+    turns = [t for t in directions if isinstance(t, TurnConstraint)]
     for c in entities:
-        k = next(
-            (
-                k
-                for k, t in enumerate(directions)
-                if isinstance(t, TurnConstraint)
-                and k not in at_turn
-                and isinstance(c, ObjectConstraint | LocationConstraint)
-                and t.trigger.end <= c.phrase.start
-                and text[t.trigger.end : c.phrase.start].strip().lower() == "at"
-            ),
-            None,
+        at_turn = isinstance(c, ObjectConstraint | LocationConstraint) and any(
+            t.trigger.end <= c.phrase.start and text[t.trigger.end : c.phrase.start].strip().lower() == "at"
+            for t in turns
         )
-        if k is None:
-            rest.append(c)
-        elif isinstance(c, ObjectConstraint):
-            at_turn[k] = c.model_copy(update={"relation": "approach"})
-        else:
-            at_turn[k] = c.model_copy(update={"mode": "enter"})
-    out: list[Constraint] = []
-    for k, t in enumerate(directions):
-        if k in at_turn:
-            out.append(at_turn[k])
-        out.append(t)
-    return out + rest
+        if at_turn and isinstance(c, ObjectConstraint):
+            c = c.model_copy(update={"relation": "approach"})
+        elif at_turn and isinstance(c, LocationConstraint):
+            c = c.model_copy(update={"mode": "enter"})
+        out.append(c)
+    return out
 
 
 # --------------------------------------------------------------------------- the parser
