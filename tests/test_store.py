@@ -150,4 +150,3 @@ def test_a_failed_blob_write_is_a_store_error(tmp_path: Path) -> None:
     with pytest.raises(StoreError):
         store.put_blobs([(blob_hash(b"x" * 600), b"x" * 600)])
     store.close()
-
