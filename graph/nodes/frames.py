@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 import rust_tools
 from graph import tracing
+from graph.config import AgentConfig
 from graph.constraints import ObjectSighting
 from graph.context import RunContext
 from graph.env import Observation
@@ -63,10 +64,98 @@ def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProduct
     pts = frame.points_cam.reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(frame.points_cam.shape).astype(np.float32)
     world[~select] = np.nan
+    if frame.scale_valid and not ctx.perception.uses_odometry:
+        # with our odometry the registered Sim(3) follows the depth's scale from frame to frame
+        # (eq. app_scale_constraint); with the simulator pose nothing does after s0
+        k = tracing.call("graph.floor_rescale", floor_rescale, cfg, world, select, conf, T, frame.frame_index)
+        if k != 1.0:
+            centre = np.asarray(T.translation, np.float32)
+            world = (centre + np.float32(k) * (world - centre)).astype(np.float32)
     floor_y = float(T.translation[1]) - cfg.camera.height_m
     floor = floor_points(world, select, floor_y, cfg.mapping.ground_tolerance_m)
     usable = bool(frame.fusion_ok and frame.scale_valid and select.any())
     return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable)
+
+
+#: range of the per-frame depth correction ``k`` that :func:`floor_rescale` accepts: a floor that
+#: seems too far (k < 1) can only be a scale error; one that seems much too near is more likely
+#: a table top (measured on val_seen: 1.25 left a drifting frame's whole floor in the obstacle
+#: band, 2.0 did not)
+MIN_FLOOR_RESCALE = 0.25
+MAX_FLOOR_RESCALE = 2.0
+#: corrections smaller than this are not applied (the metric world of true depth stays as it is)
+FLOOR_RESCALE_DEAD_BAND = 0.02
+#: ground candidates given to the plane fit (an even subsample of them)
+FLOOR_FIT_POINTS = 3000
+
+
+def floor_rescale(
+    cfg: AgentConfig,
+    world: NDArray[np.float32],
+    select: NDArray[np.bool_],
+    conf: NDArray[np.float32],
+    T: rust_tools.Sim3,
+    frame_index: int,
+) -> float:
+    """Per-frame depth correction ``k`` from the floor this frame sees (ours, not in the paper).
+
+    The scale ``s0`` is fixed after the initial scan (eq. initial_scale), but a monocular depth
+    network's scale wanders from frame to frame (AbsRel with s0 far above the median-aligned
+    one, Table depth_metrics_decomp). The camera height is known, so the floor of each frame
+    tells its own scale: a plane is fitted (``rust_tools.fit_ground_plane``, world up) to the
+    confident points of the lower image rows, relative to the camera centre, and
+    ``k = h_cam / drop`` with ``drop`` the median height of its inliers below the camera.
+    Depth errors along the rays are multiplicative, so scaling the frame's world points about
+    the camera centre by ``k`` puts its floor back at ``floor_y`` and its walls nearer their
+    place. 1.0 (no change) when no plane is found, when points lie below it (it is not the
+    floor) or when ``k`` is outside [MIN_FLOOR_RESCALE, MAX_FLOOR_RESCALE].
+
+    ``world``: (H, W, 3) world points (y up) of the frame with camera pose ``T``; ``select`` the
+    pixels to use, ``conf`` their confidence."""
+    h, _ = select.shape
+    cand = select.copy()
+    cand[: int(cfg.backends.ground_rows_from * h)] = False
+    idx = np.flatnonzero(cand.reshape(-1))
+    if idx.size < cfg.registration.min_ground_inliers:
+        return 1.0
+    if idx.size > FLOOR_FIT_POINTS:
+        idx = idx[np.linspace(0, idx.size - 1, FLOOR_FIT_POINTS).astype(np.int64)]
+    centre = np.asarray(T.translation, np.float64)
+    q = world.reshape(-1, 3)[idx].astype(np.float64) - centre
+    w = conf.reshape(-1)[idx].astype(np.float64)
+    plane = rust_tools.fit_ground_plane(
+        q,
+        w,
+        min_inliers=min(cfg.registration.min_ground_inliers, idx.size // 4),
+        up=(0.0, 1.0, 0.0),
+        max_normal_angle_deg=cfg.registration.ground_normal_max_deg,
+        # looser than the scale fit's defaults: smoothed, warped depth bends the floor a little
+        inlier_threshold_rel=0.03,
+        max_residual_rel=0.02,
+        seed=frame_index,
+    )
+    if not plane.ok:
+        return 1.0
+    # the floor is level: its distance below the camera is the drop of the plane's points (the
+    # fitted plane itself may tilt by a few degrees with the depth's structure errors)
+    drop = -q[:, 1]
+    inl = np.asarray(plane.inliers, dtype=bool)
+    depth_below = float(np.median(drop[inl]))
+    if not depth_below > 0.0:
+        return 1.0
+    # the floor is the lowest surface: a table top would leave the floor's points below it
+    if float(np.mean(drop > 1.1 * depth_below)) > 0.1:
+        return 1.0
+    k = cfg.camera.height_m / depth_below
+    if abs(k - 1.0) < FLOOR_RESCALE_DEAD_BAND:
+        return 1.0  # within the floor's own unevenness: leave a right scale alone
+    # a surface above the floor (a bed, a table) looks like a floor too near the camera: a
+    # correction moving the points away (k > 1) is bounded lower than one pulling them in.
+    # Below the bound such a surface filling the lower rows is still taken for the floor (the
+    # drift of a monocular scale is common, furniture filling the view rarer)
+    if not MIN_FLOOR_RESCALE <= k <= MAX_FLOOR_RESCALE:
+        return 1.0
+    return k
 
 
 #: weight of the blind-zone floor prior relative to observed points (confidence 1)
