@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+from typing import Any, cast
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 
 import rust_tools
 from graph.config import AgentConfig
-from graph.nodes.frames import MAX_FLOOR_RESCALE, floor_rescale
+from graph.nodes.frames import MAX_FLOOR_RESCALE, FrameProducts, _needs_floor_check, floor_rescale, fuse
 
 H = W = 224
 F = (W / 2) / np.tan(np.radians(45.0))  # hfov 90 deg
@@ -70,20 +73,54 @@ def test_a_table_top_is_not_taken_for_the_floor() -> None:
     # only the table is seen in the lower rows: it would need k = 1.25 / 0.55 > MAX_FLOOR_RESCALE
     world, select, conf, T = _scene(cfg, 1.0, table_rows=(H // 2, H), table_m=0.7)
     assert cfg.camera.height_m / (cfg.camera.height_m - 0.7) > MAX_FLOOR_RESCALE
-    assert floor_rescale(cfg, world, select, conf, T, 0) == 1.0
+    assert floor_rescale(cfg, world, select, conf, T, 0) is None
     # a big table top in front of visible floor: the floor below it rules the plane out
     world, select, conf, T = _scene(cfg, 1.0, table_rows=(int(0.55 * H), int(0.85 * H)), table_m=0.2)
-    assert floor_rescale(cfg, world, select, conf, T, 0) in (1.0, pytest.approx(1.0, rel=1e-3))
+    assert floor_rescale(cfg, world, select, conf, T, 0) in (None, pytest.approx(1.0, rel=1e-3))
 
 
-def test_no_floor_no_change() -> None:
+def test_no_floor_no_scale_check() -> None:
     cfg = AgentConfig()
     world, select, conf, T = _scene(cfg, 1.4)
     select[H // 2 :] = False  # the lower rows are not usable
-    assert floor_rescale(cfg, world, select, conf, T, 0) == 1.0
+    assert floor_rescale(cfg, world, select, conf, T, 0) is None
 
 
 def test_a_right_scale_is_left_alone() -> None:
     cfg = AgentConfig()
     world, select, conf, T = _scene(cfg, 1.01)  # within the floor's own unevenness
     assert floor_rescale(cfg, world, select, conf, T, 0) == 1.0
+
+
+class _Map:
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def integrate_pixels(self, *args: Any, **kwargs: Any) -> dict[str, int]:
+        self.calls += 1
+        return {"cells_updated": 1}
+
+
+def _fake_ctx(profile_uses_odometry: bool, s0: float | None) -> Any:
+    geometry = SimpleNamespace(s0=s0)
+    perception = SimpleNamespace(uses_odometry=profile_uses_odometry, geometry=geometry)
+    return SimpleNamespace(config=AgentConfig(), perception=perception, world_map=_Map())
+
+
+def test_only_scale_free_depth_with_the_simulator_pose_is_checked() -> None:
+    assert _needs_floor_check(_fake_ctx(False, 0.8))  # hybrid
+    assert not _needs_floor_check(_fake_ctx(False, None))  # oracle: metric depth, no s0
+    assert not _needs_floor_check(_fake_ctx(True, 0.8))  # mono: the registration follows the scale
+
+
+def test_an_unchecked_frame_is_not_fused() -> None:
+    cfg = AgentConfig()
+    world, select, conf, T = _scene(cfg, 1.0)
+    frame = SimpleNamespace(confidence=conf)
+    fp = FrameProducts(cast(Any, None), frame, T, world, select, select, 0.0, True, scale_checked=False)
+    ctx = _fake_ctx(False, 0.8)
+    assert fuse(ctx, fp, None, None) == {"fused": False}
+    assert ctx.world_map.calls == 0
+    fp.scale_checked = True
+    assert fuse(ctx, fp, None, None)["fused"] is True
+    assert ctx.world_map.calls == 1

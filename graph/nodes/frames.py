@@ -43,6 +43,9 @@ class FrameProducts:
     floor: NDArray[np.bool_]  # selected points on the floor band (M_nav)
     floor_y: float
     usable: bool  # registration ok and metric scale valid: fuse it
+    # False when this frame's depth scale needed the floor check (scale-free depth with the
+    # simulator pose) and the floor was not found: perceived, but kept out of the map
+    scale_checked: bool = True
 
 
 def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_index: int) -> FrameProducts:
@@ -64,17 +67,24 @@ def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProduct
     pts = frame.points_cam.reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(frame.points_cam.shape).astype(np.float32)
     world[~select] = np.nan
-    if frame.scale_valid and not ctx.perception.uses_odometry:
-        # with our odometry the registered Sim(3) follows the depth's scale from frame to frame
-        # (eq. app_scale_constraint); with the simulator pose nothing does after s0
+    checked = True
+    if frame.scale_valid and _needs_floor_check(ctx):
         k = tracing.call("graph.floor_rescale", floor_rescale, cfg, world, select, conf, T, frame.frame_index)
-        if k != 1.0:
+        checked = k is not None
+        if k is not None and k != 1.0:
             centre = np.asarray(T.translation, np.float32)
             world = (centre + np.float32(k) * (world - centre)).astype(np.float32)
     floor_y = float(T.translation[1]) - cfg.camera.height_m
     floor = floor_points(world, select, floor_y, cfg.mapping.ground_tolerance_m)
     usable = bool(frame.fusion_ok and frame.scale_valid and select.any())
-    return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable)
+    return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable, checked)
+
+
+def _needs_floor_check(ctx: RunContext) -> bool:
+    """Scale-free depth made metric by our s0, with the simulator pose (hybrid): nothing follows
+    the depth's scale after s0. With our odometry the registered Sim(3) does (eq.
+    app_scale_constraint); metric depth (oracle) never had a scale to estimate (s0 stays None)."""
+    return not ctx.perception.uses_odometry and ctx.perception.geometry.s0 is not None
 
 
 #: range of the per-frame depth correction ``k`` that :func:`floor_rescale` accepts: a floor that
@@ -96,7 +106,7 @@ def floor_rescale(
     conf: NDArray[np.float32],
     T: rust_tools.Sim3,
     frame_index: int,
-) -> float:
+) -> float | None:
     """Per-frame depth correction ``k`` from the floor this frame sees (ours, not in the paper).
 
     The scale ``s0`` is fixed after the initial scan (eq. initial_scale), but a monocular depth
@@ -107,8 +117,9 @@ def floor_rescale(
     ``k = h_cam / drop`` with ``drop`` the median height of its inliers below the camera.
     Depth errors along the rays are multiplicative, so scaling the frame's world points about
     the camera centre by ``k`` puts its floor back at ``floor_y`` and its walls nearer their
-    place. 1.0 (no change) when no plane is found, when points lie below it (it is not the
-    floor) or when ``k`` is outside [MIN_FLOOR_RESCALE, MAX_FLOOR_RESCALE].
+    place. 1.0 (no change) within FLOOR_RESCALE_DEAD_BAND of 1; None (the scale is unchecked)
+    when no plane is found, when points lie below it (it is not the floor) or when ``k`` is
+    outside [MIN_FLOOR_RESCALE, MAX_FLOOR_RESCALE].
 
     ``world``: (H, W, 3) world points (y up) of the frame with camera pose ``T``; ``select`` the
     pixels to use, ``conf`` their confidence."""
@@ -117,7 +128,7 @@ def floor_rescale(
     cand[: int(cfg.backends.ground_rows_from * h)] = False
     idx = np.flatnonzero(cand.reshape(-1))
     if idx.size < cfg.registration.min_ground_inliers:
-        return 1.0
+        return None
     if idx.size > FLOOR_FIT_POINTS:
         idx = idx[np.linspace(0, idx.size - 1, FLOOR_FIT_POINTS).astype(np.int64)]
     centre = np.asarray(T.translation, np.float64)
@@ -135,17 +146,17 @@ def floor_rescale(
         seed=frame_index,
     )
     if not plane.ok:
-        return 1.0
+        return None
     # the floor is level: its distance below the camera is the drop of the plane's points (the
     # fitted plane itself may tilt by a few degrees with the depth's structure errors)
     drop = -q[:, 1]
     inl = np.asarray(plane.inliers, dtype=bool)
     depth_below = float(np.median(drop[inl]))
     if not depth_below > 0.0:
-        return 1.0
+        return None
     # the floor is the lowest surface: a table top would leave the floor's points below it
     if float(np.mean(drop > 1.1 * depth_below)) > 0.1:
-        return 1.0
+        return None
     k = cfg.camera.height_m / depth_below
     if abs(k - 1.0) < FLOOR_RESCALE_DEAD_BAND:
         return 1.0  # within the floor's own unevenness: leave a right scale alone
@@ -154,7 +165,7 @@ def floor_rescale(
     # Below the bound such a surface filling the lower rows is still taken for the floor (the
     # drift of a monocular scale is common, furniture filling the view rarer)
     if not MIN_FLOOR_RESCALE <= k <= MAX_FLOOR_RESCALE:
-        return 1.0
+        return None
     return k
 
 
@@ -176,8 +187,10 @@ def blind_zone_disk(ctx: RunContext, fp: FrameProducts) -> tuple[float, float, i
 
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
     """Integrates the frame's selected points (semantic values on its floor points) and the blind
-    zone disk into the global map: one Rust call, which does the selection too."""
-    if not fp.usable:
+    zone disk into the global map: one Rust call, which does the selection too. A frame whose
+    depth scale could not be checked against the floor (``scale_checked``) is not fused: its
+    walls and floor may be off by the drift of a monocular scale (tens of percent)."""
+    if not fp.usable or not fp.scale_checked:
         return {"fused": False}
     with_values = values is not None and value_conf is not None
     stats = tracing.call(
