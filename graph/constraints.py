@@ -331,7 +331,10 @@ def update_sub_instruction(
         if isinstance(c, ObjectConstraint):
             sat[i] = _object_satisfied(c, tracker["objects"][c.phrase.text], cfg)
         elif isinstance(c, LocationConstraint):
-            sat[i] = _location_satisfied(c, tracker["regions"][c.region], region_states[c.region], cfg)
+            # the episode's region record exists once the region was perceived (or the tracker was
+            # started against the episode's records); before that it is the unknown state
+            rec = region_states.setdefault(c.region, new_region_record())
+            sat[i] = _location_satisfied(c, tracker["regions"][c.region], rec, cfg)
         elif isinstance(c, TurnConstraint):
             sat[i] = c.satisfied_by(float(tracker["delta_psi_deg"]))
         elif isinstance(c, MotionConstraint):

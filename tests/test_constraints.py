@@ -227,6 +227,17 @@ def test_a_turn_at_a_landmark_waits_until_the_landmark_is_reached() -> None:
     assert pending_turn(sub, tracker, 30.0) == 1
 
 
+def test_a_location_before_any_perception_is_unknown_not_an_error() -> None:
+    # the first sub-instruction's tracker is started before the episode has region records, and
+    # the first navigation frame may not be perceived
+    text = "walk into the kitchen"
+    sub = _sub(text, LocationConstraint(phrase=_span(text, "the kitchen"), region="kitchen", mode="enter"))
+    tracker = start_sub_instruction(sub, _ev(), {})  # type: ignore[arg-type]
+    regions: dict[str, dict[str, object]] = {}
+    assert not update_sub_instruction(sub, tracker, regions, _ev(perceived=False), CFG)  # type: ignore[arg-type]
+    assert "kitchen" in regions
+
+
 def test_value_query_prefers_the_destination_and_inverts_an_exit() -> None:
     text = "walk out of the kitchen into the hallway"
     sub = _sub(
