@@ -222,9 +222,8 @@ class EpisodeRunner:
 def due_nodes(snap: StateSnapshot) -> tuple[str, ...]:
     """The nodes a checkpoint still has to run. LangGraph's ``snap.next`` leaves out a task whose
     writes were stored before the process died (the checkpoint after it was not): the thread then
-    looks finished while it is not. Its task list still names it; a resume re-runs it, because the
-    runner restores the environment to the checkpoint and addresses the checkpoint by id, and
-    LangGraph then executes the task again instead of reusing its stored writes."""
+    looks finished while it is not. Its task list still names it; :meth:`EpisodeRunner.resume`
+    then runs it again from a copy of the checkpoint, against the environment restored to it."""
     return tuple(t.name for t in snap.tasks) or tuple(snap.next)
 
 
