@@ -136,6 +136,29 @@ def test_a_turn_at_a_landmark_reaches_the_landmark_first(parser: RuleParser) -> 
     ]
 
 
+def test_verbs_are_not_landmarks_and_a_locative_qualifier_stays_with_its_object(parser: RuleParser) -> None:
+    def objects(text: str) -> list[tuple[str, str]]:
+        return [
+            (c.head, c.phrase.text)
+            for s in parser.parse(text).sub_instructions
+            for c in s.constraints
+            if isinstance(c, ObjectConstraint)
+        ]
+
+    # "under the window" says which desk: one target, not a second one to stop at
+    assert objects("Then halt next to the white desk under the window.") == [
+        ("desk", "the white desk under the window")
+    ]
+    assert objects("Wait by the silver fridge beside the counter.") == [
+        ("fridge", "the silver fridge beside the counter")
+    ]
+    # verbs the tagger reads as nouns never become objects to reach
+    assert objects("From there come to a stop by the blue armchair.") == [("armchair", "the blue armchair")]
+    assert objects("After that head along the hallway. Move to the right through the doorway.") == [
+        ("doorway", "the doorway")
+    ]
+
+
 def test_location_modes(parser: RuleParser) -> None:
     p = parser.parse("Exit the bedroom. Walk through the kitchen. Wait inside the bathroom.")
     modes = [

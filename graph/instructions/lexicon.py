@@ -203,4 +203,5 @@ CLOSED_CLASS: frozenset[str] = word_set(
 )
 
 #: words the tagger may read as nouns that never head a landmark
-NOT_NOUNS: frozenset[str] = word_set("outside inside way")
+#: ("come to a stop by", "after that head to the left", "take a stroll", "move to the right")
+NOT_NOUNS: frozenset[str] = word_set("outside inside way head stop stroll curve move")
