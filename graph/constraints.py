@@ -33,6 +33,7 @@ from graph.instructions.schema import (
     ObjectConstraint,
     SubInstruction,
     TurnConstraint,
+    locates_turn,
 )
 from graph.scheduling import wrap_angle_rad
 
@@ -161,10 +162,7 @@ def execution_order(sub: SubInstruction) -> list[int]:
         if not isinstance(c, ObjectConstraint | LocationConstraint):
             continue
         for t in sub.constraints:
-            if not isinstance(t, TurnConstraint) or t.trigger.end > c.phrase.start:
-                continue
-            between = sub.text[t.trigger.end - sub.start : c.phrase.start - sub.start]
-            if between.strip().lower() == "at":
+            if isinstance(t, TurnConstraint) and locates_turn(sub.text, sub.start, t, c):
                 key[i] = t.trigger.start - 0.5
                 break
     return sorted(key, key=lambda i: key[i])

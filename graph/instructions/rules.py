@@ -33,6 +33,7 @@ from graph.instructions.schema import (
     ParsedInstruction,
     SubInstruction,
     TurnConstraint,
+    locates_turn,
 )
 
 RULES_VERSION = "rules/1"
@@ -593,8 +594,7 @@ def _turns_at_landmarks(
     turns = [t for t in directions if isinstance(t, TurnConstraint)]
     for c in entities:
         at_turn = isinstance(c, ObjectConstraint | LocationConstraint) and any(
-            t.trigger.end <= c.phrase.start and text[t.trigger.end : c.phrase.start].strip().lower() == "at"
-            for t in turns
+            locates_turn(text, 0, t, c) for t in turns
         )
         if at_turn and isinstance(c, ObjectConstraint):
             c = c.model_copy(update={"relation": "approach"})

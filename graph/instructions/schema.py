@@ -110,6 +110,17 @@ Constraint = Annotated[
 ]
 
 
+def locates_turn(
+    text: str, text_start: int, turn: TurnConstraint, c: ObjectConstraint | LocationConstraint
+) -> bool:
+    """Whether ``c`` says where ``turn`` happens ("turn left *at* the door"): only "at" stands
+    between the turn's trigger and the landmark. ``text`` starts at offset ``text_start`` of the
+    instruction the spans index."""
+    if turn.trigger.end > c.phrase.start:
+        return False
+    return text[turn.trigger.end - text_start : c.phrase.start - text_start].strip().lower() == "at"
+
+
 class SubInstruction(_Frozen):
     """One step of the instruction with its span and its completion constraints (eq. subinstruction_done)."""
 
