@@ -103,15 +103,18 @@ def build_runner(
         update={"backends": config.backends.model_copy(update={"profile": spec.profile})}
     )
     stack = build_stack(config, episode_seed=episode.episode_id)
-    if env is None:
-        env = HouseEnv(episodes=[episode], config=WorldConfig.from_agent_config(config))
-    nav = HouseNavEnv(
-        env,
-        episode.episode_id,
-        simulator_depth=True,
-        simulator_pose=stack.privileged_pose,
-        simulator_semantics=stack.needs_segmentation,
-    )
+    try:
+        if env is None:
+            env = HouseEnv(episodes=[episode], config=WorldConfig.from_agent_config(config))
+        nav = HouseNavEnv(
+            env,
+            episode.episode_id,
+            simulator_depth=True,
+            simulator_pose=stack.privileged_pose,
+            simulator_semantics=stack.needs_segmentation,
+        )
+    except ValueError as exc:  # the episode does not fit its house (a start inside a wall, ...)
+        raise AgentSetupError(str(exc)) from None
     recorders: list[tracing.Recorder] = [tracing.MemoryRecorder()]
     if trace_path is not None:
         recorders.append(tracing.JsonlRecorder(trace_path))

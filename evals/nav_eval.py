@@ -3,22 +3,30 @@ baselines (issue 8).
 
 Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, profile, variant) per DIR:
 
-- ``episodes.jsonl``: one JSON object per finished episode, appended and fsynced (see
-  :func:`episode_record` for the keys). A last line cut short by a kill is dropped on the next run.
+- ``episodes.jsonl``: one JSON object per episode run, appended whole and fsynced (see
+  :func:`episode_record` for the keys); a later line of an episode replaces an earlier one. A write
+  that cannot be completed (a full disk) is undone and fails the command; a last line cut short by a
+  kill is dropped on the next run.
 - ``summary.json``: ``episodes``, ``sr``, ``spl``, ``osr`` (fractions in [0, 1]), ``ne_m`` (mean final
   geodesic distance to the goal, m), ``ndtw``, ``sdtw``, ``steps_mean`` (actions incl. STOP),
   ``sec_per_episode`` (mean worker seconds per episode; a resumed episode counts only the time of
-  its resumed part) and ``run``; means over the selected
-  episodes, in episode-id order, so the numbers do not depend on the worker count.
+  its resumed part), ``errors`` and ``error_episodes`` (episodes whose run raised; their records
+  say why) and ``run``; means over the selected episodes, in episode-id order, so the numbers do
+  not depend on the worker count. ``lgvln eval nav`` exits with status 1 when an episode errored.
 - ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget);
   rerunning into a DIR of another run is an error.
 - graph agents (``lgvln`` and its variants, ``frontier``): checkpoints in ``--db`` (default
-  ``DIR/checkpoints.sqlite``), one thread per episode named ``<variant>/<episode_id>``, and traces
-  beside it (:func:`evals.agent.trace_file`).
+  ``DIR/checkpoints.sqlite``), one thread per episode named ``<agent>/<variant>/<digest>/<episode_id>``
+  where the digest covers everything that defines the run (:func:`thread_identity`: agent, profile,
+  variant, overrides, budget and the whole resolved configuration, topology, episodes); the full
+  identity is in the thread's metadata and checked before a thread is resumed, so runs sharing one
+  ``--db`` never reuse each other's episodes. Traces go beside the database
+  (:func:`evals.agent.trace_file`).
 
-Resume: a rerun skips the episodes already in ``episodes.jsonl``; a graph episode with checkpoints
-continues from its last one (``EpisodeRunner.resume``, exact), a simple baseline reruns (it is
-deterministic and takes a fraction of a second).
+Resume: a rerun skips the episodes that finished (an ``error`` record is not finished: the episode
+is run again); a graph episode with checkpoints continues from its last one
+(``EpisodeRunner.resume``, exact), a simple baseline reruns (it is deterministic and takes a
+fraction of a second).
 
 Workers (``--workers W``) are spawned processes; each builds its :class:`HouseEnv` once and keeps the
 house's renderer across the episodes of that house (episodes are handed out one house at a time).
@@ -29,6 +37,7 @@ store from its URL or path (:func:`open_checkpoint_store`), so any worker can re
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import multiprocessing as mp
@@ -121,12 +130,13 @@ class NavRun:
         return sets if self.variant == "default" else f"{self.variant}+{sets}"
 
     def run_dict(self) -> dict[str, Any]:
-        """The ``run`` object of every record and of the summary."""
+        """The ``run`` object of every record and of the summary; ``split`` names the episode
+        file (its file name) when the episodes come from one."""
         return {
             "agent": self.agent,
             "profile": self.profile if self.agent in GRAPH_AGENTS else None,
             "variant": self.variant_key,
-            "split": self.split,
+            "split": Path(self.episodes).name if self.episodes else self.split,
         }
 
     def identity(self) -> dict[str, Any]:
@@ -140,8 +150,52 @@ class NavRun:
             "max_actions": self.max_actions,
         }
 
-    def thread(self, episode_id: int) -> str:
-        return f"{self.variant_key}/{episode_id}"
+    def thread(self, episode_id: int, digest: str) -> str:
+        """The thread of one episode: ``<agent>/<variant>/<digest>/<episode_id>``, ``digest`` the
+        short hash of :func:`thread_identity` (``--set`` overrides live in the digest, so the name
+        and the trace file named after it stay short)."""
+        return f"{self.agent}/{self.variant}/{digest}/{episode_id}"
+
+
+#: hex digits of the run digest in a thread name (48 bits)
+THREAD_DIGEST_CHARS = 12
+
+
+def thread_identity(run: NavRun, config: Any, topology: Any) -> dict[str, Any]:
+    """Everything that defines a graph run's episodes: agent, profile, variant and overrides, the
+    whole resolved configuration (budget included), the topology, and the episodes (a file by its
+    path and content hash, a generated split by its parameters)."""
+    from graph.store import blob_hash
+
+    if run.episodes:
+        try:
+            data = Path(run.episodes).read_bytes()
+        except OSError as exc:
+            raise NavEvalError(f"cannot read {run.episodes}: {exc.strerror or exc}") from None
+        episodes: dict[str, Any] = {"file": run.episodes, "blake3": blob_hash(data)}
+    else:
+        episodes = {
+            "split": run.split,
+            "houses": run.houses,
+            "per_house": run.per_house,
+            "episode_seed": run.episode_seed,
+        }
+    return {
+        "agent": run.agent,
+        "profile": run.profile,
+        "variant": run.variant,
+        "overrides": sorted(run.overrides),
+        "max_actions": run.max_actions,
+        "config": config.model_dump(mode="json"),
+        "topology": topology.as_dict(),
+        "episodes": episodes,
+    }
+
+
+def identity_digest(identity: dict[str, Any]) -> str:
+    from graph.store import blob_hash, json_bytes
+
+    return blob_hash(json_bytes(identity))[:THREAD_DIGEST_CHARS]
 
 
 def _parse_value(text: str) -> Any:
@@ -302,6 +356,9 @@ class Worker:
     env: Any = None
     store: Any = None
     by_id: dict[int, Episode] = field(default_factory=dict)
+    #: what defines this run's threads (:func:`thread_identity`) and its short digest
+    identity: dict[str, Any] = field(default_factory=dict)
+    digest: str = ""
 
     def __post_init__(self) -> None:
         from evals.world.env import HouseEnv, WorldConfig
@@ -316,7 +373,12 @@ class Worker:
             import evals.baselines  # noqa: F401  (registers the frontier nodes in every process)
 
             self.topology = topology_for_run(self.run)
+            self.identity = thread_identity(self.run, self.config, self.topology)
+            self.digest = identity_digest(self.identity)
             self.store = open_checkpoint_store(self.db)
+
+    def thread(self, episode_id: int) -> str:
+        return self.run.thread(episode_id, self.digest)
 
     def close(self) -> None:
         if self.store is not None:
@@ -350,7 +412,7 @@ class Worker:
     def _graph_episode(self, ep: Episode, t0: float) -> dict[str, Any]:
         from evals.agent import RunSpec, build_runner, trace_file
         from graph import tracing
-        from graph.runner import due_nodes, thread_config
+        from graph.runner import due_nodes, load_thread_meta, thread_config
 
         run = self.run
         spec = RunSpec(
@@ -363,7 +425,7 @@ class Worker:
             episode_seed=run.episode_seed,
             max_actions=run.max_actions,
         )
-        thread = run.thread(ep.episode_id)
+        thread = self.thread(ep.episode_id)
         runner, _ = build_runner(
             spec,
             self.store,
@@ -376,9 +438,10 @@ class Worker:
         try:
             snap = runner.graph.get_state(thread_config(thread))
             if snap.values or due_nodes(snap):  # a thread killed after its input checkpoint has no values
+                self._check_thread(thread, load_thread_meta(self.store, thread))
                 out = runner.resume(thread)
             else:
-                meta = {"spec": spec.to_json(), "nav_run": run.identity()}
+                meta = {"spec": spec.to_json(), "nav_run": run.identity(), "run_identity": self.identity}
                 text = ep.instruction.instruction_text
                 out = runner.start(thread, str(ep.episode_id), text, int(ep.episode_id), meta)
         finally:
@@ -410,6 +473,20 @@ class Worker:
             thread=thread,
         )
 
+    def _check_thread(self, thread: str, meta: dict[str, Any]) -> None:
+        """A thread to resume must belong to this run (its digest could collide, or the database
+        could have been edited): the stored identity equals this run's."""
+        stored = meta.get("run_identity")
+        if stored == self.identity:
+            return
+        if not isinstance(stored, dict):
+            raise NavEvalError(f"thread {thread} in {self.db} has no run identity; use another --db")
+        keys = sorted(k for k in set(stored) | set(self.identity) if stored.get(k) != self.identity.get(k))
+        raise NavEvalError(
+            f"thread {thread} in {self.db} belongs to another run (it differs in {', '.join(keys)}); "
+            "use another --db"
+        )
+
     def _error_record(self, ep: Episode, error: str, sec: float) -> dict[str, Any]:
         env = self.env
         try:
@@ -428,7 +505,7 @@ class Worker:
             "error",
             sec,
             error=error,
-            thread=self.run.thread(ep.episode_id) if self.run.uses_graph else None,
+            thread=self.thread(ep.episode_id) if self.run.uses_graph else None,
         )
 
 
@@ -469,23 +546,52 @@ def read_records(path: Path) -> list[dict[str, Any]]:
 
 
 class RecordWriter:
-    """Appends records to ``episodes.jsonl``, one ``write`` + fsync per line."""
+    """Appends records to ``episodes.jsonl``: whole lines, fsynced, or a loud failure.
+
+    A short ``os.write`` (a full disk, a file-size limit) is continued until the line is complete;
+    when the rest cannot be written, the file is cut back to where the line began and
+    :class:`NavEvalError` says so: a record is never left half-written for the next one to be glued
+    to."""
 
     def __init__(self, path: Path) -> None:
-        self.fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        self.path = path
+        try:
+            self.fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise NavEvalError(f"cannot write {path}: {exc.strerror or exc}") from None
 
     def write(self, record: dict[str, Any]) -> None:
         line = (json.dumps(record, separators=(",", ":")) + "\n").encode()
-        os.write(self.fd, line)
-        os.fsync(self.fd)
+        start = os.lseek(self.fd, 0, os.SEEK_END)
+        rest = memoryview(line)
+        try:
+            while rest:
+                n = os.write(self.fd, rest)
+                if n <= 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                rest = rest[n:]
+            os.fsync(self.fd)
+        except OSError as exc:
+            cut = ""
+            try:
+                os.ftruncate(self.fd, start)
+                os.fsync(self.fd)
+            except OSError as undo:
+                cut = f"; cutting the partial line failed too ({undo.strerror}), the next run drops it"
+            raise NavEvalError(
+                f"{self.path}: writing the record of episode {record.get('episode_id')} failed "
+                f"({exc.strerror or exc}){cut}; free space and rerun the same command"
+            ) from None
 
     def close(self) -> None:
         os.close(self.fd)
 
 
 def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """The summary of the records (episode-id order; every mean over the same episodes)."""
+    """The summary of the records (episode-id order; every mean over the same episodes); an
+    ``error`` record counts with the metrics of where it stopped, and in ``errors``."""
     recs = sorted(records, key=lambda r: int(r["episode_id"]))
+    errored = [int(r["episode_id"]) for r in recs if r.get("outcome") == "error"]
     n = len(recs)
 
     def mean(key: str) -> float:
@@ -501,13 +607,27 @@ def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "sdtw": mean("sdtw"),
         "steps_mean": mean("steps_taken"),
         "sec_per_episode": float(sum(float(r["sec"]) for r in recs) / n) if n else math.nan,
+        "errors": len(errored),
+        "error_episodes": errored,
         "run": run.run_dict(),
     }
 
 
+def check_writable_dir(out: Path) -> None:
+    """Creates ``out`` if needed and checks a file can be written there (one line when not)."""
+    import tempfile
+
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise NavEvalError(f"cannot write to {out}: {exc.strerror or exc}") from None
+
+
 def _check_run_dir(out: Path, run: NavRun) -> None:
     """Writes ``run.json`` for a new directory; a directory of another run is an error."""
-    out.mkdir(parents=True, exist_ok=True)
+    check_writable_dir(out)
     path = out / RUN_FILE
     ident = run.identity()
     if path.exists():
@@ -684,7 +804,9 @@ def evaluate(
     wanted = {e.episode_id for e in episodes}
     jsonl = out_dir / EPISODES_FILE
     done = {int(r["episode_id"]): r for r in read_records(jsonl) if int(r["episode_id"]) in wanted}
-    todo = [e for e in episodes if e.episode_id not in done]
+    # an episode whose run raised (a full disk, a lost server) is not finished: it runs again
+    todo = [e for e in episodes if e.episode_id not in done or done[e.episode_id]["outcome"] == "error"]
+    done = {k: r for k, r in done.items() if r["outcome"] != "error"}
     bar = tqdm(
         total=len(episodes),
         initial=len(done),

@@ -316,7 +316,9 @@ class MappingConfig(_Section):
         0.5, ge=0.0, le=1.0, description="semantic decay on a new sub-instruction; not in the paper"
     )
     slic_step_cells: int = Field(20, gt=0, description="SLIC grid step S, cells (1 m); not in the paper")
-    slic_iterations: int = Field(4, gt=0, description="SLIC assignment/update rounds; not in the paper")
+    slic_iterations: int = Field(
+        4, gt=0, le=100, description="SLIC assignment/update rounds (rust_tools bounds them); not in the paper"
+    )
     hysteresis_margin: float = Field(
         0.05, ge=0.0, description="keep the old waypoint while J_old >= J_best - margin; not in the paper"
     )

@@ -5,6 +5,10 @@ SqliteSaver); the thread's metadata (which episode, profile, topology) is kept b
 ``resume`` can rebuild the environment. Before any invocation from a checkpoint the runner
 restores what the checkpoint refers to but does not contain: the Rust map (from the manifest hash
 in the state) and the agent state inside the environment (re-rendered observations then follow).
+
+One process runs a thread at a time: ``start``, ``resume`` and ``fork`` hold the thread's lease in
+the store while they run (:meth:`CheckpointStoreBase.lease`). A resume drops the trace spans the
+killed attempt wrote after the checkpoint it resumes from: the steps it runs again are traced once.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from langchain_core.runnables import RunnableConfig
@@ -22,9 +27,10 @@ from graph.builder import Granularity, build_graph
 from graph.context import RunContext
 from graph.mapstore import restore_map
 from graph.nodes.pipeline_state import restore_geometry_state
-from graph.state import STATE_KEYS, AgentState, initial_state
+from graph.state import STATE_KEYS, AgentState, initial_state, validate_updates
 from graph.store import CheckpointStoreBase, StoreError
 from graph.topology import SUBGRAPHS, Topology
+from graph.tracing import JsonlRecorder
 
 #: LangGraph's recursion limit must exceed the number of parent steps of the longest episode
 RECURSION_LIMIT = 100_000
@@ -92,24 +98,30 @@ class EpisodeRunner:
     def start(
         self, thread: str, episode_id: str, instruction: str, seed: int, meta: dict[str, Any]
     ) -> AgentState:
-        if self.graph.get_state(thread_config(thread)).values:
-            raise RunError(
-                f"thread {thread!r} already exists in {self.store.location}; use resume or a new thread"
-            )
-        self.save_thread_meta(thread, meta)
-        self._prepare(None)
-        state = initial_state(episode_id, instruction, seed)
-        out = self.graph.invoke(state, thread_config(thread), context=self.ctx)
+        with self.store.lease(thread):
+            if self.graph.get_state(thread_config(thread)).values:
+                raise RunError(
+                    f"thread {thread!r} already exists in {self.store.location}; use resume or a new thread"
+                )
+            self.save_thread_meta(thread, meta)
+            self._prepare(None)
+            state = initial_state(episode_id, instruction, seed)
+            out = self.graph.invoke(state, thread_config(thread), context=self.ctx)
         return _as_state(out)
 
     def resume(self, thread: str) -> AgentState:
         """Finishes an interrupted thread; a finished thread returns its final state unchanged."""
+        with self.store.lease(thread):
+            return self._resume(thread)
+
+    def _resume(self, thread: str) -> AgentState:
         snap = self.graph.get_state(thread_config(thread))
         if not snap.values and not due_nodes(snap):
             raise RunError(f"thread {thread!r} has no checkpoints in {self.store.location}")
         if not due_nodes(snap):
             return _as_state(snap.values)
         snap = self._step_boundary(thread, snap)
+        self._drop_spans_after(snap)
         if _has_stored_writes(snap):
             # the interrupted step had stored some of its writes: resume from a copy of the
             # checkpoint (LangGraph's fork), where the step runs again in full against the restored
@@ -125,6 +137,14 @@ class EpisodeRunner:
         unknown = set(updates) - STATE_KEYS
         if unknown:
             raise RunError(f"unknown state keys {sorted(unknown)}; known: {', '.join(sorted(STATE_KEYS))}")
+        try:
+            updates = validate_updates(updates)
+        except ValueError as exc:
+            raise RunError(f"bad --set: {exc}") from None
+        with self.store.lease(new_thread):
+            return self._fork(thread, checkpoint_id, updates, new_thread)
+
+    def _fork(self, thread: str, checkpoint_id: str, updates: dict[str, Any], new_thread: str) -> AgentState:
         if self.graph.get_state(thread_config(new_thread)).values:
             raise RunError(f"thread {new_thread!r} already exists; pick a new --thread")
         snap = self.graph.get_state(thread_config(thread, checkpoint_id))
@@ -134,13 +154,18 @@ class EpisodeRunner:
         due = due_nodes(snap)
         if not due:
             raise RunError("that checkpoint is the end of the episode; fork from an earlier one")
-        values = {**self._values_before_tasks(snap), **updates}
-        meta = {**self.thread_meta(thread), "forked_from": {"thread": thread, "checkpoint_id": checkpoint_id}}
-        self.save_thread_meta(new_thread, meta)
         if due[0].split(".")[0] == "initialization":
             raise RunError("that checkpoint precedes initialization; start a new thread instead of forking")
+        values = {**self._values_before_tasks(snap), **updates}
+        # everything that can refuse the forked state runs before the new thread is written
+        try:
+            self._prepare(_as_state(values))
+        except (ValueError, TypeError, KeyError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise RunError(f"the forked state cannot be restored ({sorted(updates)}): {first}") from None
+        meta = {**self.thread_meta(thread), "forked_from": {"thread": thread, "checkpoint_id": checkpoint_id}}
+        self.save_thread_meta(new_thread, meta)
         cfg = self.graph.update_state(thread_config(new_thread), values, as_node=self._fork_source())
-        self._prepare(_as_state(values))
         out = self.graph.invoke(None, {**cfg, "recursion_limit": RECURSION_LIMIT}, context=self.ctx)
         return _as_state(out)
 
@@ -206,6 +231,17 @@ class EpisodeRunner:
             parent = cur.parent_config
             cur = self.graph.get_state(parent) if parent else None
         raise RunError(f"thread {thread!r} has no checkpoint at a step boundary")
+
+    def _drop_spans_after(self, snap: StateSnapshot) -> None:
+        """Drops the trace spans written after the checkpoint a resume starts from (the killed
+        attempt's work past it, which runs again). The checkpoint's time and the spans' come from
+        the clock of the process that wrote both."""
+        if not snap.created_at:
+            return
+        cut = datetime.fromisoformat(snap.created_at).timestamp()
+        for rec in self.ctx.tracer.recorders:
+            if isinstance(rec, JsonlRecorder):
+                rec.drop_after(cut)
 
     def _prepare(self, values: AgentState | None) -> None:
         """Restores the map and the environment's agent state a checkpoint refers to."""

@@ -12,7 +12,8 @@ about +y, 0 looking along -z (Habitat).
 
 from __future__ import annotations
 
-from typing import Any, Literal, NotRequired, TypedDict
+import math
+from typing import Any, Literal, NotRequired, TypedDict, get_type_hints
 
 Phase = Literal["initialization", "navigation", "recovery", "termination", "done"]
 
@@ -124,3 +125,43 @@ def bounded(history: list[Any], item: Any, limit: int = HISTORY_LIMIT) -> list[A
 
 
 STATE_KEYS = frozenset(AgentState.__annotations__)
+
+
+#: state keys holding a Sim(3) pose ``[s, qx, qy, qz, qw, tx, ty, tz]``
+POSE_KEYS = frozenset({"T_body_to_world"})
+
+
+def validate_updates(updates: dict[str, Any]) -> dict[str, Any]:
+    """``updates`` (e.g. of a fork) checked against the state's types: each value must be of its
+    key's declared type, strictly (a string is not an int, a phase outside its ``Literal`` is
+    refused), and a pose is 8 finite numbers with a positive scale and a unit quaternion. Returns
+    the validated values; raises ``ValueError`` (one line) naming the first bad key."""
+    from pydantic import TypeAdapter, ValidationError
+
+    hints = get_type_hints(AgentState)
+    out: dict[str, Any] = {}
+    for key, value in updates.items():
+        if key not in hints:
+            raise ValueError(f"unknown state key {key!r}")
+        try:
+            checked = TypeAdapter(hints[key]).validate_python(value, strict=True)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = "".join(f"[{p}]" for p in err["loc"])
+            raise ValueError(f"{key}{where}: {err['msg']} (got {value!r:.60})") from None
+        if key in POSE_KEYS:
+            _check_pose(key, checked)
+        out[key] = checked
+    return out
+
+
+def _check_pose(key: str, pose: list[float]) -> None:
+    if len(pose) != 8:
+        raise ValueError(f"{key}: a pose is 8 numbers [s, qx, qy, qz, qw, tx, ty, tz], got {len(pose)}")
+    if not all(math.isfinite(v) for v in pose):
+        raise ValueError(f"{key}: every number of a pose must be finite")
+    if pose[0] <= 0.0:
+        raise ValueError(f"{key}: the scale s must be > 0, got {pose[0]}")
+    norm = math.sqrt(sum(v * v for v in pose[1:5]))
+    if abs(norm - 1.0) > 1e-6:
+        raise ValueError(f"{key}: the quaternion must have unit norm, its norm is {norm:.6g}")

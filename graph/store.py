@@ -7,6 +7,18 @@ small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) wh
 space. Nothing is pickled: the checkpoint serializer refuses pickle and the blobs are plain bytes
 whose layout the reader checks.
 
+A store is safe to open whoever wrote it (checkpoint files are shared: that is what resume and fork
+are for). The agent's state holds only JSON-like values, so :class:`StrictSerializer` reads plain
+msgpack and nothing else: a msgpack extension (which LangGraph's own serializer would turn into an
+import and a call, e.g. of ``os.system``), a pickle or a JSON-constructor row is a one-line
+:class:`StoreError` naming the thread and the checkpoint, and nothing of it runs.
+
+One process runs a thread at a time: :meth:`CheckpointStoreBase.lease` takes the thread's lease in
+the store (table ``lgvln_leases``) for as long as the thread runs, renewing a heartbeat. A second
+process gets a :class:`ThreadBusyError` naming the holder (pid, host). A lease whose holder died
+(SIGKILL, power loss) does not block: on the same host the holder's process is looked up (pid and
+start time), from another host a heartbeat older than :data:`LEASE_EXPIRY_S` is stale.
+
 Blobs are written synchronously, in one transaction per call, by the node that produced them, so
 they are stored before the task's writes and the checkpoint that name them: whenever the process
 dies, no checkpoint refers to a blob that is not in the store. (An earlier background writer with
@@ -22,17 +34,24 @@ Two backends share one interface, :class:`CheckpointStoreBase`, and one opener, 
 from __future__ import annotations
 
 import json
+import os
+import socket
 import sqlite3
 import threading
+import time
 import urllib.parse
+import uuid
 from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import ormsgpack
 import zstandard
-from langgraph.checkpoint.base import BaseCheckpointSaver
+from langchain_core.runnables import RunnableConfig
+from langgraph.checkpoint.base import BaseCheckpointSaver, CheckpointTuple
 from langgraph.checkpoint.serde.jsonplus import JsonPlusSerializer
 from langgraph.checkpoint.sqlite import SqliteSaver
 
@@ -50,12 +69,26 @@ CREATE TABLE IF NOT EXISTS lgvln_meta (
     key TEXT PRIMARY KEY,
     value TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS lgvln_leases (
+    thread TEXT PRIMARY KEY,
+    token TEXT NOT NULL,
+    pid INTEGER NOT NULL,
+    host TEXT NOT NULL,
+    process TEXT NOT NULL,
+    acquired_unix_s REAL NOT NULL,
+    heartbeat_unix_s REAL NOT NULL
+);
 """
 _PG_SCHEMA = (
     "CREATE TABLE IF NOT EXISTS lgvln_blobs (hash TEXT PRIMARY KEY, size BIGINT NOT NULL, "
     "codec SMALLINT NOT NULL, data BYTEA NOT NULL)",
     "CREATE TABLE IF NOT EXISTS lgvln_meta (key TEXT PRIMARY KEY, value TEXT NOT NULL)",
+    "CREATE TABLE IF NOT EXISTS lgvln_leases (thread TEXT PRIMARY KEY, token TEXT NOT NULL, "
+    "pid BIGINT NOT NULL, host TEXT NOT NULL, process TEXT NOT NULL, "
+    "acquired_unix_s DOUBLE PRECISION NOT NULL, heartbeat_unix_s DOUBLE PRECISION NOT NULL)",
 )
+#: the tables of an LG-VLN SQLite store (LangGraph's two, then ours)
+_OUR_TABLES = frozenset({"checkpoints", "writes", "lgvln_blobs", "lgvln_meta", "lgvln_leases"})
 #: 2: BLAKE3 content addresses and a codec column (1 was blake2b + zlib)
 SCHEMA_VERSION = "2"
 
@@ -68,8 +101,216 @@ ZSTD_LEVEL = 1
 _POSTGRES_SCHEMES = ("postgresql://", "postgres://")
 
 
+#: a lease whose heartbeat is older than this is stale when its holder runs on another host
+LEASE_EXPIRY_S = 60.0
+#: how often the holder of a lease renews its heartbeat
+LEASE_HEARTBEAT_S = 10.0
+
+
 class StoreError(RuntimeError):
     """The database cannot be used: not a store, corrupt, foreign, unreachable, or a missing blob."""
+
+
+class ThreadBusyError(StoreError):
+    """Another live process holds the thread's lease."""
+
+
+# ---- the checkpoint serializer ------------------------------------------------------------------
+
+
+class RefusedValueError(StoreError):
+    """A stored value the strict serializer does not read; the savers add the thread and checkpoint."""
+
+    def __init__(self, what: str, payload: bytes) -> None:
+        super().__init__(what)
+        self.what = what
+        self.payload = payload
+
+
+#: the (module, name) headed extension codes of LangGraph's msgpack encoding (jsonplus.py, 0-5)
+_NAMED_EXTENSIONS = range(6)
+
+
+def _describe_extension(code: int, data: bytes) -> str:
+    """What a msgpack extension asks for, read without running anything."""
+    what = f"a msgpack extension (code {code})"
+    if code in _NAMED_EXTENSIONS:
+        try:
+            inner = ormsgpack.unpackb(data, ext_hook=lambda _c, _d: None)
+        except ValueError:
+            return what
+        if isinstance(inner, list | tuple) and len(inner) >= 2 and all(isinstance(x, str) for x in inner[:2]):
+            return f"{what} naming {inner[0][:60]}.{inner[1][:60]}"
+    return what
+
+
+class StrictSerializer(JsonPlusSerializer):
+    """LangGraph's serializer for writing; for reading, plain msgpack (and null / bytes) only.
+
+    The agent's state holds only JSON-like values, so the allow-list of types is empty: any msgpack
+    extension (a constructor or method call by module and name, a numpy array, ...), a pickle or a
+    ``json`` row with LangChain constructors is refused with :class:`RefusedValueError` before
+    anything is imported or called.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(pickle_fallback=False, allowed_json_modules=None, allowed_msgpack_modules=None)
+
+    def loads_typed(self, data: tuple[str, bytes]) -> Any:
+        type_, payload = data
+        if type_ in ("null", "bytes", "bytearray"):
+            return super().loads_typed(data)
+        if type_ != "msgpack":
+            kind = "a pickle" if type_ == "pickle" else f"a value of serialization type {type_[:40]!r}"
+            raise RefusedValueError(f"{kind} (this store writes plain msgpack only)", bytes(payload))
+        found: list[str] = []
+
+        def refuse(code: int, raw: bytes) -> Any:
+            found.append(_describe_extension(code, raw))
+            raise ValueError("refused")
+
+        try:
+            return ormsgpack.unpackb(payload, ext_hook=refuse, option=ormsgpack.OPT_NON_STR_KEYS)
+        except ValueError as exc:  # ormsgpack.MsgpackDecodeError is a ValueError
+            what = found[0] if found else f"undecodable msgpack ({exc})"
+            raise RefusedValueError(what, bytes(payload)) from None
+
+
+def _refusal(location: str, thread: Any, checkpoint: Any, exc: RefusedValueError) -> StoreError:
+    return StoreError(
+        f"{location}: thread {thread!r}, checkpoint {checkpoint}: refusing to load {exc.what}; "
+        "LG-VLN checkpoints hold only JSON-like values (was this store written by someone else?)"
+    )
+
+
+class _StrictSqliteSaver(SqliteSaver):
+    """``SqliteSaver`` whose refused values name their thread and checkpoint."""
+
+    def __init__(self, conn: sqlite3.Connection, location: str) -> None:
+        super().__init__(conn, serde=StrictSerializer())
+        self.location = location
+
+    def _located(self, exc: RefusedValueError, config: RunnableConfig | None) -> StoreError:
+        conf = (config or {}).get("configurable", {})
+        thread, checkpoint = conf.get("thread_id"), conf.get("checkpoint_id")
+        with self.lock:
+            row = self.conn.execute(
+                "SELECT thread_id, checkpoint_id FROM checkpoints WHERE checkpoint = ? UNION ALL "
+                "SELECT thread_id, checkpoint_id FROM writes WHERE value = ? LIMIT 1",
+                (exc.payload, exc.payload),
+            ).fetchone()
+        if row is not None:
+            thread, checkpoint = row
+        return _refusal(self.location, thread, checkpoint, exc)
+
+    def get_tuple(self, config: RunnableConfig) -> CheckpointTuple | None:
+        try:
+            return super().get_tuple(config)
+        except RefusedValueError as exc:
+            raise self._located(exc, config) from None
+
+    def list(
+        self,
+        config: RunnableConfig | None,
+        *,
+        filter: dict[str, Any] | None = None,
+        before: RunnableConfig | None = None,
+        limit: int | None = None,
+    ) -> Iterator[CheckpointTuple]:
+        try:
+            yield from super().list(config, filter=filter, before=before, limit=limit)
+        except RefusedValueError as exc:
+            raise self._located(exc, config) from None
+
+
+# ---- thread leases ------------------------------------------------------------------------------
+
+
+def _boot_id() -> str:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+    except OSError:
+        return ""
+
+
+def _process_identity(pid: int) -> str:
+    """``<boot id>:<start time>`` of a live process (Linux), ``""`` when unknown or not running."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    fields = stat[stat.rfind(")") + 2 :].split()
+    return f"{_boot_id()}:{fields[19]}" if len(fields) > 19 else ""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@dataclass(frozen=True)
+class LeaseHolder:
+    """Who runs a thread: a process (pid, its identity) on a host, and when it last said so."""
+
+    token: str
+    pid: int
+    host: str
+    process: str
+    acquired_unix_s: float
+    heartbeat_unix_s: float
+
+    @staticmethod
+    def mine() -> LeaseHolder:
+        now = time.time()
+        pid = os.getpid()
+        return LeaseHolder(uuid.uuid4().hex, pid, socket.gethostname(), _process_identity(pid), now, now)
+
+    def is_stale(self, now: float) -> bool:
+        """Whether the holder is gone: on this host, its process (pid and start time) no longer
+        runs; from another host, its heartbeat is older than :data:`LEASE_EXPIRY_S`."""
+        if self.host == socket.gethostname():
+            if self.process and _process_identity(self.pid) != self.process:
+                return True
+            if not self.process and not _pid_alive(self.pid):
+                return True
+            if self.process:
+                return False
+        return now - self.heartbeat_unix_s > LEASE_EXPIRY_S
+
+    def describe(self, now: float) -> str:
+        since = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(self.acquired_unix_s))
+        beat = now - self.heartbeat_unix_s
+        return f"pid {self.pid} on host {self.host} (since {since}, heartbeat {beat:.0f} s ago)"
+
+    def row(self) -> tuple[str, int, str, str, float, float]:
+        return (self.token, self.pid, self.host, self.process, self.acquired_unix_s, self.heartbeat_unix_s)
+
+
+class _Heartbeat:
+    """Renews a held lease every :data:`LEASE_HEARTBEAT_S` until stopped."""
+
+    def __init__(self, store: CheckpointStoreBase, thread: str, token: str) -> None:
+        self._stop = threading.Event()
+        self._worker = threading.Thread(
+            target=self._run, args=(store, thread, token), name=f"lease-{thread}", daemon=True
+        )
+        self._worker.start()
+
+    def _run(self, store: CheckpointStoreBase, thread: str, token: str) -> None:
+        while not self._stop.wait(LEASE_HEARTBEAT_S):
+            try:
+                store._lease_renew(thread, token, time.time())
+            except Exception:  # a failing store shows up in the run itself; the lease just ages
+                continue
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._worker.join()
 
 
 def blob_hash(data: bytes) -> str:
@@ -148,6 +389,37 @@ class CheckpointStoreBase(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    @abstractmethod
+    def _lease_take(self, thread: str, me: LeaseHolder) -> LeaseHolder | None:
+        """Atomically: takes the lease when it is free or stale (returns None), else returns its holder."""
+
+    @abstractmethod
+    def _lease_renew(self, thread: str, token: str, now: float) -> None: ...
+
+    @abstractmethod
+    def _lease_release(self, thread: str, token: str) -> None: ...
+
+    # ---- leases ---------------------------------------------------------------------------------
+    @contextmanager
+    def lease(self, thread: str) -> Iterator[None]:
+        """Holds the thread's lease while the block runs (see the module doc); raises
+        :class:`ThreadBusyError` naming the holder when another live process has it."""
+        me = LeaseHolder.mine()
+        holder = self._lease_take(thread, me)
+        if holder is not None:
+            raise ThreadBusyError(
+                f"thread {thread!r} in {self.location} is being run by {holder.describe(time.time())}; "
+                "wait for it to finish or stop that process"
+            )
+        beat = _Heartbeat(self, thread, me.token)
+        try:
+            yield
+        finally:
+            beat.stop()
+            # a store that failed keeps a lease that a later run sees as stale
+            with suppress(StoreError):
+                self._lease_release(thread, me.token)
+
     # ---- blobs ----------------------------------------------------------------------------------
     def put_blob(self, data: bytes, digest: str | None = None) -> str:
         """Stores bytes under their content hash (once) and returns the hash."""
@@ -215,33 +487,47 @@ class CheckpointStore(CheckpointStoreBase):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.conn = sqlite3.connect(str(self.path), check_same_thread=False, isolation_level=None)
-            self.saver = SqliteSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
-            # the saver's lock guards the shared connection for our blob writes too
-            self.lock = self.saver.lock
-            self.conn.execute("PRAGMA journal_mode=WAL")
-            self.conn.execute("PRAGMA synchronous=NORMAL")
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.path} is not a usable checkpoint database: {exc}") from exc
+        self.saver = _StrictSqliteSaver(self.conn, self.location)  # touches nothing until setup()
+        # the saver's lock guards the shared connection for our blob writes too
+        self.lock = self.saver.lock
+        try:
+            # check first (reads only), touch after: a refused file is left exactly as it was
             status = self.conn.execute("PRAGMA quick_check").fetchone()
             if status is None or status[0] != "ok":
                 raise StoreError(f"{self.path} failed SQLite's integrity check: {status}")
             self._check_foreign_tables()
+            self.conn.execute("PRAGMA journal_mode=WAL")
+            self.conn.execute("PRAGMA synchronous=NORMAL")
             self.conn.executescript(_BLOB_SCHEMA)
             self.conn.execute(
                 "INSERT OR IGNORE INTO lgvln_meta(key, value) VALUES ('schema_version', ?)", (SCHEMA_VERSION,)
             )
             self._check_schema_version()
+            self.saver.setup()
         except sqlite3.DatabaseError as exc:
+            self.conn.close()
             raise StoreError(f"{self.path} is not a usable checkpoint database: {exc}") from exc
-        self.saver.setup()
+        except StoreError:
+            self.conn.close()
+            raise
 
     def _check_foreign_tables(self) -> None:
-        ours = {"checkpoints", "writes", "lgvln_blobs", "lgvln_meta"}
+        """An empty database, or one of ours: every table is ours and ``lgvln_meta`` exists (a
+        database of another app that happens to have a ``checkpoints`` table is not ours)."""
         rows = self.conn.execute("SELECT name FROM sqlite_master WHERE type='table'").fetchall()
-        tables = {r[0] for r in rows}
-        foreign = tables - ours - {"sqlite_sequence"}
-        if tables and foreign:
+        tables = {r[0] for r in rows} - {"sqlite_sequence"}
+        foreign = tables - _OUR_TABLES
+        if foreign:
             raise StoreError(
                 f"{self.path} holds tables that are not LG-VLN checkpoints ({', '.join(sorted(foreign))}); "
                 "use another --db file"
+            )
+        if tables and "lgvln_meta" not in tables:
+            raise StoreError(
+                f"{self.path} has tables ({', '.join(sorted(tables))}) but no LG-VLN store metadata: "
+                "another program's database; use another --db file"
             )
 
     def meta(self, key: str) -> str | None:
@@ -279,9 +565,46 @@ class CheckpointStore(CheckpointStoreBase):
             row = self.conn.execute("SELECT COALESCE(SUM(LENGTH(data)), 0) FROM lgvln_blobs").fetchone()
         return int(row[0])
 
+    def _lease_take(self, thread: str, me: LeaseHolder) -> LeaseHolder | None:
+        try:
+            with self.lock, self.transaction("BEGIN IMMEDIATE"):
+                row = self.conn.execute(
+                    "SELECT token, pid, host, process, acquired_unix_s, heartbeat_unix_s "
+                    "FROM lgvln_leases WHERE thread = ?",
+                    (thread,),
+                ).fetchone()
+                if row is not None:
+                    holder = LeaseHolder(str(row[0]), int(row[1]), str(row[2]), str(row[3]), row[4], row[5])
+                    if not holder.is_stale(time.time()):
+                        return holder
+                self.conn.execute(
+                    "INSERT OR REPLACE INTO lgvln_leases(thread, token, pid, host, process, acquired_unix_s, "
+                    "heartbeat_unix_s) VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (thread, *me.row()),
+                )
+        except sqlite3.Error as exc:
+            raise StoreError(
+                f"taking the lease of thread {thread!r} in {self.location} failed: {exc}"
+            ) from exc
+        return None
+
+    def _lease_renew(self, thread: str, token: str, now: float) -> None:
+        with self.lock:
+            self.conn.execute(
+                "UPDATE lgvln_leases SET heartbeat_unix_s = ? WHERE thread = ? AND token = ?",
+                (now, thread, token),
+            )
+
+    def _lease_release(self, thread: str, token: str) -> None:
+        try:
+            with self.lock:
+                self.conn.execute("DELETE FROM lgvln_leases WHERE thread = ? AND token = ?", (thread, token))
+        except sqlite3.Error as exc:
+            raise StoreError(f"releasing the lease of thread {thread!r} failed: {exc}") from exc
+
     @contextmanager
-    def transaction(self) -> Iterator[None]:
-        self.conn.execute("BEGIN")
+    def transaction(self, begin: str = "BEGIN") -> Iterator[None]:
+        self.conn.execute(begin)
         try:
             yield
         except BaseException:
@@ -341,8 +664,19 @@ class PostgresStore(CheckpointStoreBase):
             raise StoreError(
                 f"cannot connect to the checkpoint server {self.location}: {exc}".strip()
             ) from exc
+        location = self.location
+
+        class _StrictPostgresSaver(PostgresSaver):
+            """``PostgresSaver`` whose refused values name their thread and checkpoint."""
+
+            def _load_checkpoint_tuple(self, value: Any) -> CheckpointTuple:
+                try:
+                    return super()._load_checkpoint_tuple(value)
+                except RefusedValueError as exc:
+                    raise _refusal(location, value["thread_id"], value["checkpoint_id"], exc) from None
+
         try:
-            saver = PostgresSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
+            saver = _StrictPostgresSaver(self.conn, serde=StrictSerializer())
             self.saver = saver
             self.lock = saver.lock
             self.saver.setup()
@@ -412,6 +746,51 @@ class PostgresStore(CheckpointStoreBase):
                 "SELECT DISTINCT thread_id FROM checkpoints ORDER BY thread_id"
             ).fetchall()
         return [str(r["thread_id"]) for r in rows]
+
+    def _lease_take(self, thread: str, me: LeaseHolder) -> LeaseHolder | None:
+        cols = "token, pid, host, process, acquired_unix_s, heartbeat_unix_s"
+        with self.lock, self._errors(), self.conn.transaction():
+            taken = self.conn.execute(
+                f"INSERT INTO lgvln_leases(thread, {cols}) VALUES (%s, %s, %s, %s, %s, %s, %s) "
+                "ON CONFLICT (thread) DO NOTHING RETURNING token",
+                (thread, *me.row()),
+            ).fetchone()
+            if taken is not None:
+                return None
+            row = self.conn.execute(
+                f"SELECT {cols} FROM lgvln_leases WHERE thread = %s FOR UPDATE", (thread,)
+            ).fetchone()
+            if row is not None:
+                holder = LeaseHolder(
+                    str(row["token"]),
+                    int(row["pid"]),
+                    str(row["host"]),
+                    str(row["process"]),
+                    float(row["acquired_unix_s"]),
+                    float(row["heartbeat_unix_s"]),
+                )
+                if not holder.is_stale(time.time()):
+                    return holder
+            # the holder is gone (or released the row meanwhile): the lease is ours
+            self.conn.execute(
+                f"INSERT INTO lgvln_leases(thread, {cols}) VALUES (%s, %s, %s, %s, %s, %s, %s) "
+                "ON CONFLICT (thread) DO UPDATE SET token = EXCLUDED.token, pid = EXCLUDED.pid, "
+                "host = EXCLUDED.host, process = EXCLUDED.process, "
+                "acquired_unix_s = EXCLUDED.acquired_unix_s, heartbeat_unix_s = EXCLUDED.heartbeat_unix_s",
+                (thread, *me.row()),
+            )
+        return None
+
+    def _lease_renew(self, thread: str, token: str, now: float) -> None:
+        with self.lock, self._errors():
+            self.conn.execute(
+                "UPDATE lgvln_leases SET heartbeat_unix_s = %s WHERE thread = %s AND token = %s",
+                (now, thread, token),
+            )
+
+    def _lease_release(self, thread: str, token: str) -> None:
+        with self.lock, self._errors():
+            self.conn.execute("DELETE FROM lgvln_leases WHERE thread = %s AND token = %s", (thread, token))
 
     def close(self) -> None:
         self.conn.close()

@@ -172,6 +172,25 @@ class JsonlRecorder:
                 raise ValueError(f"JsonlRecorder for {self.path} is closed")
             self._fh.write(line + "\n")
 
+    def drop_after(self, unix_s: float) -> int:
+        """Removes the spans that started at or after ``unix_s`` (the work of a killed attempt past
+        the checkpoint a resume starts from, which the resume runs again) and a torn last line;
+        returns how many spans were dropped. The file is rewritten atomically."""
+        with self._lock:
+            if self._fh is None:
+                raise ValueError(f"JsonlRecorder for {self.path} is closed")
+            self._fh.close()
+            try:
+                spans = read_jsonl(self.path)
+                keep = [sp for sp in spans if sp.started_unix_s < unix_s]
+                tmp = self.path.with_name(self.path.name + ".tmp")
+                with tmp.open("w", encoding="utf-8") as fh:
+                    fh.writelines(json.dumps(sp.to_json(), separators=(",", ":")) + "\n" for sp in keep)
+                tmp.replace(self.path)
+            finally:
+                self._fh = self.path.open("a", encoding="utf-8", buffering=1)
+        return len(spans) - len(keep)
+
     def close(self) -> None:
         with self._lock:
             if self._fh is not None:
@@ -185,14 +204,28 @@ class JsonlRecorder:
         self.close()
 
 
+class TraceFileError(ValueError):
+    """A trace file that is not a :class:`JsonlRecorder` file (a broken line before the last)."""
+
+
 def read_jsonl(path: str | Path) -> list[Span]:
-    """Reads the spans a :class:`JsonlRecorder` wrote."""
+    """Reads the spans a :class:`JsonlRecorder` wrote. A last line without its newline (the
+    process was killed while writing it) is skipped; any other bad line is a :class:`TraceFileError`."""
+    p = Path(path)
+    text = p.read_text(encoding="utf-8", errors="replace")
+    lines = text.split("\n")
+    if lines and lines[-1]:
+        lines.pop()  # cut off by a kill: the span was never completely written
     spans = []
-    for line in Path(path).read_text(encoding="utf-8").splitlines():
-        if line.strip():
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
             d = json.loads(line)
             d["inputs"] = tuple(d["inputs"])
             spans.append(Span(**d))
+        except (ValueError, TypeError, KeyError) as exc:
+            raise TraceFileError(f"{p}:{n}: not a trace span ({type(exc).__name__}: {exc})"[:300]) from None
     return spans
 
 

@@ -178,7 +178,8 @@ def ransac_sim3(
     adaptive to ``confidence``, LO refits, then IRLS with a Cauchy loss times ``weights`` on the
     inliers. ``ok`` needs ``min_inliers`` inliers and ``|log s| <= max_log_scale`` (None: no
     bound; eq. app_scale_constraint); a violated bound is reported, never clamped. Raises only on
-    malformed input (shapes, NaN, negative weights, N = 0, bad parameters). GIL released.
+    malformed input (shapes, NaN, negative weights, N = 0, bad parameters; ``max_iterations`` <=
+    1 000 000, ``refine_iterations`` <= 1000). GIL released; Ctrl-C interrupts (KeyboardInterrupt).
     """
 
 @final
@@ -475,8 +476,10 @@ class GlobalMap:
         with ``obstacle_min_m <= y - floor_y <= obstacle_max_m`` occupancy log-odds; every
         observed cell gets ``l = lambda_occ l + l_obs``, count + 1, explored. ``values`` (N,)
         and ``features`` (N, D) are fused by confidence (features re-normalised). float32 is read
-        without a copy. Returns points_ground / points_obstacle / points_ignored / cells_updated.
-        NaN or empty input raises. GIL released.
+        without a copy. Returns points_ground / points_obstacle / points_ignored /
+        points_out_of_range / cells_updated: a band point whose cell lies beyond ``2**30`` cells
+        from the origin is dropped and counted (never placed). NaN or empty input raises. GIL
+        released; Ctrl-C interrupts long calls (KeyboardInterrupt).
         """
     def integrate_pixels(
         self,
@@ -514,7 +517,8 @@ class GlobalMap:
         """Occupancy evidence ahead of a forward motion that did not move; returns cells marked.
 
         Yaw: Habitat, about +y, yaw 0 faces -z. The strip of half-width ``half_width_m`` from
-        ``near_m`` to ``far_m`` ahead of ``start_xz`` gets ``logodds``; semantics untouched.
+        ``near_m`` to ``far_m`` ahead of ``start_xz`` gets ``logodds``; semantics untouched. A
+        strip whose bounding box exceeds ``2**20`` cells, or outside the map's extent, raises.
         """
     def attenuate_semantics(self, factor: float) -> None:
         """Multiplies value and the semantic confidences by ``factor`` in [0, 1]."""
@@ -523,7 +527,7 @@ class GlobalMap:
     ) -> LocalWindow:
         """The size x size window centred on the cell of ``center_xz`` (world metres)."""
     def world_to_cell(self, x: float, z: float) -> tuple[int, int]:
-        """Global cell ``(round(z / r), round(x / r))``."""
+        """Global cell ``(round(z / r), round(x / r))``; raises beyond ``2**30`` cells."""
     def cell_to_world(self, row: int, col: int) -> tuple[float, float]:
         """World (x, z) metres of a global cell centre."""
     def snapshot_changed(self) -> list[tuple[tuple[int, int], str, bytes]]:
@@ -622,6 +626,7 @@ def semantic_slic(
     region, split into 8-connected components, those under ``a_min_cells`` dropped; labels int32
     (H, W) index the kept components (-1 elsewhere); the cell is the component cell nearest its
     centroid; J is the mean value (eq. new_waypoint_best). ``features``: (H, W, D) unit vectors.
+    ``iterations`` <= 100 and ``step_cells`` <= 65536; Ctrl-C interrupts (KeyboardInterrupt).
     """
 
 def select_waypoint(

@@ -168,7 +168,7 @@ def _eval_nav(args: argparse.Namespace) -> int:
     s = result.summary
     if args.json:
         print(json.dumps(s))
-        return 0
+        return _errored(s, result.out)
     print(
         f"{s['run']['agent']} ({s['run']['profile'] or '-'}, {s['run']['variant']}) on "
         f"{s['episodes']} episodes of {s['run']['split']}: SR {s['sr']:.3f}  SPL {s['spl']:.3f}  "
@@ -177,7 +177,23 @@ def _eval_nav(args: argparse.Namespace) -> int:
         f"{s['sec_per_episode']:.2f} s/episode  ({result.ran} run now, {result.skipped} already done)"
     )
     print(f"records in {result.out}/episodes.jsonl, summary in {result.out}/summary.json")
-    return 0
+    return _errored(s, result.out)
+
+
+def _errored(summary: dict[str, Any], out: Path) -> int:
+    """Exit status 1, and a line saying which, when some episodes raised (their records say why)."""
+    import sys
+
+    ids = summary.get("error_episodes") or []
+    if not ids:
+        return 0
+    shown = ", ".join(str(i) for i in ids[:10]) + (", ..." if len(ids) > 10 else "")
+    print(
+        f"lgvln: error: {len(ids)} of {summary['episodes']} episodes raised (episodes {shown}); their "
+        f"records in {out}/episodes.jsonl say why; rerun the same command to retry them",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def add_nav(eval_sub: Any) -> None:

@@ -35,6 +35,7 @@ def _non_negative(text: str) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from evals.figures import FigureError
+    from evals.nav_eval import NavEvalError, check_writable_dir
     from evals.report import ReportError, ReportOptions, StartOptions, build_report
 
     opts = ReportOptions(
@@ -50,8 +51,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     )
     log = (lambda msg: print(msg, file=sys.stderr)) if args.json else print
     try:
+        check_writable_dir(opts.out)  # before the work, not after it
         report = build_report(opts, log=log)
-    except (ReportError, FigureError, FileNotFoundError) as exc:
+    except (ReportError, FigureError, FileNotFoundError, NavEvalError) as exc:
         print(f"lgvln: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -12,6 +12,17 @@ from typing import Any
 DEFAULT_DB = "runs/lgvln.db"
 
 
+def _episode_id(text: str) -> int:
+    """``--episode``: an integer episode id of 64 bits (R2R-CE ids are)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"an episode id is an integer, got {text!r}") from None
+    if not -(2**63) <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"an episode id is a 64-bit integer, got {text}")
+    return value
+
+
 def _fail(msg: str) -> int:
     print(f"lgvln: error: {msg}", file=sys.stderr)
     return 2
@@ -87,7 +98,7 @@ def _guard(fn: Any) -> Any:
         from graph.runner import RunError
         from graph.store import StoreError
         from graph.topology import TopologyError
-        from graph.tracing import TracingConfigError
+        from graph.tracing import TraceFileError, TracingConfigError
 
         try:
             code: int = fn(args)
@@ -100,6 +111,7 @@ def _guard(fn: Any) -> Any:
             RunError,
             StoreError,
             TopologyError,
+            TraceFileError,
             TracingConfigError,
             FileNotFoundError,
         ) as exc:
@@ -112,7 +124,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from evals.agent import RunSpec, build_runner, trace_file
 
     spec = RunSpec(
-        episode_id=int(args.episode),
+        episode_id=args.episode,
         profile=args.profile,
         episodes=args.episodes,
         topology=args.topology,
@@ -299,7 +311,7 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser("run", help="run one episode of the agent with checkpoints")
     p.add_argument("--episodes", help="R2R-CE episode file (default: generated val_unseen houses)")
-    p.add_argument("--episode", required=True, help="episode id")
+    p.add_argument("--episode", required=True, type=_episode_id, help="episode id (an integer)")
     p.add_argument("--thread", required=True, help="thread id: the name of this run in the database")
     p.add_argument("--profile", default="mono", choices=("oracle", "hybrid", "mono", "models"))
     p.add_argument("--topology", help="TOML/YAML file editing the graph topology")

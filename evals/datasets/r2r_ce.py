@@ -17,11 +17,14 @@ file loads and saves back with every coordinate unchanged. ``scene_id`` names a 
 from __future__ import annotations
 
 import gzip
+import io
 import json
 import math
 import os
 import re
 import tempfile
+import zlib
+from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Annotated, Any, Self
@@ -35,7 +38,15 @@ GOAL_RADIUS_M = 3.0
 #: VLN-CE discrete actions
 ACTION_STOP, ACTION_FORWARD, ACTION_TURN_LEFT, ACTION_TURN_RIGHT = 0, 1, 2, 3
 
+#: the largest inflated size of a gzipped episode file (a guard against decompression bombs; R2R-CE's
+#: val_seen, 778 episodes, inflates to 1.4 MB, so 256 MiB holds ~140 000 such episodes)
+MAX_INFLATED_BYTES = 256 << 20
+#: a start rotation may tilt the agent's up axis off world +y by this much (R2R-CE's are yaw only)
+MAX_START_TILT_RAD = 1e-3
+
 _STRICT = ConfigDict(strict=True, frozen=True, extra="forbid", allow_inf_nan=False)
+#: ids are stored as SQLite / msgpack integers: 64-bit signed
+Int64 = Annotated[int, Field(ge=-(2**63), le=2**63 - 1)]
 
 Vec3 = tuple[float, float, float]
 QuatXYZW = tuple[float, float, float, float]
@@ -88,8 +99,8 @@ class Episode(BaseModel):
     """One R2R-CE episode, field for field as in ``R2R_VLNCE_v1-3``."""
 
     model_config = _STRICT
-    episode_id: int
-    trajectory_id: int
+    episode_id: Int64
+    trajectory_id: Int64
     scene_id: Annotated[str, Field(min_length=1)]
     #: world frame, metres (the agent's feet on the floor)
     start_position: Vec3
@@ -107,6 +118,13 @@ class Episode(BaseModel):
         norm = math.sqrt(sum(c * c for c in q))
         if abs(norm - 1.0) > 1e-3:
             raise ValueError(f"must be a unit quaternion [x, y, z, w], its norm is {norm:.6g}")
+        # the angle between the agent's up axis and world +y: 2 atan2(|(x, z)|, |(y, w)|)
+        tilt = 2.0 * math.atan2(math.hypot(q[0], q[2]), math.hypot(q[1], q[3]))
+        if tilt > MAX_START_TILT_RAD:
+            raise ValueError(
+                f"must be a rotation about +y only (yaw, as in R2R-CE); it tilts the agent's up axis by "
+                f"{math.degrees(tilt):.3g} deg"
+            )
         return q
 
     @property
@@ -219,6 +237,17 @@ class EpisodeDataset(BaseModel):
     episodes: tuple[Episode, ...]
     instruction_vocab: InstructionVocab | None = None
 
+    @model_validator(mode="after")
+    def _unique_ids(self) -> Self:
+        counts = Counter(ep.episode_id for ep in self.episodes)
+        dup = sorted(i for i, c in counts.items() if c > 1)
+        if dup:
+            shown = ", ".join(str(i) for i in dup[:10]) + (", ..." if len(dup) > 10 else "")
+            raise ValueError(
+                f"duplicate episode_id {shown} ({len(dup)} ids appear more than once; R2R-CE ids are unique)"
+            )
+        return self
+
 
 # ---- reading -------------------------------------------------------------------------------
 
@@ -232,9 +261,17 @@ def _read_bytes(path: Path) -> bytes:
         raise EpisodeFormatError(path, f"cannot read: {exc.strerror or exc}") from None
     if raw[:2] == b"\x1f\x8b":
         try:
-            return gzip.decompress(raw)
-        except (OSError, EOFError) as exc:
+            with gzip.GzipFile(fileobj=io.BytesIO(raw)) as gz:
+                data = gz.read(MAX_INFLATED_BYTES + 1)  # never more than the cap in memory
+        except (OSError, EOFError, zlib.error) as exc:
             raise EpisodeFormatError(path, f"corrupt gzip data: {exc}") from None
+        if len(data) > MAX_INFLATED_BYTES:
+            raise EpisodeFormatError(
+                path,
+                f"inflates to more than {MAX_INFLATED_BYTES >> 20} MiB (the cap of an episode file, "
+                f"{len(raw)} bytes compressed); refusing it",
+            )
+        return data
     if path.suffix == ".gz":
         raise EpisodeFormatError(path, "named .gz but is not gzip data")
     return raw

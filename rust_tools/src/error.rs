@@ -19,6 +19,9 @@ pub enum ToolError {
     /// A map snapshot or tile that cannot be restored (unknown hash, corrupt bytes).
     #[error("snapshot error: {0}")]
     Snapshot(String),
+    /// Long work stopped because the caller asked (see [`crate::interrupt`]).
+    #[error("interrupted")]
+    Interrupted,
 }
 
 /// Result alias used across the crate.

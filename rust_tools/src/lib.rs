@@ -1,10 +1,12 @@
 //! `rust_tools`: geometry, mapping and planning for the LG-VLN agent.
 //!
 //! The pure-Rust cores live in [`geometry`], [`mapping`] and [`planning`] and know nothing of
-//! Python; `py` holds the pyo3 bindings only. This file only wires modules together.
+//! Python; `py` holds the pyo3 bindings only ([`interrupt`] lets long loops stop on Ctrl-C
+//! without knowing Python). This file only wires modules together.
 
 pub mod error;
 pub mod geometry;
+pub mod interrupt;
 pub mod mapping;
 pub mod planning;
 mod py;

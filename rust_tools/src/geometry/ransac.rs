@@ -17,6 +17,7 @@ use rand_pcg::Pcg64;
 use crate::error::{ToolError, ToolResult};
 use crate::geometry::umeyama::{check_weights, fit_sim3_indexed};
 use crate::geometry::Sim3;
+use crate::interrupt::Budget;
 
 /// Parameters of [`ransac_sim3`]; `Default` gives the paper's values where it has them.
 #[derive(Debug, Clone, PartialEq)]
@@ -52,6 +53,11 @@ impl Default for RansacParams {
     }
 }
 
+/// Most RANSAC iterations a call may ask for (100x the default; the adaptive stop ends far sooner).
+pub const MAX_RANSAC_ITERATIONS: usize = 1_000_000;
+/// Most IRLS refinement iterations (it converges in a few).
+pub const MAX_REFINE_ITERATIONS: usize = 1000;
+
 impl RansacParams {
     fn validate(&self) -> ToolResult<()> {
         if !(self.inlier_threshold.is_finite() && self.inlier_threshold > 0.0) {
@@ -63,8 +69,17 @@ impl RansacParams {
         if !(self.confidence > 0.0 && self.confidence < 1.0) {
             return Err(ToolError::value(format!("confidence must be in (0, 1), got {}", self.confidence)));
         }
-        if self.max_iterations == 0 {
-            return Err(ToolError::value("max_iterations must be >= 1"));
+        if self.max_iterations == 0 || self.max_iterations > MAX_RANSAC_ITERATIONS {
+            return Err(ToolError::value(format!(
+                "max_iterations must be in [1, {MAX_RANSAC_ITERATIONS}], got {}",
+                self.max_iterations
+            )));
+        }
+        if self.refine_iterations > MAX_REFINE_ITERATIONS {
+            return Err(ToolError::value(format!(
+                "refine_iterations must be <= {MAX_REFINE_ITERATIONS}, got {}",
+                self.refine_iterations
+            )));
         }
         if self.max_log_scale.is_nan() || self.max_log_scale < 0.0 {
             return Err(ToolError::value(format!("max_log_scale must be >= 0, got {}", self.max_log_scale)));
@@ -291,8 +306,10 @@ pub fn ransac_sim3(
     let mut budget = params.max_iterations;
     let mut iterations = 0usize;
     let mut buf: Vec<usize> = Vec::with_capacity(m);
+    let mut work = Budget::new();
     while iterations < budget {
         iterations += 1;
+        work.spend(m as u64)?;
         let a = rng.random_range(0..m);
         let mut b = rng.random_range(0..m);
         while b == a {
@@ -523,5 +540,23 @@ mod tests {
         assert!(matches!(ransac_sim3(&bad, &pts, None, &p), Err(ToolError::Value(_))));
         let p_bad = RansacParams { inlier_threshold: -1.0, ..RansacParams::default() };
         assert!(matches!(ransac_sim3(&pts, &pts, None, &p_bad), Err(ToolError::Value(_))));
+        // the work a call may ask for is bounded
+        for p_bad in [
+            RansacParams { max_iterations: MAX_RANSAC_ITERATIONS + 1, ..RansacParams::default() },
+            RansacParams { refine_iterations: MAX_REFINE_ITERATIONS + 1, ..RansacParams::default() },
+        ] {
+            assert!(matches!(ransac_sim3(&pts, &pts, None, &p_bad), Err(ToolError::Value(_))));
+        }
+    }
+
+    #[test]
+    fn an_installed_check_interrupts_the_iterations() {
+        fn stop() -> bool {
+            true
+        }
+        let (src, dst, _) = scene(500, 1.0, &Sim3::identity(), 0.0, 3);
+        let p = RansacParams { max_iterations: MAX_RANSAC_ITERATIONS, ..RansacParams::default() };
+        let got = crate::interrupt::with_check(stop, || ransac_sim3(&src, &dst, None, &p));
+        assert_eq!(got, Err(ToolError::Interrupted));
     }
 }

@@ -199,7 +199,26 @@ pub struct IntegrateStats {
     pub points_ground: usize,
     pub points_obstacle: usize,
     pub points_ignored: usize,
+    /// Points in a height band whose cell lies beyond [`MAX_CELL_INDEX`]: dropped, never placed.
+    pub points_out_of_range: usize,
     pub cells_updated: usize,
+}
+
+/// Largest `|row|` or `|col|` of a map cell (2^30: 53 687 km at 5 cm). Tile keys stay far inside
+/// `i32` and cell arithmetic inside `i64`; a world point beyond it has no cell (it is dropped and
+/// counted by [`GlobalMap::integrate`], refused elsewhere), so it can never wrap onto a near one.
+pub const MAX_CELL_INDEX: i64 = 1 << 30;
+
+/// Most cells [`GlobalMap::mark_blocked_motion`] examines (the bounding box of its strip): a
+/// forward step of the paper marks a few dozen; 2^20 is a 51 m square at 5 cm.
+pub const MAX_MARK_CELLS: u64 = 1 << 20;
+
+/// The cell index of a coordinate already divided by the resolution, if it is a map cell.
+#[inline]
+fn cell_index(v: f64) -> Option<i64> {
+    let c = v.round();
+    // NaN fails the comparison
+    (c.abs() <= MAX_CELL_INDEX as f64).then_some(c as i64)
 }
 
 /// One frame's optional per-point semantics.
@@ -296,11 +315,12 @@ impl GlobalMap {
         self.tiles.get(&key)
     }
 
-    /// Global cell `(row, col)` of a world point `(x, z)`: `(round(z / r), round(x / r))`.
+    /// Global cell `(row, col)` of a world point `(x, z)`: `(round(z / r), round(x / r))`;
+    /// `None` when a coordinate is not finite or the cell lies beyond [`MAX_CELL_INDEX`].
     #[inline]
-    pub fn world_to_cell(&self, x: f64, z: f64) -> (i64, i64) {
+    pub fn world_to_cell(&self, x: f64, z: f64) -> Option<(i64, i64)> {
         let r = self.params.resolution_m as f64;
-        ((z / r).round() as i64, (x / r).round() as i64)
+        Some((cell_index(z / r)?, cell_index(x / r)?))
     }
 
     /// World `(x, z)` of the centre of global cell `(row, col)`.
@@ -346,7 +366,8 @@ impl GlobalMap {
     /// the height bands are measured from. Ground-band points add traversability evidence,
     /// obstacle-band points occupancy evidence; values and features are fused with the points'
     /// confidence. Every observed cell gets the decayed log-odds update, `count += 1` and
-    /// `explored = 1`.
+    /// `explored = 1`. A band point whose cell lies beyond [`MAX_CELL_INDEX`] is dropped and
+    /// counted in `points_out_of_range`.
     pub fn integrate(
         &mut self,
         points: &[[f32; 3]],
@@ -429,7 +450,12 @@ impl GlobalMap {
                 stats.points_ignored += 1;
                 continue;
             }
-            let cell = ((p[2] as f64 * inv_r).round() as i64, (p[0] as f64 * inv_r).round() as i64);
+            let (Some(row), Some(col)) = (cell_index(p[2] as f64 * inv_r), cell_index(p[0] as f64 * inv_r))
+            else {
+                stats.points_out_of_range += 1;
+                continue;
+            };
+            let cell = (row, col);
             let slot = *index.entry(cell).or_insert_with(|| {
                 cells.push((cell, CellAcc { feature_at: u32::MAX, ..Default::default() }));
                 (cells.len() - 1) as u32
@@ -586,7 +612,8 @@ impl GlobalMap {
     /// heading `yaw_rad` (Habitat: about +y, yaw 0 faces -z) did not move the agent. Cells whose
     /// centres lie in the strip of half-width `half_width_m` over the segment from
     /// `start + near_m h` to `start + far_m h` (h the heading; flat ends) get `logodds` occupancy
-    /// evidence. Semantics untouched.
+    /// evidence. Semantics untouched. The strip's bounding box may hold at most
+    /// [`MAX_MARK_CELLS`] cells, and every cell must be a map cell ([`MAX_CELL_INDEX`]).
     /// Returns the number of cells marked.
     pub fn mark_blocked_motion(
         &mut self,
@@ -611,8 +638,17 @@ impl GlobalMap {
         let pad = half_width_m + r;
         let (x0, x1) = (a.0.min(b.0) - pad, a.0.max(b.0) + pad);
         let (z0, z1) = (a.1.min(b.1) - pad, a.1.max(b.1) + pad);
-        let (r0, c0) = self.world_to_cell(x0, z0);
-        let (r1, c1) = self.world_to_cell(x1, z1);
+        let (Some((r0, c0)), Some((r1, c1))) = (self.world_to_cell(x0, z0), self.world_to_cell(x1, z1))
+        else {
+            return Err(ToolError::value("mark_blocked_motion: the strip lies outside the map's extent"));
+        };
+        let cells = (r1 - r0 + 1) as u64 * (c1 - c0 + 1) as u64;
+        if cells > MAX_MARK_CELLS {
+            return Err(ToolError::value(format!(
+                "mark_blocked_motion: the strip's box covers {cells} cells, more than {MAX_MARK_CELLS} \
+                 (far_m {far_m} / half_width_m {half_width_m} m are far beyond a forward step)"
+            )));
+        }
         let seg = (b.0 - a.0, b.1 - a.1);
         let len2 = seg.0 * seg.0 + seg.1 * seg.1;
         let clamp = self.params.occ_clamp;
@@ -973,10 +1009,10 @@ mod tests {
         let s = m.integrate(&pts, &[1.0, 1.0, 1.0, 1.0], 0.2, Semantics::default()).unwrap();
         assert_eq!((s.points_ground, s.points_obstacle, s.points_ignored), (2, 1, 1));
         let mut w = LocalWindow::default();
-        let c = m.world_to_cell(0.0, 0.0);
+        let c = m.world_to_cell(0.0, 0.0).unwrap();
         m.fill_window(c, 200, false, &mut w);
         let at = |x: f64, z: f64| {
-            let (r, c) = m.world_to_cell(x, z);
+            let (r, c) = m.world_to_cell(x, z).unwrap();
             ((r - w.origin.0) as usize) * 200 + (c - w.origin.1) as usize
         };
         let (g, o) = (at(1.0, 2.0), at(-1.0, -2.0));
@@ -1022,7 +1058,7 @@ mod tests {
         let m = map(0);
         assert_eq!(m.split(-1, -1), ((-1, -1), 15 * 16 + 15));
         assert_eq!(m.split(16, 0), ((1, 0), 0));
-        assert_eq!(m.world_to_cell(-0.024, 0.026), (1, 0));
+        assert_eq!(m.world_to_cell(-0.024, 0.026).unwrap(), (1, 0));
         assert_eq!(m.cell_to_world(2, -3), (-3.0 * 0.05f32 as f64, 2.0 * 0.05f32 as f64));
     }
 
@@ -1044,7 +1080,7 @@ mod tests {
                 );
             }
         }
-        assert!(w.occ[(m.world_to_cell(0.0, -0.2).0 - w.origin.0) as usize * 40 + 20] > 0.0);
+        assert!(w.occ[(m.world_to_cell(0.0, -0.2).unwrap().0 - w.origin.0) as usize * 40 + 20] > 0.0);
     }
 
     #[test]
@@ -1066,6 +1102,40 @@ mod tests {
         ));
         assert!(GlobalMap::new(MapParams { lambda_occ: 0.0, ..Default::default() }).is_err());
         assert!(m.attenuate_semantics(1.5).is_err());
+    }
+
+    #[test]
+    fn far_points_are_dropped_and_counted_never_placed() {
+        let mut m = map(0);
+        let r = m.params.resolution_m as f64;
+        let edge = MAX_CELL_INDEX as f64 * r;
+        assert_eq!(m.world_to_cell(edge, -edge), Some((-MAX_CELL_INDEX, MAX_CELL_INDEX)));
+        for far in [edge * 1.01, 4.7e17, 1e30, f64::INFINITY, f64::NAN] {
+            assert_eq!(m.world_to_cell(far, 0.0), None, "{far}");
+            assert_eq!(m.world_to_cell(0.0, -far), None, "{far}");
+        }
+        let pts = [[1e30f32, 0.0, 1e30], [4.7e17, 0.0, 4.7e17], [-1e20, 0.5, 0.0], [0.0, 0.0, 0.0]];
+        let stats = m.integrate(&pts, &[1.0; 4], 0.0, Semantics::default()).unwrap();
+        assert_eq!((stats.points_out_of_range, stats.points_ground, stats.cells_updated), (3, 1, 1));
+        assert_eq!(m.tile_keys(), vec![(0, 0)], "only the near point has a tile");
+        let t = m.tile((0, 0)).unwrap();
+        assert_eq!(t.count.iter().sum::<u32>(), 1);
+        assert_eq!(t.count[0], 1, "the near point is at cell (0, 0)");
+    }
+
+    #[test]
+    fn blocked_motion_work_is_bounded() {
+        let mut m = map(0);
+        let t0 = std::time::Instant::now();
+        let err = m.mark_blocked_motion([0.0, 0.0], 0.0, 0.0, 1e6, 1e6, 2.0).unwrap_err();
+        assert!(matches!(err, ToolError::Value(ref s) if s.contains("cells")), "{err}");
+        assert!(m.mark_blocked_motion([1e30, 0.0], 0.0, 0.1, 0.35, 0.1, 2.0).is_err());
+        assert!(t0.elapsed().as_secs_f64() < 1.0);
+        assert_eq!(m.tile_count(), 0, "a refused mark changes nothing");
+        // the largest strip allowed still runs, marking cells inside its box only
+        let side = ((MAX_MARK_CELLS as f64).sqrt() - 4.0) * m.params.resolution_m as f64;
+        let n = m.mark_blocked_motion([0.0, 0.0], 0.0, 0.0, side * 0.5, side * 0.25, 2.0).unwrap();
+        assert!(n > 0 && (n as u64) < MAX_MARK_CELLS);
     }
 
     fn random_map(seed: u64, frames: usize) -> GlobalMap {
@@ -1241,7 +1311,7 @@ mod tests {
     fn window_matches_cell_lookup() {
         let m = random_map(5, 3);
         let mut w = LocalWindow::default();
-        let center = m.world_to_cell(0.3, -0.7);
+        let center = m.world_to_cell(0.3, -0.7).unwrap();
         m.fill_window(center, 101, true, &mut w);
         assert_eq!(w.origin, (center.0 - 50, center.1 - 50));
         let t = m.params.tile_size as i64;

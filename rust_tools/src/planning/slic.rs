@@ -12,6 +12,13 @@
 use std::collections::VecDeque;
 
 use crate::error::{ToolError, ToolResult};
+use crate::interrupt::Budget;
+
+/// Most assignment / update rounds a call may ask for (SLIC converges in about ten; the paper's
+/// configuration uses 4). `graph.config.MappingConfig.slic_iterations` has the same bound.
+pub const MAX_SLIC_ITERATIONS: usize = 100;
+/// Largest grid step `S` (cells): far above any window, and small enough that no index overflows.
+pub const MAX_SLIC_STEP_CELLS: usize = 1 << 16;
 
 /// SLIC parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -85,6 +92,18 @@ pub fn semantic_slic(
     if p.step_cells == 0 || p.iterations == 0 || p.a_min_cells == 0 {
         return Err(ToolError::value("step_cells, iterations and a_min_cells must be > 0"));
     }
+    if p.step_cells > MAX_SLIC_STEP_CELLS {
+        return Err(ToolError::value(format!(
+            "step_cells must be <= {MAX_SLIC_STEP_CELLS}, got {}",
+            p.step_cells
+        )));
+    }
+    if p.iterations > MAX_SLIC_ITERATIONS {
+        return Err(ToolError::value(format!(
+            "iterations must be <= {MAX_SLIC_ITERATIONS}, got {}",
+            p.iterations
+        )));
+    }
     if !(p.lambda1.is_finite() && p.lambda1 >= 0.0 && p.lambda2.is_finite() && p.lambda2 >= 0.0) {
         return Err(ToolError::value("lambda1 and lambda2 must be finite and >= 0"));
     }
@@ -139,6 +158,7 @@ pub fn semantic_slic(
     let mut dist = vec![f32::INFINITY; n];
     let use_f = d > 0 && p.lambda2 > 0.0;
     let si = s as isize;
+    let mut work = Budget::new();
     for _ in 0..p.iterations {
         dist.iter_mut().for_each(|x| *x = f32::INFINITY);
         for (k, ctr) in centres.iter().enumerate() {
@@ -150,6 +170,7 @@ pub fn semantic_slic(
             if rr0 > rr1 || cc0 > cc1 {
                 continue;
             }
+            work.spend(((rr1 - rr0 + 1) * (cc1 - cc0 + 1) * (1 + d)) as u64)?;
             for r in rr0..=rr1 {
                 let dr2 = (r as f32 - ctr.r).powi(2);
                 for c in cc0..=cc1 {
@@ -359,5 +380,22 @@ mod tests {
         assert!(semantic_slic(h, w, &region, &value, &[], 0, &SlicParams { step_cells: 0, ..p }).is_err());
         let empty = semantic_slic(h, w, &vec![false; h * w], &value, &[], 0, &p).unwrap();
         assert!(empty.candidates.is_empty());
+        // the work a call may ask for is bounded
+        for bad in [
+            SlicParams { iterations: MAX_SLIC_ITERATIONS + 1, ..p },
+            SlicParams { iterations: 1_000_000_000, ..p },
+            SlicParams { step_cells: usize::MAX, ..p },
+        ] {
+            assert!(matches!(semantic_slic(h, w, &region, &value, &[], 0, &bad), Err(ToolError::Value(_))));
+        }
+        fn stop() -> bool {
+            true
+        }
+        let (h, w) = (1200, 1200);
+        let region = vec![true; h * w];
+        let value = vec![0.5f32; h * w];
+        let p = SlicParams { iterations: MAX_SLIC_ITERATIONS, ..p };
+        let got = crate::interrupt::with_check(stop, || semantic_slic(h, w, &region, &value, &[], 0, &p));
+        assert_eq!(got, Err(ToolError::Interrupted));
     }
 }

@@ -345,7 +345,7 @@ mod tests {
         let m = room();
         let agent = [-1.0, 1.5];
         let mut win = LocalWindow::default();
-        m.fill_window(m.world_to_cell(agent[0], agent[1]), 160, false, &mut win);
+        m.fill_window(m.world_to_cell(agent[0], agent[1]).unwrap(), 160, false, &mut win);
         let out = plan_step(&win, agent, 0.0, None, &[], &PlanParams::default()).unwrap();
         assert!(out.region.area > 1000);
         let wp = out.selection.xz.expect("a waypoint");
@@ -385,7 +385,7 @@ mod tests {
         let m = room();
         let agent = [-1.0, 1.5];
         let mut win = LocalWindow::default();
-        m.fill_window(m.world_to_cell(agent[0], agent[1]), 200, false, &mut win);
+        m.fill_window(m.world_to_cell(agent[0], agent[1]).unwrap(), 200, false, &mut win);
         let out = plan_step(&win, agent, 0.0, None, &[], &PlanParams::default()).unwrap();
         let nav = win.navigable();
         let occ = win.occupied();

@@ -21,7 +21,7 @@ fn dense_descriptor<'py>(
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
     let view = rgb.as_array();
     let params = DescriptorParams { stride, radius };
-    let out = py.detach(|| descriptor::dense_descriptor(&view, params))?;
+    let out = super::detach(py, || descriptor::dense_descriptor(&view, params))?;
     Ok(out.into_pyarray(py))
 }
 

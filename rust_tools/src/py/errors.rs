@@ -11,7 +11,7 @@
 //! Classes with two bases cannot come from `create_exception!`, so all are made with
 //! `type(name, bases, ns)` once at import and kept in a process-wide cell.
 
-use pyo3::exceptions::{PyException, PyValueError};
+use pyo3::exceptions::{PyException, PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
 use pyo3::types::{PyDict, PyTuple, PyType};
@@ -96,6 +96,7 @@ impl From<ToolError> for PyErr {
                 ToolError::Value(_) => &t.value,
                 ToolError::Degenerate(_) => &t.degenerate,
                 ToolError::Snapshot(_) => &t.snapshot,
+                ToolError::Interrupted => return PyKeyboardInterrupt::new_err("interrupted"),
             };
             PyErr::from_type(ty.bind(py).clone(), err.to_string())
         })

@@ -189,7 +189,7 @@ fn umeyama_sim3(
     let s = points_arg("src", src)?;
     let d = points_arg("dst", dst)?;
     let w = optional_weights(weights)?;
-    let fit = py.detach(|| geometry::umeyama_sim3(&s, &d, w.as_deref()))?;
+    let fit = super::detach(py, || geometry::umeyama_sim3(&s, &d, w.as_deref()))?;
     Ok(fit.into())
 }
 
@@ -290,7 +290,7 @@ fn ransac_sim3(
         seed,
         refine_iterations,
     };
-    let inner = py.detach(|| geometry::ransac_sim3(&s, &d, w.as_deref(), &params))?;
+    let inner = super::detach(py, || geometry::ransac_sim3(&s, &d, w.as_deref(), &params))?;
     Ok(PyRegistration { inner })
 }
 
@@ -374,7 +374,7 @@ impl PyPinholeCamera {
         let view = d.view();
         let t = T_cam_to_world.map(|t| t.inner);
         let cam = self.inner;
-        let (pts, valid) = py.detach(|| cam.backproject_depth(&view, t.as_ref()))?;
+        let (pts, valid) = super::detach(py, || cam.backproject_depth(&view, t.as_ref()))?;
         let (h, w) = (cam.height, cam.width);
         let (pts, valid) = if flatten {
             (pts.into_shape_with_order(IxDyn(&[h * w, 3])), valid.into_shape_with_order(IxDyn(&[h * w])))
@@ -477,7 +477,8 @@ fn reproject_depth<'py>(
     let (sv, dv) = (ds.view(), dd.view());
     let cam = camera.inner;
     let t = T_src_cam_to_dst_cam.inner;
-    let rep = py.detach(|| geometry::reproject(&cam, &sv, &t, &dv, vals3.as_ref().map(|v| &v.0), rel_tol))?;
+    let rep =
+        super::detach(py, || geometry::reproject(&cam, &sv, &t, &dv, vals3.as_ref().map(|v| &v.0), rel_tol))?;
     let out_vals = match (rep.values, vals3) {
         (Some(v), Some((_, squeeze))) => {
             let shape: Vec<usize> = if squeeze { vec![cam.height, cam.width] } else { v.shape().to_vec() };
@@ -594,7 +595,7 @@ fn fit_ground_plane(
         confidence,
         seed,
     };
-    let inner = py.detach(|| geometry::fit_ground_plane(&pts, w.as_deref(), &params))?;
+    let inner = super::detach(py, || geometry::fit_ground_plane(&pts, w.as_deref(), &params))?;
     Ok(PyGroundPlane { inner })
 }
 

@@ -12,7 +12,7 @@ use pyo3::types::{PyBytes, PyDict};
 use crate::error::ToolError;
 use crate::mapping::{
     FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
-    Semantics, TileKey,
+    Semantics, TileKey, MAX_CELL_INDEX,
 };
 
 /// A float argument: a borrowed float32 numpy array, or float64 converted to float32.
@@ -79,6 +79,7 @@ fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py
     d.set_item("points_ground", stats.points_ground)?;
     d.set_item("points_obstacle", stats.points_obstacle)?;
     d.set_item("points_ignored", stats.points_ignored)?;
+    d.set_item("points_out_of_range", stats.points_out_of_range)?;
     d.set_item("cells_updated", stats.cells_updated)?;
     Ok(d)
 }
@@ -301,7 +302,7 @@ impl PyGlobalMap {
         let vals = vals.as_ref().map(|(v, _)| v.data());
         let feats = feats.as_ref().map(|(f, _)| f.data());
         let map = &mut self.inner;
-        let stats = py.detach(|| {
+        let stats = super::detach(py, || {
             let sem = Semantics { values: vals.as_deref(), features: feats.as_deref() };
             map.integrate_flat(&pts, &conf, floor_y, sem)
         })?;
@@ -376,7 +377,7 @@ impl PyGlobalMap {
         let (pts, conf, sel) = (pts.data(), conf.data(), bool_data(&sel));
         let sem = semantics.as_ref().map(|(v, vc, f)| (v.data(), vc.data(), bool_data(f)));
         let map = &mut self.inner;
-        let stats = py.detach(|| {
+        let stats = super::detach(py, || {
             let floor_values =
                 sem.as_ref().map(|(v, vc, f)| FloorValues { values: v, confidence: vc, floor: f });
             let frame = PixelFrame { points_xyz: &pts, confidence: &conf, select: &sel, floor_values };
@@ -431,9 +432,9 @@ impl PyGlobalMap {
             return Err(ToolError::value(format!("size must be in [1, 8192], got {size}")).into());
         }
         let map = &self.inner;
-        let center = map.world_to_cell(center_xz.0, center_xz.1);
+        let center = cell_of(map, center_xz, "center_xz")?;
         let mut win = LocalWindow::default();
-        py.detach(|| map.fill_window(center, size, with_features, &mut win));
+        super::detach(py, || map.fill_window(center, size, with_features, &mut win));
         Ok(PyLocalWindow { inner: win, resolution_m: map.params().resolution_m as f64 })
     }
 
@@ -442,7 +443,7 @@ impl PyGlobalMap {
         if !(x.is_finite() && z.is_finite()) {
             return Err(ToolError::value("x and z must be finite").into());
         }
-        Ok(self.inner.world_to_cell(x, z))
+        cell_of(&self.inner, (x, z), "(x, z)")
     }
 
     /// World `(x, z)` metres of the centre of global cell `(row, col)`.
@@ -535,8 +536,9 @@ impl PyGlobalMap {
         let prev = previous.map(|((x, z), failed)| ([x, z], failed));
         let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
         let (map, win) = (&self.inner, &mut self.scratch);
-        let out = py.detach(|| {
-            map.fill_window(map.world_to_cell(agent_xz.0, agent_xz.1), window_cells, false, win);
+        let center = cell_of(map, agent_xz, "agent_xz")?;
+        let out = super::detach(py, || {
+            map.fill_window(center, window_cells, false, win);
             let src =
                 if map.params().feature_dim > 0 { FeatureSource::Map(map) } else { FeatureSource::None };
             plan_step_with(win, src, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
@@ -556,6 +558,17 @@ impl PyGlobalMap {
     }
 }
 
+/// The map cell of world `(x, z)` metres, or a one-line error naming `what` when it has none.
+fn cell_of(map: &GlobalMap, xz: (f64, f64), what: &str) -> PyResult<(i64, i64)> {
+    map.world_to_cell(xz.0, xz.1).ok_or_else(|| {
+        ToolError::value(format!(
+            "{what} = ({:?}, {:?}) m lies outside the map's extent (|cell| <= {MAX_CELL_INDEX})",
+            xz.0, xz.1
+        ))
+        .into()
+    })
+}
+
 /// Inputs at least this long are hashed with the GIL released (about 0.1 ms of work); shorter
 /// ones keep it, since handing the GIL to another thread costs more than they take.
 const HASH_DETACH_BYTES: usize = 256 * 1024;
@@ -565,7 +578,7 @@ const HASH_DETACH_BYTES: usize = 256 * 1024;
 #[pyfunction]
 fn blake3_hex(py: Python<'_>, data: &[u8]) -> String {
     let h = if data.len() >= HASH_DETACH_BYTES {
-        py.detach(|| GlobalMap::hash_bytes(data))
+        super::detach(py, || GlobalMap::hash_bytes(data))
     } else {
         GlobalMap::hash_bytes(data)
     };

@@ -60,7 +60,7 @@ fn fmm_distance<'py>(
     let src = array2::<bool>("sources", "bool", sources)?;
     let (t, s) = (trav.as_array(), src.as_array());
     let opts = FmmOptions { resolution_m, order, stop_at, max_distance_m };
-    let out = py.detach(|| planning::fmm_distance(&t, &s, &opts))?;
+    let out = super::detach(py, || planning::fmm_distance(&t, &s, &opts))?;
     Ok(out.into_pyarray(py))
 }
 
@@ -111,7 +111,7 @@ fn safe_region<'py>(
     }
     let (h, w) = (nav.shape()[0], nav.shape()[1]);
     let (n, o) = (flat(&nav), flat(&occ));
-    let reg = py.detach(|| {
+    let reg = super::detach(py, || {
         planning::safe_region(
             h,
             w,
@@ -196,7 +196,7 @@ fn semantic_slic<'py>(
     };
     let reg = flat(&r);
     let params = SlicParams { step_cells, lambda1, lambda2, iterations, a_min_cells };
-    let res = py.detach(|| planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
+    let res = super::detach(py, || planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
     let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
     Ok((to_grid(py, h, w, res.labels), cands))
 }
@@ -347,8 +347,9 @@ fn plan_step<'py>(
     let prev = previous.map(|((x, z), failed)| ([x, z], failed));
     let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
     let win = &window.inner;
-    let out =
-        py.detach(|| planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params))?;
+    let out = super::detach(py, || {
+        planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
+    })?;
     plan_to_dict(py, out, win.size, true)
 }
 
