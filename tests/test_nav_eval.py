@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -61,8 +62,12 @@ SUMMARY_KEYS = {
     "sdtw",
     "steps_mean",
     "sec_per_episode",
+    "errors",
+    "error_episodes",
     "run",
 }
+#: a graph thread: <agent>/<variant>/<12 hex digits of the run identity>/<episode id>
+THREAD_RE = r"(lgvln|frontier)/[^/]+/[0-9a-f]{12}/\d+"
 #: a tiny graph run: two houses, one episode each, four actions after the initial scan
 GRAPH_OPTS = ["--houses", "2", "--per-house", "1", "--max-actions", "4", "--profile", "oracle"]
 
@@ -143,8 +148,8 @@ def test_variants_change_what_they_name() -> None:
         ).model_dump()
     )
     run = NavRun("lgvln", variant="beta_a=0", overrides=("perception.eta=0.5",))
-    assert (
-        run.variant_key == "beta_a=0+perception.eta=0.5" and run.thread(7) == "beta_a=0+perception.eta=0.5/7"
+    assert run.variant_key == "beta_a=0+perception.eta=0.5" and run.thread(7, "0123456789ab") == (
+        "lgvln/beta_a=0/0123456789ab/7"
     )
     for topo in (frontier_topology(), no_recovery_topology()):
         assert check_topology(topo, STATE_KEYS, ROUTERS) == []
@@ -232,7 +237,8 @@ def test_frontier_runs_on_the_graph(tmp_path: Path) -> None:
     res = evaluate(run, tmp_path, workers=1, progress=False)
     (rec,) = _records(tmp_path).values()
     _check_record(rec, 6)
-    assert rec["thread"] == f"default/{rec['episode_id']}" and rec["outcome"] in ("budget", "stop")
+    assert re.fullmatch(THREAD_RE, rec["thread"]) and rec["thread"].startswith("frontier/default/")
+    assert rec["thread"].endswith(f"/{rec['episode_id']}") and rec["outcome"] in ("budget", "stop")
     assert rec["run"]["profile"] == "oracle" and res.summary["episodes"] == 1
     with sqlite3.connect(tmp_path / "checkpoints.sqlite") as db:
         threads = {r[0] for r in db.execute("SELECT DISTINCT thread_id FROM checkpoints")}
@@ -292,7 +298,7 @@ def test_graph_records(graph_reference: tuple[dict[str, Any], dict[int, Any]]) -
     for rec in recs.values():
         assert rec["error"] is None, rec["error"]
         _check_record(rec, 4)
-        assert rec["thread"] == f"default/{rec['episode_id']}"
+        assert re.fullmatch(THREAD_RE, rec["thread"]) and rec["thread"].endswith(f"/{rec['episode_id']}")
         assert rec["subs_total"] is not None and rec["subs_total"] > 0 and rec["recoveries"] is not None
 
 

@@ -15,6 +15,8 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use crate::error::{ToolError, ToolResult};
+use crate::geometry::ransac::MAX_RANSAC_ITERATIONS;
+use crate::interrupt::Budget;
 use crate::geometry::umeyama::check_weights;
 
 /// Parameters of [`fit_ground_plane`].
@@ -164,8 +166,10 @@ pub fn fit_ground_plane(
     let mut best: Option<(Vector3<f64>, f64, f64, usize)> = None; // normal, offset, cost, count
     let mut budget = params.max_iterations;
     let mut it = 0;
+    let mut work = Budget::new();
     while it < budget {
         it += 1;
+        work.spend(m as u64)?;
         let a = active[rng.random_range(0..m)];
         let b = active[rng.random_range(0..m)];
         let c = active[rng.random_range(0..m)];
@@ -288,8 +292,11 @@ fn validate(p: &GroundParams) -> ToolResult<()> {
     if !(p.confidence > 0.0 && p.confidence < 1.0) {
         return Err(ToolError::value(format!("confidence must be in (0, 1), got {}", p.confidence)));
     }
-    if p.max_iterations == 0 {
-        return Err(ToolError::value("max_iterations must be >= 1"));
+    if p.max_iterations == 0 || p.max_iterations > MAX_RANSAC_ITERATIONS {
+        return Err(ToolError::value(format!(
+            "max_iterations must be in [1, {MAX_RANSAC_ITERATIONS}], got {}",
+            p.max_iterations
+        )));
     }
     Ok(())
 }

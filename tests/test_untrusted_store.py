@@ -1,0 +1,355 @@
+"""A checkpoint store is shared between people (issue 12): opening one runs no code, refusing one
+changes nothing in it, and one process at a time runs a thread.
+
+- A checkpoint whose value is a msgpack extension naming ``os.system`` (LangGraph's own
+  serializer would import and call it), a pickle row, or such a value in a task write is a one-line
+  error naming the thread and the checkpoint, on ``lgvln history`` and on ``lgvln resume``; the
+  command it names never runs (the payloads are built here, in the test).
+- A foreign SQLite file is refused before anything is written to it (no WAL switch, no tables).
+- A thread's lease: a second process is refused naming the holder; the lease of a killed
+  (SIGKILL) holder, or of a silent one on another host, does not block; two real resumes at once
+  do not fork the thread; a resume replaces the trace spans of the attempt it continues.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import pickle
+import shutil
+import signal
+import socket
+import sqlite3
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import ormsgpack
+import pytest
+
+from evals.agent import trace_file
+from evals.cli import main
+from graph import tracing
+from graph.store import LEASE_EXPIRY_S, CheckpointStore, StoreError
+
+THREAD = "t"
+RUN = ["--episode", "1", "--profile", "oracle", "--max-actions", "6"]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished thread ``t`` (with its trace) in its own database, run through the CLI."""
+    db = tmp_path_factory.mktemp("store") / "runs.db"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["run", *RUN, "--thread", THREAD, "--db", str(db), "--json"]) == 0
+    return db
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copy(src, dst)
+    traces = trace_file(src, THREAD)
+    if traces.exists():
+        target = trace_file(dst, THREAD)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(traces, target)
+    return dst
+
+
+def _checkpoint_ids(db: Path) -> list[str]:
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute(
+            "SELECT checkpoint_id FROM checkpoints WHERE thread_id = ? AND checkpoint_ns = '' "
+            "ORDER BY checkpoint_id",
+            (THREAD,),
+        ).fetchall()
+    return [str(r[0]) for r in rows]
+
+
+def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    capsys.readouterr()
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _error_line(err: str) -> str:
+    """The command's error: exactly one ``lgvln: error:`` line (progress bars aside)."""
+    lines = [ln for ln in err.splitlines() if ln.startswith("lgvln: error:")]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err, err
+    return lines[0]
+
+
+# ---- no code runs ------------------------------------------------------------------------------
+
+
+def _ext(code: int, marker: Path) -> ormsgpack.Ext:
+    """A msgpack extension of LangGraph's encoding asking for ``os.system("touch <marker>")``."""
+    cmd = f"touch {marker}"
+    inner = {
+        0: ["os", "system", cmd],  # constructor, one argument
+        1: ["os", "system", [cmd]],  # constructor, positional arguments
+        2: ["os", "system", {"command": cmd}],  # constructor, keyword arguments
+        5: ["os", "system", {"command": cmd}, "model_validate_json"],  # a pydantic v2 model
+    }[code]
+    return ormsgpack.Ext(code, ormsgpack.packb(inner))
+
+
+def _craft_checkpoint(db: Path, index: int, channel: str, value: Any) -> str:
+    """Replaces one channel of the ``index``-th checkpoint by ``value``; returns its id."""
+    cid = _checkpoint_ids(db)[index]
+    with sqlite3.connect(db) as conn:
+        (blob,) = conn.execute(
+            "SELECT checkpoint FROM checkpoints WHERE thread_id = ? AND checkpoint_id = ?", (THREAD, cid)
+        ).fetchone()
+        cp = ormsgpack.unpackb(blob)
+        cp["channel_values"][channel] = value
+        conn.execute(
+            "UPDATE checkpoints SET checkpoint = ? WHERE thread_id = ? AND checkpoint_id = ?",
+            (ormsgpack.packb(cp), THREAD, cid),
+        )
+    return cid
+
+
+@pytest.mark.parametrize("code", [0, 1, 2, 5])
+def test_a_crafted_extension_runs_nothing_on_history(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], code: int
+) -> None:
+    db = _copy(finished, tmp_path / "evil.db")
+    marker = tmp_path / "PWNED"
+    cid = _craft_checkpoint(db, len(_checkpoint_ids(db)) // 2, "phase", _ext(code, marker))
+    status, _, err = _cli(["history", THREAD, "--db", str(db)], capsys)
+    line = _error_line(err)
+    assert status == 2 and not marker.exists()
+    assert f"thread '{THREAD}', checkpoint {cid}" in line and "naming os.system" in line
+
+
+def test_a_crafted_extension_runs_nothing_on_resume(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = _copy(finished, tmp_path / "evil.db")
+    marker = tmp_path / "PWNED"
+    cid = _craft_checkpoint(db, -1, "phase", _ext(1, marker))
+    status, _, err = _cli(["resume", THREAD, "--db", str(db)], capsys)
+    line = _error_line(err)
+    assert status == 2 and not marker.exists()
+    assert f"checkpoint {cid}" in line and "msgpack extension (code 1) naming os.system" in line
+
+
+def test_a_crafted_task_write_runs_nothing(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = _copy(finished, tmp_path / "evil.db")
+    marker = tmp_path / "PWNED"
+    with sqlite3.connect(db) as conn:
+        cid, task, idx = conn.execute(
+            "SELECT checkpoint_id, task_id, idx FROM writes WHERE thread_id = ? AND type = 'msgpack' LIMIT 1",
+            (THREAD,),
+        ).fetchone()
+        conn.execute(
+            "UPDATE writes SET value = ? "
+            "WHERE thread_id = ? AND checkpoint_id = ? AND task_id = ? AND idx = ?",
+            (ormsgpack.packb(_ext(0, marker)), THREAD, cid, task, idx),
+        )
+    status, _, err = _cli(["history", THREAD, "--db", str(db)], capsys)
+    assert status == 2 and not marker.exists()
+    assert f"checkpoint {cid}" in _error_line(err)
+
+
+class _Evil:
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self) -> tuple[Any, tuple[str]]:
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_a_pickle_row_is_refused(finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    db = _copy(finished, tmp_path / "evil.db")
+    marker = tmp_path / "PWNED"
+    cid = _checkpoint_ids(db)[-1]
+    with sqlite3.connect(db) as conn:
+        conn.execute(
+            "UPDATE checkpoints SET type = 'pickle', checkpoint = ? "
+            "WHERE thread_id = ? AND checkpoint_id = ?",
+            (pickle.dumps(_Evil(marker)), THREAD, cid),
+        )
+    for command in ("history", "resume"):
+        status, _, err = _cli([command, THREAD, "--db", str(db)], capsys)
+        line = _error_line(err)
+        assert status == 2 and not marker.exists()
+        assert f"checkpoint {cid}" in line and "a pickle" in line, line
+
+
+# ---- refusing changes nothing ------------------------------------------------------------------
+
+
+def _foreign(path: Path, schema: str) -> bytes:
+    conn = sqlite3.connect(path)
+    conn.executescript(schema)
+    conn.commit()
+    conn.close()
+    return path.read_bytes()
+
+
+@pytest.mark.parametrize(
+    "schema",
+    [
+        "CREATE TABLE customers (id INTEGER, name TEXT); INSERT INTO customers VALUES (1, 'a');",
+        # another app's table that happens to be called checkpoints
+        "CREATE TABLE checkpoints (id INTEGER PRIMARY KEY, saved_at TEXT); "
+        "INSERT INTO checkpoints VALUES (1, 'x');",
+    ],
+)
+def test_a_foreign_sqlite_file_is_refused_untouched(tmp_path: Path, schema: str) -> None:
+    path = tmp_path / "other.db"
+    before = _foreign(path, schema)
+    with pytest.raises(StoreError, match="use another --db file") as exc:
+        CheckpointStore(path)
+    assert "\n" not in str(exc.value)
+    assert path.read_bytes() == before, "the refused file was modified"
+    assert not Path(f"{path}-wal").exists()
+    with sqlite3.connect(path) as conn:
+        assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "delete"
+        tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+    assert not any(t.startswith("lgvln_") or t == "writes" for t in tables), tables
+
+
+# ---- one process runs a thread -----------------------------------------------------------------
+
+_HOLDER = """
+import sys, time
+from graph.store import open_store
+store = open_store(sys.argv[1])
+with store.lease(sys.argv[2]):
+    print("held", flush=True)
+    time.sleep(600)
+"""
+
+
+def test_a_second_process_is_refused_and_a_killed_holder_does_not_block(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = _copy(finished, tmp_path / "lease.db")
+    holder = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, str(db), THREAD], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        status, _, err = _cli(["resume", THREAD, "--db", str(db), "--json"], capsys)
+        line = _error_line(err)
+        assert status == 2
+        assert f"is being run by pid {holder.pid} on host {socket.gethostname()}" in line, line
+    finally:
+        holder.send_signal(signal.SIGKILL)  # dies holding the lease
+        holder.wait()
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("SELECT pid FROM lgvln_leases WHERE thread = ?", (THREAD,)).fetchone() == (
+            holder.pid,
+        )
+    status, out, err = _cli(["resume", THREAD, "--db", str(db), "--json"], capsys)
+    assert status == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["thread"] == THREAD
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("SELECT COUNT(*) FROM lgvln_leases").fetchone() == (0,), "released after the run"
+
+
+def test_a_lease_from_another_host_expires_with_its_heartbeat(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = _copy(finished, tmp_path / "host.db")
+    with CheckpointStore(db):
+        pass  # creates the lease table
+    for age_s, refused in ((1.0, True), (LEASE_EXPIRY_S + 5.0, False)):
+        now = time.time()
+        with sqlite3.connect(db) as conn:
+            conn.execute(
+                "INSERT OR REPLACE INTO lgvln_leases VALUES (?, 'tok', 4242, 'elsewhere.example', '', ?, ?)",
+                (THREAD, now - age_s, now - age_s),
+            )
+        status, _, err = _cli(["resume", THREAD, "--db", str(db)], capsys)
+        if refused:
+            assert status == 2 and "pid 4242 on host elsewhere.example" in _error_line(err)
+        else:
+            assert status == 0, err
+
+
+def _cut(src: Path, dst: Path, n: int) -> str:
+    """The store as a kill after the ``n``-th checkpoint leaves it (its trace kept whole); returns
+    the id of the checkpoint the resume starts from."""
+    _copy(src, dst)
+    head = _checkpoint_ids(src)[n - 1]
+    with sqlite3.connect(dst) as conn:
+        conn.execute("DELETE FROM checkpoints WHERE thread_id = ? AND checkpoint_id > ?", (THREAD, head))
+        conn.execute("DELETE FROM writes WHERE thread_id = ? AND checkpoint_id >= ?", (THREAD, head))
+    return head
+
+
+def _span_counts(db: Path) -> Counter[tuple[Any, ...]]:
+    return Counter((s.tool, s.step, s.subgraph, s.node) for s in tracing.read_jsonl(trace_file(db, THREAD)))
+
+
+def _assert_traced_once(db: Path, reference: Path) -> None:
+    """Every span of the uninterrupted run, once: none lost, none doubled. A resume re-renders
+    the observation it starts from (images are not checkpointed), one ``env.observe`` the
+    uninterrupted run did not need; that is the only span allowed beyond the reference."""
+    got, want = _span_counts(db), _span_counts(reference)
+    assert not want - got, f"lost spans: {want - got}"
+    extra = got - want
+    assert sum(extra.values()) <= 1 and all(k[0] == "env.observe" for k in extra), f"doubled spans: {extra}"
+
+
+def test_a_resume_replaces_the_spans_of_the_attempt_it_continues(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    n = len(_checkpoint_ids(finished))
+    for k in (1, n // 2):
+        db = tmp_path / f"cut{k}.db"
+        _cut(finished, db, k)
+        assert _span_counts(db) == _span_counts(finished)  # the killed attempt traced every step
+        status, _, err = _cli(["resume", THREAD, "--db", str(db), "--json"], capsys)
+        assert status == 0, err
+        _assert_traced_once(db, finished)
+
+
+def test_two_resumes_at_once_do_not_fork_the_thread(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = tmp_path / "two.db"
+    _cut(finished, db, 3)
+    first = subprocess.Popen(
+        [sys.executable, "-m", "evals.cli", "resume", THREAD, "--db", str(db), "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while True:  # wait until the first resume holds the lease
+            assert first.poll() is None, first.communicate()
+            assert time.monotonic() < deadline
+            with contextlib.suppress(sqlite3.Error), sqlite3.connect(db, timeout=1) as conn:
+                if conn.execute("SELECT pid FROM lgvln_leases WHERE thread = ?", (THREAD,)).fetchone():
+                    break
+            time.sleep(0.05)
+        status, _, err = _cli(["resume", THREAD, "--db", str(db)], capsys)
+        assert status == 2 and f"being run by pid {first.pid}" in _error_line(err)
+        _, err1 = first.communicate(timeout=600)
+    finally:
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, err1
+    with sqlite3.connect(db) as conn:
+        forks = conn.execute(
+            "SELECT parent_checkpoint_id, COUNT(*) FROM checkpoints "
+            "WHERE thread_id = ? AND checkpoint_ns = '' GROUP BY parent_checkpoint_id HAVING COUNT(*) > 1",
+            (THREAD,),
+        ).fetchall()
+    assert forks == [], "a checkpoint with two children: the thread forked"
+    _assert_traced_once(db, finished)
