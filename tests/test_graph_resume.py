@@ -1,5 +1,6 @@
 """Exact resume: an episode killed with SIGKILL at several moments and resumed from its SQLite
-checkpoints ends with the same actions, trajectory and metrics as an uninterrupted run."""
+checkpoints ends with the same actions, trajectory and metrics as an uninterrupted run, and its
+trace holds every tool call once (the killed attempt's spans of the re-run step are replaced)."""
 
 from __future__ import annotations
 
@@ -68,7 +69,13 @@ def _kill_after(db: Path, thread: str, n_checkpoints: int, extra: list[str]) -> 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     db = tmp_path_factory.mktemp("ref") / "ref.db"
-    return _run(["run", *EPISODE, "--thread", "ref", "--db", str(db), "--profile", "oracle", "--json"])
+    out = _run(["run", *EPISODE, "--thread", "ref", "--db", str(db), "--profile", "oracle", "--json"])
+    return {**out, "trace_counts": _trace_counts(db, "ref")}
+
+
+def _trace_counts(db: Path, thread: str) -> dict[str, int]:
+    stats = _run(["trace", thread, "--db", str(db), "--summary", "--json"])
+    return {tool: int(s["count"]) for tool, s in stats.items()}
 
 
 @pytest.mark.slow
@@ -83,6 +90,10 @@ def test_kill_and_resume_is_exact(
     assert resumed["actions"] == reference["actions"]
     assert resumed["metrics"] == reference["metrics"]
     assert resumed["outcome"] == reference["outcome"]
+    # each call once: a resume only adds the re-render of the observation it starts from
+    got, want = _trace_counts(db, "k"), reference["trace_counts"]
+    extra = {t: got.get(t, 0) - n for t, n in want.items() if got.get(t, 0) != n}
+    assert set(got) == set(want) and extra in ({}, {"env.observe": 1}), extra
 
 
 def test_reference_run_is_a_real_episode(reference: dict[str, Any]) -> None:

@@ -212,3 +212,100 @@ def test_episode_killed_and_resumed_through_postgres(pg_url: str, tmp_path: Path
     # a server store's traces go under runs/, named after the database (no credentials)
     traces = list((tmp_path / "runs").glob("*episodes*/k.jsonl"))
     assert traces and traces[0].stat().st_size > 0
+
+
+_HOLDER = """
+import sys, time
+from graph.store import open_store
+store = open_store(sys.argv[1])
+with store.lease(sys.argv[2]):
+    print("held", flush=True)
+    time.sleep(600)
+"""
+
+
+def test_leases_on_the_server(pg_url: str) -> None:
+    """One process runs a thread (issue 12): refused naming the holder, a killed holder's lease is
+    free again, another host's lease expires with its heartbeat."""
+    import socket
+
+    from graph.store import LEASE_EXPIRY_S, ThreadBusyError
+
+    url = _fresh_db(pg_url, "leases")
+    open_store(url).close()
+    holder = subprocess.Popen([sys.executable, "-c", _HOLDER, url, "t"], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        with open_store(url) as store, pytest.raises(ThreadBusyError) as busy, store.lease("t"):
+            pass
+        assert f"being run by pid {holder.pid} on host {socket.gethostname()}" in str(busy.value)
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    with open_store(url) as store:
+        with store.lease("t"):  # the dead holder does not block
+            row = store.conn.execute("SELECT pid FROM lgvln_leases WHERE thread = 't'").fetchone()
+            assert row is not None and row["pid"] == os.getpid()
+        assert store.conn.execute("SELECT COUNT(*) AS n FROM lgvln_leases").fetchone()["n"] == 0
+        for age_s, refused in ((1.0, True), (LEASE_EXPIRY_S + 5.0, False)):
+            now = time.time()
+            store.conn.execute(
+                "INSERT INTO lgvln_leases VALUES ('u', 'tok', 4242, 'elsewhere.example', '', %s, %s) "
+                "ON CONFLICT (thread) DO UPDATE SET heartbeat_unix_s = EXCLUDED.heartbeat_unix_s",
+                (now - age_s, now - age_s),
+            )
+            if refused:
+                with (
+                    pytest.raises(ThreadBusyError, match=r"pid 4242 on host elsewhere\.example"),
+                    store.lease("u"),
+                ):
+                    pass
+            else:
+                with store.lease("u"):
+                    pass
+
+
+def test_a_crafted_checkpoint_on_the_server_runs_nothing(
+    pg_url: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A checkpoint blob replaced by a msgpack extension naming os.system (built here): history and
+    resume refuse it in one line naming the thread and checkpoint; the command never runs."""
+    import ormsgpack
+
+    from evals.cli import main
+
+    monkeypatch.chdir(tmp_path)  # a server store's traces go under ./runs
+    url = _fresh_db(pg_url, "crafted")
+    assert (
+        main(
+            [
+                "run",
+                "--episode",
+                "1",
+                "--profile",
+                "oracle",
+                "--max-actions",
+                "2",
+                "--thread",
+                "t",
+                "--db",
+                url,
+            ]
+        )
+        == 0
+    )
+    marker = tmp_path / "PWNED"
+    evil = ormsgpack.packb(ormsgpack.Ext(1, ormsgpack.packb(["os", "system", [f"touch {marker}"]])))
+    with psycopg.connect(url, autocommit=True) as conn:
+        n = conn.execute(
+            "UPDATE checkpoint_blobs SET blob = %s WHERE thread_id = 't' AND type = 'msgpack'", (evil,)
+        ).rowcount
+    assert n > 0
+    for command in ("history", "resume"):
+        capsys.readouterr()
+        assert main([command, "t", "--db", url]) == 2
+        err = capsys.readouterr().err
+        lines = [ln for ln in err.splitlines() if ln.startswith("lgvln: error:")]
+        assert len(lines) == 1 and "Traceback" not in err, err
+        assert "thread 't', checkpoint " in lines[0] and "naming os.system" in lines[0], lines[0]
+        assert not marker.exists()

@@ -9,6 +9,9 @@ changes nothing in it, and one process at a time runs a thread.
 - A thread's lease: a second process is refused naming the holder; the lease of a killed
   (SIGKILL) holder, or of a silent one on another host, does not block; two real resumes at once
   do not fork the thread; a resume replaces the trace spans of the attempt it continues.
+- The thread commands' bad inputs are one line each: a fork's ``--set`` checked against the
+  state's types (and a failed fork leaves no thread), a cut-off trace line, a bad ``--episode``,
+  a start inside a wall.
 """
 
 from __future__ import annotations
@@ -317,34 +320,27 @@ def test_a_resume_replaces_the_spans_of_the_attempt_it_continues(
         _assert_traced_once(db, finished)
 
 
-def test_two_resumes_at_once_do_not_fork_the_thread(
-    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_two_resumes_at_once_do_not_fork_the_thread(finished: Path, tmp_path: Path) -> None:
+    """The issue's case: two ``lgvln resume`` of one interrupted thread started together. One
+    runs it to the end, the other is refused naming the first; no checkpoint gets two children and
+    every span is traced once."""
     db = tmp_path / "two.db"
     _cut(finished, db, 3)
-    first = subprocess.Popen(
-        [sys.executable, "-m", "evals.cli", "resume", THREAD, "--db", str(db), "--json"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    argv = [sys.executable, "-m", "evals.cli", "resume", THREAD, "--db", str(db), "--json"]
+    procs = [
+        subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
+    ]
     try:
-        deadline = time.monotonic() + 300
-        while True:  # wait until the first resume holds the lease
-            assert first.poll() is None, first.communicate()
-            assert time.monotonic() < deadline
-            with contextlib.suppress(sqlite3.Error), sqlite3.connect(db, timeout=1) as conn:
-                if conn.execute("SELECT pid FROM lgvln_leases WHERE thread = ?", (THREAD,)).fetchone():
-                    break
-            time.sleep(0.05)
-        status, _, err = _cli(["resume", THREAD, "--db", str(db)], capsys)
-        assert status == 2 and f"being run by pid {first.pid}" in _error_line(err)
-        _, err1 = first.communicate(timeout=600)
+        outs = [p.communicate(timeout=900) for p in procs]
     finally:
-        if first.poll() is None:
-            first.kill()
-            first.wait()
-    assert first.returncode == 0, err1
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    codes = [p.returncode for p in procs]
+    assert sorted(codes) == [0, 2], outs
+    winner, loser = (0, 1) if codes[0] == 0 else (1, 0)
+    assert f"is being run by pid {procs[winner].pid}" in _error_line(outs[loser][1])
     with sqlite3.connect(db) as conn:
         forks = conn.execute(
             "SELECT parent_checkpoint_id, COUNT(*) FROM checkpoints "
@@ -353,3 +349,95 @@ def test_two_resumes_at_once_do_not_fork_the_thread(
         ).fetchall()
     assert forks == [], "a checkpoint with two children: the thread forked"
     _assert_traced_once(db, finished)
+
+
+# ---- one-line errors of the thread commands ----------------------------------------------------
+
+
+def _threads(db: Path) -> tuple[set[str], set[str]]:
+    with sqlite3.connect(db) as conn:
+        cps = {r[0] for r in conn.execute("SELECT DISTINCT thread_id FROM checkpoints")}
+        meta = {r[0] for r in conn.execute("SELECT key FROM lgvln_meta WHERE key LIKE 'thread:%'")}
+    return cps, meta
+
+
+@pytest.mark.parametrize(
+    ("assignment", "match"),
+    [
+        ('step="abc"', "step: Input should be a valid integer"),
+        ("step=1.5", "step: Input should be a valid integer"),
+        ('phase="flying"', "phase: Input should be 'initialization', 'navigation'"),
+        ("T_body_to_world=[1, 2]", "a pose is 8 numbers"),
+        ("T_body_to_world=[1, 0, 0, 0, 2, 0, 0, 0]", "unit norm"),
+        ('done="yes"', "done: Input should be a valid boolean"),
+        ('env_state={"x": 1}', "the forked state cannot be restored"),
+    ],
+)
+def test_a_bad_fork_is_one_line_and_leaves_no_thread(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], assignment: str, match: str
+) -> None:
+    db = _copy(finished, tmp_path / "fork.db")
+    code, out, _ = _cli(["history", THREAD, "--db", str(db), "--json"], capsys)
+    assert code == 0
+    rows = json.loads(out.strip().splitlines()[-1])
+    mid = next(r for r in rows if r["subgraph"] == "navigation" and r["step"] >= 2)
+    before = _threads(db)
+    argv = ["fork", THREAD, "--checkpoint", mid["checkpoint_id"], "--set", assignment, "--thread", "f"]
+    status, _, err = _cli([*argv, "--db", str(db)], capsys)
+    line = _error_line(err)
+    assert status == 2 and match in line, line
+    assert _threads(db) == before, "a failed fork left a thread behind"
+
+
+def test_a_cut_off_trace_line_is_dropped_and_a_broken_one_is_one_line(
+    finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db = _copy(finished, tmp_path / "trace.db")
+    path = trace_file(db, THREAD)
+    code, whole, _ = _cli(["trace", THREAD, "--db", str(db), "--summary", "--json"], capsys)
+    assert code == 0
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines) + lines[-1][: len(lines[-1]) // 2])  # killed mid-span
+    code, cut, err = _cli(["trace", THREAD, "--db", str(db), "--summary", "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(cut) == json.loads(whole)
+    path.write_text("".join(lines[:3]) + "{broken\n" + "".join(lines[3:]))
+    code, _, err = _cli(["trace", THREAD, "--db", str(db), "--summary"], capsys)
+    assert code == 2 and f"{path}:4: not a trace span" in _error_line(err)
+
+
+@pytest.mark.parametrize(("episode", "match"), [("abc", "is an integer, got 'abc'"), (str(2**70), "64-bit")])
+def test_a_bad_episode_id_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], episode: str, match: str
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--episode", episode, "--thread", "x", "--db", str(tmp_path / "x.db")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert match in err and "Traceback" not in err
+    assert not (tmp_path / "x.db").exists()
+
+
+def test_a_start_inside_a_wall_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import gzip
+
+    from evals.datasets.r2r_ce import load_episodes
+    from evals.world.env import HouseEnv
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        args = ["episodes", "generate", "--split", "val_unseen", "--houses", "1", "--per-house", "1"]
+        assert main([*args, "--out", str(tmp_path), "--json"]) == 0
+    src = tmp_path / "val_unseen.json.gz"
+    ep = load_episodes(src)[0]
+    env = HouseEnv(episodes=[ep])
+    env.reset(options={"episode_id": ep.episode_id})
+    x, _, z = ep.start_position
+    wall_x = next(x + 0.05 * i for i in range(1, 400) if not env.grid.is_navigable(x + 0.05 * i, z))
+    env.close()
+    doc = json.loads(gzip.decompress(src.read_bytes()))
+    doc["episodes"][0]["start_position"][0] = wall_x
+    src.write_bytes(gzip.compress(json.dumps(doc).encode()))
+    argv = ["run", "--episodes", str(src), "--episode", str(ep.episode_id), "--thread", "w"]
+    status, _, err = _cli([*argv, "--profile", "oracle", "--db", str(tmp_path / "w.db")], capsys)
+    line = _error_line(err)
+    assert status == 2 and "is inside a wall or furniture" in line, line

@@ -198,11 +198,16 @@ def _parse_sets(items: list[str]) -> dict[str, Any]:
 
 def cmd_fork(args: argparse.Namespace) -> int:
     from evals.agent import build_runner, spec_of_thread, trace_file
+    from graph.state import STATE_KEYS, validate_updates
 
     try:
         updates = _parse_sets(args.set or [])
+        unknown = sorted(set(updates) - STATE_KEYS)
+        if unknown:
+            raise ValueError(f"unknown state keys {unknown}; known: {', '.join(sorted(STATE_KEYS))}")
+        validate_updates(updates)  # the types, before anything is loaded (the runner checks again)
     except ValueError as exc:
-        return _fail(str(exc))
+        return _fail(f"bad --set: {exc}")
     _setup_otel(args)
     with _open_store(args.db, must_exist=True) as store:
         spec = spec_of_thread(store, args.thread)
