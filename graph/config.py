@@ -317,7 +317,7 @@ class MappingConfig(_Section):
     )
     slic_step_cells: int = Field(20, gt=0, description="SLIC grid step S, cells (1 m); not in the paper")
     slic_iterations: int = Field(
-        4, gt=0, le=100, description="SLIC assignment/update rounds (rust_tools bounds them); not in the paper"
+        4, gt=0, le=100, description="SLIC assignment/update rounds (rust_tools caps them); not in the paper"
     )
     hysteresis_margin: float = Field(
         0.05, ge=0.0, description="keep the old waypoint while J_old >= J_best - margin; not in the paper"

@@ -16,8 +16,8 @@ use rand_pcg::Pcg64;
 
 use crate::error::{ToolError, ToolResult};
 use crate::geometry::ransac::MAX_RANSAC_ITERATIONS;
-use crate::interrupt::Budget;
 use crate::geometry::umeyama::check_weights;
+use crate::interrupt::Budget;
 
 /// Parameters of [`fit_ground_plane`].
 #[derive(Debug, Clone, PartialEq)]
