@@ -9,7 +9,10 @@ Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, prof
   geodesic distance to the goal, m), ``ndtw``, ``sdtw``, ``steps_mean`` (actions incl. STOP),
   ``sec_per_episode`` (mean worker seconds per episode; a resumed episode counts only the time of
   its resumed part) and ``run``; means over the selected
-  episodes, in episode-id order, so the numbers do not depend on the worker count.
+  episodes, in episode-id order, so the numbers do not depend on the worker count. ``ci95``: per
+  rate (``sr``, ``osr``, ``spl``, ``ndtw``, ``sdtw``, ``ne_m``) the estimate, its 95 % interval
+  (``low``, ``high``), the episode count and the method (Wilson for SR / OSR, seeded bootstrap of
+  the mean for the others; :mod:`evals.stats`).
 - ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget);
   rerunning into a DIR of another run is an error.
 - graph agents (``lgvln`` and its variants, ``frontier``): checkpoints in ``--db`` (default
@@ -42,6 +45,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from evals.datasets.r2r_ce import Episode
+from evals.stats import rate_intervals, wilson_interval
 
 AgentName = Literal["lgvln", "random", "forward", "frontier", "follower"]
 AGENTS: tuple[AgentName, ...] = ("lgvln", "random", "forward", "frontier", "follower")
@@ -501,6 +505,7 @@ def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "sdtw": mean("sdtw"),
         "steps_mean": mean("steps_taken"),
         "sec_per_episode": float(sum(float(r["sec"]) for r in recs) / n) if n else math.nan,
+        "ci95": rate_intervals([r["metrics"] for r in recs]),
         "run": run.run_dict(),
     }
 
@@ -697,9 +702,11 @@ def evaluate(
     successes = sum(float(r["metrics"]["success"]) for r in done.values())
 
     def _sr() -> str:
-        return f"{successes / max(1, len(done)):.3f}"
+        """SR with its Wilson 95 % interval over the episodes finished so far."""
+        iv = wilson_interval(round(successes), len(done))
+        return "SR -" if not done else f"SR {iv.estimate:.3f} [{iv.low:.2f}, {iv.high:.2f}] n={iv.n}"
 
-    bar.set_postfix(SR=_sr())
+    bar.set_postfix_str(_sr())
     writer = RecordWriter(jsonl)
     try:
         if todo:
@@ -713,7 +720,7 @@ def evaluate(
                 done[int(rec["episode_id"])] = rec
                 successes += float(rec["metrics"]["success"])
                 bar.update(1)
-                bar.set_postfix(SR=_sr())
+                bar.set_postfix_str(_sr())
     finally:
         writer.close()
         bar.close()

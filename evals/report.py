@@ -30,6 +30,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from evals import stats
+from evals.compare import CompareError, difference_vs
 from evals.metrics import EpisodeMetrics, aggregate
 
 EPISODES_FILE = "episodes.jsonl"
@@ -241,6 +243,12 @@ GEOMETRY_ENTRIES = (
     Entry("Ours (mono)", "lgvln", "mono", "default", "Pred. depth / Pred. pose"),
 )
 ALL_ENTRIES = (*MAIN_ENTRIES, *ABLATION_ENTRIES, *GEOMETRY_ENTRIES)
+#: the navigation tables: their entries and the row every other row is compared with
+TABLES: dict[str, tuple[tuple[Entry, ...], str]] = {
+    "main_results": (MAIN_ENTRIES, "LG-VLN (mono)"),
+    "ablation": (ABLATION_ENTRIES, "Full LG-VLN"),
+    "geometry_ablation": (GEOMETRY_ENTRIES, "Ours (mono)"),
+}
 
 #: the paper's numbers (R2R-CE val-unseen, 550 episodes) beside ours: SR, SPL, OSR, NE
 PAPER_NAV: dict[tuple[str, str | None, str], dict[str, float]] = {
@@ -291,9 +299,15 @@ class Table:
     rows: list[dict[str, Any]] = field(default_factory=list)
     episode_ids: list[int] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    reference: str | None = None  # the row the others are compared with (its label)
 
     def to_json(self) -> dict[str, Any]:
-        return {"rows": self.rows, "episode_ids": self.episode_ids, "notes": self.notes}
+        return {
+            "rows": self.rows,
+            "episode_ids": self.episode_ids,
+            "notes": self.notes,
+            "reference": self.reference,
+        }
 
 
 def episode_set_note(found: Sequence[tuple[Entry, RunData]], common: set[tuple[int, str]]) -> list[str]:
@@ -315,9 +329,13 @@ def episode_set_note(found: Sequence[tuple[Entry, RunData]], common: set[tuple[i
     return notes
 
 
-def build_table(name: str, entries: Sequence[Entry], runs: Sequence[RunData]) -> Table:
-    """Rows of ``entries`` read from ``runs`` over the episodes every found run finished."""
-    table = Table(name)
+def build_table(
+    name: str, entries: Sequence[Entry], runs: Sequence[RunData], reference: str | None = None
+) -> Table:
+    """Rows of ``entries`` read from ``runs`` over the episodes every found run finished, each with
+    its 95 % intervals (``ci95``); with ``reference`` (an entry's label) every other row also has its
+    paired difference from that row (``difference``, :func:`evals.compare.difference_vs`)."""
+    table = Table(name, reference=reference)
     found = []
     for e in entries:
         r = match(e, runs)
@@ -337,6 +355,7 @@ def build_table(name: str, entries: Sequence[Entry], runs: Sequence[RunData]) ->
     if not common:
         table.notes.append("no episode is common to all rows: each row uses its own episodes")
     table.episode_ids = sorted(i for i, _ in common)
+    used: dict[str, tuple[RunData, list[EpisodeRecord]]] = {}
     for e, r in found:
         recs = [x for x in r.records if (x.episode_id, x.scene_id) in common] if common else r.records
         row: dict[str, Any] = {
@@ -348,12 +367,47 @@ def build_table(name: str, entries: Sequence[Entry], runs: Sequence[RunData]) ->
             "senses": senses(r.run.agent, r.run.profile),
             "setting": e.note,
             **metrics_of(recs),
+            "ci95": stats.rate_intervals([x.metrics.model_dump() for x in recs]),
         }
         paper = PAPER_NAV.get((e.agent, e.profile, e.variant))
         if paper is not None:
             row["paper"] = paper
         table.rows.append(row)
+        used[e.label] = (r, recs)
+    add_differences(table, used)
     return table
+
+
+def add_differences(table: Table, used: dict[str, tuple[RunData, list[EpisodeRecord]]]) -> None:
+    """Every row's paired difference from the table's reference row, and a note per row on which
+    differences are within noise."""
+    if table.reference is None or table.reference not in used:
+        if table.reference is not None:
+            table.notes.append(f"no {table.reference} row: no differences against it")
+        return
+    ref_run, ref_recs = used[table.reference]
+    for row in table.rows:
+        if row["label"] == table.reference:
+            continue
+        run, recs = used[row["label"]]
+        try:
+            diff = difference_vs(ref_run, ref_recs, run, recs)
+        except CompareError as exc:
+            table.notes.append(f"{row['label']}: no paired difference from {table.reference}: {exc}")
+            continue
+        row["difference"] = diff
+        noisy = [m.label for m in stats.METRICS if not diff["metrics"][m.key]["within_noise"]]
+        n = diff["episodes"]
+        if noisy:
+            table.notes.append(
+                f"{row['label']} vs {table.reference} on {n} paired episodes: beyond noise for "
+                f"{', '.join(noisy)}; the other differences are within noise"
+            )
+        else:
+            table.notes.append(
+                f"{row['label']} vs {table.reference} on {n} paired episodes: every difference is within "
+                "noise (McNemar p >= 0.05 for SR / OSR, 95 % interval containing 0 for the means)"
+            )
 
 
 def outcome_kind(rec: EpisodeRecord) -> str:
@@ -595,9 +649,7 @@ def build_report(
             f"no runs under {opts.root} (episodes.jsonl files); run `lgvln eval nav` or drop --no-start"
         )
     tables = {
-        "main_results": build_table("main_results", MAIN_ENTRIES, runs),
-        "ablation": build_table("ablation", ABLATION_ENTRIES, runs),
-        "geometry_ablation": build_table("geometry_ablation", GEOMETRY_ENTRIES, runs),
+        name: build_table(name, entries, runs, reference) for name, (entries, reference) in TABLES.items()
     }
     report: dict[str, Any] = {
         "root": str(opts.root),
@@ -649,27 +701,72 @@ def _paper(row: dict[str, Any], key: str) -> str:
     return "-" if key not in p else (f"{p[key]:.2f}" if key == "ne_m" else f"{p[key]:.1f}")
 
 
-def _nav_section(title: str, table: dict[str, Any], sensing: bool, setting: str | None) -> list[str]:
+def _ci(row: dict[str, Any], key: str) -> str:
+    """`` [low, high]`` of a row's 95 % interval in the table's units ('' when there is none)."""
+    iv = (row.get("ci95") or {}).get(key)
+    if iv is None or math.isnan(iv["low"]):
+        return ""
+    fmt = _num if key == "ne_m" else _pct
+    return f" [{fmt(iv['low'])}, {fmt(iv['high'])}]"
+
+
+#: the differences a table row shows against its reference (all of them are in report.json)
+DIFFERENCE_COLUMNS = ("sr", "spl", "ne_m")
+
+
+def _difference_cell(row: dict[str, Any]) -> str:
+    diff = row.get("difference")
+    if diff is None:
+        return "-"
+    from evals.compare import format_interval
+
+    by_key = {m.key: m for m in stats.METRICS}
+    parts = []
+    for key in DIFFERENCE_COLUMNS:
+        d = diff["metrics"][key]
+        text = f"{by_key[key].label} {format_interval(by_key[key], d['difference'], signed=True)}"
+        if "mcnemar_p" in d:
+            text += f" (McNemar p {d['mcnemar_p']:.2f})"
+        parts.append(text)
+    noisy = all(diff["metrics"][k]["within_noise"] for k in DIFFERENCE_COLUMNS)
+    return ", ".join(parts) + (": within noise" if noisy else ": beyond noise")
+
+
+def _nav_section(
+    title: str, table: dict[str, Any], sensing: bool, setting: str | None, versus: str | None = None
+) -> list[str]:
     lines = [f"## {title}", ""]
     n = len(table["episode_ids"])
     lines.append(
-        f"{n} common episodes. SR, SPL, OSR, nDTW, sDTW in %, NE in metres; paper values in brackets."
+        f"This table stands on {n} episodes (common to its rows). SR, SPL, OSR, nDTW, sDTW in %, NE in "
+        "metres; 95 % intervals in square brackets (Wilson for SR and OSR, seeded bootstrap for the "
+        "means); paper values (550 episodes) in parentheses."
     )
+    if versus and any(r["label"] == table.get("reference") for r in table["rows"]):
+        lines.append(
+            f"Differences are row - {table['reference']} on the paired episodes, with a paired bootstrap "
+            "95 % interval and McNemar's exact test for SR; 'within noise' when neither rejects "
+            "(p >= 0.05, interval containing 0)."
+        )
     lines.append("")
     header = ["agent", *([setting] if setting else []), *(["senses"] if sensing else [])]
     header += ["episodes", "SR", "SPL", "OSR", "NE m", "nDTW", "sDTW"]
+    if versus:
+        header.append(f"difference vs {versus}, 95 % CI")
     rows = []
     for r in table["rows"]:
         cells = [r["label"], *([r["setting"]] if setting else []), *([r["senses"]] if sensing else [])]
         cells += [
             f"{int(r['episodes'])}",
-            f"{_pct(r['sr'])} ({_paper(r, 'sr')})",
-            f"{_pct(r['spl'])} ({_paper(r, 'spl')})",
-            f"{_pct(r['osr'])} ({_paper(r, 'osr')})",
-            f"{_num(r['ne_m'])} ({_paper(r, 'ne_m')})",
-            _pct(r["ndtw"]),
-            _pct(r["sdtw"]),
+            f"{_pct(r['sr'])}{_ci(r, 'sr')} ({_paper(r, 'sr')})",
+            f"{_pct(r['spl'])}{_ci(r, 'spl')} ({_paper(r, 'spl')})",
+            f"{_pct(r['osr'])}{_ci(r, 'osr')} ({_paper(r, 'osr')})",
+            f"{_num(r['ne_m'])}{_ci(r, 'ne_m')} ({_paper(r, 'ne_m')})",
+            f"{_pct(r['ndtw'])}{_ci(r, 'ndtw')}",
+            f"{_pct(r['sdtw'])}{_ci(r, 'sdtw')}",
         ]
+        if versus:
+            cells.append("reference" if r["label"] == table.get("reference") else _difference_cell(r))
         rows.append(cells)
     lines += _md_table(header, rows)
     lines += [""] + [f"- {note}" for note in table["notes"]]
@@ -776,10 +873,18 @@ def render_markdown(report: dict[str, Any]) -> str:
     lines = ["# LG-VLN report", "", f"Runs under `{report['root']}`:", ""]
     lines += [f"- {r['name']}: {r['episodes']} episodes ({r['path']})" for r in report["runs"]] or ["- none"]
     lines.append("")
-    lines += _nav_section("Main results (Table main_results)", report["main_results"], True, None)
-    lines += _nav_section("Fusion ablation (Table ablation)", report["ablation"], False, "beta_a / beta_b")
     lines += _nav_section(
-        "Geometry ablation (Table geometry_ablation)", report["geometry_ablation"], False, "depth / pose"
+        "Main results (Table main_results)", report["main_results"], True, None, "LG-VLN (mono)"
+    )
+    lines += _nav_section(
+        "Fusion ablation (Table ablation)", report["ablation"], False, "beta_a / beta_b", "full"
+    )
+    lines += _nav_section(
+        "Geometry ablation (Table geometry_ablation)",
+        report["geometry_ablation"],
+        False,
+        "depth / pose",
+        "mono",
     )
     lines += _runtime_section(report["runtime"])
     if "perception" in report:

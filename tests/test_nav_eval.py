@@ -61,6 +61,7 @@ SUMMARY_KEYS = {
     "sdtw",
     "steps_mean",
     "sec_per_episode",
+    "ci95",
     "run",
 }
 #: a tiny graph run: two houses, one episode each, four actions after the initial scan

@@ -173,6 +173,37 @@ def test_mismatched_episode_sets_are_flagged_and_the_common_set_is_used(root: Pa
         assert row["ne_m"] == pytest.approx(_mean(d, "distance_to_goal", {1}))
 
 
+def test_rows_carry_intervals_and_the_paired_difference_from_the_reference(root: Path) -> None:
+    from scipy.stats import binomtest
+
+    runs = find_runs(root)
+    entries = [e for e in MAIN_ENTRIES if e.agent in ("follower", "random")]
+    table = build_table("t", entries, runs, reference="follower")
+    follower, rnd = (next(r for r in table.rows if r["agent"] == a) for a in ("follower", "random"))
+    n = HOUSES * PER_HOUSE
+    for row in (follower, rnd):
+        ci = row["ci95"]
+        ref = binomtest(round(row["sr"] * n), n).proportion_ci(method="wilson")
+        assert (ci["sr"]["low"], ci["sr"]["high"]) == pytest.approx((ref.low, ref.high))
+        assert ci["ne_m"]["episodes"] == n and ci["ne_m"]["low"] <= row["ne_m"] <= ci["ne_m"]["high"]
+    assert "difference" not in follower  # the reference row
+    diff = rnd["difference"]
+    assert diff["episodes"] == n
+    assert diff["metrics"]["sr"]["difference"]["estimate"] == pytest.approx(rnd["sr"] - follower["sr"])
+    assert diff["metrics"]["ne_m"]["difference"]["estimate"] == pytest.approx(rnd["ne_m"] - follower["ne_m"])
+    t = diff["success_table"]
+    assert t["a_only"] + t["b_only"] == len(diff["flipped"])
+    # two episodes cannot show a difference in SR: at most 2 discordant pairs, McNemar p >= 0.5
+    assert diff["metrics"]["sr"]["mcnemar_p"] >= 0.5 and diff["metrics"]["sr"]["within_noise"]
+    (note,) = [x for x in table.notes if x.startswith("random vs follower")]
+    assert f"on {n} paired episodes" in note
+    if "beyond noise for " in note:
+        beyond = note.split("beyond noise for ")[1].split(";")[0].split(", ")
+        assert "SR" not in beyond and "OSR" not in beyond
+    else:
+        assert "every difference is within noise" in note
+
+
 def test_missing_runs_are_started(root: Path, tmp_path: Path) -> None:
     episodes = list(generate_split("val_unseen", HOUSES, PER_HOUSE).episodes)
     started: list[str] = []
@@ -232,6 +263,9 @@ def test_report_writes_tables_and_figures(root: Path, tmp_path: Path) -> None:
     assert on_disk["main_results"]["episode_ids"] == [1]
     md = (out / "report.md").read_text()
     assert "## Main results" in md and "episode sets differ" in md and "privileged shortest path" in md
+    assert "This table stands on 1 episodes" in md and "difference vs LG-VLN (mono), 95 % CI" in md
+    assert "| reference |" in md and "McNemar p" in md and "95 % intervals in square brackets" in md
+    assert on_disk["main_results"]["reference"] == "LG-VLN (mono)"
     # runtime from the graph run's trace: the map fusion + planning module ran once per step
     rt = report["runtime"]
     assert rt["threads"] == 1 and rt["navigation_steps"] >= 1

@@ -129,6 +129,7 @@ def _eval_nav(args: argparse.Namespace) -> int:
     import sys
 
     from evals.agent import AgentSetupError
+    from evals.compare import summary_intervals_text
     from evals.datasets.r2r_ce import EpisodeFormatError
     from evals.nav_eval import NavEvalError, NavRun, evaluate
     from graph.store import StoreError
@@ -176,6 +177,7 @@ def _eval_nav(args: argparse.Namespace) -> int:
         f"NE {s['ne_m']:.2f} m  nDTW {s['ndtw']:.3f}  steps {s['steps_mean']:.1f}  "
         f"{s['sec_per_episode']:.2f} s/episode  ({result.ran} run now, {result.skipped} already done)"
     )
+    print(summary_intervals_text(s["ci95"]))
     print(f"records in {result.out}/episodes.jsonl, summary in {result.out}/summary.json")
     return 0
 
