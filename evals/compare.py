@@ -245,6 +245,11 @@ def summary_intervals_text(ci95: dict[str, dict[str, Any]]) -> str:
     )
 
 
+def format_p(p: float) -> str:
+    """A p-value with three decimals, small ones in scientific notation (never "0.000")."""
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
+
+
 def render_text(result: dict[str, Any]) -> str:
     """The comparison as text (the same numbers as the JSON)."""
     a, b = result["a"], result["b"]
@@ -262,7 +267,7 @@ def render_text(result: dict[str, Any]) -> str:
         d = result["metrics"][metric.key]
         verdict = "within noise" if d["within_noise"] else "beyond noise"
         if "mcnemar_p" in d:
-            verdict += f" (McNemar p = {d['mcnemar_p']:.3f})"
+            verdict += f" (McNemar p = {format_p(d['mcnemar_p'])})"
         rows.append(
             [
                 metric.label,
@@ -281,7 +286,7 @@ def render_text(result: dict[str, Any]) -> str:
         f"  {'':12} {'B success':>10} {'B failure':>10}",
         f"  {'A success':12} {t['both']:>10} {t['a_only']:>10}",
         f"  {'A failure':12} {t['b_only']:>10} {t['neither']:>10}",
-        f"  discordant {t['a_only'] + t['b_only']}: McNemar exact p = {t['mcnemar_p']:.3f}",
+        f"  discordant {t['a_only'] + t['b_only']}: McNemar exact p = {format_p(t['mcnemar_p'])}",
         "",
     ]
     flipped = result["flipped"]

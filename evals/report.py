@@ -399,9 +399,10 @@ def add_differences(table: Table, used: dict[str, tuple[RunData, list[EpisodeRec
         noisy = [m.label for m in stats.METRICS if not diff["metrics"][m.key]["within_noise"]]
         n = diff["episodes"]
         if noisy:
+            rest = "" if len(noisy) == len(stats.METRICS) else "; the other differences are within noise"
             table.notes.append(
                 f"{row['label']} vs {table.reference} on {n} paired episodes: beyond noise for "
-                f"{', '.join(noisy)}; the other differences are within noise"
+                f"{', '.join(noisy)}{rest}"
             )
         else:
             table.notes.append(
@@ -718,7 +719,7 @@ def _difference_cell(row: dict[str, Any]) -> str:
     diff = row.get("difference")
     if diff is None:
         return "-"
-    from evals.compare import format_interval
+    from evals.compare import format_interval, format_p
 
     by_key = {m.key: m for m in stats.METRICS}
     parts = []
@@ -726,10 +727,10 @@ def _difference_cell(row: dict[str, Any]) -> str:
         d = diff["metrics"][key]
         text = f"{by_key[key].label} {format_interval(by_key[key], d['difference'], signed=True)}"
         if "mcnemar_p" in d:
-            text += f" (McNemar p {d['mcnemar_p']:.2f})"
+            text += f" (McNemar p {format_p(d['mcnemar_p'])})"
         parts.append(text)
-    noisy = all(diff["metrics"][k]["within_noise"] for k in DIFFERENCE_COLUMNS)
-    return ", ".join(parts) + (": within noise" if noisy else ": beyond noise")
+    beyond = [by_key[k].label for k in DIFFERENCE_COLUMNS if not diff["metrics"][k]["within_noise"]]
+    return ", ".join(parts) + (f": beyond noise for {', '.join(beyond)}" if beyond else ": within noise")
 
 
 def _nav_section(
@@ -745,8 +746,8 @@ def _nav_section(
     if versus and any(r["label"] == table.get("reference") for r in table["rows"]):
         lines.append(
             f"Differences are row - {table['reference']} on the paired episodes, with a paired bootstrap "
-            "95 % interval and McNemar's exact test for SR; 'within noise' when neither rejects "
-            "(p >= 0.05, interval containing 0)."
+            "95 % interval, and McNemar's exact test for SR and OSR; 'within noise' when the test does "
+            "not reject (p >= 0.05) or, for the means, when the interval contains 0."
         )
     lines.append("")
     header = ["agent", *([setting] if setting else []), *(["senses"] if sensing else [])]
