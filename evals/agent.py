@@ -7,11 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from evals.agent_env import HouseNavEnv
 from evals.datasets.r2r_ce import Episode, load_episodes
-from evals.world.env import HouseEnv, WorldConfig
 from graph import tracing
 from graph.builder import Granularity
 from graph.config import AgentConfig
@@ -19,10 +17,14 @@ from graph.context import RunContext
 from graph.instructions import RuleParser
 from graph.mapstore import new_map
 from graph.nodes import default_topology
-from graph.perception.profiles import build_stack
 from graph.runner import EpisodeRunner, load_thread_meta
 from graph.store import CheckpointStoreBase
-from graph.topology import Topology, load_topology
+from graph.topology import Topology, TopologyError, TopologySource, load_topology
+
+if TYPE_CHECKING:  # the world is imported when a runner is built, not to read a thread's history
+    from evals.world.env import HouseEnv
+
+PARSERS = ("rules", "llm", "hybrid")
 
 #: the embedded default: generated val_unseen houses (seed range of that split)
 DEFAULT_SPLIT = "val_unseen"
@@ -45,9 +47,22 @@ class RunSpec:
     houses: int = DEFAULT_HOUSES
     per_house: int = DEFAULT_PER_HOUSE
     episode_seed: int = 0
-    topology: str | None = None
+    topology: str | None = None  # the topology file given (a path, kept for messages)
     granularity: Granularity = "step"
     max_actions: int | None = None  # a shorter action budget than the paper's 150 (tests, demos)
+    #: the topology file's text, format and path as read when the thread started
+    #: (graph.topology.TopologySource.to_json): a resume needs neither the file nor a flag
+    topology_source: dict[str, str] | None = None
+    parser: str = "rules"  # rules | llm | hybrid (graph.instructions)
+    model: str | None = None  # provider:name of the chat model for llm / hybrid
+
+    def __post_init__(self) -> None:
+        if self.parser not in PARSERS:
+            raise AgentSetupError(f"unknown parser {self.parser!r}; known: {', '.join(PARSERS)}")
+        if self.parser != "rules" and not self.model:
+            raise AgentSetupError(f"--parser {self.parser} needs --model provider:name")
+        if self.topology and self.topology_source is None:
+            object.__setattr__(self, "topology_source", TopologySource.read(self.topology).to_json())
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -67,9 +82,39 @@ def load_run_episodes(spec: RunSpec) -> list[Episode]:
     return list(generate_split(spec.split, spec.houses, spec.per_house, seed=spec.episode_seed).episodes)  # type: ignore[arg-type]
 
 
-def topology_for(spec: RunSpec) -> Topology:
+def topology_for(spec: RunSpec, load_plugins: bool = True) -> Topology:
+    """The spec's topology: the default, edited by the recorded topology file (its plugins imported
+    unless ``load_plugins`` is False: a graph built only to read a thread's history)."""
     base = default_topology()
+    if spec.topology_source is not None:
+        return TopologySource.from_json(spec.topology_source).load(base, load_plugins)
     return base if not spec.topology else load_topology(spec.topology, base)
+
+
+def topology_for_file(path: str) -> Topology:
+    """The default topology edited by a topology file (its plugins imported)."""
+    return load_topology(path, default_topology())
+
+
+def make_parser(spec: RunSpec, parser: Any = None) -> Any:
+    """The instruction parser of a run: ``parser`` when given (a parser, or any LangChain chat model,
+    used as ``spec.parser`` says: llm, or hybrid), else the one the spec names."""
+    from langchain_core.language_models import BaseChatModel
+
+    if parser is not None and not isinstance(parser, BaseChatModel):
+        return parser
+    if parser is None and spec.parser == "rules":
+        return RuleParser()
+    from graph.instructions.llm import HybridParser, LLMParser, build_chat_model
+
+    if parser is None:
+        try:
+            parser = build_chat_model(str(spec.model))
+        except ValueError as exc:
+            raise AgentSetupError(str(exc)) from None
+    if spec.parser == "hybrid":
+        return HybridParser(parser, model_name=spec.model)
+    return LLMParser(parser, model_name=spec.model)
 
 
 def build_runner(
@@ -81,13 +126,19 @@ def build_runner(
     rerun_path: str | Path | None = None,
     env: HouseEnv | None = None,
     topology: Topology | None = None,
+    parser: Any = None,
 ) -> tuple[EpisodeRunner, Episode]:
     """An :class:`EpisodeRunner` for one episode, with its environment already at the start.
 
     ``env``: a :class:`HouseEnv` holding the episode to reuse (its renderer is kept while the house
     stays the same; the evaluation runner passes one per worker process); ``topology``: a topology
-    object used instead of ``spec.topology`` (evaluation variants and baselines).
+    object used instead of ``spec.topology`` (evaluation variants and baselines); ``parser``: an
+    instruction parser or a LangChain chat model (see :func:`make_parser`).
     """
+    from evals.agent_env import HouseNavEnv
+    from evals.world.env import HouseEnv, WorldConfig
+    from graph.perception.profiles import build_stack
+
     config = config or AgentConfig()
     if spec.max_actions is not None:
         config = config.model_copy(
@@ -124,7 +175,8 @@ def build_runner(
         world_map=new_map(config),
         tracer=tracer,
         store=store,
-        parser=RuleParser(),
+        parser=make_parser(spec, parser),
+        start_env_state=nav.get_agent_state(),
     )
     if rerun_path is not None:
         from graph.recording import RerunRecorder
@@ -142,4 +194,18 @@ def trace_file(db: str | Path, thread: str) -> Path:
 
 
 def spec_of_thread(store: CheckpointStoreBase, thread: str) -> RunSpec:
-    return RunSpec.from_json(load_thread_meta(store, thread)["spec"])
+    meta = load_thread_meta(store, thread)
+    if "spec" not in meta:
+        raise AgentSetupError(f"thread {thread!r} was not started by lgvln run / eval nav (no run spec)")
+    return RunSpec.from_json(meta["spec"])
+
+
+def inspect_runner(store: CheckpointStoreBase, thread: str) -> EpisodeRunner:
+    """A runner that reads a thread's checkpoints without building its world, perception or plugins
+    (``lgvln history``, ``lgvln map``): the graph has the thread's recorded shape, its nodes never run."""
+    spec = spec_of_thread(store, thread)
+    try:
+        topo = topology_for(spec, load_plugins=False)
+    except TopologyError as exc:
+        raise AgentSetupError(f"the topology recorded for thread {thread!r} cannot be read: {exc}") from None
+    return EpisodeRunner.inspector(store, topo, spec.granularity)

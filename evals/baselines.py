@@ -19,12 +19,14 @@ and, like the graph, end without STOP once the action budget (``AgentConfig.acti
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 from langgraph.runtime import Runtime
 from numpy.typing import NDArray
 
+import graph
 import rust_tools
 from evals.datasets.r2r_ce import ACTION_FORWARD, ACTION_STOP, ACTION_TURN_LEFT, ACTION_TURN_RIGHT
 from evals.world.env import HouseEnv
@@ -35,7 +37,7 @@ from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from graph.nodes import default_topology
 from graph.nodes.common import pose_xz_yaw
 from graph.state import AgentState
-from graph.topology import Topology, node
+from graph.topology import Topology, load_topology, node
 
 SimpleAgentName = Literal["random", "forward", "follower"]
 SIMPLE_AGENTS: tuple[SimpleAgentName, ...] = ("random", "forward", "follower")
@@ -203,7 +205,8 @@ def nearest_frontier(
 @node(
     "frontier_plan",
     reads={"T_body_to_world", "step", "waypoint"},
-    writes={"waypoint", "short_term_goal", "pending_action", "phase"},
+    writes={"waypoint", "short_term_goal", "pending_action"},
+    emits={"stop"},
 )
 def frontier_plan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Frontier baseline: the next action towards the nearest reachable frontier; STOP when none is left."""
@@ -228,7 +231,7 @@ def frontier_plan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         previous_xz=previous_xz,
     )
     if choice.action is None:
-        return {"pending_action": STOP, "phase": "termination", "waypoint": None, "short_term_goal": None}
+        return {"pending_action": STOP, "signal": "stop", "waypoint": None, "short_term_goal": None}
     return {
         "pending_action": _GRAPH_ACTIONS[choice.action],
         "waypoint": None if choice.frontier_xz is None else list(choice.frontier_xz),
@@ -236,19 +239,19 @@ def frontier_plan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     }
 
 
-@node("frontier_monitor", reads={"step", "phase"}, writes={"phase"})
+@node("frontier_monitor", reads={"step", "signal"}, emits={"budget"})
 def frontier_monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Frontier baseline: termination once the action budget is used up (no failure detection)."""
-    if state["phase"] != "termination" and runtime.context.config.actions.budget_spent(state["step"]):
-        return {"phase": "termination"}
+    if state["signal"] is None and runtime.context.config.actions.budget_spent(state["step"]):
+        return {"signal": "budget"}
     return {}
 
 
 def frontier_topology() -> Topology:
     """The frontier baseline as a graph: no instruction parsing, no semantics, no constraints, no
-    recovery (its subgraph stays in the topology but is never routed to)."""
+    recovery (a detected failure cannot happen: its monitor only watches the budget)."""
     base = default_topology()
-    return Topology(
+    topo = Topology(
         subgraphs={
             "initialization": ["initial_scan", "initial_orientation", "commit_map_init"],
             "navigation": [
@@ -260,17 +263,20 @@ def frontier_topology() -> Topology:
                 "frontier_monitor",
                 "commit_map",
             ],
-            "recovery": list(base.subgraphs["recovery"]),
             "termination": list(base.subgraphs["termination"]),
         },
-        routes=dict(base.routes),
+        routes={k: r for k, r in base.routes.items() if k in ("initialization", "navigation")},
+        entry="initialization",
     )
+    ends = {"failure": "termination", "stop": "termination", "budget": "termination"}
+    return topo.route("navigation", {"continue": "navigation", **ends})
+
+
+#: the topology files shipped with the graph (``graph/topologies``)
+TOPOLOGIES_DIR = Path(graph.__file__).parent / "topologies"
 
 
 def no_recovery_topology() -> Topology:
-    """The graph with R_max = 0: the recovery subgraph only counts the attempt (``recovery_level``)
-    and stores the map, so the first detected failure ends the episode as unrecoverable."""
-    base = default_topology()
-    subgraphs = {k: list(v) for k, v in base.subgraphs.items()}
-    subgraphs["recovery"] = ["recovery_level", "commit_map_recovery"]
-    return Topology(subgraphs=subgraphs, routes=dict(base.routes))
+    """The graph without recovery (``graph/topologies/no_recovery.toml``): a detected navigation
+    failure goes straight to termination and ends the episode as unrecoverable."""
+    return load_topology(TOPOLOGIES_DIR / "no_recovery.toml", default_topology())

@@ -52,8 +52,8 @@ ACTION_NAMES = ("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT")
 #: the named ablations of the graph agent: configuration overrides and/or a topology
 VARIANTS: dict[str, str] = {
     "default": "the paper's graph and configuration",
-    "no_recovery": "R_max = 0: the recovery subgraph only counts the attempt, a detected failure ends the "
-    "episode as unrecoverable",
+    "no_recovery": "graph/topologies/no_recovery.toml: a detected failure ends the episode as unrecoverable "
+    "(the recovery subgraph is never entered)",
     "no_hysteresis": "waypoint hysteresis off (mapping.hysteresis_margin = 0)",
     "no_scheduling": "semantic perception at every step that changes the pose (tau_p, tau_psi ~ 0)",
     "beta_a=0": "no descriptor (CleanDIFT) term in the value map (perception.beta_a = 0)",
@@ -96,6 +96,9 @@ class NavRun:
     episodes: str | None = None
     episode_seed: int = 0
     max_actions: int | None = None
+    topology: str | None = None  # a topology file editing the graph agent (plugins allowed)
+    parser: str = "rules"  # instruction parser of the graph agent: rules | llm | hybrid
+    model: str | None = None  # provider:name of the chat model for llm / hybrid
 
     def __post_init__(self) -> None:
         if self.agent not in AGENTS:
@@ -106,6 +109,12 @@ class NavRun:
             raise NavEvalError(f"variants and --set apply to the graph agent 'lgvln', not to {self.agent!r}")
         if self.max_actions is not None and self.max_actions <= 0:
             raise NavEvalError(f"max_actions must be positive, got {self.max_actions}")
+        if self.agent != "lgvln" and (self.topology or self.parser != "rules"):
+            raise NavEvalError(f"--topology and --parser apply to the graph agent 'lgvln', not to {self.agent!r}")
+        if self.topology and self.variant != "default":
+            raise NavEvalError("--topology edits the default graph; it cannot be combined with --variant")
+        if self.parser != "rules" and not self.model:
+            raise NavEvalError(f"--parser {self.parser} needs --model provider:name")
         config_for(self)  # unknown or invalid overrides fail here, before any work
 
     @property
@@ -138,10 +147,22 @@ class NavRun:
             "per_house": None if self.episodes else self.per_house,
             "episode_seed": self.episode_seed,
             "max_actions": self.max_actions,
+            **({"topology": _topology_digest(self.topology)} if self.topology else {}),
+            **({"parser": self.parser, "model": self.model} if self.parser != "rules" else {}),
         }
 
     def thread(self, episode_id: int) -> str:
         return f"{self.variant_key}/{episode_id}"
+
+
+def _topology_digest(path: str) -> dict[str, str]:
+    """A topology file as a run's identity: its name and a digest of its text."""
+    import hashlib
+
+    from graph.topology import TopologySource
+
+    src = TopologySource.read(path)
+    return {"file": Path(path).name, "blake2b": hashlib.blake2b(src.text.encode(), digest_size=12).hexdigest()}
 
 
 def _parse_value(text: str) -> Any:
@@ -209,6 +230,10 @@ def topology_for_run(run: NavRun) -> Any:
         return frontier_topology()
     if run.variant == "no_recovery":
         return no_recovery_topology()
+    if run.topology:
+        from evals.agent import topology_for_file
+
+        return topology_for_file(run.topology)
     return default_topology()
 
 
@@ -362,6 +387,9 @@ class Worker:
             per_house=run.per_house,
             episode_seed=run.episode_seed,
             max_actions=run.max_actions,
+            topology=run.topology,
+            parser=run.parser,
+            model=run.model,
         )
         thread = run.thread(ep.episode_id)
         runner, _ = build_runner(

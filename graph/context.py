@@ -18,21 +18,101 @@ from graph.env import NavEnvironment, Observation
 from graph.tracing import Tracer
 
 if TYPE_CHECKING:
-    from graph.store import CheckpointStoreBase
+    from graph.nodes.frames import FrameProducts, Perception
+    from graph.store import BlobStore
 
 
-@dataclass
-class StepScratch:
-    """Arrays passed between the nodes of one decision step; cleared by the first node of a step.
+class StepDataError(RuntimeError):
+    """A node read or gave a step value it does not declare, or read one no earlier node gave."""
 
-    Only valid within one step, which a resume always re-runs from its beginning."""
 
-    obs: Observation | None = None
-    values: dict[str, Any] = field(default_factory=dict)
+@dataclass(frozen=True)
+class StepValue:
+    """A declared step value: its type (for documentation and ``lgvln graph nodes``) and whether a
+    node that takes it needs an earlier node of the step to have given it (``required``) or copes
+    with its absence (an optional value reads as None when nobody gave it)."""
+
+    type_name: str
+    required: bool
+    doc: str
+
+
+#: what the nodes of one subgraph run hand each other (never checkpointed: a resume re-runs the
+#: whole step); nodes declare them with ``@node(takes=..., gives=...)``
+STEP_VALUES: dict[str, StepValue] = {
+    "obs": StepValue("graph.env.Observation", True, "the observation at the current agent state"),
+    "frame": StepValue(
+        "graph.nodes.frames.FrameProducts", True, "the step's frame reconstructed and registered in the world"
+    ),
+    "perception": StepValue(
+        "graph.nodes.frames.Perception | None", False, "the semantic perception event of this step, if one ran"
+    ),
+}
+
+
+class StepData:
+    """The typed step values of one subgraph run (:data:`STEP_VALUES`), cleared when a subgraph run
+    starts. A node reads and gives only what it declares; reading a required value that no earlier
+    node gave is a :class:`StepDataError` (``lgvln graph check`` finds it before any run)."""
+
+    def __init__(self) -> None:
+        self._values: dict[str, Any] = {}
+        self.node: Any = None  # the NodeSpec running now (set by the builder), None outside nodes
 
     def clear(self) -> None:
-        self.obs = None
-        self.values.clear()
+        self._values.clear()
+
+    def _declared(self, name: str, attr: str) -> None:
+        spec = self.node
+        if spec is not None and name not in getattr(spec, attr):
+            verb = "reads" if attr == "takes" else "gives"
+            raise StepDataError(
+                f"node {spec.name} {verb} step value {name!r} without declaring it (@node({attr}=...))"
+            )
+
+    def _get(self, name: str) -> Any:
+        self._declared(name, "takes")
+        if name not in self._values:
+            if STEP_VALUES[name].required:
+                who = self.node.name if self.node is not None else "a reader"
+                raise StepDataError(f"{who} takes step value {name!r}, which no earlier node of this step gave")
+            return None
+        return self._values[name]
+
+    def _set(self, name: str, value: Any) -> None:
+        self._declared(name, "gives")
+        self._values[name] = value
+
+    def peek(self, name: str) -> Any:
+        """A step value or None, for observers outside the nodes (figures, recordings)."""
+        return self._values.get(name)
+
+    @property
+    def obs(self) -> Observation:
+        out: Observation = self._get("obs")
+        return out
+
+    @obs.setter
+    def obs(self, value: Observation) -> None:
+        self._set("obs", value)
+
+    @property
+    def frame(self) -> FrameProducts:
+        out: FrameProducts = self._get("frame")
+        return out
+
+    @frame.setter
+    def frame(self, value: FrameProducts) -> None:
+        self._set("frame", value)
+
+    @property
+    def perception(self) -> Perception | None:
+        out: Perception | None = self._get("perception")
+        return out
+
+    @perception.setter
+    def perception(self, value: Perception | None) -> None:
+        self._set("perception", value)
 
 
 @dataclass
@@ -44,11 +124,17 @@ class RunContext:
     perception: Any  # graph.perception.profiles.PerceptionStack (Any keeps this module light)
     world_map: Any  # rust_tools.GlobalMap
     tracer: Tracer
-    store: CheckpointStoreBase | None = None
+    store: BlobStore | None = None  # where map tiles and value caches go (content-addressed)
     parser: Any = None  # graph.instructions parser with .parse(text) -> ParsedInstruction
     recorder: Any = None  # graph.recording.RerunRecorder when --rerun is given
-    scratch: StepScratch = field(default_factory=StepScratch)
+    step: StepData = field(default_factory=StepData)
     caches: dict[str, Any] = field(default_factory=dict)
+    #: the thread and state digest this context was left at by the last finished subgraph run
+    #: (None while a run is in flight); another value at a run's start makes the builder restore
+    #: the map, environment and registration pipeline to the state first (graph.runner.prepare)
+    synced: str | None = None
+    #: the environment's agent state at the episode's start (what a state without one restores)
+    start_env_state: dict[str, Any] | None = None
 
     def rng(self, seed: int, step: int, salt: int) -> np.random.Generator:
         """The generator for one random choice: a pure function of (episode seed, step, purpose), so

@@ -17,7 +17,7 @@ from graph.store import StoreError, blob_hash, json_bytes
 
 if TYPE_CHECKING:
     from graph.context import RunContext
-    from graph.store import CheckpointStoreBase
+    from graph.store import BlobStore
 
 #: 2: one hash per tile (blob address = tile hash, BLAKE3); 1 had a separate blake2b blob hash
 MANIFEST_VERSION = 2
@@ -58,12 +58,20 @@ def commit_map(ctx: RunContext) -> str | None:
     return digest
 
 
-def restore_map(ctx: RunContext, store: CheckpointStoreBase, manifest_hash: str | None) -> None:
+def restore_map(ctx: RunContext, store: BlobStore | None, manifest_hash: str | None) -> None:
     """Replaces ``ctx.world_map`` with the map of a manifest (an empty map when None)."""
-    ctx.world_map = new_map(ctx.config)
-    ctx.caches["map_manifest"] = {}
+    ctx.world_map, ctx.caches["map_manifest"] = load_map(ctx.config, store, manifest_hash)
+
+
+def load_map(
+    config: AgentConfig, store: BlobStore | None, manifest_hash: str | None
+) -> tuple[rust_tools.GlobalMap, dict[str, str]]:
+    """The map of a manifest (an empty map when None) and its ``{"r,c": tile_hash}`` table."""
+    world_map = new_map(config)
     if manifest_hash is None:
-        return
+        return world_map, {}
+    if store is None:
+        raise StoreError(f"map manifest {manifest_hash} cannot be read without a blob store")
     doc: Any = store.get_json(manifest_hash)
     if (
         not isinstance(doc, dict)
@@ -81,8 +89,8 @@ def restore_map(ctx: RunContext, store: CheckpointStoreBase, manifest_hash: str 
         tiles.append(((tr, tc), str(tile_hash), store.get_blob(str(tile_hash))))
         manifest[str(key)] = str(tile_hash)
     try:
-        ctx.world_map.restore(tiles, replace=True)
+        world_map.restore(tiles, replace=True)
     except rust_tools.SnapshotError as exc:
         raise StoreError(f"map manifest {manifest_hash}: {exc}") from exc
-    ctx.world_map.snapshot_changed()  # restored tiles are already stored: nothing is dirty
-    ctx.caches["map_manifest"] = manifest
+    world_map.snapshot_changed()  # restored tiles are already stored: nothing is dirty
+    return world_map, manifest

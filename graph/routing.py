@@ -1,44 +1,55 @@
-"""Typed parent routers: after each subgraph, where the episode goes next (paper eq. graph_transition)."""
+"""The parent routers (paper eq. graph_transition) and their declared outcomes.
+
+A router does not decide anything by itself: the nodes of a subgraph run say what happened by
+setting ``signal`` (declared with ``@node(emits=...)``); the router turns it into one of its
+declared outcomes (its ``default`` when no node set one) and the topology's route table maps the
+outcome to the subgraph that runs next (``graph.nodes.default_topology``). A plugin declares its own
+router with :func:`graph.topology.router`.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any, Literal
+from typing import Literal
 
-from graph.state import AgentState
+from graph.topology import ROUTERS, RouterSpec, router
 
-AfterInit = Literal["navigation", "termination"]
-AfterNavigation = Literal["navigation", "recovery", "termination"]
-AfterRecovery = Literal["navigation", "recovery", "termination"]
+AfterInstruction = Literal["parsed", "invalid"]
+AfterInitialization = Literal["ready", "failed"]
+AfterNavigation = Literal["continue", "failure", "stop", "budget"]
+AfterRecovery = Literal["recovered", "retry", "unrecoverable", "budget"]
+AfterVerification = Literal["confirmed", "rejected"]
 
+router(
+    "after_instruction",
+    AfterInstruction,
+    "parsed",
+    "parsed: the instruction decomposed into sub-instructions; invalid: nothing to follow",
+)
+router(
+    "after_initialization",
+    AfterInitialization,
+    "ready",
+    "ready: metric scale and the initial map are valid; failed: no valid scale",
+)
+router(
+    "after_navigation",
+    AfterNavigation,
+    "continue",
+    "continue: another decision step; failure: the failure monitor fired; stop: STOP at the final "
+    "target; budget: the action budget is spent",
+)
+router(
+    "after_recovery",
+    AfterRecovery,
+    "recovered",
+    "recovered: a reachable waypoint again; retry: the next level; unrecoverable: R_max attempts "
+    "spent; budget: the action budget is spent",
+)
+router(
+    "after_verification",
+    AfterVerification,
+    "confirmed",
+    "confirmed: the STOP stands; rejected: keep navigating",
+)
 
-def route_after_initialization(state: AgentState) -> AfterInit:
-    """Navigation once parsing, scale and the initial scan are valid; otherwise terminate."""
-    return "termination" if state["done"] or state["phase"] == "termination" else "navigation"
-
-
-def route_after_navigation(state: AgentState) -> AfterNavigation:
-    """Keep stepping; recovery when the failure monitor asks for it; termination at STOP or budget."""
-    phase = state["phase"]
-    if state["done"] or phase == "termination":
-        return "termination"
-    if phase == "recovery":
-        return "recovery"
-    return "navigation"
-
-
-def route_after_recovery(state: AgentState) -> AfterRecovery:
-    """Back to navigation on success, the next level on failure, termination when unrecoverable."""
-    phase = state["phase"]
-    if state["done"] or phase == "termination":
-        return "termination"
-    if phase == "recovery":
-        return "recovery"
-    return "navigation"
-
-
-ROUTERS: dict[str, Callable[[AgentState], Any]] = {
-    "after_initialization": route_after_initialization,
-    "after_navigation": route_after_navigation,
-    "after_recovery": route_after_recovery,
-}
+__all__ = ["ROUTERS", "AfterInitialization", "AfterInstruction", "AfterNavigation", "AfterRecovery", "RouterSpec"]

@@ -2,9 +2,11 @@
 
 A thread is one episode run. Its checkpoints live in the store's SQLite file (LangGraph's own
 SqliteSaver); the thread's metadata (which episode, profile, topology) is kept beside them so that
-``resume`` can rebuild the environment. Before any invocation from a checkpoint the runner
-restores what the checkpoint refers to but does not contain: the Rust map (from the manifest hash
-in the state) and the agent state inside the environment (re-rendered observations then follow).
+``resume`` can rebuild the environment. What a checkpoint refers to but does not contain (the Rust
+map, the environment's agent state, the registration pipeline) is restored by the graph itself at
+the start of every subgraph run whose state the context is not at (``graph.builder``), so the
+plain LangGraph calls (``invoke(None, config)`` from any checkpoint, ``update_state`` then
+``invoke``) resume and fork exactly too; the runner adds the checks and the thread metadata.
 """
 
 from __future__ import annotations
@@ -20,11 +22,9 @@ from langgraph.types import StateSnapshot
 
 from graph.builder import Granularity, build_graph
 from graph.context import RunContext
-from graph.mapstore import restore_map
-from graph.nodes.pipeline_state import restore_geometry_state
 from graph.state import STATE_KEYS, AgentState, initial_state
 from graph.store import CheckpointStoreBase, StoreError
-from graph.topology import SUBGRAPHS, Topology
+from graph.topology import GRAPH_KEYS, ROUTERS, Topology
 
 #: LangGraph's recursion limit must exceed the number of parent steps of the longest episode
 RECURSION_LIMIT = 100_000
@@ -45,6 +45,7 @@ class HistoryRow:
     sub_instruction: int
     pose: list[float]
     phase: str
+    signal: str | None = None  # what the subgraph run that wrote this checkpoint concluded
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -55,6 +56,7 @@ class HistoryRow:
             "sub_instruction": self.sub_instruction,
             "pose": self.pose,
             "phase": self.phase,
+            "signal": self.signal,
         }
 
 
@@ -74,12 +76,24 @@ class EpisodeRunner:
         store: CheckpointStoreBase,
         topology: Topology,
         granularity: Granularity = "step",
+        inspect: bool = False,
     ) -> None:
         self.ctx = ctx
         self.store = store
         self.topology = topology
         self.granularity = granularity
-        self.graph = build_graph(topology, store.saver, granularity)
+        self.graph = build_graph(topology, store.saver, granularity, inspect=inspect)
+
+    @classmethod
+    def inspector(cls, store: CheckpointStoreBase, topology: Topology, granularity: Granularity = "step") -> EpisodeRunner:
+        """A runner for reading threads only (history, state, maps): no context, nodes never run."""
+        self = cls.__new__(cls)
+        self.ctx = None  # type: ignore[assignment]
+        self.store = store
+        self.topology = topology
+        self.granularity = granularity
+        self.graph = build_graph(topology, store.saver, granularity, inspect=True)
+        return self
 
     # ---- thread metadata ------------------------------------------------------------------------
     def save_thread_meta(self, thread: str, meta: dict[str, Any]) -> None:
@@ -97,7 +111,6 @@ class EpisodeRunner:
                 f"thread {thread!r} already exists in {self.store.location}; use resume or a new thread"
             )
         self.save_thread_meta(thread, meta)
-        self._prepare(None)
         state = initial_state(episode_id, instruction, seed)
         out = self.graph.invoke(state, thread_config(thread), context=self.ctx)
         return _as_state(out)
@@ -115,8 +128,6 @@ class EpisodeRunner:
             # checkpoint (LangGraph's fork), where the step runs again in full against the restored
             # environment; resuming in place would hand the stored writes back without re-acting
             snap = self.graph.get_state(self.graph.update_state(snap.config, None, as_node="__copy__"))
-        # killed before the first step was stored: only the input checkpoint holds the episode
-        self._prepare(_as_state(snap.values) if snap.values else None)
         out = self.graph.invoke(None, {**snap.config, "recursion_limit": RECURSION_LIMIT}, context=self.ctx)
         return _as_state(out)
 
@@ -125,6 +136,15 @@ class EpisodeRunner:
         unknown = set(updates) - STATE_KEYS
         if unknown:
             raise RunError(f"unknown state keys {sorted(unknown)}; known: {', '.join(sorted(STATE_KEYS))}")
+        owned = sorted(set(updates) & (GRAPH_KEYS - {"signal"}))
+        if owned:
+            route = self.topology.routes.get(self._fork_subgraph())
+            outs = f" ({', '.join(route.on)})" if route else ""
+            raise RunError(
+                f"{', '.join(owned)} is written by the graph itself; to change where the episode goes "
+                f"after the checkpoint, set signal to an outcome of the route after "
+                f"{self._fork_subgraph()}{outs}"
+            )
         if self.graph.get_state(thread_config(new_thread)).values:
             raise RunError(f"thread {new_thread!r} already exists; pick a new --thread")
         snap = self.graph.get_state(thread_config(thread, checkpoint_id))
@@ -135,12 +155,14 @@ class EpisodeRunner:
         if not due:
             raise RunError("that checkpoint is the end of the episode; fork from an earlier one")
         values = {**self._values_before_tasks(snap), **updates}
-        meta = {**self.thread_meta(thread), "forked_from": {"thread": thread, "checkpoint_id": checkpoint_id}}
+        if due[0].split(".")[0] in (self.topology.entry, "initialization") or not values.get("sub_instructions"):
+            raise RunError("that checkpoint precedes navigation; start a new thread instead of forking")
+        parent = {"thread": thread, "checkpoint_id": checkpoint_id}
+        meta = {**self.thread_meta(thread), "forked_from": parent}
         self.save_thread_meta(new_thread, meta)
-        if due[0].split(".")[0] == "initialization":
-            raise RunError("that checkpoint precedes initialization; start a new thread instead of forking")
-        cfg = self.graph.update_state(thread_config(new_thread), values, as_node=self._fork_source())
-        self._prepare(_as_state(values))
+        fork_cfg = thread_config(new_thread)
+        fork_cfg["metadata"] = {"forked_from": parent}  # LangGraph keeps it in the checkpoint's metadata
+        cfg = self.graph.update_state(fork_cfg, values, as_node=self._fork_source())
         out = self.graph.invoke(None, {**cfg, "recursion_limit": RECURSION_LIMIT}, context=self.ctx)
         return _as_state(out)
 
@@ -166,20 +188,34 @@ class EpisodeRunner:
                     sub_instruction=int(v.get("active_index", 0)),
                     pose=list(v.get("T_body_to_world", [])),
                     phase=str(v.get("phase", "")),
+                    signal=self._outcome(v),
                 )
             )
         return rows
+
+    def _outcome(self, values: dict[str, Any]) -> str | None:
+        """The outcome the run that wrote a checkpoint ended with (its router's default when no node
+        set a signal); None for a subgraph without a route."""
+        route = self.topology.routes.get(str(values.get("phase")))
+        if route is None:
+            return values.get("signal")
+        spec = ROUTERS.get(route.router)
+        return values.get("signal") or (spec.default if spec else None)
 
     def snapshots(self, thread: str) -> Iterator[StateSnapshot]:
         return self.graph.get_state_history(thread_config(thread))
 
     # ---- internals ------------------------------------------------------------------------------
+    def _fork_subgraph(self) -> str:
+        return "navigation" if "navigation" in self.topology.routes else next(iter(self.topology.routes))
+
     def _fork_source(self) -> str:
         """The node a fork's state is written as: the end of navigation, whose router sends the
-        episode wherever the (edited) phase says, exactly as the uninterrupted run would."""
+        episode wherever the (edited) signal says, exactly as the uninterrupted run would."""
+        sg = self._fork_subgraph()
         if self.granularity == "step":
-            return "navigation"
-        return f"navigation.{self.topology.subgraphs['navigation'][-1]}"
+            return sg
+        return f"{sg}.{self.topology.subgraphs[sg][-1]}"
 
     def _values_before_tasks(self, snap: StateSnapshot) -> AgentState:
         """The state a checkpoint itself holds. ``snap.values`` also has the stored writes of the
@@ -197,7 +233,7 @@ class EpisodeRunner:
         starts (a resume then re-runs the interrupted step from its first node)."""
         if self.granularity == "step":
             return snap
-        starts = {START, *(f"{sg}.{self.topology.subgraphs[sg][0]}" for sg in SUBGRAPHS)}
+        starts = {START, *(f"{sg}.{chain[0]}" for sg, chain in self.topology.subgraphs.items() if chain)}
         cur: StateSnapshot | None = snap
         while cur is not None:
             due = due_nodes(cur)
@@ -206,17 +242,6 @@ class EpisodeRunner:
             parent = cur.parent_config
             cur = self.graph.get_state(parent) if parent else None
         raise RunError(f"thread {thread!r} has no checkpoint at a step boundary")
-
-    def _prepare(self, values: AgentState | None) -> None:
-        """Restores the map and the environment's agent state a checkpoint refers to."""
-        self.ctx.scratch.clear()
-        self.ctx.caches.clear()
-        manifest = values.get("map_manifest") if values else None
-        restore_map(self.ctx, self.store, manifest)
-        if values and values.get("env_state"):
-            self.ctx.env.set_agent_state(values["env_state"])
-        if values:
-            restore_geometry_state(self.ctx, values)
 
 
 def due_nodes(snap: StateSnapshot) -> tuple[str, ...]:

@@ -12,9 +12,8 @@ about +y, 0 looking along -z (Habitat).
 
 from __future__ import annotations
 
-from typing import Any, Literal, NotRequired, TypedDict
+from typing import Any, NotRequired, TypedDict
 
-Phase = Literal["initialization", "navigation", "recovery", "termination", "done"]
 
 #: bounded history lengths (entries); histories are persistent but must not grow with the episode
 HISTORY_LIMIT = 64
@@ -27,7 +26,11 @@ class AgentState(TypedDict):
     episode_id: str
     instruction: str
     seed: int
-    phase: Phase
+    # ---- routing (written by the graph builder, see graph.topology) ----------------------------
+    phase: str  # the subgraph in progress (the last one that started)
+    signal: str | None  # what this subgraph run concluded (None: its router's default); the route
+    #                     table maps it to the next subgraph
+    came_from: list[str] | None  # [subgraph, signal] that routed to the subgraph in progress
     # parsed instruction: list of SubInstruction JSON documents (graph.instructions schema)
     sub_instructions: list[dict[str, Any]]
     destination: NotRequired[str | None]
@@ -80,7 +83,9 @@ def initial_state(episode_id: str, instruction: str, seed: int) -> AgentState:
         episode_id=episode_id,
         instruction=instruction,
         seed=seed,
-        phase="initialization",
+        phase="start",
+        signal=None,
+        came_from=None,
         sub_instructions=[],
         destination=None,
         active_index=0,

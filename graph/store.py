@@ -26,10 +26,10 @@ import sqlite3
 import threading
 import urllib.parse
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import AsyncIterator, Iterable, Iterator, Sequence
+from contextlib import asynccontextmanager, contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import zstandard
 from langgraph.checkpoint.base import BaseCheckpointSaver
@@ -429,3 +429,88 @@ def open_store(url_or_path: str) -> CheckpointStoreBase:
     if is_server_url(url_or_path):
         return PostgresStore(url_or_path)
     return CheckpointStore(url_or_path)
+
+
+# ---- other homes of the blobs and async savers ---------------------------------------------------
+
+
+class BlobStore(Protocol):
+    """What the nodes need of a store: content-addressed blobs (map tiles, value caches). A
+    :class:`CheckpointStoreBase` is one; under the Agent Server, which owns the checkpoints, the
+    store LangGraph hands the nodes is another (:class:`LangGraphBlobStore`)."""
+
+    location: str
+
+    def put_blob(self, data: bytes, digest: str | None = None) -> str: ...
+
+    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None: ...
+
+    def get_blob(self, digest: str) -> bytes: ...
+
+    def get_json(self, digest: str) -> Any: ...
+
+
+class LangGraphBlobStore:
+    """Blobs in a LangGraph ``BaseStore`` (``runtime.store``: the Agent Server's, or an
+    ``InMemoryStore``): namespace ``("lgvln", "blobs")``, key the content hash, value
+    ``{"size", "codec", "data"}`` with the payload base64-encoded (store values are JSON)."""
+
+    NAMESPACE = ("lgvln", "blobs")
+
+    def __init__(self, store: Any) -> None:
+        self.store = store
+        self.location = f"LangGraph store {type(store).__name__}"
+
+    def put_blob(self, data: bytes, digest: str | None = None) -> str:
+        digest = digest or blob_hash(data)
+        self.put_blobs([(digest, data)])
+        return digest
+
+    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
+        import base64
+
+        for digest, data in items:
+            codec, payload = encode_blob(data)
+            value = {"size": len(data), "codec": codec, "data": base64.b64encode(payload).decode("ascii")}
+            self.store.put(self.NAMESPACE, digest, value, index=False)
+
+    def get_blob(self, digest: str) -> bytes:
+        import base64
+
+        item = self.store.get(self.NAMESPACE, digest)
+        if item is None:
+            raise StoreError(f"blob {digest} is missing from {self.location}")
+        v = item.value
+        return decode_blob(digest, int(v["size"]), int(v["codec"]), base64.b64decode(v["data"]), self.location)
+
+    def get_json(self, digest: str) -> Any:
+        return json.loads(self.get_blob(digest))
+
+
+def checkpoint_serde() -> JsonPlusSerializer:
+    """The serializer of every saver of ours (no pickle)."""
+    return JsonPlusSerializer(pickle_fallback=False)
+
+
+@asynccontextmanager
+async def async_saver(url_or_path: str) -> AsyncIterator[BaseCheckpointSaver[Any]]:
+    """LangGraph's async saver on the database of :func:`open_store` (``AsyncSqliteSaver`` on the
+    SQLite file, ``AsyncPostgresSaver`` on a server URL), for ``astream`` / ``ainvoke``; the blobs
+    stay in the sync store (nodes are sync functions LangGraph runs in its thread pool)."""
+    if is_server_url(url_or_path):
+        try:
+            from langgraph.checkpoint.postgres.aio import AsyncPostgresSaver
+        except ImportError as exc:
+            raise StoreError("an async PostgreSQL saver needs the postgres extra") from exc
+        async with AsyncPostgresSaver.from_conn_string(url_or_path, serde=checkpoint_serde()) as pg:
+            await pg.setup()
+            yield pg
+        return
+    import aiosqlite
+    from langgraph.checkpoint.sqlite.aio import AsyncSqliteSaver
+
+    _check_file(Path(url_or_path))
+    async with aiosqlite.connect(url_or_path) as conn:
+        saver = AsyncSqliteSaver(conn, serde=checkpoint_serde())
+        await saver.setup()
+        yield saver

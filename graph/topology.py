@@ -1,16 +1,32 @@
-"""Editable topology: nodes come from a registry with declared reads and writes; the topology of each
-subgraph is data (Python or a TOML/YAML file) that a researcher can change and re-check.
+"""Editable topology: the whole graph as data that a researcher can change, check and rerun.
 
-A subgraph is an ordered chain of registered nodes. A node may end its subgraph early by returning
-``Command(goto=END)`` (it declares that with ``may_exit=True``). Between subgraphs the parent graph
-routes with typed routers (``graph.routing``). ``check_topology`` validates a topology before it is
-compiled: every node and route target exists, every read is written upstream or by the initial
-state, and termination is reachable from every subgraph.
+- **Nodes** come from a registry (:func:`node`) with what they declare: the state keys they read
+  and write, the state keys among their reads that an earlier node of the same subgraph run must
+  have written (``fresh``), the typed step values they take from and give to the other nodes of the
+  step (``takes`` / ``gives``, see :class:`graph.context.StepData`) and the signals they may end
+  their subgraph run with (``emits``). The builder holds every node to its declaration at run time:
+  a node sees only the state keys it declared, may write only those it declared, and reads or gives
+  only the step values it declared.
+- **Subgraphs** are named chains of nodes. ``entry`` is the subgraph an episode starts with; a
+  subgraph without a route ends the episode.
+- **Routes** are tables: after subgraph ``S`` its router (:func:`router`, whose outputs are
+  declared) turns the signal the run of ``S`` ended with into an outcome, and the route maps every
+  outcome to the subgraph that runs next. Nodes never name a subgraph; they only say what happened
+  (``"failure"``, ``"stop"``...), so removing recovery is one line of data.
+
+:func:`check_topology` checks all of that before anything is compiled; ``lgvln graph check`` prints
+its problems. A topology file (TOML or YAML) edits the default topology and may name ``plugins``:
+modules (importable from the file's directory or ``sys.path``) whose ``@node`` functions and
+``router`` declarations register themselves when imported.
 """
 
 from __future__ import annotations
 
+import difflib
+import importlib
+import sys
 import tomllib
+import typing
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,14 +34,16 @@ from typing import Any
 
 from langgraph.types import RetryPolicy
 
-SUBGRAPHS = ("initialization", "navigation", "recovery", "termination")
-
 NodeFn = Callable[..., Any]
+
+#: state keys the builder writes itself: the subgraph in progress, the signal of this run (None at
+#: its start) and the (subgraph, signal) that routed to it
+GRAPH_KEYS = frozenset({"phase", "signal", "came_from"})
 
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """A registered node: the function and the state keys it reads and writes."""
+    """A registered node: the function and what it declares (see the module docstring)."""
 
     name: str
     fn: NodeFn
@@ -34,6 +52,25 @@ class NodeSpec:
     retry: RetryPolicy | None = None
     may_exit: bool = False
     doc: str = ""
+    fresh: frozenset[str] = frozenset()
+    takes: frozenset[str] = frozenset()
+    gives: frozenset[str] = frozenset()
+    emits: frozenset[str] = frozenset()
+    module: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "module": self.module,
+            "doc": self.doc,
+            "reads": sorted(self.reads),
+            "writes": sorted(self.writes),
+            "fresh": sorted(self.fresh),
+            "takes": sorted(self.takes),
+            "gives": sorted(self.gives),
+            "emits": sorted(self.emits),
+            "may_exit": self.may_exit,
+        }
 
 
 REGISTRY: dict[str, NodeSpec] = {}
@@ -44,187 +81,474 @@ def node(
     *,
     reads: Iterable[str] = (),
     writes: Iterable[str] = (),
+    fresh: Iterable[str] = (),
+    takes: Iterable[str] = (),
+    gives: Iterable[str] = (),
+    emits: Iterable[str] = (),
     retry: RetryPolicy | None = None,
     may_exit: bool = False,
 ) -> Callable[[NodeFn], NodeFn]:
-    """Registers a node function under ``name`` with its declared reads and writes."""
+    """Registers a node function ``(state, runtime) -> dict`` under ``name``.
+
+    ``reads`` / ``writes``: state keys; ``fresh``: reads that an earlier node of the same subgraph
+    run must write (this step's value, not the last step's); ``takes`` / ``gives``: step values
+    (:data:`graph.context.STEP_VALUES`); ``emits``: signals the node may set as ``{"signal": ...}``
+    (its writes then include ``signal``)."""
 
     def deco(fn: NodeFn) -> NodeFn:
         if name in REGISTRY and REGISTRY[name].fn is not fn:
-            raise ValueError(f"node {name!r} is registered twice")
+            old = REGISTRY[name]
+            if (old.module, old.fn.__qualname__) != (fn.__module__, fn.__qualname__):
+                raise ValueError(f"node {name!r} is registered twice ({old.module} and {fn.__module__})")
+        emitted = frozenset(emits)
         REGISTRY[name] = NodeSpec(
             name=name,
             fn=fn,
-            reads=frozenset(reads),
-            writes=frozenset(writes),
+            reads=frozenset(reads) | frozenset(fresh),
+            writes=frozenset(writes) | ({"signal"} if emitted else frozenset()),
             retry=retry,
             may_exit=may_exit,
             doc=(fn.__doc__ or "").strip().split("\n")[0],
+            fresh=frozenset(fresh),
+            takes=frozenset(takes),
+            gives=frozenset(gives),
+            emits=emitted,
+            module=fn.__module__,
         )
         return fn
 
     return deco
 
 
+# ---- routers ------------------------------------------------------------------------------------
+
+
+class RouteError(RuntimeError):
+    """A subgraph run ended with a signal its router does not declare (a node broke its declaration)."""
+
+
 @dataclass(frozen=True)
-class ParentRoute:
-    """After ``source`` finishes, the parent router named ``router`` picks one of ``targets``."""
+class RouterSpec:
+    """A parent router: the outcomes it may return (``outputs``) and the one it returns when no node
+    of the subgraph run set a signal (``default``)."""
+
+    name: str
+    outputs: tuple[str, ...]
+    default: str
+    doc: str = ""
+
+    def __call__(self, state: Mapping[str, Any]) -> str:
+        signal = state.get("signal") or self.default
+        if signal not in self.outputs:
+            raise RouteError(
+                f"router {self.name} got signal {signal!r}; it returns one of {', '.join(self.outputs)}"
+            )
+        return str(signal)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "outputs": list(self.outputs), "default": self.default, "doc": self.doc}
+
+
+ROUTERS: dict[str, RouterSpec] = {}
+
+
+def router(name: str, outputs: Any, default: str, doc: str = "") -> RouterSpec:
+    """Registers a router. ``outputs`` is a ``Literal[...]`` type (or a sequence of names)."""
+    names = typing.get_args(outputs) if typing.get_origin(outputs) is typing.Literal else tuple(outputs)
+    if not names or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"router {name!r}: outputs must be a non-empty Literal of names")
+    if default not in names:
+        raise ValueError(f"router {name!r}: default {default!r} is not one of its outputs {names}")
+    spec = RouterSpec(name, tuple(names), default, doc)
+    ROUTERS[name] = spec
+    return spec
+
+
+# ---- the topology -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Route:
+    """After subgraph ``source``, router ``router`` picks an outcome; ``on`` maps it to a subgraph."""
 
     source: str
     router: str
-    targets: tuple[str, ...]
+    on: Mapping[str, str]
+
+    @property
+    def targets(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(self.on.values()))
 
 
 @dataclass
 class Topology:
-    """The whole graph as data: node chains per subgraph and the parent routes."""
+    """The whole graph as data: node chains per subgraph, the route tables, the entry subgraph and
+    the plugin modules its nodes come from."""
 
     subgraphs: dict[str, list[str]]
-    routes: dict[str, ParentRoute] = field(default_factory=dict)
+    routes: dict[str, Route] = field(default_factory=dict)
+    entry: str = "initialization"
+    plugins: tuple[str, ...] = ()
 
     def copy(self) -> Topology:
-        return Topology({k: list(v) for k, v in self.subgraphs.items()}, dict(self.routes))
+        return Topology(
+            {k: list(v) for k, v in self.subgraphs.items()},
+            {k: Route(r.source, r.router, dict(r.on)) for k, r in self.routes.items()},
+            self.entry,
+            self.plugins,
+        )
+
+    def _chain(self, subgraph: str) -> list[str]:
+        if subgraph not in self.subgraphs:
+            raise TopologyError(f"unknown subgraph {subgraph!r} (subgraphs: {', '.join(self.subgraphs)})")
+        return self.subgraphs[subgraph]
+
+    def _index(self, subgraph: str, anchor: str) -> int:
+        chain = self._chain(subgraph)
+        if anchor not in chain:
+            raise TopologyError(f"{subgraph} has no node {anchor!r} (its nodes: {', '.join(chain)})")
+        return chain.index(anchor)
 
     def insert_before(self, subgraph: str, anchor: str, name: str) -> Topology:
         """A copy with node ``name`` inserted before ``anchor`` in ``subgraph``."""
         out = self.copy()
-        chain = out.subgraphs[subgraph]
-        chain.insert(chain.index(anchor), name)
+        out.subgraphs[subgraph].insert(out._index(subgraph, anchor), name)
+        return out
+
+    def insert_after(self, subgraph: str, anchor: str, name: str) -> Topology:
+        """A copy with node ``name`` inserted after ``anchor`` in ``subgraph``."""
+        out = self.copy()
+        out.subgraphs[subgraph].insert(out._index(subgraph, anchor) + 1, name)
         return out
 
     def remove(self, subgraph: str, name: str) -> Topology:
         out = self.copy()
-        out.subgraphs[subgraph].remove(name)
+        out.subgraphs[subgraph].pop(out._index(subgraph, name))
         return out
+
+    def replace(self, subgraph: str, old: str, new: str) -> Topology:
+        """A copy with node ``old`` of ``subgraph`` swapped for ``new`` (same place in the chain)."""
+        out = self.copy()
+        out.subgraphs[subgraph][out._index(subgraph, old)] = new
+        return out
+
+    def route(self, source: str, on: Mapping[str, str], router_name: str | None = None) -> Topology:
+        """A copy whose route after ``source`` is ``on`` (outcome -> subgraph); the router stays
+        unless ``router_name`` is given."""
+        out = self.copy()
+        old = out.routes.get(source)
+        name = router_name or (old.router if old else "")
+        out.routes[source] = Route(source, name, dict(on))
+        return out
+
+    def reachable(self) -> list[str]:
+        """The subgraphs an episode can enter, in topology order."""
+        seen = {self.entry}
+        todo = [self.entry]
+        while todo:
+            cur = todo.pop()
+            r = self.routes.get(cur)
+            for nxt in r.on.values() if r else ():
+                if nxt not in seen and nxt in self.subgraphs:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        return [sg for sg in self.subgraphs if sg in seen]
 
     def as_dict(self) -> dict[str, Any]:
         return {
+            "entry": self.entry,
+            "plugins": list(self.plugins),
             "subgraphs": {k: list(v) for k, v in self.subgraphs.items()},
-            "routes": {k: {"router": r.router, "targets": list(r.targets)} for k, r in self.routes.items()},
+            "routes": {k: {"router": r.router, "on": dict(r.on)} for k, r in self.routes.items()},
+        }
+
+    def describe(self, routers: Mapping[str, RouterSpec] | None = None) -> dict[str, Any]:
+        """The topology as data for ``lgvln graph show --format json``: subgraphs with their nodes,
+        routes with their routers, possible outputs and targets."""
+        rs = ROUTERS if routers is None else routers
+        reach = set(self.reachable())
+        return {
+            "entry": self.entry,
+            "plugins": list(self.plugins),
+            "subgraphs": [
+                {"name": sg, "nodes": list(chain), "reachable": sg in reach, "ends_episode": sg not in self.routes}
+                for sg, chain in self.subgraphs.items()
+            ],
+            "routes": [
+                {
+                    "after": sg,
+                    "router": r.router,
+                    "outputs": list(rs[r.router].outputs) if r.router in rs else None,
+                    "default": rs[r.router].default if r.router in rs else None,
+                    "on": dict(r.on),
+                }
+                for sg, r in self.routes.items()
+            ],
         }
 
 
 class TopologyError(ValueError):
-    """A topology that cannot be compiled; the message lists every problem found."""
+    """A topology that cannot be compiled or loaded; the message says what and where."""
+
+
+# ---- files --------------------------------------------------------------------------------------
 
 
 def _as_str_list(value: Any, where: str) -> list[str]:
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-        raise TopologyError(f"{where} must be a list of node names")
+        raise TopologyError(f"{where} must be a list of names")
     return list(value)
 
 
-def topology_from_mapping(data: Mapping[str, Any], base: Topology) -> Topology:
+def import_plugins(plugins: Iterable[str], search: Iterable[str | Path] = ()) -> None:
+    """Imports every plugin module (registering its nodes and routers); ``search``: directories
+    tried first (a topology file's own directory). A plugin that cannot be imported is a one-line
+    :class:`TopologyError` naming it."""
+    for d in search:
+        p = str(Path(d).resolve())
+        if Path(p).is_dir() and p not in sys.path:
+            sys.path.insert(0, p)
+    for name in plugins:
+        try:
+            importlib.import_module(name)
+        except Exception as exc:
+            raise TopologyError(f"plugin {name!r} cannot be imported: {type(exc).__name__}: {exc}") from None
+
+
+def topology_from_mapping(
+    data: Mapping[str, Any], base: Topology, search: Iterable[str | Path] = (), load_plugins: bool = True
+) -> Topology:
     """Applies a mapping like the TOML/YAML file format to ``base``.
 
-    Format: ``[subgraphs] navigation = ["observe", ...]`` replaces a chain; ``[insert]`` lists
-    ``{subgraph, before, node}`` entries; ``[remove]`` lists ``{subgraph, node}``; ``[routes.X]``
-    sets ``router`` and ``targets`` of the parent route after subgraph X.
+    Format: ``plugins = ["my_nodes"]`` imports modules; ``entry = "initialization"`` sets the entry
+    subgraph; ``[subgraphs] navigation = ["observe", ...]`` replaces (or adds) a chain; ``[[insert]]``
+    lists ``{subgraph, before | after, node}``; ``[[remove]]`` lists ``{subgraph, node}``;
+    ``[[replace]]`` lists ``{subgraph, node, with}``; ``[routes.X]`` replaces the route after X:
+    ``router`` (default: the base route's) and ``on = {outcome = subgraph, ...}`` naming a subgraph
+    for every outcome of the router.
     """
+    unknown = set(data) - {"plugins", "entry", "subgraphs", "insert", "remove", "replace", "routes"}
+    if unknown:
+        raise TopologyError(
+            f"unknown top-level keys {sorted(unknown)} "
+            "(known: plugins, entry, subgraphs, insert, remove, replace, routes)"
+        )
     topo = base.copy()
+    plugins = tuple(_as_str_list(data.get("plugins", []), "plugins"))
+    if load_plugins:
+        import_plugins(plugins, search)
+    topo.plugins = tuple(dict.fromkeys((*base.plugins, *plugins)))
+    if "entry" in data:
+        topo.entry = str(data["entry"])
     for name, chain in dict(data.get("subgraphs", {})).items():
         topo.subgraphs[str(name)] = _as_str_list(chain, f"subgraphs.{name}")
-    for entry in list(data.get("insert", [])):
-        try:
-            topo = topo.insert_before(str(entry["subgraph"]), str(entry["before"]), str(entry["node"]))
-        except (KeyError, ValueError) as exc:
-            raise TopologyError(f"bad insert entry {entry!r}: {exc}") from exc
-    for entry in list(data.get("remove", [])):
-        try:
-            topo = topo.remove(str(entry["subgraph"]), str(entry["node"]))
-        except (KeyError, ValueError) as exc:
-            raise TopologyError(f"bad remove entry {entry!r}: {exc}") from exc
+    for kind in ("insert", "remove", "replace"):
+        for entry in list(data.get(kind, [])):
+            if not isinstance(entry, Mapping):
+                raise TopologyError(f"bad {kind} entry {entry!r}: expected a table")
+            try:
+                sg, name = str(entry["subgraph"]), str(entry["node"])
+                if kind == "remove":
+                    topo = topo.remove(sg, name)
+                elif kind == "replace":
+                    topo = topo.replace(sg, name, str(entry["with"]))
+                elif "before" in entry:
+                    topo = topo.insert_before(sg, str(entry["before"]), name)
+                elif "after" in entry:
+                    topo = topo.insert_after(sg, str(entry["after"]), name)
+                else:
+                    raise TopologyError("an insert needs 'before' or 'after'")
+            except KeyError as exc:
+                raise TopologyError(f"bad {kind} entry {dict(entry)!r}: missing {exc}") from None
+            except TopologyError as exc:
+                raise TopologyError(f"bad {kind} entry {dict(entry)!r}: {exc}") from None
     for source, spec in dict(data.get("routes", {})).items():
-        targets = tuple(_as_str_list(spec.get("targets"), f"routes.{source}.targets"))
-        topo.routes[str(source)] = ParentRoute(str(source), str(spec.get("router", "")), targets)
+        if not isinstance(spec, Mapping):
+            raise TopologyError(f"routes.{source} must be a table")
+        old = topo.routes.get(str(source))
+        if "targets" in spec:
+            outs = ", ".join(ROUTERS[old.router].outputs) if old and old.router in ROUTERS else "..."
+            raise TopologyError(
+                f"routes.{source}: 'targets' is the old format; a route maps every outcome of its "
+                f"router to a subgraph: on = {{...}} with {outs}"
+            )
+        # YAML 1.1 reads a bare `on:` key as the boolean true
+        on = spec.get("on", spec.get(True))  # type: ignore[call-overload]
+        if not isinstance(on, Mapping) or not all(isinstance(v, str) for v in on.values()):
+            raise TopologyError(f"routes.{source}.on must be a table outcome = subgraph")
+        name = str(spec.get("router", old.router if old else ""))
+        topo.routes[str(source)] = Route(str(source), name, {str(k): str(v) for k, v in on.items()})
     return topo
 
 
-def load_topology(path: str | Path, base: Topology) -> Topology:
-    """Reads a topology edit from a ``.toml``, ``.yaml`` or ``.yml`` file."""
-    p = Path(path)
-    if not p.is_file():
-        raise TopologyError(f"topology file {p} does not exist")
-    text = p.read_text()
+def parse_topology_text(text: str, fmt: str, where: str = "topology") -> dict[str, Any]:
+    """The mapping of a topology file's text (``fmt``: ``toml`` or ``yaml``)."""
     data: Any
-    if p.suffix == ".toml":
+    if fmt == "toml":
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise TopologyError(f"{p}: invalid TOML: {exc}") from exc
-    elif p.suffix in (".yaml", ".yml"):
+            raise TopologyError(f"{where}: invalid TOML: {exc}") from None
+    elif fmt == "yaml":
         import yaml
 
         try:
             data = yaml.safe_load(text) or {}
         except yaml.YAMLError as exc:
-            raise TopologyError(f"{p}: invalid YAML: {exc}") from exc
+            raise TopologyError(f"{where}: invalid YAML: {exc}") from None
     else:
-        raise TopologyError(f"{p}: topology files are .toml, .yaml or .yml")
+        raise TopologyError(f"{where}: topology files are .toml, .yaml or .yml")
     if not isinstance(data, dict):
-        raise TopologyError(f"{p}: the top level must be a table/mapping")
-    return topology_from_mapping(data, base)
+        raise TopologyError(f"{where}: the top level must be a table/mapping")
+    return data
+
+
+@dataclass(frozen=True)
+class TopologySource:
+    """A topology file as a thread records it: its text, format and where it was read from, so a
+    resume, fork, history or trace rebuilds the same topology without the file."""
+
+    text: str
+    fmt: str
+    path: str
+
+    @staticmethod
+    def read(path: str | Path) -> TopologySource:
+        p = Path(path)
+        if not p.is_file():
+            raise TopologyError(f"topology file {p} does not exist")
+        fmt = {".toml": "toml", ".yaml": "yaml", ".yml": "yaml"}.get(p.suffix)
+        if fmt is None:
+            raise TopologyError(f"{p}: topology files are .toml, .yaml or .yml")
+        return TopologySource(p.read_text(), fmt, str(p.resolve()))
+
+    def load(self, base: Topology, load_plugins: bool = True) -> Topology:
+        data = parse_topology_text(self.text, self.fmt, self.path)
+        return topology_from_mapping(data, base, [Path(self.path).parent], load_plugins)
+
+    def to_json(self) -> dict[str, str]:
+        return {"text": self.text, "format": self.fmt, "path": self.path}
+
+    @staticmethod
+    def from_json(d: Mapping[str, Any]) -> TopologySource:
+        return TopologySource(str(d["text"]), str(d["format"]), str(d.get("path", "topology")))
+
+
+def load_topology(path: str | Path, base: Topology) -> Topology:
+    """Reads a topology edit from a ``.toml``, ``.yaml`` or ``.yml`` file (importing its plugins)."""
+    return TopologySource.read(path).load(base)
+
+
+# ---- the check ----------------------------------------------------------------------------------
+
+
+def _known(name: str, known: Iterable[str]) -> str:
+    names = sorted(known)
+    close = difflib.get_close_matches(name, names, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return f"(known: {', '.join(names)}){hint}"
 
 
 def check_topology(
     topo: Topology,
-    initial_keys: Iterable[str],
-    routers: Mapping[str, Any],
     registry: Mapping[str, NodeSpec] | None = None,
+    routers: Mapping[str, RouterSpec] | None = None,
 ) -> list[str]:
-    """Returns the list of problems (empty when the topology is valid)."""
+    """Every problem that would make the topology fail at run time (empty when it is valid).
+
+    Checked: the entry and every node exist; every route names a known router and maps each of its
+    outputs (and nothing else) to a known subgraph; every signal a node may emit is an output of its
+    subgraph's router; an episode-ending subgraph (no route) is reachable from every subgraph an
+    episode can enter and writes ``done``; reads and writes are state keys; ``fresh`` reads are
+    written, and required step values given, by an earlier node of the same subgraph run; step
+    values are declared (:data:`graph.context.STEP_VALUES`)."""
+    from graph.context import STEP_VALUES
+    from graph.state import STATE_KEYS
+
     reg = REGISTRY if registry is None else registry
+    rts = ROUTERS if routers is None else routers
     problems: list[str] = []
-    for sg in SUBGRAPHS:
-        if sg not in topo.subgraphs:
-            problems.append(f"subgraph {sg!r} is missing")
-        elif not topo.subgraphs[sg]:
-            problems.append(f"subgraph {sg!r} has no nodes")
+    if topo.entry not in topo.subgraphs:
+        problems.append(f"entry subgraph {topo.entry!r} does not exist {_known(topo.entry, topo.subgraphs)}")
     for sg, chain in topo.subgraphs.items():
-        if sg not in SUBGRAPHS:
-            problems.append(f"unknown subgraph {sg!r} (known: {', '.join(SUBGRAPHS)})")
+        if not chain:
+            problems.append(f"subgraph {sg!r} has no nodes")
         if len(set(chain)) != len(chain):
             problems.append(f"subgraph {sg!r} lists a node twice")
         for n in chain:
             if n not in reg:
-                problems.append(f"{sg}: node {n!r} is not registered")
-    # reads must be written upstream: by the initial state, by an earlier node of the same chain,
-    # or by any node of any subgraph (state persists across steps and subgraphs)
-    written_anywhere = set(initial_keys)
-    for chain in topo.subgraphs.values():
-        for n in chain:
-            if n in reg:
-                written_anywhere |= reg[n].writes
-    for sg, chain in topo.subgraphs.items():
-        for n in chain:
-            spec = reg.get(n)
-            if spec is None:
-                continue
-            missing = spec.reads - written_anywhere
-            if missing:
-                problems.append(f"{sg}.{n} reads {sorted(missing)} which no node or initial state writes")
-    for sg in SUBGRAPHS:
-        if sg == "termination":
+                problems.append(f"{sg}: node {n!r} is not registered {_known(n, reg)}")
+    # routes: a table for every outcome of the router
+    for sg, route in topo.routes.items():
+        if sg not in topo.subgraphs:
+            problems.append(f"route after unknown subgraph {sg!r} {_known(sg, topo.subgraphs)}")
             continue
-        route = topo.routes.get(sg)
-        if route is None:
-            problems.append(f"no parent route after {sg!r}")
+        spec = rts.get(route.router)
+        if spec is None:
+            problems.append(f"route after {sg!r} uses unknown router {route.router!r} {_known(route.router, rts)}")
             continue
-        if route.router not in routers:
-            problems.append(f"route after {sg!r} uses unknown router {route.router!r}")
-        for t in route.targets:
-            if t not in SUBGRAPHS:
-                problems.append(f"route after {sg!r} targets unknown subgraph {t!r}")
-    # termination reachable from every subgraph
-    edges = {sg: set(r.targets) for sg, r in topo.routes.items()}
-    for sg in SUBGRAPHS:
+        for out in spec.outputs:
+            if out not in route.on:
+                problems.append(
+                    f"route after {sg!r} omits outcome {out!r} of router {spec.name} "
+                    f"(it must map each of: {', '.join(spec.outputs)})"
+                )
+        for out, target in route.on.items():
+            if out not in spec.outputs:
+                problems.append(
+                    f"route after {sg!r} maps {out!r}, which router {spec.name} never returns "
+                    f"(outputs: {', '.join(spec.outputs)})"
+                )
+            if target not in topo.subgraphs:
+                problems.append(f"route after {sg!r} targets unknown subgraph {target!r} {_known(target, topo.subgraphs)}")
+        for n in topo.subgraphs[sg]:
+            ns = reg.get(n)
+            for sig in sorted(ns.emits - set(spec.outputs)) if ns else ():
+                problems.append(
+                    f"{sg}.{n} may end the run with signal {sig!r}, which router {spec.name} does not "
+                    f"return (outputs: {', '.join(spec.outputs)})"
+                )
+    # the episode ends: from every reachable subgraph an ending subgraph is reachable
+    reach = topo.reachable() if topo.entry in topo.subgraphs else []
+    ends = [sg for sg in reach if sg not in topo.routes]
+    if reach and not ends:
+        problems.append("no subgraph ends the episode (every reachable subgraph has a route)")
+    for sg in reach:
         seen, todo = {sg}, [sg]
         while todo:
-            cur = todo.pop()
-            for nxt in edges.get(cur, ()):
-                if nxt not in seen:
+            r = topo.routes.get(todo.pop())
+            for nxt in r.on.values() if r else ():
+                if nxt not in seen and nxt in topo.subgraphs:
                     seen.add(nxt)
                     todo.append(nxt)
-        if "termination" not in seen:
-            problems.append(f"termination is not reachable from {sg!r}")
+        if ends and not any(e in seen for e in ends):
+            problems.append(f"no episode-ending subgraph ({', '.join(ends)}) is reachable from {sg!r}")
+    for sg in ends:
+        if not any("done" in reg[n].writes for n in topo.subgraphs[sg] if n in reg):
+            problems.append(f"subgraph {sg!r} ends the episode but none of its nodes writes 'done'")
+    # declarations, in execution order within each subgraph run
+    for sg, chain in topo.subgraphs.items():
+        written: set[str] = set()
+        given: set[str] = set()
+        for n in chain:
+            ns = reg.get(n)
+            if ns is None:
+                continue
+            for key in sorted((ns.reads | ns.writes) - STATE_KEYS):
+                problems.append(f"{sg}.{n} declares {key!r}, which is not a state key")
+            for key in sorted(ns.fresh - written):
+                later = [m for m in chain[chain.index(n) + 1 :] if m in reg and key in reg[m].writes]
+                where = f" (written by {', '.join(later)}, which runs after it)" if later else ""
+                problems.append(f"{sg}.{n} reads {key!r} of this run before any node of {sg} writes it{where}")
+            for value in sorted((ns.takes | ns.gives) - set(STEP_VALUES)):
+                problems.append(f"{sg}.{n} declares step value {value!r} {_known(value, STEP_VALUES)}")
+            own = ns.gives  # a node may read back what it gave itself
+            for value in sorted(v for v in ns.takes - given - own if v in STEP_VALUES and STEP_VALUES[v].required):
+                later = [m for m in chain[chain.index(n) + 1 :] if m in reg and value in reg[m].gives]
+                where = f" (given by {', '.join(later)}, which runs after it)" if later else ""
+                problems.append(
+                    f"{sg}.{n} takes step value {value!r} before any node of {sg} gives it{where}"
+                )
+            written |= ns.writes
+            given |= ns.gives
     return problems

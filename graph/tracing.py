@@ -1,4 +1,10 @@
-"""The one traced wrapper every tool and model call goes through.
+"""The one traced wrapper every tool and model call goes through, and the span tree of an episode.
+
+Spans nest episode -> decision step -> subgraph -> node -> tool / LLM call (the builder opens the
+structural ones around every node, ``graph.builder``; a node whose work holds several steps, such as
+recovery's panorama, opens one step span per inner step with :func:`inner_step`). Every span of a
+thread carries the same trace id (:func:`trace_id_of`, derived from the thread id, so a resumed
+episode stays one trace); each has its own span id and its parent's.
 
 A :class:`Span` records one call: where it happened (episode, step, subgraph, node, taken from
 the ambient :func:`scope`), which tool ran, a short summary of its inputs (array shapes and
@@ -36,6 +42,7 @@ import functools
 import hashlib
 import json
 import os
+import random
 import threading
 import time
 import warnings
@@ -62,9 +69,16 @@ class TraceScope:
     node: str | None = None
 
 
+#: span kinds: the structural ones the builder opens, then the calls inside nodes
+SPAN_KINDS = ("episode", "step", "subgraph", "node", "tool", "llm")
+CALL_KINDS = ("tool", "llm")
+
+
 @dataclasses.dataclass(frozen=True, slots=True)
 class Span:
-    """One traced call. ``started_unix_s`` is wall-clock time; ``duration_ms`` is monotonic."""
+    """One span. ``started_unix_s`` is wall-clock time; ``duration_ms`` is monotonic. ``tool`` is the
+    span's name (the tool of a call, ``node`` / ``subgraph`` names, ``step N``, ``episode ...``);
+    ``kind`` one of :data:`SPAN_KINDS`; ``attrs`` extra attributes (an LLM call's model and tokens)."""
 
     tool: str
     episode: str | None
@@ -76,19 +90,57 @@ class Span:
     duration_ms: float
     result: str | None
     error: str | None
+    kind: str = "tool"
+    trace_id: str | None = None
+    span_id: str | None = None
+    parent_id: str | None = None
+    attrs: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
         return self.error is None
 
+    @property
+    def is_call(self) -> bool:
+        """A tool or LLM call (what ``lgvln trace --summary`` and the runtime tables count)."""
+        return self.kind in CALL_KINDS
+
     def to_json(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["inputs"] = list(self.inputs)
+        d["attrs"] = dict(self.attrs)
         return d
 
 
+_IDS = random.Random()  # span ids only: never the agent's seeded generators
+
+
+def new_span_id() -> str:
+    return f"{_IDS.getrandbits(64):016x}"
+
+
+def trace_id_of(thread: str) -> str:
+    """The trace id (32 hex digits) of every span of a thread: the same in every process."""
+    return hashlib.blake2b(thread.encode("utf-8"), digest_size=16).hexdigest()
+
+
+@dataclasses.dataclass
+class OpenSpan:
+    """A structural span that is still open (see :meth:`Tracer.open`)."""
+
+    kind: str
+    name: str
+    span_id: str
+    parent_id: str | None
+    scope: TraceScope
+    started_unix_s: float
+    t0: float
+    attrs: dict[str, Any]
+
+
 class Recorder(Protocol):
-    """Receives every finished span."""
+    """Receives every finished span (a recorder may also have ``opened(span)``, called with the
+    :class:`OpenSpan` of a structural span when it starts, before its children)."""
 
     def record(self, span: Span) -> None: ...
 
@@ -122,6 +174,8 @@ class MemoryRecorder:
     def record(self, span: Span) -> None:
         with self._lock:
             self._spans.append(span)
+            if not span.is_call:
+                return
             s = self._stats.get(span.tool)
             if s is None:
                 self._stats[span.tool] = [
@@ -192,8 +246,11 @@ def read_jsonl(path: str | Path) -> list[Span]:
         if line.strip():
             d = json.loads(line)
             d["inputs"] = tuple(d["inputs"])
-            spans.append(Span(**d))
+            spans.append(Span(**{k: v for k, v in d.items() if k in _SPAN_FIELDS}))
     return spans
+
+
+_SPAN_FIELDS = frozenset(f.name for f in dataclasses.fields(Span))
 
 
 def summarize(value: object) -> str:
@@ -229,6 +286,89 @@ class Tracer:
         self.recorders: list[Recorder] = list(recorders or [])
         self.enabled = enabled
         self._failed_recorders: set[int] = set()
+        #: the open structural spans, outermost first (nodes run one at a time; LangGraph may run
+        #: them on different threads, so this lives here rather than in a context variable)
+        self.stack: list[OpenSpan] = []
+        self.trace_id: str | None = None
+        self.thread: str | None = None
+        self._lock = threading.RLock()
+
+    # ---- structural spans -----------------------------------------------------------------------
+    def open(self, kind: str, name: str, scope: TraceScope | None = None, **attrs: Any) -> OpenSpan:
+        """Opens a span under the innermost open one."""
+        with self._lock:
+            parent = self.stack[-1].span_id if self.stack else None
+            sp = OpenSpan(
+                kind, name, new_span_id(), parent, scope or _SCOPE.get(), time.time(), time.perf_counter(), attrs
+            )
+            self.stack.append(sp)
+        if self.enabled:
+            for r in self.recorders:
+                opened = getattr(r, "opened", None)
+                if opened is not None:
+                    try:
+                        opened(sp, self.trace_id)
+                    except Exception as exc:
+                        self._recorder_failed(r, exc)
+        return sp
+
+    def close(self, span: OpenSpan, error: str | None = None) -> None:
+        """Closes ``span`` and every span opened inside it that is still open."""
+        with self._lock:
+            if span not in self.stack:
+                return
+            while self.stack:
+                top = self.stack.pop()
+                self._finish(top, error if top is span else None)
+                if top is span:
+                    break
+
+    def close_kinds(self, kinds: tuple[str, ...], error: str | None = None) -> None:
+        """Closes the innermost open spans while they are of one of ``kinds``."""
+        with self._lock:
+            while self.stack and self.stack[-1].kind in kinds:
+                self._finish(self.stack.pop(), error)
+
+    def close_all(self, error: str | None = None) -> None:
+        with self._lock:
+            while self.stack:
+                self._finish(self.stack.pop(), error)
+
+    def innermost(self, kind: str) -> OpenSpan | None:
+        with self._lock:
+            return next((s for s in reversed(self.stack) if s.kind == kind), None)
+
+    def begin_thread(self, thread: str | None) -> None:
+        """The spans that follow belong to ``thread`` (its trace id); another thread's open spans
+        are closed first."""
+        with self._lock:
+            if thread != self.thread:
+                self.close_all("interrupted: another thread started")
+                self.thread = thread
+                self.trace_id = trace_id_of(thread) if thread is not None else f"{_IDS.getrandbits(128):032x}"
+
+    def _finish(self, sp: OpenSpan, error: str | None) -> None:
+        if not self.enabled or not self.recorders:
+            return
+        sc = sp.scope
+        span = Span(
+            tool=sp.name,
+            episode=sc.episode,
+            step=sc.step,
+            subgraph=sc.subgraph,
+            node=sc.node,
+            inputs=(),
+            started_unix_s=sp.started_unix_s,
+            duration_ms=(time.perf_counter() - sp.t0) * 1e3,
+            result=None,
+            error=error,
+            kind=sp.kind,
+            trace_id=self.trace_id,
+            span_id=sp.span_id,
+            parent_id=sp.parent_id,
+            attrs=dict(sp.attrs),
+        )
+        self._deliver(span)
 
     def call(self, tool: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
         """Runs ``fn(*args, **kwargs)`` and records a span named ``tool``."""
@@ -246,6 +386,27 @@ class Tracer:
         self._emit(tool, sc, inputs, started, t0, summarize(out), None)
         return out
 
+    def llm_call(self, model: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
+        """Runs a chat model call ``fn(*args, **kwargs)`` and records an ``llm`` span with the model
+        name, the latency and the token counts the reply reports (LangChain ``usage_metadata``)."""
+        if not self.enabled or not self.recorders:
+            return fn(*args, **kwargs)
+        sc = _SCOPE.get()
+        started = time.time()
+        t0 = time.perf_counter()
+        attrs: dict[str, Any] = {"model": model}
+        try:
+            out = fn(*args, **kwargs)
+        except BaseException as exc:
+            self._emit("llm." + model, sc, (), started, t0, None, f"{type(exc).__name__}: {exc}"[:500], "llm", attrs)
+            raise
+        usage = getattr(out, "usage_metadata", None) or {}
+        for key in ("input_tokens", "output_tokens", "total_tokens"):
+            if key in usage:
+                attrs[key] = int(usage[key])
+        self._emit("llm." + model, sc, (), started, t0, summarize(getattr(out, "content", out)), None, "llm", attrs)
+        return out
+
     def _emit(
         self,
         tool: str,
@@ -255,7 +416,11 @@ class Tracer:
         t0: float,
         result: str | None,
         error: str | None,
+        kind: str = "tool",
+        attrs: Mapping[str, Any] | None = None,
     ) -> None:
+        with self._lock:
+            parent = self.stack[-1].span_id if self.stack else None
         span = Span(
             tool=tool,
             episode=sc.episode,
@@ -267,7 +432,15 @@ class Tracer:
             duration_ms=(time.perf_counter() - t0) * 1e3,
             result=result,
             error=error,
+            kind=kind,
+            trace_id=self.trace_id,
+            span_id=new_span_id(),
+            parent_id=parent,
+            attrs=dict(attrs or {}),
         )
+        self._deliver(span)
+
+    def _deliver(self, span: Span) -> None:
         for r in self.recorders:
             try:
                 r.record(span)
@@ -301,12 +474,25 @@ class TracingConfigError(RuntimeError):
 OTEL_SCOPE = "lgvln.graph.tracing"
 
 
-def _otel_attributes(span: Span) -> dict[str, Any]:
-    attrs: dict[str, Any] = {
+def _otel_attributes(span: Span | OpenSpan) -> dict[str, Any]:
+    if isinstance(span, OpenSpan):
+        sc = span.scope
+        attrs = {"lgvln.kind": span.kind, **{f"lgvln.{k}": v for k, v in span.attrs.items() if v is not None}}
+        optional = {"lgvln.episode": sc.episode, "lgvln.step": sc.step, "lgvln.subgraph": sc.subgraph, "lgvln.node": sc.node}
+        attrs.update({k: v for k, v in optional.items() if v is not None})
+        return attrs
+    attrs = {
+        "lgvln.kind": span.kind,
         "lgvln.tool": span.tool,
         "lgvln.inputs": list(span.inputs),
         "lgvln.duration_ms": span.duration_ms,
+        **{f"lgvln.{k}": v for k, v in span.attrs.items() if v is not None},
     }
+    if span.kind == "llm":  # the OpenTelemetry GenAI names, which LangSmith reads
+        attrs["gen_ai.request.model"] = span.attrs.get("model", "")
+        for ours, theirs in (("input_tokens", "gen_ai.usage.input_tokens"), ("output_tokens", "gen_ai.usage.output_tokens")):
+            if ours in span.attrs:
+                attrs[theirs] = span.attrs[ours]
     optional = {
         "lgvln.episode": span.episode,
         "lgvln.step": span.step,
@@ -353,11 +539,49 @@ class OtelRecorder:
             provider.add_span_processor(BatchSpanProcessor(OTLPSpanExporter(endpoint=url)))
         self.provider = provider
         self._tracer = provider.get_tracer(OTEL_SCOPE)
+        # an episode's root spans take the episode's trace id (trace_id_of), in every process
+        ids = getattr(self._tracer, "id_generator", None)
+        if ids is not None:
+            self._ids = _EpisodeIdGenerator(ids)
+            self._tracer.id_generator = self._ids
+        else:
+            self._ids = None
+        from opentelemetry import trace as _trace
+
+        self._trace_api = _trace
+        self._open: dict[str, Any] = {}  # our span id -> the live OTel span
+        self._lock = threading.Lock()
+
+    def _parent_context(self, parent_id: str | None) -> Any:
+        with self._lock:
+            parent = self._open.get(parent_id) if parent_id is not None else None
+        return None if parent is None else self._trace_api.set_span_in_context(parent)
+
+    def opened(self, span: OpenSpan, trace_id: str | None) -> None:
+        """A structural span starts: it becomes a live OTel span, the parent of what follows."""
+        ctx = self._parent_context(span.parent_id)
+        if ctx is None and self._ids is not None and trace_id is not None:
+            self._ids.next_trace_id = int(trace_id, 16)
+        otel = self._tracer.start_span(
+            span.name, context=ctx, attributes=_otel_attributes(span), start_time=int(span.started_unix_s * 1e9)
+        )
+        with self._lock:
+            self._open[span.span_id] = otel
 
     def record(self, span: Span) -> None:
         start_ns = int(span.started_unix_s * 1e9)
         end_ns = start_ns + int(span.duration_ms * 1e6)
-        otel = self._tracer.start_span(span.tool, attributes=_otel_attributes(span), start_time=start_ns)
+        with self._lock:
+            live = self._open.pop(span.span_id, None) if span.span_id is not None else None
+        if live is not None:  # the end of a structural span
+            if span.error is not None:
+                live.set_status(self._status(self._error_code, span.error))
+            live.end(end_time=end_ns)
+            return
+        ctx = self._parent_context(span.parent_id)
+        if ctx is None and self._ids is not None and span.trace_id is not None:
+            self._ids.next_trace_id = int(span.trace_id, 16)
+        otel = self._tracer.start_span(span.tool, context=ctx, attributes=_otel_attributes(span), start_time=start_ns)
         if span.error is not None:
             otel.set_status(self._status(self._error_code, span.error))
         otel.end(end_time=end_ns)
@@ -368,6 +592,21 @@ class OtelRecorder:
 
     def shutdown(self) -> None:
         self.provider.shutdown()
+
+
+class _EpisodeIdGenerator:
+    """The SDK's id generator, except that a root span takes the trace id it is told (once)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.next_trace_id: int | None = None
+
+    def generate_span_id(self) -> int:
+        return int(self.inner.generate_span_id())
+
+    def generate_trace_id(self) -> int:
+        tid, self.next_trace_id = self.next_trace_id, None
+        return int(self.inner.generate_trace_id()) if tid is None else tid
 
 
 _OTEL: OtelRecorder | None = None
@@ -451,6 +690,22 @@ def scope(**fields: Any) -> Iterator[TraceScope]:
 def call(tool: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
     """Runs ``fn`` through the process-wide tracer (see :meth:`Tracer.call`)."""
     return _TRACER.call(tool, fn, *args, **kwargs)
+
+
+def llm_call(model: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
+    """Runs a chat model call through the process-wide tracer (see :meth:`Tracer.llm_call`)."""
+    return _TRACER.llm_call(model, fn, *args, **kwargs)
+
+
+def inner_step(step: int) -> None:
+    """Inside a node whose work holds several decision steps (recovery's panorama): the calls that
+    follow belong to step ``step``. Closes the node's previous inner step span and opens this one;
+    the node's span closes the last one."""
+    t = _TRACER
+    t.close_kinds(("step",))  # only inner steps sit above a node span
+    sc = dataclasses.replace(_SCOPE.get(), step=step)
+    _SCOPE.set(sc)  # the node's scope context is reset when the node returns
+    t.open("step", f"step {step}", sc, step=step, inner=True)
 
 
 def traced(tool: str) -> Callable[[Callable[P, R]], Callable[P, R]]:

@@ -44,13 +44,16 @@ def test_history_has_one_checkpoint_per_step(
     episode: tuple[Path, dict[str, object]], capsys: pytest.CaptureFixture[str]
 ) -> None:
     db, out = episode
-    rows = _json(capsys, ["history", "t1", "--db", str(db), "--json"])
-    assert isinstance(rows, list)
+    doc = _json(capsys, ["history", "t1", "--db", str(db), "--json"])
+    assert isinstance(doc, dict) and doc["forked_from"] is None
+    rows = doc["checkpoints"]
     steps = [r["step"] for r in rows]
     assert steps == sorted(steps) and steps[-1] == out["steps"]
     nav = [r for r in rows if r["subgraph"] == "navigation"]
     assert len({r["step"] for r in nav}) == len(nav), "one checkpoint per decision step"
-    assert rows[-1]["node"] is None and rows[0]["subgraph"] == "initialization"
+    assert rows[-1]["node"] is None and rows[0]["subgraph"] == "instruction"
+    ran = [r for r in rows if r["phase"] == "navigation"]
+    assert ran and {r["signal"] for r in ran} <= {"continue", "failure", "stop", "budget"}
     conn = sqlite3.connect(db)
     sizes = [r[0] for r in conn.execute("SELECT LENGTH(checkpoint) FROM checkpoints WHERE thread_id='t1'")]
     assert max(sizes) < 32 * 1024, "checkpoints stay small: arrays live in the blob store"
@@ -60,8 +63,9 @@ def test_fork_with_changed_state_runs_a_new_thread(
     episode: tuple[Path, dict[str, object]], capsys: pytest.CaptureFixture[str]
 ) -> None:
     db, out = episode
-    rows = _json(capsys, ["history", "t1", "--db", str(db), "--json"])
-    assert isinstance(rows, list)
+    doc = _json(capsys, ["history", "t1", "--db", str(db), "--json"])
+    assert isinstance(doc, dict)
+    rows = doc["checkpoints"]
     mid = next(r for r in rows if r["subgraph"] == "navigation" and r["step"] == 3)
     forked = _json(
         capsys,
@@ -71,7 +75,7 @@ def test_fork_with_changed_state_runs_a_new_thread(
             "--checkpoint",
             mid["checkpoint_id"],
             "--set",
-            'phase="recovery"',
+            'signal="failure"',
             "--thread",
             "t2",
             "--db",
@@ -87,6 +91,14 @@ def test_fork_with_changed_state_runs_a_new_thread(
     # the original thread is untouched
     again = _json(capsys, ["resume", "t1", "--db", str(db), "--json"])
     assert isinstance(again, dict) and again["actions"] == out["actions"]
+    # the fork records its parent, and history shows it
+    child = _json(capsys, ["history", "t2", "--db", str(db), "--json"])
+    assert isinstance(child, dict)
+    assert child["forked_from"] == {"thread": "t1", "checkpoint_id": mid["checkpoint_id"]}
+    assert "recovery" in {r["phase"] for r in child["checkpoints"]}
+    # the graph writes phase itself: setting it is refused with what to do instead
+    assert main(["fork", "t1", "--checkpoint", mid["checkpoint_id"], "--set", 'phase="recovery"', "--thread", "t3", "--db", str(db)]) == 2
+    assert "set signal" in capsys.readouterr().err
 
 
 def test_trace_lists_tool_calls(
@@ -99,7 +111,23 @@ def test_trace_lists_tool_calls(
         assert stats[tool]["count"] > 0 and stats[tool]["p95_ms"] >= stats[tool]["p50_ms"]
     spans = _json(capsys, ["trace", "t1", "--db", str(db), "--step", "2", "--json"])
     assert isinstance(spans, list) and spans and all(s["step"] == 2 for s in spans)
-    assert {s["subgraph"] for s in spans} <= {"navigation", "recovery", "termination"}
+    assert {s["subgraph"] for s in spans if s["kind"] != "step"} <= {"navigation", "recovery", "termination"}
+    # one trace: episode -> step -> subgraph -> node -> tool call, a span for every node
+    every = _json(capsys, ["trace", "t1", "--db", str(db), "--json"])
+    assert isinstance(every, list)
+    assert len({s["trace_id"] for s in every}) == 1
+    by_id = {s["span_id"]: s for s in every}
+    roots = [s for s in every if s["parent_id"] is None]
+    assert [r["kind"] for r in roots] == ["episode"]
+    parent_kind = {"step": "episode", "subgraph": "step", "node": "subgraph", "tool": "node"}
+    for s in every:
+        if s["kind"] in parent_kind and s["parent_id"] is not None:
+            assert by_id[s["parent_id"]]["kind"] == parent_kind[s["kind"]], s
+    step2 = {s["tool"] for s in spans if s["kind"] == "node"}
+    assert step2 == {"observe", "geometry", "perceive", "fuse_map", "track_constraints", "plan", "act", "monitor", "commit_map"}
+    assert main(["trace", "t1", "--db", str(db), "--step", "2"]) == 0
+    tree = capsys.readouterr().out
+    assert "navigation.observe" in tree and "navigation.commit_map" in tree and "env.act" in tree
 
 
 def test_rerun_recording_has_the_step_entities(tmp_path: Path) -> None:
@@ -175,12 +203,12 @@ def test_graph_check_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     broken = tmp_path / "broken.yaml"
     broken.write_text(
         "subgraphs:\n  navigation: [observe, not_a_node]\nroutes:\n  recovery:\n    router: after_recovery\n"
-        "    targets: [recovery]\n"
+        "    on: {recovered: recovery, retry: recovery, unrecoverable: recovery, budget: recovery}\n"
     )
     report = _json(capsys, ["graph", "check", "--topology", str(broken), "--json"], code=1)
     assert isinstance(report, dict) and not report["ok"]
     text = " ".join(report["problems"])
-    assert "not_a_node" in text and "termination is not reachable from 'recovery'" in text
+    assert "not_a_node" in text and "is reachable from 'recovery'" in text
     assert main(["graph", "show", "--format", "mermaid"]) == 0
     assert "flowchart TD" in capsys.readouterr().out
     png = tmp_path / "g.png"

@@ -31,8 +31,6 @@ from evals.nav_eval import (
     read_records,
 )
 from graph.config import AgentConfig
-from graph.routing import ROUTERS
-from graph.state import STATE_KEYS
 from graph.topology import check_topology
 
 RECORD_KEYS = {
@@ -147,9 +145,10 @@ def test_variants_change_what_they_name() -> None:
         run.variant_key == "beta_a=0+perception.eta=0.5" and run.thread(7) == "beta_a=0+perception.eta=0.5/7"
     )
     for topo in (frontier_topology(), no_recovery_topology()):
-        assert check_topology(topo, STATE_KEYS, ROUTERS) == []
-    assert no_recovery_topology().subgraphs["recovery"] == ["recovery_level", "commit_map_recovery"]
-    assert "recovery_execute" not in no_recovery_topology().subgraphs["recovery"]
+        assert check_topology(topo) == []
+    # navigation failures go straight to termination: recovery is never entered
+    assert no_recovery_topology().routes["navigation"].on["failure"] == "termination"
+    assert "recovery" not in no_recovery_topology().reachable()
 
 
 # ---- the frontier planner -----------------------------------------------------------------------

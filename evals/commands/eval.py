@@ -132,6 +132,7 @@ def _eval_nav(args: argparse.Namespace) -> int:
     from evals.datasets.r2r_ce import EpisodeFormatError
     from evals.nav_eval import NavEvalError, NavRun, evaluate
     from graph.store import StoreError
+    from graph.topology import TopologyError
 
     try:
         run = NavRun(
@@ -145,6 +146,9 @@ def _eval_nav(args: argparse.Namespace) -> int:
             episodes=args.episodes,
             episode_seed=args.seed,
             max_actions=args.max_actions,
+            topology=args.topology,
+            parser=args.parser,
+            model=args.model,
         )
         result = evaluate(
             run,
@@ -160,6 +164,7 @@ def _eval_nav(args: argparse.Namespace) -> int:
         AgentSetupError,
         EpisodeFormatError,
         StoreError,
+        TopologyError,
         FileNotFoundError,
         ValueError,
     ) as exc:
@@ -178,6 +183,18 @@ def _eval_nav(args: argparse.Namespace) -> int:
     )
     print(f"records in {result.out}/episodes.jsonl, summary in {result.out}/summary.json")
     return 0
+
+
+def add_episode_parser_options(p: Any) -> None:
+    """``--parser`` / ``--model`` of the commands that run the graph agent on episodes."""
+    p.add_argument(
+        "--parser",
+        choices=("rules", "llm", "hybrid"),
+        default="rules",
+        help="instruction parser: rules (offline default), llm or hybrid (a chat model, needs --model and "
+        "the `llm` extra); its output is checkpointed, a resume never calls the model again",
+    )
+    p.add_argument("--model", metavar="PROVIDER:NAME", help="chat model for --parser llm|hybrid, e.g. openai:gpt-4o-mini")
 
 
 def add_nav(eval_sub: Any) -> None:
@@ -219,6 +236,10 @@ def add_nav(eval_sub: Any) -> None:
     p.add_argument("--episodes", help="R2R-CE episode file instead of generated houses")
     p.add_argument("--seed", type=int, default=0, help="episode generation (and baseline) seed")
     p.add_argument("--max-actions", type=int, help="action budget (default: the paper's 150)")
+    p.add_argument(
+        "--topology", metavar="FILE", help="TOML/YAML file editing the graph agent's topology (plugins allowed)"
+    )
+    add_episode_parser_options(p)
     p.add_argument("--limit", type=int, help="only the first N episodes")
     p.add_argument("--workers", type=int, default=1, help="parallel workers (default: %(default)s)")
     p.add_argument(

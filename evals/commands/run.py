@@ -1,5 +1,6 @@
-"""``lgvln run``, ``resume``, ``history``, ``fork``, ``trace`` and ``graph check|show``: one episode
-of the LangGraph agent with SQLite checkpoints, exact resume, time travel and tool-call traces."""
+"""``lgvln run``, ``resume``, ``history``, ``fork``, ``trace``, ``map`` and ``graph check|show|nodes``:
+one episode of the LangGraph agent with SQLite checkpoints, exact resume, time travel, the trace of
+every node and tool call, and the map a thread built."""
 
 from __future__ import annotations
 
@@ -111,13 +112,20 @@ def _guard(fn: Any) -> Any:
 def cmd_run(args: argparse.Namespace) -> int:
     from evals.agent import RunSpec, build_runner, trace_file
 
+    try:
+        episode_id = int(args.episode)
+    except ValueError:
+        return _fail(f"--episode must be an integer episode id, got {args.episode!r}")
     spec = RunSpec(
-        episode_id=int(args.episode),
+        episode_id=episode_id,
         profile=args.profile,
         episodes=args.episodes,
+        split=args.split,
         topology=args.topology,
         granularity="node" if args.checkpoint_every == "node" else "step",
         max_actions=args.max_actions,
+        parser=args.parser,
+        model=args.model,
     )
     _setup_otel(args)
     store = _open_store(args.db, must_exist=False)
@@ -127,7 +135,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         text = ep.instruction.instruction_text
         try:
-            runner.ctx.parser.parse(text)  # an empty or garbage instruction fails here, before any checkpoint
+            if spec.parser == "rules":  # an empty or garbage instruction fails here, before any checkpoint
+                runner.ctx.parser.parse(text)
             out = runner.start(
                 args.thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()}
             )
@@ -152,21 +161,24 @@ def cmd_resume(args: argparse.Namespace) -> int:
 
 
 def cmd_history(args: argparse.Namespace) -> int:
-    from evals.agent import build_runner, spec_of_thread
+    from evals.agent import inspect_runner
+    from graph.runner import load_thread_meta
 
     with _open_store(args.db, must_exist=True) as store:
-        spec = spec_of_thread(store, args.thread)
-        runner, _ = build_runner(spec, store)
+        runner = inspect_runner(store, args.thread)
         rows = runner.history(args.thread)
+        parent = load_thread_meta(store, args.thread).get("forked_from")
     if args.json:
-        print(json.dumps([r.to_json() for r in rows]))
+        print(json.dumps({"thread": args.thread, "forked_from": parent, "checkpoints": [r.to_json() for r in rows]}))
         return 0
-    print(f"{'checkpoint_id':38s} {'step':>4s} {'next':24s} {'sub':>3s} {'phase':14s} pose (x, z)")
+    if parent:
+        print(f"thread {args.thread}: forked from thread {parent['thread']} at checkpoint {parent['checkpoint_id']}")
+    print(f"{'checkpoint_id':38s} {'step':>4s} {'ran':14s} {'signal':13s} {'next':24s} {'sub':>3s} pose (x, z)")
     for r in rows:
         x, z = (r.pose[5], r.pose[7]) if len(r.pose) == 8 else (float("nan"), float("nan"))
         print(
-            f"{r.checkpoint_id:38s} {r.step:4d} {r.node or '-':24s} {r.sub_instruction:3d} {r.phase:14s} "
-            f"({x:6.2f}, {z:6.2f})"
+            f"{r.checkpoint_id:38s} {r.step:4d} {r.phase:14s} {r.signal or '-':13s} {r.node or '-':24s} "
+            f"{r.sub_instruction:3d} ({x:6.2f}, {z:6.2f})"
         )
     return 0
 
@@ -206,6 +218,8 @@ def summary_table(spans: list[Any]) -> dict[str, dict[str, Any]]:
 
     by_tool: dict[str, list[float]] = {}
     for s in spans:
+        if not s.is_call:
+            continue
         by_tool.setdefault(s.tool, []).append(float(s.duration_ms))
     return {
         tool: {
@@ -216,6 +230,32 @@ def summary_table(spans: list[Any]) -> dict[str, dict[str, Any]]:
         }
         for tool, ms in by_tool.items()
     }
+
+
+def _print_tree(spans: list[Any]) -> None:
+    """The span tree of a trace: episode -> step -> subgraph -> node -> calls, in start order."""
+    by_id = {s.span_id: s for s in spans if s.span_id}
+    children: dict[str | None, list[Any]] = {}
+    for s in spans:
+        parent = s.parent_id if s.parent_id in by_id else None
+        children.setdefault(parent, []).append(s)
+    for kids in children.values():
+        kids.sort(key=lambda s: s.started_unix_s)
+
+    def show(s: Any, depth: int) -> None:
+        pad = "  " * depth
+        status = "" if s.ok else f"  ERROR {s.error}"
+        if s.is_call:
+            extra = ", ".join(f"{k}={v}" for k, v in s.attrs.items()) if s.kind == "llm" else ", ".join(s.inputs)
+            print(f"{pad}{s.tool:{max(1, 48 - len(pad))}s} {s.duration_ms:9.2f} ms{status}  {extra[:60]}")
+        else:
+            label = s.tool if s.kind != "node" else f"{s.subgraph}.{s.tool}"
+            print(f"{pad}{label}  {s.duration_ms:.1f} ms{status}")
+        for c in children.get(s.span_id, []):
+            show(c, depth + 1)
+
+    for root in children.get(None, []):
+        show(root, 0)
 
 
 def cmd_trace(args: argparse.Namespace) -> int:
@@ -241,41 +281,95 @@ def cmd_trace(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps([s.to_json() for s in spans]))
         return 0
-    last = None
-    for s in spans:
-        where = (s.step, s.subgraph, s.node)
-        if where != last:
-            print(f"step {s.step}  {s.subgraph}.{s.node}")
-            last = where
-        status = "ok" if s.ok else f"ERROR {s.error}"
-        print(f"    {s.tool:44s} {s.duration_ms:8.2f} ms  {status}  {', '.join(s.inputs)[:60]}")
+    _print_tree(spans)
     return 0
 
 
-def cmd_graph(args: argparse.Namespace) -> int:
+def _graph_show(args: argparse.Namespace) -> int:
+    if args.json:
+        args.format = "json"
+    return cmd_graph(args)
+
+
+def _topology_arg(args: argparse.Namespace) -> Any:
+    import evals.baselines  # noqa: F401  (registers the baselines' nodes)
     from graph.nodes import default_topology
-    from graph.routing import ROUTERS
-    from graph.state import STATE_KEYS
-    from graph.topology import check_topology, load_topology
+    from graph.topology import load_topology
 
     topo = default_topology()
-    if args.topology:
-        topo = load_topology(args.topology, topo)
+    return load_topology(args.topology, topo) if getattr(args, "topology", None) else topo
+
+
+def cmd_graph(args: argparse.Namespace) -> int:
+    from graph.topology import check_topology
+
+    topo = _topology_arg(args)
     if args.graph_command == "check":
-        problems = check_topology(topo, STATE_KEYS, ROUTERS)
+        problems = check_topology(topo)
+        unreachable = [sg for sg in topo.subgraphs if sg not in topo.reachable()]
         if args.json:
-            print(json.dumps({"ok": not problems, "problems": problems, "topology": topo.as_dict()}))
+            print(
+                json.dumps(
+                    {"ok": not problems, "problems": problems, "unreachable": unreachable, "topology": topo.as_dict()}
+                )
+            )
         elif problems:
             print("invalid topology:\n  " + "\n  ".join(problems))
         else:
             n = sum(len(v) for v in topo.subgraphs.values())
-            print(f"topology ok: {len(topo.subgraphs)} subgraphs, {n} nodes")
+            note = f" ({', '.join(unreachable)} never entered)" if unreachable else ""
+            print(f"topology ok: {len(topo.subgraphs)} subgraphs, {n} nodes{note}")
         return 1 if problems else 0
+    if args.graph_command == "nodes":
+        return _graph_nodes(topo, args.json)
+    if args.format == "json":
+        print(json.dumps(topo.describe(), indent=2))
+        return 0
     from graph.drawing import draw
 
     text = draw(topo, args.format, args.out)
     if text is not None:
         print(text)
+    return 0
+
+
+def _graph_nodes(topo: Any, as_json: bool) -> int:
+    from graph.topology import REGISTRY
+
+    used: dict[str, list[str]] = {}
+    for sg, chain in topo.subgraphs.items():
+        for n in chain:
+            used.setdefault(n, []).append(sg)
+    rows = [{**spec.as_dict(), "subgraphs": used.get(name, [])} for name, spec in sorted(REGISTRY.items())]
+    if as_json:
+        print(json.dumps(rows))
+        return 0
+    for r in rows:
+        where = ", ".join(r["subgraphs"]) or "(unused)"
+        print(f"{r['name']}  [{where}]  {r['module']}")
+        print(f"    {r['doc']}")
+        print(f"    reads:  {', '.join(r['reads']) or '-'}")
+        print(f"    writes: {', '.join(r['writes']) or '-'}")
+        extra = [f"{k}: {', '.join(r[k])}" for k in ("fresh", "takes", "gives", "emits") if r[k]]
+        if extra:
+            print("    " + "; ".join(extra))
+    return 0
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    from evals.agent import inspect_runner, load_run_episodes, spec_of_thread
+    from evals.mapview import draw_thread_map
+
+    with _open_store(args.db, must_exist=True) as store:
+        runner = inspect_runner(store, args.thread)
+        spec = spec_of_thread(store, args.thread)
+        episode = next((e for e in load_run_episodes(spec) if e.episode_id == spec.episode_id), None)
+        out = Path(args.out or f"runs/{''.join(c if c.isalnum() or c in '-_.' else '_' for c in args.thread)}_map.png")
+        info = draw_thread_map(runner, store, args.thread, out, step=args.step, episode=episode)
+    if args.json:
+        print(json.dumps(info))
+    else:
+        print(f"wrote {info['png']} (thread {args.thread}, step {info['step']}, checkpoint {info['checkpoint_id']})")
     return 0
 
 
@@ -301,8 +395,19 @@ def register(sub: Any) -> None:
     p.add_argument("--episodes", help="R2R-CE episode file (default: generated val_unseen houses)")
     p.add_argument("--episode", required=True, help="episode id")
     p.add_argument("--thread", required=True, help="thread id: the name of this run in the database")
+    p.add_argument(
+        "--split",
+        default="val_unseen",
+        choices=("train", "val_seen", "val_unseen", "test"),
+        help="split of the generated episodes (default %(default)s; ignored with --episodes)",
+    )
     p.add_argument("--profile", default="mono", choices=("oracle", "hybrid", "mono", "models"))
-    p.add_argument("--topology", help="TOML/YAML file editing the graph topology")
+    p.add_argument(
+        "--topology",
+        metavar="FILE",
+        help="TOML/YAML file editing the graph topology (its plugins are imported); the thread records "
+        "it, so resume, fork, history and trace need no flag",
+    )
     p.add_argument("--max-actions", type=int, help="action budget (default: the paper's 150)")
     p.add_argument("--rerun", metavar="FILE.rrd", help="write a rerun recording of every step")
     p.add_argument(
@@ -311,6 +416,9 @@ def register(sub: Any) -> None:
         default="step",
         help="one checkpoint per decision step (default) or per node (debugging)",
     )
+    from evals.commands.eval import add_episode_parser_options
+
+    add_episode_parser_options(p)
     common(p)
     otel(p)
     p.set_defaults(func=_guard(cmd_run))
@@ -335,21 +443,44 @@ def register(sub: Any) -> None:
     otel(p)
     p.set_defaults(func=_guard(cmd_fork))
 
-    p = sub.add_parser("trace", help="node path and tool calls of a thread, or per-tool timing")
+    p = sub.add_parser(
+        "map",
+        help="draw the map a thread built, from its checkpoints (with a legend)",
+        description="Restores the global map of a checkpoint from the store (no environment is built) and "
+        "draws obstacles, traversable floor with the value map, the estimated and the true trajectory, the "
+        "waypoints, the goal and the agent, with a legend.",
+    )
+    p.add_argument("thread")
+    p.add_argument("--step", type=int, help="the map after this decision step (default: the last checkpoint)")
+    p.add_argument("--out", metavar="PNG", help="picture path (default runs/<thread>_map.png)")
+    common(p)
+    p.set_defaults(func=_guard(cmd_map))
+
+    p = sub.add_parser("trace", help="the span tree of a thread (episode, steps, subgraphs, nodes, calls), or per-tool timing")
     p.add_argument("thread")
     p.add_argument("--step", type=int, help="only this decision step")
     p.add_argument("--summary", action="store_true", help="count, total, p50, p95 ms per tool")
     common(p)
     p.set_defaults(func=_guard(cmd_trace))
 
-    g = sub.add_parser("graph", help="check or draw the graph topology")
+    g = sub.add_parser("graph", help="check, draw or list the graph topology and its nodes")
     gs = g.add_subparsers(dest="graph_command", metavar="COMMAND", required=True)
-    c = gs.add_parser("check", help="validate a topology: routes, reads/writes, termination reachable")
-    c.add_argument("--topology", help="TOML/YAML file editing the default topology")
+    topo_help = "TOML/YAML file editing the default topology (its plugins are imported)"
+    c = gs.add_parser(
+        "check",
+        help="validate a topology: nodes, route tables against their routers' outputs, signals, reads in "
+        "execution order, step values, the episode's end reachable",
+    )
+    c.add_argument("--topology", metavar="FILE", help=topo_help)
     c.add_argument("--json", action="store_true", help="print JSON")
     c.set_defaults(func=_guard(cmd_graph))
-    s = gs.add_parser("show", help="draw the parent graph and its subgraphs")
-    s.add_argument("--topology", help="TOML/YAML file editing the default topology")
-    s.add_argument("--format", choices=("mermaid", "ascii", "png"), default="ascii")
+    s = gs.add_parser("show", help="draw the parent graph and its subgraphs, or print it as data (json)")
+    s.add_argument("--topology", metavar="FILE", help=topo_help)
+    s.add_argument("--format", choices=("mermaid", "ascii", "png", "json"), default="ascii")
     s.add_argument("--out", help="PNG output path (format png)")
-    s.set_defaults(func=_guard(cmd_graph))
+    s.add_argument("--json", action="store_true", help="the same as --format json")
+    s.set_defaults(func=_guard(_graph_show))
+    n = gs.add_parser("nodes", help="every registered node: reads, writes, step values, signals, subgraphs using it")
+    n.add_argument("--topology", metavar="FILE", help=topo_help)
+    n.add_argument("--json", action="store_true", help="print JSON")
+    n.set_defaults(func=_guard(cmd_graph))

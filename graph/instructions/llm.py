@@ -32,6 +32,7 @@ from langchain_core.messages import AIMessage, BaseMessage, HumanMessage, System
 from langchain_core.output_parsers import PydanticOutputParser
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from graph import tracing
 from graph.config import InstructionConfig
 from graph.instructions.prompts import PromptTemplate, load_prompt
 from graph.instructions.rules import RuleParser
@@ -333,7 +334,7 @@ class LLMParser:
         errors: list[str] = []
         for _ in range(self.config.llm_max_attempts):
             self.calls += 1
-            reply = self.model.invoke(messages)
+            reply = tracing.llm_call(self.model_id, self.model.invoke, messages)
             text = _answer_text(reply)
             try:
                 return to_parsed(instruction, parse_answer(text), self.config, self.name)

@@ -1,27 +1,26 @@
-"""The registered nodes and the default topology of the four subgraphs.
+"""The registered nodes and the default topology of the subgraphs.
 
 Importing this package registers every node in :data:`graph.topology.REGISTRY`.
 """
 
 from __future__ import annotations
 
-from graph.nodes import initialization, navigation, recovery, termination
-from graph.topology import ParentRoute, Topology
+from graph import routing  # noqa: F401  (registers the parent routers)
+from graph.nodes import initialization, navigation, recovery, termination, verification
+from graph.topology import Route, Topology
 
-__all__ = ["default_topology", "initialization", "navigation", "recovery", "termination"]
+__all__ = ["default_topology", "initialization", "navigation", "recovery", "termination", "verification"]
 
 
 def default_topology() -> Topology:
-    """The paper's graph: initialization -> navigation (one decision step) <-> recovery -> termination."""
+    """The paper's graph: instruction -> initialization -> navigation (one decision step) <->
+    recovery -> termination. The instruction's decomposition is a subgraph of its own (part of the
+    paper's initialization) so that its result is checkpointed before anything else runs: a resume
+    never asks a language model again."""
     return Topology(
         subgraphs={
-            "initialization": [
-                "parse_instruction",
-                "align_entities",
-                "initial_scan",
-                "initial_orientation",
-                "commit_map_init",
-            ],
+            "instruction": ["parse_instruction", "align_entities"],
+            "initialization": ["initial_scan", "initial_orientation", "commit_map_init"],
             "navigation": [
                 "observe",
                 "geometry",
@@ -37,12 +36,27 @@ def default_topology() -> Topology:
             "termination": ["refine_target", "finalize"],
         },
         routes={
-            "initialization": ParentRoute(
-                "initialization", "after_initialization", ("navigation", "termination")
+            "instruction": Route(
+                "instruction", "after_instruction", {"parsed": "initialization", "invalid": "termination"}
             ),
-            "navigation": ParentRoute(
-                "navigation", "after_navigation", ("navigation", "recovery", "termination")
+            "initialization": Route(
+                "initialization", "after_initialization", {"ready": "navigation", "failed": "termination"}
             ),
-            "recovery": ParentRoute("recovery", "after_recovery", ("navigation", "recovery", "termination")),
+            "navigation": Route(
+                "navigation",
+                "after_navigation",
+                {"continue": "navigation", "failure": "recovery", "stop": "termination", "budget": "termination"},
+            ),
+            "recovery": Route(
+                "recovery",
+                "after_recovery",
+                {
+                    "recovered": "navigation",
+                    "retry": "recovery",
+                    "unrecoverable": "termination",
+                    "budget": "termination",
+                },
+            ),
         },
+        entry="instruction",
     )

@@ -50,13 +50,6 @@ def pose_xz_yaw(state_pose: list[float]) -> tuple[float, float, float]:
     return float(t[0]), float(t[2]), yaw_of(T)
 
 
-def current_obs(ctx: RunContext) -> Observation:
-    """The observation of this step (rendered once per step at the current agent state)."""
-    if ctx.scratch.obs is None:
-        ctx.scratch.obs = tracing.call("env.observe", ctx.env.observe)
-    return ctx.scratch.obs
-
-
 def active_sub(state: AgentState) -> SubInstruction | None:
     subs = state["sub_instructions"]
     i = state["active_index"]

@@ -42,7 +42,8 @@ MAX_EXTRA_HEADINGS = 12
 @node(
     "parse_instruction",
     reads={"instruction"},
-    writes={"sub_instructions", "destination", "phase", "done", "outcome"},
+    writes={"sub_instructions", "destination", "outcome"},
+    emits={"invalid"},
 )
 def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Decomposes the instruction into sub-instructions with constraints (§Instruction Decomposition)."""
@@ -50,7 +51,7 @@ def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[s
     try:
         parsed = tracing.call("instructions.parse", ctx.parser.parse, state["instruction"])
     except InstructionError as exc:
-        return {"phase": "termination", "done": False, "outcome": f"invalid_instruction: {exc}"}
+        return {"signal": "invalid", "outcome": f"invalid_instruction: {exc}"}
     return {
         "sub_instructions": [s.model_dump(mode="json") for s in parsed.sub_instructions],
         "destination": None if parsed.destination is None else parsed.destination.text,
@@ -118,7 +119,8 @@ def _scan_headings(ctx: RunContext, frames: list[FrameProducts]) -> list[float] 
 
 @node(
     "initial_scan",
-    reads={"phase", "frame_index", "seed", "vocabulary"},
+    # perception_cache / active_index: the value cache of the scan's perception events
+    reads={"frame_index", "seed", "vocabulary", "perception_cache", "active_index"},
     writes={
         "T_body_to_world",
         "s0",
@@ -129,16 +131,14 @@ def _scan_headings(ctx: RunContext, frames: list[FrameProducts]) -> list[float] 
         "geometry_state",
         "perception_cache",
         "pose_history",
-        "phase",
         "outcome",
         "recovery_control",
     },
+    emits={"failed"},
 )
 def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Metric-scale initialisation from ground planes over T_init headings, then map fusion of the scan."""
     ctx = runtime.context
-    if state["phase"] == "termination":
-        return {}
     cfg = ctx.config
     h = cfg.camera.height_m
     pipe = ctx.perception.geometry
@@ -164,7 +164,7 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
     update: dict[str, Any] = {"frame_index": fi, "scan_steps": turns}
     s0 = pipe.s0 if pipe.s0 is not None else (1.0 if frames[0].frame.scale_valid else None)
     if not scale_valid or s0 is None:
-        return {**update, "phase": "termination", "outcome": "scale_not_valid"}
+        return {**update, "signal": "failed", "outcome": "scale_not_valid"}
     vocab = state["vocabulary"][0] if state["vocabulary"] else {}
     scores: list[float] = []
     headings = _scan_headings(ctx, frames[:n])
@@ -190,7 +190,15 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
 
 @node(
     "initial_orientation",
-    reads={"sub_instructions", "phase", "env_state", "frame_index"},
+    reads={
+        "sub_instructions",
+        "active_index",
+        "signal",
+        "env_state",
+        "frame_index",
+        "scan_steps",
+        "geometry_state",
+    },
     writes={
         "env_state",
         "T_body_to_world",
@@ -200,14 +208,13 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
         "frame_index",
         "perception_cache",
         "scan_steps",
-        "phase",
     },
 )
 def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Faces the heading with the strongest evidence for the first target, unless the first
     sub-instruction asks for an explicit turn (which then stays an unsatisfied constraint)."""
     ctx = runtime.context
-    if state["phase"] == "termination":
+    if state["signal"] is not None:  # the scan already ended this run
         return {}
     first = active_sub(state)
     scores: list[float] = list(ctx.caches.get("scan_scores", []))
@@ -246,7 +253,6 @@ def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict
         "frame_index": state["frame_index"] + 1,
         "perception_cache": {"force": True},
         "scan_steps": state["scan_steps"] + abs(turns),
-        "phase": "navigation",
     }
 
 

@@ -28,7 +28,6 @@ from graph.nodes.common import (
     active_sub,
     body_from_camera,
     commit,
-    current_obs,
     execute,
     pending_commands,
     pose_xz_yaw,
@@ -43,20 +42,19 @@ from graph.topology import node
 ACTIONS = {"FORWARD": FORWARD, "TURN_LEFT": TURN_LEFT, "TURN_RIGHT": TURN_RIGHT}
 
 
-@node("observe", reads={"env_state"}, writes=set())
+@node("observe", reads=set(), writes=set(), gives={"obs"})
 def observe(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """The observation at the current agent state (the one the last action returned, or re-rendered)."""
     ctx = runtime.context
-    ctx.scratch.clear()
     obs = ctx.caches.pop("next_obs", None)
-    ctx.scratch.obs = obs if obs is not None else tracing.call("env.observe", ctx.env.observe)
+    ctx.step.obs = obs if obs is not None else tracing.call("env.observe", ctx.env.observe)
     return {}
 
 
 def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, dict[str, Any]]:
     """Reconstructs the step's frame and returns it with the pose/histories update."""
-    fp = reconstruct(ctx, state, current_obs(ctx), state["frame_index"])
-    ctx.scratch.values["frame"] = fp
+    fp = reconstruct(ctx, state, ctx.step.obs, state["frame_index"])
+    ctx.step.frame = fp
     T_body = body_from_camera(fp.T_cam_to_world, ctx.config.camera.height_m)
     pose = sim3_to_state(T_body)
     x, z, yaw = pose_xz_yaw(pose)
@@ -70,8 +68,10 @@ def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, 
 
 @node(
     "geometry",
-    reads={"frame_index", "pose_history", "T_body_to_world"},
+    reads={"frame_index", "pose_history", "T_body_to_world", "geometry_state", "env_state"},
     writes={"T_body_to_world", "frame_index", "pose_history", "geometry_state"},
+    takes={"obs"},
+    gives={"frame"},
 )
 def geometry(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Reconstruction and registration of every frame (paper §Semantics-Enhanced Monocular 3D)."""
@@ -114,13 +114,26 @@ def value_vocabulary(
     retry=RetryPolicy(
         max_attempts=BACKEND_ATTEMPTS, initial_interval=0.05, jitter=False, retry_on=lambda exc: True
     ),
-    reads={"perception_cache", "vocabulary", "active_index", "constraint_states", "region_states"},
+    reads={
+        "perception_cache",
+        "vocabulary",
+        "active_index",
+        "constraint_states",
+        "region_states",
+        "sub_instructions",
+        "pose_history",
+        "T_body_to_world",
+        "episode_id",
+        "step",
+    },
     writes={"perception_cache"},
+    takes={"frame"},
+    gives={"perception"},
 )
 def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Event-driven semantic perception and value estimation (Appendix perception_failure)."""
     ctx = runtime.context
-    fp: FrameProducts = ctx.scratch.values["frame"]
+    fp: FrameProducts = ctx.step.frame
     x, z, yaw = _evidence_base(state)
     cache = dict(state["perception_cache"])
     hist = state["pose_history"]
@@ -160,7 +173,7 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         cache["acc_turn_rad"] = acc
         cache["error"] = f"{type(exc).__name__}: {exc}"[:200]
         return {"perception_cache": cache}
-    ctx.scratch.values["perception"] = result
+    ctx.step.perception = result
     return {
         "perception_cache": {
             "active_index": state["active_index"],
@@ -176,12 +189,12 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     }
 
 
-@node("fuse_map", reads={"pose_history", "action_history"}, writes=set())
+@node("fuse_map", reads={"pose_history", "action_history"}, writes=set(), takes={"frame", "perception"})
 def fuse_map(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Map fusion (paper §Global BEV map) with the motion-consistency correction."""
     ctx = runtime.context
-    fp: FrameProducts = ctx.scratch.values["frame"]
-    p = ctx.scratch.values.get("perception")
+    fp: FrameProducts = ctx.step.frame
+    p = ctx.step.perception
     values = None if p is None else p.value.value
     conf = None if p is None else p.value.confidence
     fuse(ctx, fp, values, conf)
@@ -235,7 +248,16 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
 
 @node(
     "track_constraints",
-    reads={"sub_instructions", "active_index", "constraint_states", "region_states", "targets"},
+    reads={
+        "sub_instructions",
+        "active_index",
+        "constraint_states",
+        "region_states",
+        "targets",
+        "T_body_to_world",
+        "perception_cache",
+    },
+    takes={"perception"},
     writes={
         "constraint_states",
         "region_states",
@@ -250,7 +272,7 @@ def track_constraints(state: AgentState, runtime: Runtime[RunContext]) -> dict[s
     """Constraint evaluation and sub-instruction advance (eq. subinstruction_done)."""
     ctx = runtime.context
     x, z, yaw = _evidence_base(state)
-    p = ctx.scratch.values.get("perception")
+    p = ctx.step.perception
     ev = StepEvidence(
         x,
         z,
@@ -326,27 +348,24 @@ def explicit_turn(ctx: RunContext, state: AgentState) -> int | None:
         "sub_instructions",
         "active_index",
         "constraint_states",
+        "recovery_control",
+        "step",
     },
-    writes={
-        "waypoint",
-        "waypoint_history",
-        "waypoint_progress",
-        "pending_action",
-        "short_term_goal",
-        "phase",
-    },
+    writes={"waypoint", "waypoint_history", "waypoint_progress", "pending_action", "short_term_goal"},
+    takes={"frame"},
+    emits={"stop"},
 )
 def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Waypoint selection and local planning (paper §Waypoint Selection and Local Planning)."""
     ctx = runtime.context
     if final_target_reached(ctx, state):
-        return {"pending_action": STOP, "phase": "termination"}
+        return {"pending_action": STOP, "signal": "stop"}
     control = state.get("recovery_control") or {}
     override = control.get("frontier")
     turn = explicit_turn(ctx, state) if override is None else None
     out = plan(ctx, state, override) if turn is None or ctx.recorder is not None else None
     if ctx.recorder is not None and out is not None:
-        fp = ctx.scratch.values.get("frame")
+        fp = ctx.step.frame
         if fp is not None:
             x0, z0, _ = _evidence_base(state)
             win = ctx.world_map.local_window((x0, z0), ctx.config.mapping.local_window_cells)
@@ -382,7 +401,8 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
 
 @node(
     "act",
-    reads={"pending_action", "step", "action_history", "geometry_state"},
+    reads={"step", "action_history", "geometry_state"},
+    fresh={"pending_action"},
     writes={"env_state", "step", "action_history", "last_outcome", "pending_action", "geometry_state"},
 )
 def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -406,16 +426,29 @@ def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
 
 @node(
     "monitor",
-    reads={"pose_history", "action_history", "waypoint_progress", "stagnation", "step", "phase"},
-    writes={"stagnation", "phase", "recovery_control"},
+    reads={
+        "pose_history",
+        "action_history",
+        "waypoint_progress",
+        "stagnation",
+        "step",
+        "signal",
+        "sub_instructions",
+        "active_index",
+        "constraint_states",
+        "recovery_control",
+        "T_body_to_world",
+    },
+    writes={"stagnation", "recovery_control"},
+    emits={"failure", "budget"},
 )
 def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Windowed failure detection and the route: navigation, recovery or termination."""
     ctx = runtime.context
-    if state["phase"] == "termination":
+    if state["signal"] is not None:  # the planner already ended this step (STOP)
         return {}
     if ctx.config.actions.budget_spent(state["step"]):
-        return {"phase": "termination"}
+        return {"signal": "budget"}
     sub = active_sub(state)
     tracker = state["constraint_states"][-1] if state["constraint_states"] else {}
     turning = sub is not None and any(c.kind == "turn" for c in sub.constraints)
@@ -440,7 +473,7 @@ def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
             # the redirection target is reached: resume semantic planning with fresh perception
             update["recovery_control"] = None
     if rep.failed:
-        update["phase"] = "recovery"
+        update["signal"] = "failure"
         update["recovery_control"] = {"events": rep.events}
     return update
 

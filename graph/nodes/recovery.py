@@ -68,15 +68,16 @@ def record_failure(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
 
 @node(
     "recovery_level",
-    reads={"recovery_attempts", "recovery_level"},
-    writes={"recovery_level", "recovery_attempts", "phase", "outcome", "recovery_control"},
+    reads={"recovery_attempts", "recovery_level", "recovery_control"},
+    writes={"recovery_level", "recovery_attempts", "outcome", "recovery_control"},
+    emits={"unrecoverable"},
 )
 def recovery_level(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Chooses the next level; beyond R_max attempts the episode is unrecoverable."""
     ctx = runtime.context
     attempts = state["recovery_attempts"] + 1
     if attempts > ctx.config.mapping.r_max:
-        return {"phase": "termination", "outcome": "unrecoverable", "recovery_attempts": attempts}
+        return {"signal": "unrecoverable", "outcome": "unrecoverable", "recovery_attempts": attempts}
     level = min(state["recovery_level"], len(LEVELS) - 1)
     control = dict(state.get("recovery_control") or {})
     control["level"] = LEVELS[level]
@@ -90,9 +91,10 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
     for _ in range(n):
         if ctx.config.actions.budget_spent(st["step"]):
             break
+        tracing.inner_step(st["step"] + 1)  # each turn of the panorama is a step span of its own
         obs = execute(ctx, TURN_LEFT)
-        ctx.scratch.clear()
-        ctx.scratch.obs = obs
+        ctx.step.clear()
+        ctx.step.obs = obs
         st["env_state"] = ctx.env.get_agent_state()
         st["step"] += 1
         st["action_history"] = bounded(st["action_history"], TURN_LEFT)
@@ -117,7 +119,7 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
             ev = StepEvidence(x, z, yaw, perceived=True, objects=p.objects, regions=p.regions)
             st.update(advance_constraints(ctx, cast(AgentState, st), ev))
         fuse(ctx, fp, None if p is None else p.value.value, None if p is None else p.value.confidence)
-    ctx.caches["next_obs"] = ctx.scratch.obs
+    ctx.caches["next_obs"] = ctx.step.peek("obs")
     return st
 
 
@@ -186,15 +188,17 @@ def _one_hot(shape: tuple[int, ...], cell: tuple[int, int]) -> np.ndarray[Any, n
 
 @node(
     "recovery_execute",
-    reads={"recovery_control", "constraint_states", "targets", "T_body_to_world", "vocabulary"},
+    reads={*PANORAMA_WRITES, "recovery_control", "vocabulary", "signal", "sub_instructions"},
     writes={*PANORAMA_WRITES, "recovery_control", "waypoint"},
+    takes={"obs"},
+    gives={"obs", "frame"},
 )
 def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Runs the chosen recovery level."""
     ctx = runtime.context
     control = dict(state.get("recovery_control") or {})
     level = control.get("level")
-    if state["phase"] == "termination":
+    if state["signal"] is not None:  # recovery_level ended the run (unrecoverable)
         return {}
     if level == "R1_viewpoint":
         st = _panorama(ctx, state)
@@ -211,9 +215,9 @@ def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[st
 
 @node(
     "recovery_check",
-    reads={"recovery_control", "step"},
+    reads={"recovery_control", "step", "signal", "perception_cache", "T_body_to_world", "waypoint", "waypoint_history"},
+    emits={"retry", "recovered", "budget"},
     writes={
-        "phase",
         "stagnation",
         "waypoint",
         "pending_action",
@@ -227,10 +231,10 @@ def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[st
 def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Success when a valid reachable waypoint exists again; otherwise the next level."""
     ctx = runtime.context
-    if state["phase"] == "termination":
+    if state["signal"] is not None:
         return {}
     if ctx.config.actions.budget_spent(state["step"]):
-        return {"phase": "termination"}
+        return {"signal": "budget"}
     control = dict(state.get("recovery_control") or {})
     frontier = control.get("frontier")
     out = plan(ctx, state, frontier)
@@ -238,9 +242,9 @@ def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     if control.get("level") == "R3_redirect":
         ok = ok and frontier is not None
     if not ok:
-        return {"phase": "recovery"}
+        return {"signal": "retry"}
     return {
-        "phase": "navigation",
+        "signal": "recovered",
         "stagnation": 0,
         "waypoint": frontier,
         "pending_action": None,

@@ -19,7 +19,11 @@ from graph.state import AgentState
 from graph.topology import node
 
 
-@node("refine_target", reads={"targets", "sub_instructions", "T_body_to_world"}, writes={"outcome"})
+@node(
+    "refine_target",
+    reads={"targets", "sub_instructions", "T_body_to_world", "outcome", "active_index", "step", "came_from"},
+    writes={"outcome"},
+)
 def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Names why the episode ends: instruction complete at the target, budget, or an earlier failure."""
     ctx = runtime.context
@@ -30,13 +34,26 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         return {"outcome": "instruction_complete"}
     if ctx.config.actions.budget_spent(state["step"]):
         return {"outcome": "budget_exhausted"}
+    if (state["came_from"] or ["", None])[1] == "failure":  # a failure routed straight here (no recovery)
+        return {"outcome": "unrecoverable"}
     return {"outcome": "stopped"}
 
 
 @node(
     "finalize",
-    reads={"outcome", "step", "action_history"},
-    writes={"done", "phase", "record", "env_state", "action_history", "pending_action"},
+    reads={
+        "outcome",
+        "step",
+        "action_history",
+        "T_body_to_world",
+        "sub_instructions",
+        "targets",
+        "episode_id",
+        "scan_steps",
+        "active_index",
+        "recovery_attempts",
+    },
+    writes={"done", "record", "env_state", "action_history", "pending_action"},
 )
 def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Calls STOP (unless the budget ran out: the episode then ends without it, see
@@ -61,4 +78,4 @@ def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
         "target_distance_m": None if tgt is None else math.hypot(x - tgt[0], z - tgt[1]),
         "metrics": ctx.env.metrics(),
     }
-    return {"done": True, "phase": "done", "record": record, "env_state": env_state, "pending_action": None}
+    return {"done": True, "record": record, "env_state": env_state, "pending_action": None}
