@@ -53,6 +53,7 @@ class NodeSpec:
     may_exit: bool = False
     doc: str = ""
     fresh: frozenset[str] = frozenset()
+    requires: frozenset[str] = frozenset()
     takes: frozenset[str] = frozenset()
     gives: frozenset[str] = frozenset()
     emits: frozenset[str] = frozenset()
@@ -66,6 +67,7 @@ class NodeSpec:
             "reads": sorted(self.reads),
             "writes": sorted(self.writes),
             "fresh": sorted(self.fresh),
+            "requires": sorted(self.requires),
             "takes": sorted(self.takes),
             "gives": sorted(self.gives),
             "emits": sorted(self.emits),
@@ -82,6 +84,7 @@ def node(
     reads: Iterable[str] = (),
     writes: Iterable[str] = (),
     fresh: Iterable[str] = (),
+    requires: Iterable[str] = (),
     takes: Iterable[str] = (),
     gives: Iterable[str] = (),
     emits: Iterable[str] = (),
@@ -91,7 +94,9 @@ def node(
     """Registers a node function ``(state, runtime) -> dict`` under ``name``.
 
     ``reads`` / ``writes``: state keys; ``fresh``: reads that an earlier node of the same subgraph
-    run must write (this step's value, not the last step's); ``takes`` / ``gives``: step values
+    run must write (this step's value, not the last step's); ``requires``: reads whose initial value
+    the node cannot use, so some node must write them before it on every path from the start;
+    ``takes`` / ``gives``: step values
     (:data:`graph.context.STEP_VALUES`); ``emits``: signals the node may set as ``{"signal": ...}``
     (its writes then include ``signal``)."""
 
@@ -104,12 +109,13 @@ def node(
         REGISTRY[name] = NodeSpec(
             name=name,
             fn=fn,
-            reads=frozenset(reads) | frozenset(fresh),
+            reads=frozenset(reads) | frozenset(fresh) | frozenset(requires),
             writes=frozenset(writes) | ({"signal"} if emitted else frozenset()),
             retry=retry,
             may_exit=may_exit,
             doc=(fn.__doc__ or "").strip().split("\n")[0],
             fresh=frozenset(fresh),
+            requires=frozenset(requires),
             takes=frozenset(takes),
             gives=frozenset(gives),
             emits=emitted,
@@ -241,15 +247,31 @@ class Topology:
         out.routes[source] = Route(source, name, dict(on))
         return out
 
+    def possible_outcomes(self, subgraph: str) -> list[str]:
+        """The outcomes a run of ``subgraph`` can end with: its router's default and the signals its
+        nodes may emit (all outputs when the router or a node is unknown)."""
+        r = self.routes.get(subgraph)
+        if r is None:
+            return []
+        spec = ROUTERS.get(r.router)
+        nodes = [REGISTRY.get(n) for n in self.subgraphs.get(subgraph, [])]
+        if spec is None or any(n is None for n in nodes):
+            return list(r.on)
+        emitted = {spec.default}.union(*(n.emits for n in nodes if n is not None))
+        return [o for o in r.on if o in emitted]
+
+    def successors(self, subgraph: str) -> list[str]:
+        r = self.routes.get(subgraph)
+        outs = self.possible_outcomes(subgraph)
+        return [] if r is None else list(dict.fromkeys(r.on[o] for o in outs if r.on[o] in self.subgraphs))
+
     def reachable(self) -> list[str]:
-        """The subgraphs an episode can enter, in topology order."""
+        """The subgraphs an episode can enter (following only outcomes that can occur), in order."""
         seen = {self.entry}
         todo = [self.entry]
         while todo:
-            cur = todo.pop()
-            r = self.routes.get(cur)
-            for nxt in r.on.values() if r else ():
-                if nxt not in seen and nxt in self.subgraphs:
+            for nxt in self.successors(todo.pop()):
+                if nxt not in seen:
                     seen.add(nxt)
                     todo.append(nxt)
         return [sg for sg in self.subgraphs if sg in seen]
@@ -516,16 +538,31 @@ def check_topology(
     for sg in reach:
         seen, todo = {sg}, [sg]
         while todo:
-            r = topo.routes.get(todo.pop())
-            for nxt in r.on.values() if r else ():
-                if nxt not in seen and nxt in topo.subgraphs:
+            for nxt in topo.successors(todo.pop()):
+                if nxt not in seen:
                     seen.add(nxt)
                     todo.append(nxt)
         if ends and not any(e in seen for e in ends):
             problems.append(f"no episode-ending subgraph ({', '.join(ends)}) is reachable from {sg!r}")
+    # a loop of subgraphs must take actions: the budget counts them (``step``)
+    acting = {sg for sg in reach if any("step" in reg[n].writes for n in topo.subgraphs[sg] if n in reg)}
+    idle = [sg for sg in reach if sg not in acting]
+    for sg in idle:
+        seen, todo = set(), [sg]
+        while todo:
+            for nxt in topo.successors(todo.pop()):
+                if nxt in idle and nxt not in seen:
+                    seen.add(nxt)
+                    todo.append(nxt)
+        if sg in seen:
+            problems.append(
+                f"{sg!r} can loop back to itself through subgraphs that take no action (no node writes "
+                "'step'): the action budget would never end the episode"
+            )
     for sg in ends:
         if not any("done" in reg[n].writes for n in topo.subgraphs[sg] if n in reg):
             problems.append(f"subgraph {sg!r} ends the episode but none of its nodes writes 'done'")
+    problems += _check_produced(topo, reg, reach)
     # declarations, in execution order within each subgraph run
     for sg, chain in topo.subgraphs.items():
         written: set[str] = set()
@@ -551,4 +588,49 @@ def check_topology(
                 )
             written |= ns.writes
             given |= ns.gives
+    return problems
+
+
+def _check_produced(topo: Topology, reg: Mapping[str, NodeSpec], reach: list[str]) -> list[str]:
+    """A node's ``requires`` need a writer before it on every path from the start (a
+    must-be-written data flow over the node graph, routes included)."""
+    from graph.state import STATE_KEYS
+
+    if not reach or any(n not in reg for sg in reach for n in topo.subgraphs[sg]):
+        return []
+    nodes = [(sg, i) for sg in reach for i in range(len(topo.subgraphs[sg]))]
+    preds: dict[tuple[str, int], list[tuple[str, int]]] = {n: [] for n in nodes}
+    for sg in reach:
+        chain = topo.subgraphs[sg]
+        for i in range(1, len(chain)):
+            preds[(sg, i)].append((sg, i - 1))
+        exits = [i for i, n in enumerate(chain) if reg[n].may_exit] + [len(chain) - 1]
+        for nxt in topo.successors(sg):
+            preds[(nxt, 0)].extend((sg, i) for i in exits)
+    initial: set[str] = set()
+    out = {n: set(STATE_KEYS) for n in nodes}
+    changed = True
+    while changed:
+        changed = False
+        for n in nodes:
+            sg, i = n
+            ins = [out[p] for p in preds[n]]
+            if n == (topo.entry, 0):
+                ins.append(initial)
+            inn = set.intersection(*ins) if ins else set(initial)
+            new = inn | reg[topo.subgraphs[sg][i]].writes
+            if new != out[n]:
+                out[n] = new
+                changed = True
+    problems = []
+    for sg, i in nodes:
+        spec = reg[topo.subgraphs[sg][i]]
+        ins = [out[p] for p in preds[(sg, i)]] + ([initial] if (sg, i) == (topo.entry, 0) else [])
+        inn = set.intersection(*ins) if ins else set(initial)
+        for key in sorted(spec.requires - inn):
+            writers = sorted({f"{s}.{n}" for s, c in topo.subgraphs.items() for n in c if n in reg and key in reg[n].writes})
+            problems.append(
+                f"{sg}.{spec.name} reads {key!r}, which no node writes before it on every path from the start "
+                f"(it cannot use the initial value; written by: {', '.join(writers) or 'nothing'})"
+            )
     return problems

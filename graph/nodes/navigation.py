@@ -114,9 +114,9 @@ def value_vocabulary(
     retry=RetryPolicy(
         max_attempts=BACKEND_ATTEMPTS, initial_interval=0.05, jitter=False, retry_on=lambda exc: True
     ),
+    requires={"vocabulary"},
     reads={
         "perception_cache",
-        "vocabulary",
         "active_index",
         "constraint_states",
         "region_states",
@@ -248,10 +248,10 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
 
 @node(
     "track_constraints",
+    requires={"constraint_states"},
     reads={
         "sub_instructions",
         "active_index",
-        "constraint_states",
         "region_states",
         "targets",
         "T_body_to_world",

@@ -189,6 +189,7 @@ def _one_hot(shape: tuple[int, ...], cell: tuple[int, int]) -> np.ndarray[Any, n
 @node(
     "recovery_execute",
     reads={*PANORAMA_WRITES, "recovery_control", "vocabulary", "signal", "sub_instructions"},
+    requires={"constraint_states"},
     writes={*PANORAMA_WRITES, "recovery_control", "waypoint"},
     takes={"obs"},
     gives={"obs", "frame"},
