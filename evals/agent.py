@@ -135,6 +135,23 @@ def build_runner(
     object used instead of ``spec.topology`` (evaluation variants and baselines); ``parser``: an
     instruction parser or a LangChain chat model (see :func:`make_parser`).
     """
+    ctx, episode = build_context(spec, store, config, episodes, trace_path, rerun_path, env, parser)
+    topo = topology if topology is not None else topology_for(spec)
+    return EpisodeRunner(ctx, store, topo, spec.granularity), episode
+
+
+def build_context(
+    spec: RunSpec,
+    store: Any,
+    config: AgentConfig | None = None,
+    episodes: list[Episode] | None = None,
+    trace_path: str | Path | None = None,
+    rerun_path: str | Path | None = None,
+    env: HouseEnv | None = None,
+    parser: Any = None,
+) -> tuple[RunContext, Episode]:
+    """The :class:`RunContext` of one episode (world at its start, perception, map, tracer, parser);
+    ``store`` is where the map tiles go (a checkpoint store or any ``graph.store.BlobStore``)."""
     from evals.agent_env import HouseNavEnv
     from evals.world.env import HouseEnv, WorldConfig
     from graph.perception.profiles import build_stack
@@ -182,8 +199,66 @@ def build_runner(
         from graph.recording import RerunRecorder
 
         ctx.recorder = RerunRecorder(rerun_path)
-    topo = topology if topology is not None else topology_for(spec)
-    return EpisodeRunner(ctx, store, topo, spec.granularity), episode
+    return ctx, episode
+
+
+@dataclass
+class Agent:
+    """The agent for one episode, as LangGraph objects: ``graph`` (compiled with the store's
+    checkpointer), its ``context``, and the episode. Run it with any LangGraph call, e.g.
+    ``agent.graph.stream(agent.input(), agent.config("t1"), context=agent.context, subgraphs=True)``."""
+
+    graph: Any
+    context: RunContext
+    episode: Episode
+    store: CheckpointStoreBase
+
+    def input(self) -> dict[str, Any]:
+        """The state the episode starts from."""
+        from graph.state import initial_state
+
+        ep = self.episode
+        return dict(initial_state(str(ep.episode_id), ep.instruction.instruction_text, int(ep.episode_id)))
+
+    def config(self, thread: str, checkpoint_id: str | None = None) -> Any:
+        """The run config of a thread (optionally at one of its checkpoints)."""
+        from graph.runner import thread_config
+
+        return thread_config(thread, checkpoint_id)
+
+
+def build_agent(
+    episode: int = 1,
+    *,
+    store: CheckpointStoreBase,
+    split: str = DEFAULT_SPLIT,
+    profile: str = "mono",
+    episodes: str | None = None,
+    max_actions: int | None = None,
+    topology: Topology | str | None = None,
+    parser: Any = None,
+    checkpointer: Any = None,
+) -> Agent:
+    """The Python API: the agent of one episode on ``store`` (``graph.store.open_store(path_or_url)``).
+
+    ``topology``: a :class:`Topology` (e.g. ``default_topology().replace("navigation", "plan",
+    "my_plan")``) or a topology file; ``parser``: ``"rules"``, an instruction parser, or any
+    LangChain chat model (decomposition as ``llm``); ``checkpointer``: another LangGraph saver on
+    the same database (``graph.store.async_saver`` for ``astream``), default the store's own."""
+    from graph.builder import build_graph
+
+    spec = RunSpec(
+        episode_id=episode,
+        split=split,
+        profile=profile,
+        episodes=episodes,
+        max_actions=max_actions,
+        topology=topology if isinstance(topology, str) else None,
+    )
+    ctx, ep = build_context(spec, store, parser=None if parser == "rules" else parser)
+    topo = topology if isinstance(topology, Topology) else topology_for(spec)
+    graph = build_graph(topo, checkpointer if checkpointer is not None else store.saver)
+    return Agent(graph, ctx, ep, store)
 
 
 def trace_file(db: str | Path, thread: str) -> Path:

@@ -247,17 +247,22 @@ def build_graph(
     provider: ContextProvider | None = None,
     context_schema: type[Any] | None = RunContext,
     inspect: bool = False,
+    start: tuple[str, Callable[..., Any], type[Any]] | None = None,
 ) -> CompiledStateGraph[Any, Any, Any, Any]:
     """The parent graph of ``topo`` (validated first).
 
     ``checkpointer``: LangGraph's saver (None for a graph whose runtime brings its own, such as the
     Agent Server). ``provider``: makes the run context when the graph is not handed a RunContext.
     ``inspect``: a graph of the same shape whose nodes never run, for reading a thread's history
-    without its plugins or its environment (no validation).
+    without its plugins or its environment (no validation). ``start``: ``(name, fn, input_schema)``
+    of a node before the entry subgraph that turns the graph's input into the episode's first state
+    (the served graph's episode request).
     """
     if not inspect:
         validate(topo)
-    b: StateGraph[AgentState, Any, AgentState, AgentState] = StateGraph(AgentState, context_schema=context_schema)
+    b: StateGraph[AgentState, Any, Any, AgentState] = StateGraph(
+        AgentState, context_schema=context_schema, input_schema=start[2] if start else None
+    )
     first: dict[str, str] = {}
     last: dict[str, str] = {}
     reachable = topo.reachable()
@@ -272,7 +277,12 @@ def build_graph(
             for a, c in itertools.pairwise(names):
                 b.add_edge(a, c)
             first[sg], last[sg] = names[0], names[-1]
-    b.add_edge(START, first[topo.entry])
+    if start is not None:
+        b.add_node(start[0], start[1], input_schema=start[2])
+        b.add_edge(START, start[0])
+        b.add_edge(start[0], first[topo.entry])
+    else:
+        b.add_edge(START, first[topo.entry])
     for sg in reachable:
         route = topo.routes.get(sg)
         if route is None:

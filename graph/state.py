@@ -31,6 +31,9 @@ class AgentState(TypedDict):
     signal: str | None  # what this subgraph run concluded (None: its router's default); the route
     #                     table maps it to the next subgraph
     came_from: list[str] | None  # [subgraph, signal] that routed to the subgraph in progress
+    # what a served run was asked for (evals.serve: episode, split, profile, ...), so that any
+    # process can rebuild the episode's world from the thread alone
+    request: NotRequired[dict[str, Any] | None]
     # parsed instruction: list of SubInstruction JSON documents (graph.instructions schema)
     sub_instructions: list[dict[str, Any]]
     destination: NotRequired[str | None]

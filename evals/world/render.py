@@ -20,9 +20,12 @@ import contextlib
 import functools
 import math
 import os
+import queue
 import subprocess
 import sys
+import threading
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -459,6 +462,63 @@ class _Culler:
 _LIVE: weakref.WeakSet[HouseRenderer] = weakref.WeakSet()
 
 
+class _GLThread:
+    """The thread that owns the process's OpenGL contexts: every GL call of the renderers runs on it.
+
+    An EGL (or OSMesa) context is current in one thread at a time, and MuJoCo's depth set-up holds
+    only for the first context of a process (see ``_SHARED_GL``), so renderers cannot make their own
+    context current wherever they are called from. LangGraph runs nodes on worker threads
+    (``stream(..., subgraphs=True)``, ``astream``, its thread pool): rendering from any of them hands
+    the work to this thread and waits (a few microseconds against milliseconds of rendering)."""
+
+    def __init__(self) -> None:
+        self.pid = os.getpid()
+        self.jobs: queue.SimpleQueue[tuple[Callable[[], Any], list[Any], threading.Event] | None] = (
+            queue.SimpleQueue()
+        )
+        self.thread = threading.Thread(target=self._loop, name="lgvln-gl", daemon=True)
+        self.thread.start()
+
+    def _loop(self) -> None:
+        while True:
+            job = self.jobs.get()
+            if job is None:
+                return
+            fn, box, done = job
+            try:
+                box.append((True, fn()))
+            except BaseException as exc:
+                box.append((False, exc))
+            done.set()
+
+    def run(self, fn: Callable[[], Any]) -> Any:
+        if threading.current_thread() is self.thread:
+            return fn()
+        box: list[Any] = []
+        done = threading.Event()
+        self.jobs.put((fn, box, done))
+        done.wait()
+        ok, value = box[0]
+        if not ok:
+            raise value
+        return value
+
+
+_GL_THREAD: _GLThread | None = None
+_GL_LOCK = threading.Lock()
+
+
+def on_gl_thread(fn: Callable[[], Any]) -> Any:
+    """Runs ``fn()`` on the process's GL thread (started on first use, again after a fork)."""
+    global _GL_THREAD
+    with _GL_LOCK:
+        if _GL_THREAD is None or _GL_THREAD.pid != os.getpid() or not _GL_THREAD.thread.is_alive():
+            _GL_THREAD = _GLThread()
+            _SHARED_GL.clear()  # contexts of a parent process are not ours
+        worker = _GL_THREAD
+    return worker.run(fn)
+
+
 #: one OpenGL context per image size, shared by every renderer of the process. MuJoCo sets up its
 #: reverse-z depth (clip control) only in the first context a process creates: a renderer made on a
 #: second context while the first is alive reads a depth buffer at the far plane everywhere (RGB is
@@ -477,13 +537,19 @@ def _shared_gl_context(width: int, height: int) -> Any:
 @atexit.register
 def _close_all() -> None:
     # free GL contexts before interpreter shutdown tears down the modules their destructors need
-    for r in list(_LIVE):
-        # at exit the EGL display may already be gone: then there is nothing left to free
+    def free_all() -> None:
+        for r in list(_LIVE):
+            # at exit the EGL display may already be gone: then there is nothing left to free
+            with contextlib.suppress(Exception):
+                r.close()
+        for gl in list(_SHARED_GL.values()):
+            with contextlib.suppress(Exception):
+                gl.free()
+        _SHARED_GL.clear()
+
+    if _GL_THREAD is not None and _GL_THREAD.pid == os.getpid() and _GL_THREAD.thread.is_alive():
         with contextlib.suppress(Exception):
-            r.close()
-    for gl in list(_SHARED_GL.values()):
-        with contextlib.suppress(Exception):
-            gl.free()
+            _GL_THREAD.run(free_all)
     _SHARED_GL.clear()
 
 
@@ -521,11 +587,15 @@ class HouseRenderer:
         self._geom_instance = np.asarray(scene.geom_instance, dtype=np.int32)
         self._culler = _Culler(house, scene, hfov_deg, self.fovy_deg) if cull else None
         self.data = mujoco.MjData(self.model)
-        self._gl = _shared_gl_context(width, height)
-        self._gl.make_current()
-        self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
-        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+        def make_context() -> None:
+            self._gl = _shared_gl_context(width, height)
+            self._gl.make_current()
+            self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
+            mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+            self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+        on_gl_thread(make_context)
         self._scene = mujoco.MjvScene(self.model, maxgeom=self.model.ngeom + 16)
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -588,7 +658,18 @@ class HouseRenderer:
         """A frame from the agent at ``position_xyz`` (its feet) turned ``yaw_rad`` about +y.
 
         RGB and depth come from one render pass; the segmentation is a second pass, only when asked.
+        Safe to call from any thread (the GL work runs on the process's GL thread).
         """
+        out: Frame = on_gl_thread(lambda: self._render(position_xyz, yaw_rad, depth, semantic))
+        return out
+
+    def _render(
+        self,
+        position_xyz: tuple[float, float, float] | NDArray[np.float64],
+        yaw_rad: float,
+        depth: bool,
+        semantic: bool,
+    ) -> Frame:
         mj = self._mj
         self._update(position_xyz, yaw_rad)
         mj.mjr_render(self._rect, self._scene, self._ctx)
@@ -643,8 +724,12 @@ class HouseRenderer:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self._gl.make_current()
-            self._ctx.free()
+
+            def free() -> None:
+                self._gl.make_current()
+                self._ctx.free()
+
+            on_gl_thread(free)
 
     def __enter__(self) -> HouseRenderer:
         return self
