@@ -608,6 +608,12 @@ class _EpisodeIdGenerator:
         tid, self.next_trace_id = self.next_trace_id, None
         return int(self.inner.generate_trace_id()) if tid is None else tid
 
+    def is_trace_id_random(self) -> bool:
+        return False  # derived from the thread id (trace_id_of)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
 
 _OTEL: OtelRecorder | None = None
 
