@@ -23,7 +23,9 @@ def run_demo(profile: str, episode_id: int, db: str, out_dir: str) -> dict[str, 
         final: dict[str, Any] = dict(
             runner.start(thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()})
         )
-        picture = Path(draw_thread_map(runner, store, thread, Path(out_dir) / f"{thread}_map.png", episode=ep)["png"])
+        picture = Path(
+            draw_thread_map(runner, store, thread, Path(out_dir) / f"{thread}_map.png", episode=ep)["png"]
+        )
     rec: dict[str, Any] = dict(final.get("record") or {})
     return {
         "thread": thread,

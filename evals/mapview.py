@@ -55,7 +55,9 @@ def draw_thread_map(
         at = [s for s in snaps if int(s.values.get("step", 0)) == step]
         if not at:
             steps = sorted({int(s.values.get("step", 0)) for s in snaps})
-            raise RunError(f"thread {thread!r} has no checkpoint after step {step} (steps {steps[0]}..{steps[-1]})")
+            raise RunError(
+                f"thread {thread!r} has no checkpoint after step {step} (steps {steps[0]}..{steps[-1]})"
+            )
         chosen = at[-1]
     upto = snaps[: snaps.index(chosen) + 1]
     v = chosen.values
@@ -115,8 +117,15 @@ def draw_thread_map(
     for w in sorted(waypoints):
         q = px(w)
         if q is not None:
-            d.polygon([(q[0], q[1] - 6), (q[0] + 6, q[1]), (q[0], q[1] + 6), (q[0] - 6, q[1])], fill=WAYPOINT, outline=(0, 0, 0))
-    for p, colour in ((true_xz[0] if true_xz else None, START), (estimated[-1] if estimated else None, AGENT)):
+            d.polygon(
+                [(q[0], q[1] - 6), (q[0] + 6, q[1]), (q[0], q[1] + 6), (q[0] - 6, q[1])],
+                fill=WAYPOINT,
+                outline=(0, 0, 0),
+            )
+    for p, colour in (
+        (true_xz[0] if true_xz else None, START),
+        (estimated[-1] if estimated else None, AGENT),
+    ):
         q = px(p) if p is not None else None
         if q is not None:
             d.ellipse([q[0] - 6, q[1] - 6, q[0] + 6, q[1] + 6], fill=colour, outline=(0, 0, 0))
@@ -169,7 +178,11 @@ def _legend(d: ImageDraw.ImageDraw, x: int, thread: str, step: int, res: float) 
         elif kind == "line":
             d.line([x, cy, x + 22, cy], fill=colour, width=4)
         elif kind == "diamond":
-            d.polygon([(x + 11, cy - 6), (x + 17, cy), (x + 11, cy + 6), (x + 5, cy)], fill=colour, outline=(0, 0, 0))
+            d.polygon(
+                [(x + 11, cy - 6), (x + 17, cy), (x + 11, cy + 6), (x + 5, cy)],
+                fill=colour,
+                outline=(0, 0, 0),
+            )
         elif kind == "star":
             _star(d, (x + 11, cy), 8, colour)
         else:

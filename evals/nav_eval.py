@@ -110,7 +110,9 @@ class NavRun:
         if self.max_actions is not None and self.max_actions <= 0:
             raise NavEvalError(f"max_actions must be positive, got {self.max_actions}")
         if self.agent != "lgvln" and (self.topology or self.parser != "rules"):
-            raise NavEvalError(f"--topology and --parser apply to the graph agent 'lgvln', not to {self.agent!r}")
+            raise NavEvalError(
+                f"--topology and --parser apply to the graph agent 'lgvln', not to {self.agent!r}"
+            )
         if self.topology and self.variant != "default":
             raise NavEvalError("--topology edits the default graph; it cannot be combined with --variant")
         if self.parser != "rules" and not self.model:
@@ -162,7 +164,10 @@ def _topology_digest(path: str) -> dict[str, str]:
     from graph.topology import TopologySource
 
     src = TopologySource.read(path)
-    return {"file": Path(path).name, "blake2b": hashlib.blake2b(src.text.encode(), digest_size=12).hexdigest()}
+    return {
+        "file": Path(path).name,
+        "blake2b": hashlib.blake2b(src.text.encode(), digest_size=12).hexdigest(),
+    }
 
 
 def _parse_value(text: str) -> Any:

@@ -23,11 +23,10 @@ from __future__ import annotations
 import json
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from typing import Any
-
-from typing_extensions import NotRequired, TypedDict
+from typing import Any, NotRequired
 
 from langgraph.runtime import Runtime
+from typing_extensions import TypedDict
 
 from graph.builder import build_graph
 from graph.context import RunContext
@@ -113,7 +112,9 @@ def start_episode(state: dict[str, Any], runtime: Runtime[Any]) -> dict[str, Any
     """Reads the request, builds the episode's world and returns the state it starts from."""
     request = {k: state.get(k) for k in ("episode", "split", "profile", "max_actions", "episodes")}
     if request["episode"] is None:
-        raise ValueError('the input names no episode, e.g. {"split": "val_seen", "episode": 1, "profile": "oracle"}')
+        raise ValueError(
+            'the input names no episode, e.g. {"split": "val_seen", "episode": 1, "profile": "oracle"}'
+        )
     ctx = _context(request, runtime)
     ep = ctx.env.episode  # type: ignore[attr-defined]
     start = dict(initial_state(str(ep.episode_id), ep.instruction.instruction_text, int(ep.episode_id)))

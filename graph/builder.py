@@ -175,7 +175,8 @@ def _wrap(
         sig = update.get("signal")
         if sig is not None and sig not in spec.emits:
             raise UndeclaredStateError(
-                f"node {spec.name} set signal {sig!r}; it declares {sorted(spec.emits) or 'none'} (@node(emits=...))"
+                f"node {spec.name} set signal {sig!r}; it declares "
+                f"{sorted(spec.emits) or 'none'} (@node(emits=...))"
             )
         update = {**entry, **update}
         exits = last or (isinstance(out, Command) and out.goto == END)
@@ -215,7 +216,8 @@ def _add(
         b.add_node(node_name, _inspection_node(n))
         return
     spec = REGISTRY[n]
-    b.add_node(node_name, _wrap(topo, sg, i, spec, provider), retry_policy=spec.retry)
+    fn: Any = _wrap(topo, sg, i, spec, provider)
+    b.add_node(node_name, fn, retry_policy=spec.retry)
 
 
 def build_subgraph(

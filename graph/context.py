@@ -45,7 +45,9 @@ STEP_VALUES: dict[str, StepValue] = {
         "graph.nodes.frames.FrameProducts", True, "the step's frame reconstructed and registered in the world"
     ),
     "perception": StepValue(
-        "graph.nodes.frames.Perception | None", False, "the semantic perception event of this step, if one ran"
+        "graph.nodes.frames.Perception | None",
+        False,
+        "the semantic perception event of this step, if one ran",
     ),
 }
 
@@ -75,7 +77,9 @@ class StepData:
         if name not in self._values:
             if STEP_VALUES[name].required:
                 who = self.node.name if self.node is not None else "a reader"
-                raise StepDataError(f"{who} takes step value {name!r}, which no earlier node of this step gave")
+                raise StepDataError(
+                    f"{who} takes step value {name!r}, which no earlier node of this step gave"
+                )
             return None
         return self._values[name]
 

@@ -69,7 +69,9 @@ def png(topo: Topology, path: str | Path) -> Path:
         d.text((margin, y), sg, fill="black")
         for j, name in enumerate(topo.subgraphs.get(sg, [])):
             x = margin + j * (box_w + gap)
-            d.rectangle([x, y + 16, x + box_w, y + 16 + box_h], fill=colours.get(sg, "#e5e7eb"), outline="black")
+            d.rectangle(
+                [x, y + 16, x + box_w, y + 16 + box_h], fill=colours.get(sg, "#e5e7eb"), outline="black"
+            )
             d.text((x + 6, y + 26), name[:22], fill="black")
             if j:
                 d.line([x - gap, y + 16 + box_h // 2, x, y + 16 + box_h // 2], fill="black", width=2)

@@ -52,4 +52,11 @@ router(
     "confirmed: the STOP stands; rejected: keep navigating",
 )
 
-__all__ = ["ROUTERS", "AfterInitialization", "AfterInstruction", "AfterNavigation", "AfterRecovery", "RouterSpec"]
+__all__ = [
+    "ROUTERS",
+    "AfterInitialization",
+    "AfterInstruction",
+    "AfterNavigation",
+    "AfterRecovery",
+    "RouterSpec",
+]

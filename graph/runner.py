@@ -85,7 +85,9 @@ class EpisodeRunner:
         self.graph = build_graph(topology, store.saver, granularity, inspect=inspect)
 
     @classmethod
-    def inspector(cls, store: CheckpointStoreBase, topology: Topology, granularity: Granularity = "step") -> EpisodeRunner:
+    def inspector(
+        cls, store: CheckpointStoreBase, topology: Topology, granularity: Granularity = "step"
+    ) -> EpisodeRunner:
         """A runner for reading threads only (history, state, maps): no context, nodes never run."""
         self = cls.__new__(cls)
         self.ctx = None  # type: ignore[assignment]
@@ -155,7 +157,9 @@ class EpisodeRunner:
         if not due:
             raise RunError("that checkpoint is the end of the episode; fork from an earlier one")
         values = {**self._values_before_tasks(snap), **updates}
-        if due[0].split(".")[0] in (self.topology.entry, "initialization") or not values.get("sub_instructions"):
+        if due[0].split(".")[0] in (self.topology.entry, "initialization") or not values.get(
+            "sub_instructions"
+        ):
             raise RunError("that checkpoint precedes navigation; start a new thread instead of forking")
         parent = {"thread": thread, "checkpoint_id": checkpoint_id}
         meta = {**self.thread_meta(thread), "forked_from": parent}

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from typing import Any, NotRequired, TypedDict
 
-
 #: bounded history lengths (entries); histories are persistent but must not grow with the episode
 HISTORY_LIMIT = 64
 

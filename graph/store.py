@@ -481,7 +481,9 @@ class LangGraphBlobStore:
         if item is None:
             raise StoreError(f"blob {digest} is missing from {self.location}")
         v = item.value
-        return decode_blob(digest, int(v["size"]), int(v["codec"]), base64.b64decode(v["data"]), self.location)
+        return decode_blob(
+            digest, int(v["size"]), int(v["codec"]), base64.b64decode(v["data"]), self.location
+        )
 
     def get_json(self, digest: str) -> Any:
         return json.loads(self.get_blob(digest))

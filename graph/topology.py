@@ -293,7 +293,12 @@ class Topology:
             "entry": self.entry,
             "plugins": list(self.plugins),
             "subgraphs": [
-                {"name": sg, "nodes": list(chain), "reachable": sg in reach, "ends_episode": sg not in self.routes}
+                {
+                    "name": sg,
+                    "nodes": list(chain),
+                    "reachable": sg in reach,
+                    "ends_episode": sg not in self.routes,
+                }
                 for sg, chain in self.subgraphs.items()
             ],
             "routes": [
@@ -395,7 +400,7 @@ def topology_from_mapping(
                 f"router to a subgraph: on = {{...}} with {outs}"
             )
         # YAML 1.1 reads a bare `on:` key as the boolean true
-        on = spec.get("on", spec.get(True))  # type: ignore[call-overload]
+        on = spec.get("on", spec.get(True))
         if not isinstance(on, Mapping) or not all(isinstance(v, str) for v in on.values()):
             raise TopologyError(f"routes.{source}.on must be a table outcome = subgraph")
         name = str(spec.get("router", old.router if old else ""))
@@ -507,7 +512,9 @@ def check_topology(
             continue
         spec = rts.get(route.router)
         if spec is None:
-            problems.append(f"route after {sg!r} uses unknown router {route.router!r} {_known(route.router, rts)}")
+            problems.append(
+                f"route after {sg!r} uses unknown router {route.router!r} {_known(route.router, rts)}"
+            )
             continue
         for out in spec.outputs:
             if out not in route.on:
@@ -522,7 +529,9 @@ def check_topology(
                     f"(outputs: {', '.join(spec.outputs)})"
                 )
             if target not in topo.subgraphs:
-                problems.append(f"route after {sg!r} targets unknown subgraph {target!r} {_known(target, topo.subgraphs)}")
+                problems.append(
+                    f"route after {sg!r} targets unknown subgraph {target!r} {_known(target, topo.subgraphs)}"
+                )
         for n in topo.subgraphs[sg]:
             ns = reg.get(n)
             for sig in sorted(ns.emits - set(spec.outputs)) if ns else ():
@@ -576,11 +585,15 @@ def check_topology(
             for key in sorted(ns.fresh - written):
                 later = [m for m in chain[chain.index(n) + 1 :] if m in reg and key in reg[m].writes]
                 where = f" (written by {', '.join(later)}, which runs after it)" if later else ""
-                problems.append(f"{sg}.{n} reads {key!r} of this run before any node of {sg} writes it{where}")
+                problems.append(
+                    f"{sg}.{n} reads {key!r} of this run before any node of {sg} writes it{where}"
+                )
             for value in sorted((ns.takes | ns.gives) - set(STEP_VALUES)):
                 problems.append(f"{sg}.{n} declares step value {value!r} {_known(value, STEP_VALUES)}")
             own = ns.gives  # a node may read back what it gave itself
-            for value in sorted(v for v in ns.takes - given - own if v in STEP_VALUES and STEP_VALUES[v].required):
+            for value in sorted(
+                v for v in ns.takes - given - own if v in STEP_VALUES and STEP_VALUES[v].required
+            ):
                 later = [m for m in chain[chain.index(n) + 1 :] if m in reg and value in reg[m].gives]
                 where = f" (given by {', '.join(later)}, which runs after it)" if later else ""
                 problems.append(
@@ -628,9 +641,17 @@ def _check_produced(topo: Topology, reg: Mapping[str, NodeSpec], reach: list[str
         ins = [out[p] for p in preds[(sg, i)]] + ([initial] if (sg, i) == (topo.entry, 0) else [])
         inn = set.intersection(*ins) if ins else set(initial)
         for key in sorted(spec.requires - inn):
-            writers = sorted({f"{s}.{n}" for s, c in topo.subgraphs.items() for n in c if n in reg and key in reg[n].writes})
+            writers = sorted(
+                {
+                    f"{s}.{n}"
+                    for s, c in topo.subgraphs.items()
+                    for n in c
+                    if n in reg and key in reg[n].writes
+                }
+            )
             problems.append(
-                f"{sg}.{spec.name} reads {key!r}, which no node writes before it on every path from the start "
+                f"{sg}.{spec.name} reads {key!r}, which no node writes before it on every path "
+                "from the start "
                 f"(it cannot use the initial value; written by: {', '.join(writers) or 'nothing'})"
             )
     return problems

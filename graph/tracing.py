@@ -299,7 +299,14 @@ class Tracer:
         with self._lock:
             parent = self.stack[-1].span_id if self.stack else None
             sp = OpenSpan(
-                kind, name, new_span_id(), parent, scope or _SCOPE.get(), time.time(), time.perf_counter(), attrs
+                kind,
+                name,
+                new_span_id(),
+                parent,
+                scope or _SCOPE.get(),
+                time.time(),
+                time.perf_counter(),
+                attrs,
             )
             self.stack.append(sp)
         if self.enabled:
@@ -398,13 +405,17 @@ class Tracer:
         try:
             out = fn(*args, **kwargs)
         except BaseException as exc:
-            self._emit("llm." + model, sc, (), started, t0, None, f"{type(exc).__name__}: {exc}"[:500], "llm", attrs)
+            self._emit(
+                "llm." + model, sc, (), started, t0, None, f"{type(exc).__name__}: {exc}"[:500], "llm", attrs
+            )
             raise
         usage = getattr(out, "usage_metadata", None) or {}
         for key in ("input_tokens", "output_tokens", "total_tokens"):
             if key in usage:
                 attrs[key] = int(usage[key])
-        self._emit("llm." + model, sc, (), started, t0, summarize(getattr(out, "content", out)), None, "llm", attrs)
+        self._emit(
+            "llm." + model, sc, (), started, t0, summarize(getattr(out, "content", out)), None, "llm", attrs
+        )
         return out
 
     def _emit(
@@ -478,7 +489,12 @@ def _otel_attributes(span: Span | OpenSpan) -> dict[str, Any]:
     if isinstance(span, OpenSpan):
         sc = span.scope
         attrs = {"lgvln.kind": span.kind, **{f"lgvln.{k}": v for k, v in span.attrs.items() if v is not None}}
-        optional = {"lgvln.episode": sc.episode, "lgvln.step": sc.step, "lgvln.subgraph": sc.subgraph, "lgvln.node": sc.node}
+        optional = {
+            "lgvln.episode": sc.episode,
+            "lgvln.step": sc.step,
+            "lgvln.subgraph": sc.subgraph,
+            "lgvln.node": sc.node,
+        }
         attrs.update({k: v for k, v in optional.items() if v is not None})
         return attrs
     attrs = {
@@ -490,7 +506,10 @@ def _otel_attributes(span: Span | OpenSpan) -> dict[str, Any]:
     }
     if span.kind == "llm":  # the OpenTelemetry GenAI names, which LangSmith reads
         attrs["gen_ai.request.model"] = span.attrs.get("model", "")
-        for ours, theirs in (("input_tokens", "gen_ai.usage.input_tokens"), ("output_tokens", "gen_ai.usage.output_tokens")):
+        for ours, theirs in (
+            ("input_tokens", "gen_ai.usage.input_tokens"),
+            ("output_tokens", "gen_ai.usage.output_tokens"),
+        ):
             if ours in span.attrs:
                 attrs[theirs] = span.attrs[ours]
     optional = {
@@ -541,11 +560,10 @@ class OtelRecorder:
         self._tracer = provider.get_tracer(OTEL_SCOPE)
         # an episode's root spans take the episode's trace id (trace_id_of), in every process
         ids = getattr(self._tracer, "id_generator", None)
+        self._ids: _EpisodeIdGenerator | None = None
         if ids is not None:
             self._ids = _EpisodeIdGenerator(ids)
             self._tracer.id_generator = self._ids
-        else:
-            self._ids = None
         from opentelemetry import trace as _trace
 
         self._trace_api = _trace
@@ -563,7 +581,10 @@ class OtelRecorder:
         if ctx is None and self._ids is not None and trace_id is not None:
             self._ids.next_trace_id = int(trace_id, 16)
         otel = self._tracer.start_span(
-            span.name, context=ctx, attributes=_otel_attributes(span), start_time=int(span.started_unix_s * 1e9)
+            span.name,
+            context=ctx,
+            attributes=_otel_attributes(span),
+            start_time=int(span.started_unix_s * 1e9),
         )
         with self._lock:
             self._open[span.span_id] = otel
@@ -581,7 +602,9 @@ class OtelRecorder:
         ctx = self._parent_context(span.parent_id)
         if ctx is None and self._ids is not None and span.trace_id is not None:
             self._ids.next_trace_id = int(span.trace_id, 16)
-        otel = self._tracer.start_span(span.tool, context=ctx, attributes=_otel_attributes(span), start_time=start_ns)
+        otel = self._tracer.start_span(
+            span.tool, context=ctx, attributes=_otel_attributes(span), start_time=start_ns
+        )
         if span.error is not None:
             otel.set_status(self._status(self._error_code, span.error))
         otel.end(end_time=end_ns)

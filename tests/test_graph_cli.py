@@ -97,7 +97,23 @@ def test_fork_with_changed_state_runs_a_new_thread(
     assert child["forked_from"] == {"thread": "t1", "checkpoint_id": mid["checkpoint_id"]}
     assert "recovery" in {r["phase"] for r in child["checkpoints"]}
     # the graph writes phase itself: setting it is refused with what to do instead
-    assert main(["fork", "t1", "--checkpoint", mid["checkpoint_id"], "--set", 'phase="recovery"', "--thread", "t3", "--db", str(db)]) == 2
+    assert (
+        main(
+            [
+                "fork",
+                "t1",
+                "--checkpoint",
+                mid["checkpoint_id"],
+                "--set",
+                'phase="recovery"',
+                "--thread",
+                "t3",
+                "--db",
+                str(db),
+            ]
+        )
+        == 2
+    )
     assert "set signal" in capsys.readouterr().err
 
 
@@ -124,7 +140,17 @@ def test_trace_lists_tool_calls(
         if s["kind"] in parent_kind and s["parent_id"] is not None:
             assert by_id[s["parent_id"]]["kind"] == parent_kind[s["kind"]], s
     step2 = {s["tool"] for s in spans if s["kind"] == "node"}
-    assert step2 == {"observe", "geometry", "perceive", "fuse_map", "track_constraints", "plan", "act", "monitor", "commit_map"}
+    assert step2 == {
+        "observe",
+        "geometry",
+        "perceive",
+        "fuse_map",
+        "track_constraints",
+        "plan",
+        "act",
+        "monitor",
+        "commit_map",
+    }
     assert main(["trace", "t1", "--db", str(db), "--step", "2"]) == 0
     tree = capsys.readouterr().out
     assert "navigation.observe" in tree and "navigation.commit_map" in tree and "env.act" in tree

@@ -83,7 +83,9 @@ def test_plain_langgraph_time_travel_replays_exactly(tmp_path: Path, reference: 
         again = agent.graph.invoke(None, mid.config, context=agent.context)
         assert again["action_history"] == reference
         # and a fork into a new thread with LangGraph's update_state
-        forked = agent.graph.update_state(agent.config("t-fork"), {**mid.values, "signal": "failure"}, as_node="navigation")
+        forked = agent.graph.update_state(
+            agent.config("t-fork"), {**mid.values, "signal": "failure"}, as_node="navigation"
+        )
         out = agent.graph.invoke(None, forked, context=agent.context)
     assert out["done"] and out["recovery_attempts"] >= 1
     assert out["action_history"][:2] == reference[:2]

@@ -73,7 +73,12 @@ def test_sdk_runs_streams_reads_history_and_forks(server: str) -> None:
     tid = thread["thread_id"]
     updates = list(client.runs.stream(tid, "lgvln", input=REQUEST, stream_mode="updates"))
     nodes = [next(iter(u.data)) for u in updates if u.event == "updates" and isinstance(u.data, dict)]
-    assert nodes[0] == "episode" and "instruction" in nodes and "navigation" in nodes and nodes[-1] == "termination"
+    assert (
+        nodes[0] == "episode"
+        and "instruction" in nodes
+        and "navigation" in nodes
+        and nodes[-1] == "termination"
+    )
     final = client.threads.get_state(tid)["values"]
     assert final["done"] is True and 0 < len(final["action_history"]) <= REQUEST["max_actions"]
     assert final["record"]["metrics"]["steps_taken"] == len(final["action_history"])

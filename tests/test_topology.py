@@ -35,13 +35,24 @@ def test_the_shipped_topologies_are_valid() -> None:
 
 def test_a_route_must_map_every_outcome_of_its_router(tmp_path: Path) -> None:
     # the example: recovery left out of the navigation route
-    topo = default_topology().route("navigation", {"continue": "navigation", "stop": "termination", "budget": "termination"})
+    topo = default_topology().route(
+        "navigation", {"continue": "navigation", "stop": "termination", "budget": "termination"}
+    )
     assert "omits outcome 'failure' of router after_navigation" in _problems(topo)
-    topo = default_topology().route("navigation", {"continue": "navigation", "failure": "recovery", "stop": "termination", "budget": "termination", "flying": "recovery"})
+    topo = default_topology().route(
+        "navigation",
+        {
+            "continue": "navigation",
+            "failure": "recovery",
+            "stop": "termination",
+            "budget": "termination",
+            "flying": "recovery",
+        },
+    )
     assert "maps 'flying', which router after_navigation never returns" in _problems(topo)
     old = tmp_path / "old.toml"
     old.write_text('[routes.navigation]\ntargets = ["navigation", "termination"]\n')
-    with pytest.raises(TopologyError, match="old format.*continue, failure, stop, budget"):
+    with pytest.raises(TopologyError, match=r"old format.*continue, failure, stop, budget"):
         load_topology(old, default_topology())
 
 
@@ -49,14 +60,25 @@ def test_reads_are_checked_in_execution_order() -> None:
     topo = default_topology()
     topo.subgraphs["navigation"] = ["observe", "geometry", "fuse_map", "act", "plan", "monitor", "commit_map"]
     text = _problems(topo)
-    assert "navigation.act reads 'pending_action' of this run before any node of navigation writes it (written by plan" in text
+    assert (
+        "navigation.act reads 'pending_action' of this run before any node of navigation writes it "
+        "(written by plan" in text
+    )
     topo.subgraphs["navigation"] = ["observe", "fuse_map", "geometry", "plan", "act", "monitor", "commit_map"]
-    assert "navigation.fuse_map takes step value 'frame' before any node of navigation gives it (given by geometry" in _problems(topo)
+    assert (
+        "navigation.fuse_map takes step value 'frame' before any node of navigation gives it "
+        "(given by geometry" in _problems(topo)
+    )
     # constraint tracking needs its trackers started by the initial orientation
     topo = default_topology().remove("initialization", "initial_orientation")
-    assert "track_constraints reads 'constraint_states', which no node writes before it on every path" in _problems(topo)
+    assert (
+        "track_constraints reads 'constraint_states', which no node writes before it on every path"
+        in _problems(topo)
+    )
     # a loop of subgraphs that never acts would never spend the budget
-    assert "take no action" in _problems(default_topology().remove("navigation", "act").remove("recovery", "recovery_execute"))
+    assert "take no action" in _problems(
+        default_topology().remove("navigation", "act").remove("recovery", "recovery_execute")
+    )
     # removing perception is a valid ablation: its step value is optional
     assert check_topology(default_topology().remove("navigation", "perceive")) == []
 
@@ -64,11 +86,16 @@ def test_reads_are_checked_in_execution_order() -> None:
 def test_signals_must_be_outputs_of_the_router() -> None:
     topo = default_topology()
     topo.subgraphs["recovery"] = [*topo.subgraphs["recovery"][:-1], "monitor", "commit_map_recovery"]
-    assert "recovery.monitor may end the run with signal 'failure', which router after_recovery does not return" in _problems(topo)
+    assert (
+        "recovery.monitor may end the run with signal 'failure', which router after_recovery does not return"
+        in _problems(topo)
+    )
 
 
 def test_bad_anchor_lists_the_valid_names(tmp_path: Path) -> None:
-    with pytest.raises(TopologyError, match=r"navigation has no node 'planner' \(its nodes: observe, geometry"):
+    with pytest.raises(
+        TopologyError, match=r"navigation has no node 'planner' \(its nodes: observe, geometry"
+    ):
         default_topology().insert_before("navigation", "planner", "record_failure")
     f = tmp_path / "bad.toml"
     f.write_text('[[insert]]\nsubgraph = "navigation"\nbefore = "planner"\nnode = "record_failure"\n')
@@ -106,7 +133,10 @@ def test_plugin_nodes_from_a_topology_file(tmp_path: Path, capsys: pytest.Captur
     assert report["topology"]["plugins"] == ["my_probe_nodes"]
     assert main(["graph", "nodes", "--topology", str(topo_file), "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
-    assert rows["count_steps"]["subgraphs"] == ["navigation"] and rows["count_steps"]["module"] == "my_probe_nodes"
+    assert (
+        rows["count_steps"]["subgraphs"] == ["navigation"]
+        and rows["count_steps"]["module"] == "my_probe_nodes"
+    )
     assert rows["count_steps"]["doc"] == "Logs every decision step (a researcher's probe)."
     assert rows["plan"]["emits"] == ["stop"] and rows["geometry"]["gives"] == ["frame"]
     assert main(["graph", "show", "--topology", str(topo_file), "--format", "json"]) == 0
@@ -162,7 +192,9 @@ def world() -> object:
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(topo=edits())
-def test_edits_that_pass_the_check_run(topo: Topology, world: tuple[object, object], tmp_path_factory: pytest.TempPathFactory) -> None:
+def test_edits_that_pass_the_check_run(
+    topo: Topology, world: tuple[object, object], tmp_path_factory: pytest.TempPathFactory
+) -> None:
     from langgraph.errors import GraphRecursionError
 
     from evals.agent import RunSpec, build_runner
@@ -174,11 +206,17 @@ def test_edits_that_pass_the_check_run(topo: Topology, world: tuple[object, obje
     db = tmp_path_factory.mktemp("prop") / "p.db"
     with open_store(str(db)) as store:
         runner, ep = build_runner(
-            RunSpec(episode_id=1, profile="oracle", max_actions=3), store, episodes=episodes, env=env, topology=topo  # type: ignore[arg-type]
+            RunSpec(episode_id=1, profile="oracle", max_actions=3),
+            store,
+            episodes=episodes,
+            env=env,
+            topology=topo,  # type: ignore[arg-type]
         )
         try:
             out = runner.graph.invoke(
-                __import__("graph.state", fromlist=["initial_state"]).initial_state("1", ep.instruction.instruction_text, 1),
+                __import__("graph.state", fromlist=["initial_state"]).initial_state(
+                    "1", ep.instruction.instruction_text, 1
+                ),
                 {"configurable": {"thread_id": "p"}, "recursion_limit": 400},
                 context=runner.ctx,
             )

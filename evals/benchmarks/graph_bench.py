@@ -58,7 +58,6 @@ def run_graph_case(granularity: str, max_actions: int, episode_id: int = 1) -> d
         tracer = tracing.Tracer([mem])
         tracing.set_tracer(tracer)
         runner.ctx.tracer = tracer
-        runner._prepare(None)
         state = initial_state(str(ep.episode_id), ep.instruction.instruction_text, ep.episode_id)
         chain = runner.topology.subgraphs["navigation"]
         last_node = "navigation" if granularity == "step" else f"navigation.{chain[-1]}"
@@ -67,7 +66,8 @@ def run_graph_case(granularity: str, max_actions: int, episode_id: int = 1) -> d
         for chunk in runner.graph.stream(state, cfg, context=runner.ctx, stream_mode="updates"):
             if last_node in chunk or any(k.startswith("initialization") for k in chunk):
                 marks.append(time.time())
-        spans = [(s.started_unix_s, s.started_unix_s + s.duration_ms / 1e3) for s in mem.spans]
+        # tool and model calls only: the node / step spans cover the whole step
+        spans = [(s.started_unix_s, s.started_unix_s + s.duration_ms / 1e3) for s in mem.spans if s.is_call]
         over = []
         for a, b in itertools.pairwise(marks):
             inside = [(max(x, a), min(y, b)) for x, y in spans if y > a and x < b]

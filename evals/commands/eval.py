@@ -194,7 +194,9 @@ def add_episode_parser_options(p: Any) -> None:
         help="instruction parser: rules (offline default), llm or hybrid (a chat model, needs --model and "
         "the `llm` extra); its output is checkpointed, a resume never calls the model again",
     )
-    p.add_argument("--model", metavar="PROVIDER:NAME", help="chat model for --parser llm|hybrid, e.g. openai:gpt-4o-mini")
+    p.add_argument(
+        "--model", metavar="PROVIDER:NAME", help="chat model for --parser llm|hybrid, e.g. openai:gpt-4o-mini"
+    )
 
 
 def add_nav(eval_sub: Any) -> None:
@@ -237,7 +239,9 @@ def add_nav(eval_sub: Any) -> None:
     p.add_argument("--seed", type=int, default=0, help="episode generation (and baseline) seed")
     p.add_argument("--max-actions", type=int, help="action budget (default: the paper's 150)")
     p.add_argument(
-        "--topology", metavar="FILE", help="TOML/YAML file editing the graph agent's topology (plugins allowed)"
+        "--topology",
+        metavar="FILE",
+        help="TOML/YAML file editing the graph agent's topology (plugins allowed)",
     )
     add_episode_parser_options(p)
     p.add_argument("--limit", type=int, help="only the first N episodes")

@@ -169,11 +169,20 @@ def cmd_history(args: argparse.Namespace) -> int:
         rows = runner.history(args.thread)
         parent = load_thread_meta(store, args.thread).get("forked_from")
     if args.json:
-        print(json.dumps({"thread": args.thread, "forked_from": parent, "checkpoints": [r.to_json() for r in rows]}))
+        print(
+            json.dumps(
+                {"thread": args.thread, "forked_from": parent, "checkpoints": [r.to_json() for r in rows]}
+            )
+        )
         return 0
     if parent:
-        print(f"thread {args.thread}: forked from thread {parent['thread']} at checkpoint {parent['checkpoint_id']}")
-    print(f"{'checkpoint_id':38s} {'step':>4s} {'ran':14s} {'signal':13s} {'next':24s} {'sub':>3s} pose (x, z)")
+        print(
+            f"thread {args.thread}: forked from thread {parent['thread']} "
+            f"at checkpoint {parent['checkpoint_id']}"
+        )
+    print(
+        f"{'checkpoint_id':38s} {'step':>4s} {'ran':14s} {'signal':13s} {'next':24s} {'sub':>3s} pose (x, z)"
+    )
     for r in rows:
         x, z = (r.pose[5], r.pose[7]) if len(r.pose) == 8 else (float("nan"), float("nan"))
         print(
@@ -246,7 +255,9 @@ def _print_tree(spans: list[Any]) -> None:
         pad = "  " * depth
         status = "" if s.ok else f"  ERROR {s.error}"
         if s.is_call:
-            extra = ", ".join(f"{k}={v}" for k, v in s.attrs.items()) if s.kind == "llm" else ", ".join(s.inputs)
+            extra = (
+                ", ".join(f"{k}={v}" for k, v in s.attrs.items()) if s.kind == "llm" else ", ".join(s.inputs)
+            )
             print(f"{pad}{s.tool:{max(1, 48 - len(pad))}s} {s.duration_ms:9.2f} ms{status}  {extra[:60]}")
         else:
             label = s.tool if s.kind != "node" else f"{s.subgraph}.{s.tool}"
@@ -310,7 +321,12 @@ def cmd_graph(args: argparse.Namespace) -> int:
         if args.json:
             print(
                 json.dumps(
-                    {"ok": not problems, "problems": problems, "unreachable": unreachable, "topology": topo.as_dict()}
+                    {
+                        "ok": not problems,
+                        "problems": problems,
+                        "unreachable": unreachable,
+                        "topology": topo.as_dict(),
+                    }
                 )
             )
         elif problems:
@@ -364,12 +380,18 @@ def cmd_map(args: argparse.Namespace) -> int:
         runner = inspect_runner(store, args.thread)
         spec = spec_of_thread(store, args.thread)
         episode = next((e for e in load_run_episodes(spec) if e.episode_id == spec.episode_id), None)
-        out = Path(args.out or f"runs/{''.join(c if c.isalnum() or c in '-_.' else '_' for c in args.thread)}_map.png")
+        out = Path(
+            args.out
+            or f"runs/{''.join(c if c.isalnum() or c in '-_.' else '_' for c in args.thread)}_map.png"
+        )
         info = draw_thread_map(runner, store, args.thread, out, step=args.step, episode=episode)
     if args.json:
         print(json.dumps(info))
     else:
-        print(f"wrote {info['png']} (thread {args.thread}, step {info['step']}, checkpoint {info['checkpoint_id']})")
+        print(
+            f"wrote {info['png']} (thread {args.thread}, step {info['step']}, "
+            f"checkpoint {info['checkpoint_id']})"
+        )
     return 0
 
 
@@ -456,7 +478,10 @@ def register(sub: Any) -> None:
     common(p)
     p.set_defaults(func=_guard(cmd_map))
 
-    p = sub.add_parser("trace", help="the span tree of a thread (episode, steps, subgraphs, nodes, calls), or per-tool timing")
+    p = sub.add_parser(
+        "trace",
+        help="the span tree of a thread (episode, steps, subgraphs, nodes, calls), or per-tool timing",
+    )
     p.add_argument("thread")
     p.add_argument("--step", type=int, help="only this decision step")
     p.add_argument("--summary", action="store_true", help="count, total, p50, p95 ms per tool")
@@ -480,7 +505,9 @@ def register(sub: Any) -> None:
     s.add_argument("--out", help="PNG output path (format png)")
     s.add_argument("--json", action="store_true", help="the same as --format json")
     s.set_defaults(func=_guard(_graph_show))
-    n = gs.add_parser("nodes", help="every registered node: reads, writes, step values, signals, subgraphs using it")
+    n = gs.add_parser(
+        "nodes", help="every registered node: reads, writes, step values, signals, subgraphs using it"
+    )
     n.add_argument("--topology", metavar="FILE", help=topo_help)
     n.add_argument("--json", action="store_true", help="print JSON")
     n.set_defaults(func=_guard(cmd_graph))

@@ -45,7 +45,12 @@ def default_topology() -> Topology:
             "navigation": Route(
                 "navigation",
                 "after_navigation",
-                {"continue": "navigation", "failure": "recovery", "stop": "termination", "budget": "termination"},
+                {
+                    "continue": "navigation",
+                    "failure": "recovery",
+                    "stop": "termination",
+                    "budget": "termination",
+                },
             ),
             "recovery": Route(
                 "recovery",

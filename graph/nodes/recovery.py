@@ -216,7 +216,15 @@ def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[st
 
 @node(
     "recovery_check",
-    reads={"recovery_control", "step", "signal", "perception_cache", "T_body_to_world", "waypoint", "waypoint_history"},
+    reads={
+        "recovery_control",
+        "step",
+        "signal",
+        "perception_cache",
+        "T_body_to_world",
+        "waypoint",
+        "waypoint_history",
+    },
     emits={"retry", "recovered", "budget"},
     writes={
         "stagnation",

@@ -34,7 +34,7 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         return {"outcome": "instruction_complete"}
     if ctx.config.actions.budget_spent(state["step"]):
         return {"outcome": "budget_exhausted"}
-    if (state["came_from"] or ["", None])[1] == "failure":  # a failure routed straight here (no recovery)
+    if (state["came_from"] or ["", ""])[1] == "failure":  # a failure routed straight here (no recovery)
         return {"outcome": "unrecoverable"}
     return {"outcome": "stopped"}
 

@@ -26,8 +26,24 @@ REJECTED = "stop_rejected"
 
 @node(
     "verify_stop",
-    reads={"vocabulary", "failure_log", "step", "action_history", "geometry_state", "targets", "sub_instructions"},
-    writes={"failure_log", "env_state", "step", "action_history", "last_outcome", "geometry_state", "targets"},
+    reads={
+        "vocabulary",
+        "failure_log",
+        "step",
+        "action_history",
+        "geometry_state",
+        "targets",
+        "sub_instructions",
+    },
+    writes={
+        "failure_log",
+        "env_state",
+        "step",
+        "action_history",
+        "last_outcome",
+        "geometry_state",
+        "targets",
+    },
     emits={"confirmed", "rejected"},
 )
 def verify_stop(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
