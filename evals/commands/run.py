@@ -278,7 +278,14 @@ def cmd_trace(args: argparse.Namespace) -> int:
         return _fail(f"no trace for thread {args.thread!r} (expected {path})")
     spans = tracing.read_jsonl(path)
     if args.step is not None:
-        spans = [s for s in spans if s.step == args.step]
+        # the step's spans and everything inside them (a recovery's inner steps included)
+        keep = {s.span_id for s in spans if s.step == args.step}
+        grew = True
+        while grew:
+            more = {s.span_id for s in spans if s.parent_id in keep and s.span_id not in keep}
+            keep |= more
+            grew = bool(more)
+        spans = [s for s in spans if s.span_id in keep or (s.span_id is None and s.step == args.step)]
     if args.summary:
         stats = summary_table(spans)
         if args.json:
