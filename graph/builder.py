@@ -18,7 +18,8 @@ Every node runs inside a wrapper that
   clears the step values and sets ``phase`` / ``signal`` / ``came_from``;
 - holds the node to its declaration: it sees only the state keys it reads, may return only the
   keys it writes and the signals it emits, and reads or gives only its declared step values;
-- opens the trace spans episode -> step -> subgraph -> node around it (``graph.tracing``).
+- opens the trace spans episode -> step -> subgraph -> node around it on the process tracer
+  (``graph.tracing.get_tracer``, where every tool call goes).
 """
 
 from __future__ import annotations
@@ -121,9 +122,7 @@ def _wrap(
         else:
             raise TopologyError("this graph needs a RunContext as its context (graph.context.RunContext)")
         thread = _thread_of(runtime)
-        tracer = ctx.tracer
-        if tracing.get_tracer() is not tracer:
-            tracing.set_tracer(tracer)
+        tracer = tracing.get_tracer()  # the process tracer, as every tool call uses it
         entry: dict[str, Any] = {}
         if first:
             if ctx.synced != state_digest(thread, state):
