@@ -185,7 +185,7 @@ class NaviCapture:
 
     # ---- the environment tap -------------------------------------------------------------------
     def act(self, action: int, *, scan: bool = False) -> Any:
-        fp = self.runner.ctx.scratch.values.get("frame")
+        fp = self.runner.ctx.step.peek("frame")
         if self.captured is None and fp is not None and not scan:
             self.captured = self._capture_unplanned(fp)
         raise CaptureDoneError
@@ -215,7 +215,7 @@ class NaviCapture:
         text = str(subs[index]["text"]) if 0 <= index < len(subs) else "(all sub-instructions done)"
         vocabs = values.get("vocabulary", [])
         vocab = vocabs[index] if 0 <= index < len(vocabs) else {}
-        p = ctx.scratch.values.get("perception")
+        p = ctx.step.peek("perception")
         plan = plan or {}
         sel = (plan.get("selection") or {}).get("xz")
         t = fp.T_cam_to_world.translation
