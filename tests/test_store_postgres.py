@@ -203,7 +203,7 @@ def test_episode_killed_and_resumed_through_postgres(pg_url: str, tmp_path: Path
     resumed = _json(_cli(["resume", "k", "--db", url, "--json"], tmp_path))
     assert resumed["actions"] == reference["actions"]
     assert resumed["metrics"] == reference["metrics"]
-    history = _json(_cli(["history", "k", "--db", url, "--json"], tmp_path))
+    history = _json(_cli(["history", "k", "--db", url, "--json"], tmp_path))["checkpoints"]
     assert len(history) >= reference["steps"] and history[-1]["node"] is None
     assert [r["step"] for r in history] == sorted(r["step"] for r in history)
     with open_store(url) as store:
