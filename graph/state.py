@@ -12,9 +12,7 @@ about +y, 0 looking along -z (Habitat).
 
 from __future__ import annotations
 
-from typing import Any, Literal, NotRequired, TypedDict
-
-Phase = Literal["initialization", "navigation", "recovery", "termination", "done"]
+from typing import Any, NotRequired, TypedDict
 
 #: bounded history lengths (entries); histories are persistent but must not grow with the episode
 HISTORY_LIMIT = 64
@@ -27,7 +25,14 @@ class AgentState(TypedDict):
     episode_id: str
     instruction: str
     seed: int
-    phase: Phase
+    # ---- routing (written by the graph builder, see graph.topology) ----------------------------
+    phase: str  # the subgraph in progress (the last one that started)
+    signal: str | None  # what this subgraph run concluded (None: its router's default); the route
+    #                     table maps it to the next subgraph
+    came_from: list[str] | None  # [subgraph, signal] that routed to the subgraph in progress
+    # what a served run was asked for (evals.serve: episode, split, profile, ...), so that any
+    # process can rebuild the episode's world from the thread alone
+    request: NotRequired[dict[str, Any] | None]
     # parsed instruction: list of SubInstruction JSON documents (graph.instructions schema)
     sub_instructions: list[dict[str, Any]]
     destination: NotRequired[str | None]
@@ -80,7 +85,9 @@ def initial_state(episode_id: str, instruction: str, seed: int) -> AgentState:
         episode_id=episode_id,
         instruction=instruction,
         seed=seed,
-        phase="initialization",
+        phase="start",
+        signal=None,
+        came_from=None,
         sub_instructions=[],
         destination=None,
         active_index=0,
