@@ -13,6 +13,9 @@ Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, prof
   its resumed part), ``errors`` and ``error_episodes`` (episodes whose run raised; their records
   say why) and ``run``; means over the selected episodes, in episode-id order, so the numbers do
   not depend on the worker count. ``lgvln eval nav`` exits with status 1 when an episode errored.
+  ``ci95``: per rate (``sr``, ``osr``, ``spl``, ``ndtw``, ``sdtw``, ``ne_m``) the estimate, its 95 %
+  interval (``low``, ``high``), the episode count and the method (Wilson for SR / OSR, seeded
+  bootstrap of the mean for the others; :mod:`evals.stats`).
 - ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget);
   rerunning into a DIR of another run is an error.
 - graph agents (``lgvln`` and its variants, ``frontier``): checkpoints in ``--db`` (default
@@ -51,6 +54,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from evals.datasets.r2r_ce import Episode
+from evals.stats import rate_intervals, wilson_interval
 
 AgentName = Literal["lgvln", "random", "forward", "frontier", "follower"]
 AGENTS: tuple[AgentName, ...] = ("lgvln", "random", "forward", "frontier", "follower")
@@ -61,8 +65,8 @@ ACTION_NAMES = ("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT")
 #: the named ablations of the graph agent: configuration overrides and/or a topology
 VARIANTS: dict[str, str] = {
     "default": "the paper's graph and configuration",
-    "no_recovery": "R_max = 0: the recovery subgraph only counts the attempt, a detected failure ends the "
-    "episode as unrecoverable",
+    "no_recovery": "graph/topologies/no_recovery.toml: a detected failure ends the episode as unrecoverable "
+    "(the recovery subgraph is never entered)",
     "no_hysteresis": "waypoint hysteresis off (mapping.hysteresis_margin = 0)",
     "no_scheduling": "semantic perception at every step that changes the pose (tau_p, tau_psi ~ 0)",
     "beta_a=0": "no descriptor (CleanDIFT) term in the value map (perception.beta_a = 0)",
@@ -105,6 +109,9 @@ class NavRun:
     episodes: str | None = None
     episode_seed: int = 0
     max_actions: int | None = None
+    topology: str | None = None  # a topology file editing the graph agent (plugins allowed)
+    parser: str = "rules"  # instruction parser of the graph agent: rules | llm | hybrid
+    model: str | None = None  # provider:name of the chat model for llm / hybrid
 
     def __post_init__(self) -> None:
         if self.agent not in AGENTS:
@@ -115,6 +122,14 @@ class NavRun:
             raise NavEvalError(f"variants and --set apply to the graph agent 'lgvln', not to {self.agent!r}")
         if self.max_actions is not None and self.max_actions <= 0:
             raise NavEvalError(f"max_actions must be positive, got {self.max_actions}")
+        if self.agent != "lgvln" and (self.topology or self.parser != "rules"):
+            raise NavEvalError(
+                f"--topology and --parser apply to the graph agent 'lgvln', not to {self.agent!r}"
+            )
+        if self.topology and self.variant != "default":
+            raise NavEvalError("--topology edits the default graph; it cannot be combined with --variant")
+        if self.parser != "rules" and not self.model:
+            raise NavEvalError(f"--parser {self.parser} needs --model provider:name")
         config_for(self)  # unknown or invalid overrides fail here, before any work
 
     @property
@@ -148,6 +163,8 @@ class NavRun:
             "per_house": None if self.episodes else self.per_house,
             "episode_seed": self.episode_seed,
             "max_actions": self.max_actions,
+            **({"topology": _topology_digest(self.topology)} if self.topology else {}),
+            **({"parser": self.parser, "model": self.model} if self.parser != "rules" else {}),
         }
 
     def thread(self, episode_id: int, digest: str) -> str:
@@ -196,6 +213,19 @@ def identity_digest(identity: dict[str, Any]) -> str:
     from graph.store import blob_hash, json_bytes
 
     return blob_hash(json_bytes(identity))[:THREAD_DIGEST_CHARS]
+
+
+def _topology_digest(path: str) -> dict[str, str]:
+    """A topology file as a run's identity: its name and a digest of its text."""
+    import hashlib
+
+    from graph.topology import TopologySource
+
+    src = TopologySource.read(path)
+    return {
+        "file": Path(path).name,
+        "blake2b": hashlib.blake2b(src.text.encode(), digest_size=12).hexdigest(),
+    }
 
 
 def _parse_value(text: str) -> Any:
@@ -263,6 +293,10 @@ def topology_for_run(run: NavRun) -> Any:
         return frontier_topology()
     if run.variant == "no_recovery":
         return no_recovery_topology()
+    if run.topology:
+        from evals.agent import topology_for_file
+
+        return topology_for_file(run.topology)
     return default_topology()
 
 
@@ -424,6 +458,9 @@ class Worker:
             per_house=run.per_house,
             episode_seed=run.episode_seed,
             max_actions=run.max_actions,
+            topology=run.topology,
+            parser=run.parser,
+            model=run.model,
         )
         thread = self.thread(ep.episode_id)
         runner, _ = build_runner(
@@ -609,6 +646,7 @@ def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "sec_per_episode": float(sum(float(r["sec"]) for r in recs) / n) if n else math.nan,
         "errors": len(errored),
         "error_episodes": errored,
+        "ci95": rate_intervals([r["metrics"] for r in recs]),
         "run": run.run_dict(),
     }
 
@@ -819,9 +857,11 @@ def evaluate(
     successes = sum(float(r["metrics"]["success"]) for r in done.values())
 
     def _sr() -> str:
-        return f"{successes / max(1, len(done)):.3f}"
+        """SR with its Wilson 95 % interval over the episodes finished so far."""
+        iv = wilson_interval(round(successes), len(done))
+        return "SR -" if not done else f"SR {iv.estimate:.3f} [{iv.low:.2f}, {iv.high:.2f}] n={iv.n}"
 
-    bar.set_postfix(SR=_sr())
+    bar.set_postfix_str(_sr())
     writer = RecordWriter(jsonl)
     try:
         if todo:
@@ -835,7 +875,7 @@ def evaluate(
                 done[int(rec["episode_id"])] = rec
                 successes += float(rec["metrics"]["success"])
                 bar.update(1)
-                bar.set_postfix(SR=_sr())
+                bar.set_postfix_str(_sr())
     finally:
         writer.close()
         bar.close()

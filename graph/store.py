@@ -42,11 +42,11 @@ import time
 import urllib.parse
 import uuid
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import AsyncIterator, Iterable, Iterator, Sequence
+from contextlib import asynccontextmanager, contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import ormsgpack
 import zstandard
@@ -183,6 +183,13 @@ def _refusal(location: str, thread: Any, checkpoint: Any, exc: RefusedValueError
     )
 
 
+#: the thread and checkpoint of a stored value (a checkpoint row, else a task write)
+_LOCATE_SQL = (
+    "SELECT thread_id, checkpoint_id FROM checkpoints WHERE checkpoint = ? UNION ALL "
+    "SELECT thread_id, checkpoint_id FROM writes WHERE value = ? LIMIT 1"
+)
+
+
 class _StrictSqliteSaver(SqliteSaver):
     """``SqliteSaver`` whose refused values name their thread and checkpoint."""
 
@@ -194,11 +201,7 @@ class _StrictSqliteSaver(SqliteSaver):
         conf = (config or {}).get("configurable", {})
         thread, checkpoint = conf.get("thread_id"), conf.get("checkpoint_id")
         with self.lock:
-            row = self.conn.execute(
-                "SELECT thread_id, checkpoint_id FROM checkpoints WHERE checkpoint = ? UNION ALL "
-                "SELECT thread_id, checkpoint_id FROM writes WHERE value = ? LIMIT 1",
-                (exc.payload, exc.payload),
-            ).fetchone()
+            row = self.conn.execute(_LOCATE_SQL, (exc.payload, exc.payload)).fetchone()
         if row is not None:
             thread, checkpoint = row
         return _refusal(self.location, thread, checkpoint, exc)
@@ -808,3 +811,133 @@ def open_store(url_or_path: str) -> CheckpointStoreBase:
     if is_server_url(url_or_path):
         return PostgresStore(url_or_path)
     return CheckpointStore(url_or_path)
+
+
+# ---- other homes of the blobs and async savers ---------------------------------------------------
+
+
+class BlobStore(Protocol):
+    """What the nodes need of a store: content-addressed blobs (map tiles, value caches). A
+    :class:`CheckpointStoreBase` is one; under the Agent Server, which owns the checkpoints, the
+    store LangGraph hands the nodes is another (:class:`LangGraphBlobStore`)."""
+
+    location: str
+
+    def put_blob(self, data: bytes, digest: str | None = None) -> str: ...
+
+    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None: ...
+
+    def get_blob(self, digest: str) -> bytes: ...
+
+    def get_json(self, digest: str) -> Any: ...
+
+
+class LangGraphBlobStore:
+    """Blobs in a LangGraph ``BaseStore`` (``runtime.store``: the Agent Server's, or an
+    ``InMemoryStore``): namespace ``("lgvln", "blobs")``, key the content hash, value
+    ``{"size", "codec", "data"}`` with the payload base64-encoded (store values are JSON)."""
+
+    NAMESPACE = ("lgvln", "blobs")
+
+    def __init__(self, store: Any) -> None:
+        self.store = store
+        self.location = f"LangGraph store {type(store).__name__}"
+
+    def put_blob(self, data: bytes, digest: str | None = None) -> str:
+        digest = digest or blob_hash(data)
+        self.put_blobs([(digest, data)])
+        return digest
+
+    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
+        import base64
+
+        for digest, data in items:
+            codec, payload = encode_blob(data)
+            value = {"size": len(data), "codec": codec, "data": base64.b64encode(payload).decode("ascii")}
+            self.store.put(self.NAMESPACE, digest, value, index=False)
+
+    def get_blob(self, digest: str) -> bytes:
+        import base64
+
+        item = self.store.get(self.NAMESPACE, digest)
+        if item is None:
+            raise StoreError(f"blob {digest} is missing from {self.location}")
+        v = item.value
+        return decode_blob(
+            digest, int(v["size"]), int(v["codec"]), base64.b64decode(v["data"]), self.location
+        )
+
+    def get_json(self, digest: str) -> Any:
+        return json.loads(self.get_blob(digest))
+
+
+def checkpoint_serde() -> JsonPlusSerializer:
+    """The serializer of every saver of ours: :class:`StrictSerializer` (no pickle, no msgpack
+    extension, nothing imported or called while reading)."""
+    return StrictSerializer()
+
+
+@asynccontextmanager
+async def async_saver(url_or_path: str) -> AsyncIterator[BaseCheckpointSaver[Any]]:
+    """LangGraph's async saver on the database of :func:`open_store` (``AsyncSqliteSaver`` on the
+    SQLite file, ``AsyncPostgresSaver`` on a server URL), for ``astream`` / ``ainvoke``; the blobs
+    stay in the sync store (nodes are sync functions LangGraph runs in its thread pool)."""
+    # the checks of the sync store first (a foreign file is refused untouched), and our schema
+    open_store(url_or_path).close()
+    if is_server_url(url_or_path):
+        try:
+            from langgraph.checkpoint.postgres.aio import AsyncPostgresSaver
+        except ImportError as exc:
+            raise StoreError("an async PostgreSQL saver needs the postgres extra") from exc
+        location = _redact(url_or_path)
+
+        class _StrictAsyncPostgresSaver(AsyncPostgresSaver):
+            async def _load_checkpoint_tuple(self, value: Any) -> CheckpointTuple:
+                try:
+                    return await super()._load_checkpoint_tuple(value)
+                except RefusedValueError as exc:
+                    raise _refusal(location, value["thread_id"], value["checkpoint_id"], exc) from None
+
+        async with _StrictAsyncPostgresSaver.from_conn_string(url_or_path, serde=checkpoint_serde()) as pg:
+            await pg.setup()
+            yield pg
+        return
+    import aiosqlite
+    from langgraph.checkpoint.sqlite.aio import AsyncSqliteSaver
+
+    class _StrictAsyncSqliteSaver(AsyncSqliteSaver):
+        """``AsyncSqliteSaver`` whose refused values name their thread and checkpoint."""
+
+        async def _located(self, exc: RefusedValueError, config: RunnableConfig | None) -> StoreError:
+            conf = (config or {}).get("configurable", {})
+            thread, checkpoint = conf.get("thread_id"), conf.get("checkpoint_id")
+            async with self.lock, self.conn.execute(_LOCATE_SQL, (exc.payload, exc.payload)) as cur:
+                row = await cur.fetchone()
+            if row is not None:
+                thread, checkpoint = row
+            return _refusal(url_or_path, thread, checkpoint, exc)
+
+        async def aget_tuple(self, config: RunnableConfig) -> CheckpointTuple | None:
+            try:
+                return await super().aget_tuple(config)
+            except RefusedValueError as exc:
+                raise await self._located(exc, config) from None
+
+        async def alist(
+            self,
+            config: RunnableConfig | None,
+            *,
+            filter: dict[str, Any] | None = None,
+            before: RunnableConfig | None = None,
+            limit: int | None = None,
+        ) -> AsyncIterator[CheckpointTuple]:
+            try:
+                async for item in super().alist(config, filter=filter, before=before, limit=limit):
+                    yield item
+            except RefusedValueError as exc:
+                raise await self._located(exc, config) from None
+
+    async with aiosqlite.connect(url_or_path) as conn:
+        saver = _StrictAsyncSqliteSaver(conn, serde=checkpoint_serde())
+        await saver.setup()
+        yield saver

@@ -32,8 +32,6 @@ from evals.nav_eval import (
     read_records,
 )
 from graph.config import AgentConfig
-from graph.routing import ROUTERS
-from graph.state import STATE_KEYS
 from graph.topology import check_topology
 
 RECORD_KEYS = {
@@ -64,6 +62,7 @@ SUMMARY_KEYS = {
     "sec_per_episode",
     "errors",
     "error_episodes",
+    "ci95",
     "run",
 }
 #: a graph thread: <agent>/<variant>/<12 hex digits of the run identity>/<episode id>
@@ -152,9 +151,10 @@ def test_variants_change_what_they_name() -> None:
         "lgvln/beta_a=0/0123456789ab/7"
     )
     for topo in (frontier_topology(), no_recovery_topology()):
-        assert check_topology(topo, STATE_KEYS, ROUTERS) == []
-    assert no_recovery_topology().subgraphs["recovery"] == ["recovery_level", "commit_map_recovery"]
-    assert "recovery_execute" not in no_recovery_topology().subgraphs["recovery"]
+        assert check_topology(topo) == []
+    # navigation failures go straight to termination: recovery is never entered
+    assert no_recovery_topology().routes["navigation"].on["failure"] == "termination"
+    assert "recovery" not in no_recovery_topology().reachable()
 
 
 # ---- the frontier planner -----------------------------------------------------------------------

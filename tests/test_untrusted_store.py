@@ -29,6 +29,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -283,13 +284,30 @@ def test_a_lease_from_another_host_expires_with_its_heartbeat(
 
 
 def _cut(src: Path, dst: Path, n: int) -> str:
-    """The store as a kill after the ``n``-th checkpoint leaves it (its trace kept whole); returns
-    the id of the checkpoint the resume starts from."""
+    """The store and trace as a kill just before the ``n + 1``-th checkpoint leaves them: the
+    checkpoints up to the ``n``-th, and every span that had ended by then (those of the step that
+    was running included, which the resume runs again). Returns the id of the ``n``-th checkpoint."""
     _copy(src, dst)
-    head = _checkpoint_ids(src)[n - 1]
+    ids = _checkpoint_ids(src)
+    head = ids[n - 1]
     with sqlite3.connect(dst) as conn:
+        kill_at = float("inf")
+        if n < len(ids):
+            (blob,) = conn.execute(
+                "SELECT checkpoint FROM checkpoints WHERE thread_id = ? AND checkpoint_id = ?",
+                (THREAD, ids[n]),
+            ).fetchone()
+            kill_at = datetime.fromisoformat(ormsgpack.unpackb(blob)["ts"]).timestamp()
         conn.execute("DELETE FROM checkpoints WHERE thread_id = ? AND checkpoint_id > ?", (THREAD, head))
         conn.execute("DELETE FROM writes WHERE thread_id = ? AND checkpoint_id >= ?", (THREAD, head))
+    path = trace_file(dst, THREAD)
+    lines = [ln for ln in path.read_text().splitlines() if ln]
+    ended = [
+        ln
+        for ln in lines
+        if (lambda d: d["started_unix_s"] + d["duration_ms"] / 1e3)(json.loads(ln)) <= kill_at
+    ]
+    path.write_text("".join(ln + "\n" for ln in ended))
     return head
 
 
@@ -314,7 +332,8 @@ def test_a_resume_replaces_the_spans_of_the_attempt_it_continues(
     for k in (1, n // 2):
         db = tmp_path / f"cut{k}.db"
         _cut(finished, db, k)
-        assert _span_counts(db) == _span_counts(finished)  # the killed attempt traced every step
+        killed = _span_counts(db)
+        assert not killed - _span_counts(finished) and (k == 1 or sum(killed.values()) > 0)
         status, _, err = _cli(["resume", THREAD, "--db", str(db), "--json"], capsys)
         assert status == 0, err
         _assert_traced_once(db, finished)
@@ -366,7 +385,8 @@ def _threads(db: Path) -> tuple[set[str], set[str]]:
     [
         ('step="abc"', "step: Input should be a valid integer"),
         ("step=1.5", "step: Input should be a valid integer"),
-        ('phase="flying"', "phase: Input should be 'initialization', 'navigation'"),
+        ('signal="flying"', "signal 'flying' is no outcome of the route after navigation"),
+        ('phase="recovery"', "phase is written by the graph itself"),
         ("T_body_to_world=[1, 2]", "a pose is 8 numbers"),
         ("T_body_to_world=[1, 0, 0, 0, 2, 0, 0, 0]", "unit norm"),
         ('done="yes"', "done: Input should be a valid boolean"),
@@ -379,7 +399,7 @@ def test_a_bad_fork_is_one_line_and_leaves_no_thread(
     db = _copy(finished, tmp_path / "fork.db")
     code, out, _ = _cli(["history", THREAD, "--db", str(db), "--json"], capsys)
     assert code == 0
-    rows = json.loads(out.strip().splitlines()[-1])
+    rows = json.loads(out.strip().splitlines()[-1])["checkpoints"]
     mid = next(r for r in rows if r["subgraph"] == "navigation" and r["step"] >= 2)
     before = _threads(db)
     argv = ["fork", THREAD, "--checkpoint", mid["checkpoint_id"], "--set", assignment, "--thread", "f"]
