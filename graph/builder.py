@@ -290,5 +290,7 @@ def build_graph(
             b.add_edge(last[sg], END)
             continue
         router_fn: Any = _inspection_node(route.router) if inspect else ROUTERS[route.router]
-        b.add_conditional_edges(last[sg], router_fn, {o: first[t] for o, t in route.on.items()})
+        # outcomes that cannot occur may lead to subgraphs that were never built (Topology.reachable)
+        path_map = {o: first[t] for o, t in route.on.items() if t in first}
+        b.add_conditional_edges(last[sg], router_fn, path_map)
     return b.compile(checkpointer=checkpointer, name="lgvln")

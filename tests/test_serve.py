@@ -4,6 +4,7 @@ read its history, fork from a checkpoint."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -28,6 +29,17 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _config_outside_clone(workdir: Path) -> Path:
+    """The repo's ``langgraph.json`` with its paths made absolute, placed in ``workdir``: the in-memory
+    runtime keeps its state files in the working directory, which must not be the clone."""
+    cfg = json.loads((ROOT / "langgraph.json").read_text())
+    cfg["dependencies"] = [str((ROOT / d).resolve()) for d in cfg["dependencies"]]
+    cfg["graphs"] = {k: str((ROOT / v).resolve()) if v.startswith(".") else v for k, v in cfg["graphs"].items()}
+    out = workdir / "langgraph.json"
+    out.write_text(json.dumps(cfg))
+    return out
+
+
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     port = _free_port()
@@ -36,8 +48,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     env = {**os.environ, "LANGGRAPH_CLI_NO_ANALYTICS": "1", "LANGSMITH_TRACING": "false"}
     with log.open("w") as fh:
         proc = subprocess.Popen(
-            [str(exe), "dev", "--host", "127.0.0.1", "--port", str(port), "--no-browser", "--no-reload"],
-            cwd=ROOT,
+            [str(exe), "dev", "--config", str(_config_outside_clone(log.parent)), "--host", "127.0.0.1"]
+            + ["--port", str(port)]
+            + ["--no-browser", "--no-reload"],
+            cwd=log.parent,
             stdout=fh,
             stderr=subprocess.STDOUT,
             env=env,

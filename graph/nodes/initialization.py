@@ -58,7 +58,7 @@ def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[s
     }
 
 
-@node("align_entities", reads={"sub_instructions"}, writes={"vocabulary"})
+@node("align_entities", requires={"sub_instructions"}, writes={"vocabulary"})
 def align_entities(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Aligns each sub-instruction's entities with the detector / retrieval vocabulary."""
     from graph.instructions.schema import SubInstruction
