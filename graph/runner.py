@@ -193,8 +193,9 @@ class EpisodeRunner:
         try:
             prepare_context(self.ctx, values)
         except (ValueError, TypeError, KeyError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise RunError(f"the forked state cannot be restored ({sorted(updates)}): {first}") from None
+            raise RunError(
+                f"the forked state cannot be restored ({sorted(updates)}): {_first_line(exc)}"
+            ) from None
         parent = {"thread": thread, "checkpoint_id": checkpoint_id}
         meta = {**self.thread_meta(thread), "forked_from": parent}
         self.save_thread_meta(new_thread, meta)
@@ -294,6 +295,19 @@ class EpisodeRunner:
             if isinstance(rec, tracing.JsonlRecorder) and id(rec) not in done:
                 done.add(id(rec))
                 rec.drop_after(cut)
+
+
+def _first_line(exc: Exception) -> str:
+    """One line of an error: a pydantic validation error by its first field and message."""
+    from pydantic import ValidationError
+
+    if isinstance(exc, ValidationError) and exc.errors():
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+        return f"{exc.title}.{where}: {err['msg']}{more}"
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def due_nodes(snap: StateSnapshot) -> tuple[str, ...]:

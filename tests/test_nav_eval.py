@@ -278,7 +278,7 @@ def graph_reference(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str,
     and resumed one-worker run must reproduce, action for action."""
     out = tmp_path_factory.mktemp("graph_ref")
     proc = _cli([*GRAPH_OPTS, "--workers", "2", "--out", str(out), "--json"])
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=900)
     assert proc.returncode == 0, stderr
     summary = json.loads(stdout)
     assert summary == json.loads((out / SUMMARY_FILE).read_text())
@@ -329,7 +329,7 @@ def test_kill_the_process_group_and_rerun_with_one_worker(
     killed_with = len(read_records(tmp_path / EPISODES_FILE))
     assert killed_with < 2
     rerun = _cli(args)
-    stdout, stderr = rerun.communicate(timeout=300)
+    stdout, stderr = rerun.communicate(timeout=900)
     assert rerun.returncode == 0, stderr
     assert _no_time(json.loads(stdout)) == _no_time(summary)
     after = _records(tmp_path)

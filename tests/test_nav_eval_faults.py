@@ -86,13 +86,13 @@ def test_a_full_store_is_an_error_that_the_rerun_retries_and_runs_share_no_threa
     db = tmp_path / "shared.sqlite"
     run_a = [*GRAPH, "--max-actions", "2", "--db", str(db), "--out", str(out_a), "--json"]
     # 1. the store cannot grow past 300 kB: the first map blobs of the scan fail to write
-    full = _nav(run_a, max_file_bytes=300_000)
+    full = _nav(run_a[:-1], max_file_bytes=300_000)  # the text summary
     assert full.returncode == 1, full.stderr[-2000:]
     (line,) = _error_lines(full.stderr)
     assert "1 of 1 episodes raised (episodes 1)" in line and "rerun the same command" in line
-    summary = json.loads(full.stdout)
+    assert "(1 run now, 0 already done, 1 errored)" in full.stdout, full.stdout
+    summary = json.loads((out_a / SUMMARY_FILE).read_text())
     assert summary["errors"] == 1 and summary["error_episodes"] == [1]
-    assert json.loads((out_a / SUMMARY_FILE).read_text())["errors"] == 1
     (rec,) = _records(out_a).values()
     assert rec["outcome"] == "error" and "StoreError" in rec["error"], rec["error"]
     # 2. space again: the same command retries the episode (an error record is not finished)

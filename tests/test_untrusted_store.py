@@ -390,7 +390,10 @@ def _threads(db: Path) -> tuple[set[str], set[str]]:
         ("T_body_to_world=[1, 2]", "a pose is 8 numbers"),
         ("T_body_to_world=[1, 0, 0, 0, 2, 0, 0, 0]", "unit norm"),
         ('done="yes"', "done: Input should be a valid boolean"),
-        ('env_state={"x": 1}', "the forked state cannot be restored"),
+        (
+            'env_state={"x": 1}',
+            "the forked state cannot be restored (['env_state']): AgentState.episode_id: Field required",
+        ),
     ],
 )
 def test_a_bad_fork_is_one_line_and_leaves_no_thread(

@@ -180,7 +180,8 @@ def _eval_nav(args: argparse.Namespace) -> int:
         f"{s['episodes']} episodes of {s['run']['split']}: SR {s['sr']:.3f}  SPL {s['spl']:.3f}  "
         f"OSR {s['osr']:.3f}  "
         f"NE {s['ne_m']:.2f} m  nDTW {s['ndtw']:.3f}  steps {s['steps_mean']:.1f}  "
-        f"{s['sec_per_episode']:.2f} s/episode  ({result.ran} run now, {result.skipped} already done)"
+        f"{s['sec_per_episode']:.2f} s/episode  ({result.ran} run now, {result.skipped} already done, "
+        f"{s['errors']} errored)"
     )
     print(summary_intervals_text(s["ci95"]))
     print(f"records in {result.out}/episodes.jsonl, summary in {result.out}/summary.json")
