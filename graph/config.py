@@ -188,10 +188,11 @@ class EmulatedDepthConfig(_Section):
 
 
 class BackendsConfig(_Section):
-    """Which perception backends run (DESIGN §5) and where real model weights live; not in the paper."""
+    """Which perception backends run (graph/README.md §5) and where real model weights live; not in
+    the paper."""
 
     profile: Literal["oracle", "hybrid", "mono", "models"] = Field(
-        "mono", description="perception profile (DESIGN §5)"
+        "mono", description="perception profile (graph/README.md §5)"
     )
     emulated_depth: EmulatedDepthConfig = Field(default_factory=EmulatedDepthConfig)
     descriptor_stride: int = Field(2, gt=0, description="grid step of the embedded descriptor, pixels")

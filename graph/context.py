@@ -142,5 +142,5 @@ class RunContext:
 
     def rng(self, seed: int, step: int, salt: int) -> np.random.Generator:
         """The generator for one random choice: a pure function of (episode seed, step, purpose), so
-        a resumed step draws exactly what the uninterrupted run drew (DESIGN §4)."""
+        a resumed step draws exactly what the uninterrupted run drew (graph/README.md §4)."""
         return np.random.default_rng([seed, step, salt])

@@ -2,7 +2,7 @@
 a real robot) is adapted to. ``graph`` never imports ``evals``; an adapter there wraps the
 gymnasium env and is handed to the graph through the runtime context.
 
-Frames (DESIGN §6): world y up; the camera looks along -z at identity; ``T_cam_to_world`` maps
+Frames (graph/README.md §6): world y up; the camera looks along -z at identity; ``T_cam_to_world`` maps
 camera coordinates to world coordinates; depth is metric distance along the optical axis.
 """
 

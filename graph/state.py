@@ -1,4 +1,4 @@
-"""The agent's LangGraph state: small, JSON-like, checkpointed once per decision step (DESIGN §4).
+"""The agent's LangGraph state: small, JSON-like, checkpointed once per decision step (graph/README.md §4).
 
 Only plain Python values live here (str, int, float, bool, lists, dicts of those): the checkpoint
 serializer then needs neither pickle nor class imports, and a checkpoint stays a few KB. Arrays live

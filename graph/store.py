@@ -1,6 +1,6 @@
 """The checkpoint store: LangGraph's own checkpointer plus a content-addressed blob store beside it.
 
-Large arrays never enter LangGraph state (DESIGN §4). Map tiles and other arrays are stored here as
+Large arrays never enter LangGraph state (graph/README.md §4). Map tiles and other arrays are stored here as
 ``hash -> bytes`` (hex BLAKE3-256 of the raw bytes, the hash the Rust map already computes for its
 tiles), written once however many checkpoints refer to them; the state keeps only the hash of a
 small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) when that saves

@@ -1,4 +1,4 @@
-"""The navigation subgraph: one decision step (DESIGN §3, paper §Closed-Loop Navigation).
+"""The navigation subgraph: one decision step (graph/README.md §3, paper §Closed-Loop Navigation).
 
 observe -> geometry -> perceive -> fuse_map -> track_constraints -> plan -> act -> monitor -> commit_map
 """
@@ -480,5 +480,5 @@ def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
 
 @node("commit_map", reads=set(), writes={"map_manifest"})
 def commit_map_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Stores changed map tiles content-addressed; the state keeps the manifest hash (DESIGN §4)."""
+    """Stores changed map tiles content-addressed; the state keeps the manifest hash (graph/README.md §4)."""
     return commit(runtime.context)

@@ -1,4 +1,4 @@
-"""The per-frame geometry path of one decision step (DESIGN §3): reconstruct, scale, register.
+"""The per-frame geometry path of one decision step (graph/README.md §3): reconstruct, scale, register.
 
 :class:`GeometryPipeline` turns an :class:`~graph.env.Observation` into a :class:`FrameGeometry`
 with metric-scaled depth and points, a camera pose and the flags the graph routes on:

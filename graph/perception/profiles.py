@@ -1,4 +1,4 @@
-"""The perception profiles of DESIGN §5, assembled from the backends of this package.
+"""The perception profiles of graph/README.md §5, assembled from the backends of this package.
 
 =========  =========================  ========================  ===========================
 profile    depth                      pose                      semantics

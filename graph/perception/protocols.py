@@ -1,4 +1,4 @@
-"""One small protocol per perception capability (DESIGN §3, §5).
+"""One small protocol per perception capability (graph/README.md §3, §5).
 
 Backends receive the :class:`graph.env.Observation` the environment produced (only ``rgb`` is
 always present; simulator depth, pose and instance labels only in the profiles allowed to see

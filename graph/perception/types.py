@@ -1,6 +1,6 @@
 """Results of the perception backends: plain dataclasses of numpy arrays (never checkpointed).
 
-Frames (DESIGN §6): camera coordinates look along -z with y up and x right, so a pixel
+Frames (graph/README.md §6): camera coordinates look along -z with y up and x right, so a pixel
 ``(u, v)`` at depth ``Z`` back-projects to ``((u - cx) Z / f, -(v - cy) Z / f, -Z)``. Depth is
 distance along the optical axis; in the scale-free profiles it is in an unknown unit that the
 metric-scale initialisation (eq. initial_scale_app) converts to metres.

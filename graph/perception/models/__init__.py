@@ -1,4 +1,4 @@
-"""Foundation-model adapters of the ``models`` profile (DESIGN §5), one module per model family.
+"""Foundation-model adapters of the ``models`` profile (graph/README.md §5), one module per model family.
 
 ==================  =========================================  ==============================
 adapter             model (library)                            ``backends.`` key

@@ -15,7 +15,7 @@ Per frame (each frame its own one-view sequence, so a batch equals the frames on
   scale-free unit, and ``depth_conf`` (B, S, H', W') >= 1 (VGGT's 1 + exp activation);
 - back to the input image: bilinear resize to (H, W); confidence mapped to [0, 1) by
   ``1 - 1 / depth_conf`` (monotone, so thresholds keep their order); points back-projected with
-  the known pinhole camera (``hfov_deg``) in the camera frame of DESIGN §6 (-z forward, y up).
+  the known pinhole camera (``hfov_deg``) in the camera frame of graph/README.md §6 (-z forward, y up).
   The depth is scale-free (``metric=False``): the ground-plane scale s0 and our Sim(3)
   registration give metres and the pose.
 """

@@ -1,4 +1,4 @@
-//! Dense hand-crafted descriptor: the embedded stand-in for CleanDIFT features (DESIGN §5).
+//! Dense hand-crafted descriptor: the embedded stand-in for CleanDIFT features (graph/README.md §5).
 //!
 //! Every output vector describes the neighbourhood of one pixel with colour and texture
 //! statistics at two scales, computed in O(1) per pixel from integral images:
