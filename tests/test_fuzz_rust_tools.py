@@ -470,3 +470,21 @@ def test_far_points_are_counted_not_placed_near_the_origin() -> None:
     row, col = m.world_to_cell(0.3, -0.2)
     r0, c0 = w.origin_cell
     assert w.count[row - r0, col - c0] == 1
+
+
+def test_the_config_bounds_slic_iterations_where_rust_tools_does() -> None:
+    """``mapping.slic_iterations`` is validated to the same cap the planner enforces: every value
+    the configuration accepts runs, the first one it refuses is refused by ``rust_tools`` too."""
+    from pydantic import ValidationError
+
+    from graph.config import AgentConfig, MappingConfig
+
+    cap = next(m.le for m in MappingConfig.model_fields["slic_iterations"].metadata if hasattr(m, "le"))
+    assert AgentConfig.model_validate({"mapping": {"slic_iterations": cap}}).mapping.slic_iterations == cap
+    with pytest.raises(ValidationError, match="less than or equal to"):
+        AgentConfig.model_validate({"mapping": {"slic_iterations": cap + 1}})
+    m = rust_tools.GlobalMap()
+    m.integrate(np.array([[0.0, 0.0, 0.0]], np.float32), np.ones(1, np.float32), 0.0)
+    m.plan((0.0, 0.0), 0.0, slic_iterations=cap)
+    with pytest.raises(rust_tools.InvalidValueError, match="iterations"):
+        m.plan((0.0, 0.0), 0.0, slic_iterations=cap + 1)
