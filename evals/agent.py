@@ -12,6 +12,7 @@ from typing import Any
 from evals.agent_env import HouseNavEnv
 from evals.datasets.r2r_ce import Episode, load_episodes
 from evals.world.env import HouseEnv, WorldConfig
+from evals.world.house import houses_dir_for
 from graph import tracing
 from graph.builder import Granularity
 from graph.config import AgentConfig
@@ -67,6 +68,12 @@ def load_run_episodes(spec: RunSpec) -> list[Episode]:
     return list(generate_split(spec.split, spec.houses, spec.per_house, seed=spec.episode_seed).episodes)  # type: ignore[arg-type]
 
 
+def run_houses_dir(spec: RunSpec) -> Path | None:
+    """Where the scenes of a spec's episodes are: ``houses/`` beside its episode file (None for the
+    generated split, whose houses the generator makes)."""
+    return houses_dir_for(spec.episodes) if spec.episodes else None
+
+
 def topology_for(spec: RunSpec) -> Topology:
     base = default_topology()
     return base if not spec.topology else load_topology(spec.topology, base)
@@ -104,7 +111,9 @@ def build_runner(
     )
     stack = build_stack(config, episode_seed=episode.episode_id)
     if env is None:
-        env = HouseEnv(episodes=[episode], config=WorldConfig.from_agent_config(config))
+        env = HouseEnv(
+            episodes=[episode], config=WorldConfig.from_agent_config(config), houses_dir=run_houses_dir(spec)
+        )
     nav = HouseNavEnv(
         env,
         episode.episode_id,

@@ -524,13 +524,15 @@ def trajectory_figure(
     paths: Mapping[str, Sequence[Sequence[float]]],
     path: Path,
     pixels_per_m: float = 56.0,
+    houses_dir: Path | None = None,
 ) -> Path:
     """The house map with the reference path (red, green start, red goal; when the episode is
-    known) and each agent's trajectory (one colour per agent, a legend in the corner)."""
+    known) and each agent's trajectory (one colour per agent, a legend in the corner). The house
+    is the scene's spec file in ``houses_dir`` when there is one."""
     from evals.world.house import house_from_scene_id
     from evals.world.topdown import render_topdown
 
-    house = house_from_scene_id(scene_id)
+    house = house_from_scene_id(scene_id, houses_dir)
     ref = None if episode is None else np.asarray(episode.reference_path, np.float64)
     img = render_topdown(house, ref, pixels_per_m=pixels_per_m)
     legend = [(name, run_colour(name)) for name in paths]
@@ -556,10 +558,11 @@ def trajectory_figure(
 # ---- all figures of a report --------------------------------------------------------------------
 
 
-def _episodes_by_id(run: RunData | None, opts: ReportOptions) -> dict[int, Episode]:
-    """The episodes of a run: from its ``run.json`` (written by ``lgvln eval nav``) or its graph
-    threads' metadata when there is one, else the report's split (``--split/--houses/--per-house``)."""
-    from evals.agent import RunSpec, load_run_episodes, spec_of_thread
+def _episodes_by_id(run: RunData | None, opts: ReportOptions) -> tuple[dict[int, Episode], Path | None]:
+    """The episodes of a run and the directory of their scenes: from its ``run.json`` (written by
+    ``lgvln eval nav``) or its graph threads' metadata when there is one, else the report's split
+    (``--split/--houses/--per-house``)."""
+    from evals.agent import RunSpec, load_run_episodes, run_houses_dir, spec_of_thread
     from graph.store import CheckpointStore
 
     spec = RunSpec(0, split=opts.start.split, houses=opts.start.houses, per_house=opts.start.per_house)
@@ -578,7 +581,7 @@ def _episodes_by_id(run: RunData | None, opts: ReportOptions) -> dict[int, Episo
     elif db is not None and thread is not None:
         with CheckpointStore(db) as store:
             spec = spec_of_thread(store, thread)
-    return {e.episode_id: e for e in load_run_episodes(spec)}
+    return {e.episode_id: e for e in load_run_episodes(spec)}, run_houses_dir(spec)
 
 
 def navi_source(runs: Sequence[RunData], lg: RunData | None) -> tuple[RunData, EpisodeRecord] | None:
@@ -630,7 +633,7 @@ def draw_report_figures(
     out["depth"].append(rel(depth_figure(depth_example(), fig_dir / "depth_example.png")))
     base = lg or (runs[0] if runs else None)
     if base is not None:
-        episodes = _episodes_by_id(base, opts)
+        episodes, houses_dir = _episodes_by_id(base, opts)
         for rec in base.records[: opts.trajectory_episodes]:
             paths = {
                 r.name: next(x.trajectory for x in r.records if x.episode_id == rec.episode_id)
@@ -645,7 +648,11 @@ def draw_report_figures(
                     f"episode {rec.episode_id}: reference path unknown (not in the episode set)"
                 )
             f = trajectory_figure(
-                ep, rec.scene_id, paths, fig_dir / f"trajectory_episode_{rec.episode_id}.png"
+                ep,
+                rec.scene_id,
+                paths,
+                fig_dir / f"trajectory_episode_{rec.episode_id}.png",
+                houses_dir=houses_dir,
             )
             out["trajectories"].append(rel(f))
     return out

@@ -305,13 +305,17 @@ class Worker:
 
     def __post_init__(self) -> None:
         from evals.world.env import HouseEnv, WorldConfig
+        from evals.world.house import houses_dir_for
 
         self.config = config_for(self.run)
         if self.run.max_actions is not None:
             actions = self.config.actions.model_copy(update={"max_actions": self.run.max_actions})
             self.config = self.config.model_copy(update={"actions": actions})
         self.by_id = {e.episode_id: e for e in self.episodes}
-        self.env = HouseEnv(episodes=self.episodes, config=WorldConfig.from_agent_config(self.config))
+        houses = houses_dir_for(self.run.episodes) if self.run.episodes else None
+        self.env = HouseEnv(
+            episodes=self.episodes, config=WorldConfig.from_agent_config(self.config), houses_dir=houses
+        )
         if self.run.uses_graph:
             import evals.baselines  # noqa: F401  (registers the frontier nodes in every process)
 

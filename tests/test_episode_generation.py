@@ -3,6 +3,8 @@ instructions, and the ``lgvln episodes`` commands."""
 
 from __future__ import annotations
 
+import ast
+import itertools
 import json
 import math
 import re
@@ -27,7 +29,11 @@ from evals.datasets.generate import (
 )
 from evals.datasets.instructions import (
     CLAUSE_KINDS,
+    ROOM_HERE,
+    ROOM_NEXT,
     describe_route,
+    fgr2r_record,
+    lar2r_record,
     path_turns,
     room_runs,
     route_events,
@@ -133,7 +139,7 @@ def test_instructions_read_like_r2r(val_unseen) -> None:  # type: ignore[no-unty
     for ep in val_unseen.episodes:
         text = ep.instruction.instruction_text
         sentences = [s for s in re.split(r"\.\s*", text) if s]
-        assert 2 <= len(sentences) <= 5, text
+        assert 1 <= len(sentences) <= 4, text
         assert all(s[0].isupper() for s in sentences)
         assert vocab.UNK_INDEX not in ep.instruction.instruction_tokens, text
         assert vocab.decode(ep.instruction.instruction_tokens) == tokenize(text)
@@ -207,6 +213,15 @@ def test_cli_generate_and_info(tmp_path: Path, capsys: pytest.CaptureFixture[str
     gt = load_ground_truth(out / "test_gt.json.gz")
     assert set(gt) == {e.episode_id for e in ds.episodes}
     assert (out / "houses" / f"{ds.episodes[0].scene_id}.json").is_file()
+    # the instructions' segmentation, in the formats `lgvln eval instructions` reads
+    from evals.instructions_eval import load_fgr2r, load_lar2r
+
+    segmented, skipped = load_fgr2r(Path(summary["sub_instructions_file"]))
+    assert skipped == 0 and [s.path_id for s in segmented] == [e.episode_id for e in ds.episodes]
+    assert [s.instruction for s in segmented] == [e.instruction.instruction_text for e in ds.episodes]
+    texts = {(s.path_id, s.instruction_index): s.instruction for s in segmented}
+    landmarked = load_lar2r(Path(summary["landmarks_file"]), texts)
+    assert len(landmarked) == 2 and all(x.gold_tokens for x in landmarked)
     assert main(["episodes", "info", str(out / "test.json.gz"), "--json"]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["episodes"] == 2 and info["scenes"] == 1 and "ground_truth" in info
@@ -233,18 +248,70 @@ def _draft_and_facts(seed: int = 100_001):  # type: ignore[no-untyped-def]
     return house, sampler, draft, route_facts(sampler, draft)
 
 
-def test_instruction_names_start_room_goal_room_and_goal_object() -> None:
+def test_instruction_names_the_goal_object_and_often_but_not_always_the_rooms() -> None:
     house = generate_house(100_003)
     sampler = HouseEpisodeSampler(house)
     rng = np.random.default_rng(11)
+    named_goal_room, unnamed = 0, 0
     for _ in range(4):
         draft = sampler.draw(rng)
-        text = describe_route(route_facts(sampler, draft), rng).lower()
-        goal = draft.goal_object
-        assert f"{goal.colour} " in text and goal.category in text, text
-        start_room = house.rooms[sampler.grid.room_at(draft.start_xyz[0], draft.start_xyz[2])]
+        facts = route_facts(sampler, draft)
         goal_room = house.rooms[sampler.grid.room_at(draft.goal_xyz[0], draft.goal_xyz[2])]
-        assert start_room.kind in text and goal_room.kind in text, text
+        for k in range(10):
+            text = describe_route(facts, np.random.default_rng(k)).text.lower()
+            goal = draft.goal_object
+            assert f"{goal.colour} " in text and goal.category in text, text
+            named_goal_room += goal_room.kind in text
+            unnamed += any(f" {g} " in f" {text} " for g in (*ROOM_HERE, *ROOM_NEXT))
+    assert 20 <= named_goal_room < 40  # mostly named, not always (a terse "stop by the sofa")
+    assert unnamed >= 3  # "leave the room", "go into the next room"
+
+
+def test_segmentation_is_the_clauses_and_scores_with_the_fgr2r_tools() -> None:
+    from evals.instructions_eval import gold_segment_starts, predicted_starts
+
+    _, _, _, facts = _draft_and_facts()
+    for k in range(20):
+        w = describe_route(facts, np.random.default_rng(k))
+        spans = w.sub_instructions
+        assert 2 <= len(spans) <= 6 and spans[0][0] == 0
+        assert all(a < b <= c for (a, b), (c, _) in itertools.pairwise(spans))
+        # between two sub-instructions there is only punctuation and space
+        for (_, b), (c, _) in itertools.pairwise(spans):
+            assert re.fullmatch(r"[\s.,]*", w.text[b:c]), (w.text, b, c)
+        assert re.fullmatch(r"[\s.]*", w.text[spans[-1][1] :])
+        record = fgr2r_record(7, [w])
+        segs = ast.literal_eval(record["new_instructions"])[0]
+        assert len(segs) == len(spans)
+        # the FGR2R aligner finds our boundaries exactly where the spans begin
+        gold = gold_segment_starts(w.text, segs)
+        assert gold == predicted_starts(w.text, [a for a, _ in spans])
+        # the goal object is a landmark
+        marks = " ".join(w.text[a:b].lower() for a, b in w.landmarks)
+        assert facts.goal_object.category in marks
+        lar = lar2r_record([w])["route"]["0"]["landmark"]
+        assert lar and lar == sorted(lar)
+
+
+def test_instruction_lengths_are_r2r_like() -> None:
+    """Mean 20-32 words and 3-4.5 sub-instructions (R2R: 26.5 words, FGR2R: 3.7 segments), with
+    terse and landmark-rich ones among them."""
+    words, subs, styles = [], [], set()
+    for seed in (1, 2, 3, 4):
+        house = generate_house(seed)
+        sampler = HouseEpisodeSampler(house)
+        rng = np.random.default_rng(seed)
+        for _ in range(2):
+            facts = route_facts(sampler, sampler.draw(rng))
+            for k in range(15):
+                w = describe_route(facts, np.random.default_rng(100 * seed + k))
+                words.append(len(w.text.split()))
+                subs.append(len(w.sub_instructions))
+                styles.add(w.style)
+    assert 20.0 <= float(np.mean(words)) <= 32.0
+    assert 3.0 <= float(np.mean(subs)) <= 4.5
+    assert min(words) <= 14 and max(words) >= 40
+    assert styles == {"terse", "plain", "rich"}
 
 
 def test_start_orientation_clause_matches_the_start_heading() -> None:
@@ -263,11 +330,11 @@ def test_start_orientation_clause_matches_the_start_heading() -> None:
     assert orient(heading + math.pi / 2) == ["right"]
 
 
-def test_sentence_counts_vary_between_two_and_five() -> None:
+def test_sentence_counts_vary_between_one_and_four() -> None:
     facts = _draft_and_facts()[3]
-    counts = {len([s for s in describe_route(facts, np.random.default_rng(i)).split(".") if s.strip()])
+    counts = {len([s for s in describe_route(facts, np.random.default_rng(i)).text.split(".") if s.strip()])
               for i in range(60)}  # fmt: skip
-    assert counts <= {2, 3, 4, 5} and len(counts) >= 3
+    assert counts <= {1, 2, 3, 4} and len(counts) >= 3
 
 
 def test_ground_truth_replays_exactly_in_the_world_env(val_unseen) -> None:  # type: ignore[no-untyped-def]

@@ -12,13 +12,17 @@ from evals.world import navigation as nav
 from evals.world.house import (
     CATEGORIES,
     DOOR_CLEARANCE_M,
+    GENERATOR_VERSION,
     ROOM_KINDS,
     HouseSpec,
+    HouseSpecError,
     generate_house,
     house_from_scene_id,
     scene_id_for_seed,
     seed_from_scene_id,
 )
+from evals.world.layouts import family_for_seed
+from evals.world.stats import reachable_rooms
 
 SEEDS = (0, 1, 6, 11)
 
@@ -31,6 +35,7 @@ def houses() -> dict[int, HouseSpec]:
 def test_same_seed_gives_identical_json_and_json_round_trips(tmp_path, houses) -> None:
     for seed, house in houses.items():
         assert generate_house(seed).to_json() == house.to_json()
+        assert house.generator_version == GENERATOR_VERSION and house.family == family_for_seed(seed)
         path = tmp_path / f"{house.scene_id}.json"
         house.save(path)
         assert HouseSpec.load(path, verify=True) == house
@@ -42,8 +47,9 @@ def test_tampered_spec_fails_verification(tmp_path, houses) -> None:
     moved = house.model_copy(update={"objects": house.objects[1:]})
     path = tmp_path / "h.json"
     moved.save(path)
-    with pytest.raises(ValueError, match="differs from generate_house"):
+    with pytest.raises(HouseSpecError, match="differs from generate_house"):
         HouseSpec.load(path, verify=True)
+    assert HouseSpec.load(path) == moved  # without verify the file is the scene, whatever it holds
 
 
 def test_scene_ids() -> None:
@@ -55,18 +61,21 @@ def test_scene_ids() -> None:
         seed_from_scene_id("mp3d/abc")
 
 
+def _outside(house: HouseSpec, x: float, z: float) -> bool:
+    return all(not (r.x0 < x < r.x1 and r.z0 < z < r.z1) for r in house.rooms)
+
+
 def test_rooms_are_plausible(houses) -> None:
     counts = []
     for seed in range(20):
         house = generate_house(seed) if seed not in houses else houses[seed]
         counts.append(len(house.rooms))
-        assert 4 <= len(house.rooms) <= 9
+        assert 4 <= len(house.rooms) <= 12
         kinds = [r.kind for r in house.rooms]
-        assert kinds.count("hallway") == 1 and "bathroom" in kinds and "bedroom" in kinds
-        assert set(kinds) <= set(ROOM_KINDS)
+        assert {"bathroom", "bedroom", "living room", "kitchen"} <= set(kinds) <= set(ROOM_KINDS)
         for r in house.rooms:
             w, d = r.x1 - r.x0, r.z1 - r.z0
-            assert min(w, d) >= 1.2 and r.area_m2 <= 40.0, (seed, r)
+            assert min(w, d) >= 1.2 and r.area_m2 <= 42.0, (seed, r)
         # rooms tile without overlap
         for a in house.rooms:
             for b in house.rooms:
@@ -74,14 +83,39 @@ def test_rooms_are_plausible(houses) -> None:
                     overlap_x = min(a.x1, b.x1) - max(a.x0, b.x0)
                     overlap_z = min(a.z1, b.z1) - max(a.z0, b.z0)
                     assert overlap_x <= 1e-9 or overlap_z <= 1e-9
-        # every non-hallway room opens onto the hallway
-        hall = next(r.index for r in house.rooms if r.kind == "hallway")
-        for r in house.rooms:
-            if r.index != hall:
-                assert any(set(d.rooms) == {hall, r.index} for d in house.doors)
+        # every door sits in the wall its two rooms share, with wall left on either side
         for d in house.doors:
-            assert d.width in (0.9, 1.6)
+            a, b = (house.rooms[i] for i in d.rooms)
+            px, pz = d.position
+            for r in (a, b):
+                if d.axis == "x":
+                    assert (
+                        pz in (r.z0, r.z1)
+                        and r.x0 + 0.3 <= px - d.width / 2
+                        and px + d.width / 2 <= r.x1 - 0.3
+                    )
+                else:
+                    assert (
+                        px in (r.x0, r.x1)
+                        and r.z0 + 0.3 <= pz - d.width / 2
+                        and pz + d.width / 2 <= r.z1 - 0.3
+                    )
+            assert d.width in (0.9, 1.6) if d.kind != "opening" else 1.6 <= d.width <= 4.0
+        # windows and the front door are in outside walls: just beyond them is no room
+        openings = [(w.position, w.axis, w.room) for w in house.windows]
+        if house.front_door is not None:
+            fd = house.front_door
+            openings.append((fd.position, fd.axis, fd.room))
+        for (px, pz), axis, room in openings:
+            r = house.rooms[room]
+            if axis == "x":
+                out = (px, pz - 0.2) if pz == r.z0 else (px, pz + 0.2)
+            else:
+                out = (px - 0.2, pz) if px == r.x0 else (px + 0.2, pz)
+            assert _outside(house, *out), (seed, px, pz)
         assert house.windows
+        # every room can be reached through the openings from every other
+        assert len(reachable_rooms(house, 0)) == len(house.rooms)
     assert min(counts) < max(counts)
 
 

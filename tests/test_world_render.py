@@ -11,7 +11,7 @@ from evals.world import navigation as nav
 from evals.world.house import HALF_T, HouseSpec, generate_house
 from evals.world.render import HouseRenderer, fovy_from_hfov
 
-SEED = 11  # a small house (4 rooms)
+SEED = 0  # a small open-plan house (5 rooms, wide archways between its living, dining and kitchen)
 
 
 @pytest.fixture(scope="module")
@@ -71,21 +71,22 @@ def test_depth_is_metric_z_depth_on_floor_and_ceiling(renderer: HouseRenderer, h
     """Pixels labelled floor back-project to y = 0 and ceiling pixels to the wall height; z-depth
     (not ray length) is what makes a horizontal plane come out flat across the whole image."""
     checked = 0
-    for pos, yaw in _poses(house, 6, 1):
+    for pos, yaw in _poses(house, 10, 1):
         frame = renderer.render(pos, yaw, depth=True, semantic=True)
         assert frame.depth is not None and frame.semantic is not None
         cats = renderer.instance_category(frame.semantic)
         pts = _backproject(frame.depth, pos, yaw, renderer.camera_height_m, renderer.hfov_deg)
         floor, ceiling = cats == "floor", cats == "ceiling"
+        if floor.sum() <= 100 or ceiling.sum() <= 100:
+            continue  # facing a wardrobe or a wall from up close
         # ignore the pixels on label borders (depth and labels are sampled at the same pixel centres,
         # but an edge pixel may mix a floor fragment with a wall's depth)
-        assert floor.sum() > 100 and ceiling.sum() > 100
         np.testing.assert_allclose(np.median(pts[floor][:, 1]), 0.0, atol=2e-3)
         np.testing.assert_allclose(np.median(pts[ceiling][:, 1]), house.wall_height, atol=2e-3)
         assert np.quantile(np.abs(pts[floor][:, 1]), 0.95) < 0.01
         assert np.quantile(np.abs(pts[ceiling][:, 1] - house.wall_height), 0.95) < 0.01
         checked += 1
-    assert checked == 6
+    assert checked >= 6
 
 
 def test_depth_of_a_facing_wall(renderer: HouseRenderer, house: HouseSpec) -> None:
@@ -103,6 +104,8 @@ def test_depth_of_a_facing_wall(renderer: HouseRenderer, house: HouseSpec) -> No
         centre = frame.semantic[112, 112]
         if centre == 0 or renderer.instances[centre - 1].category != "wall":
             continue
+        if renderer.instances[centre - 1].room != room.index:
+            continue  # a wall of another room, seen through an opening
         assert frame.depth[111:113, 111:113].mean() == pytest.approx(1.5, abs=5e-3)
         assert abs((room.z0 + HALF_T) - (z - 1.5)) < 1e-9
         return

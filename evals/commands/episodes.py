@@ -6,14 +6,16 @@ import argparse
 import json
 import statistics
 import sys
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
 from evals.datasets.generate import SPLITS, EpisodeGenerationError, Split, generate_split
+from evals.datasets.instructions import WrittenInstruction, fgr2r_record, lar2r_record
 from evals.datasets.r2r_ce import (
+    Episode,
     EpisodeFormatError,
     load_dataset,
     load_ground_truth,
@@ -77,6 +79,25 @@ def episode_file_info(path: Path) -> dict[str, Any]:
     return info
 
 
+def segmentation_paths(directory: Path, split: str) -> tuple[Path, Path]:
+    """``({dir}/{split}_fgr2r.json, {dir}/{split}_lar2r.json)``: the generated instructions'
+    sub-instructions (Fine-Grained R2R format) and landmark tokens (LAR2R format)."""
+    return directory / f"{split}_fgr2r.json", directory / f"{split}_lar2r.json"
+
+
+def write_segmentation(
+    fgr2r_path: Path, lar2r_path: Path, episodes: Sequence[Episode], written: Mapping[int, WrittenInstruction]
+) -> None:
+    """The ground truth of the generated instructions, readable by ``lgvln eval instructions``
+    (``--fgr2r`` / ``--lar2r``): one record per episode, its ``path_id`` the episode id."""
+    fg = [fgr2r_record(e.episode_id, [written[e.episode_id]]) for e in episodes]
+    la = {str(e.episode_id): lar2r_record([written[e.episode_id]]) for e in episodes}
+    for path, doc in ((fgr2r_path, fg), (lar2r_path, la)):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(doc))
+        tmp.replace(path)
+
+
 def _print_info(info: dict[str, Any]) -> None:
     for key, value in info.items():
         if isinstance(value, dict):
@@ -120,11 +141,15 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     for house in result.houses:
         house.save(houses_dir / f"{house.scene_id}.json")
     save_ground_truth(gt_path, result.ground_truth)
+    fgr2r_path, lar2r_path = segmentation_paths(out, split)
+    write_segmentation(fgr2r_path, lar2r_path, result.episodes, result.written)
     save_episodes(episodes_path, result.episodes, result.vocab)
     summary = {
         "split": split,
         "episodes_file": str(episodes_path),
         "ground_truth_file": str(gt_path),
+        "sub_instructions_file": str(fgr2r_path),
+        "landmarks_file": str(lar2r_path),
         "houses_dir": str(houses_dir),
         "houses": len(result.houses),
         "episodes": len(result.episodes),
@@ -145,7 +170,10 @@ def register(sub: Any) -> None:
     g = inner.add_parser(
         "generate",
         help="generate R2R-CE episodes with instructions in procedural houses",
-        description="Writes DIR/{split}.json.gz, DIR/{split}_gt.json.gz and DIR/houses/house_NNNNNN.json.",
+        description="Writes DIR/{split}.json.gz, DIR/{split}_gt.json.gz, DIR/houses/house_NNNNNN.json (the "
+        "scenes: episode files are read with the house specs beside them) and the instructions' "
+        "ground-truth segmentation DIR/{split}_fgr2r.json and landmarks DIR/{split}_lar2r.json "
+        "(score a parser on them with lgvln eval instructions --fgr2r ... --lar2r ...).",
     )
     g.add_argument("--split", choices=SPLITS, required=True, help="split (chooses the house seed range)")
     g.add_argument("--houses", type=int, default=10, help="number of houses (default 10)")

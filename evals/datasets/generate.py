@@ -25,13 +25,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.datasets.instructions import RouteFacts, densify, describe_route, world_vocab
+from evals.datasets.instructions import RouteFacts, WrittenInstruction, densify, describe_route, world_vocab
 from evals.datasets.r2r_ce import (
     ACTION_FORWARD,
     ACTION_STOP,
@@ -61,8 +61,8 @@ MIN_GEODESIC_M = 5.0
 MAX_GEODESIC_M = 20.0
 #: R2R's mean path length; the target length of an episode is drawn around it
 MEAN_GEODESIC_M = 9.9
-#: the drawn target length's mean; houses cap long paths, so it sits above R2R's mean
-TARGET_MEAN_GEODESIC_M = 11.0
+#: the drawn target length's mean (R2R's, rounded; a few houses cap long paths)
+TARGET_MEAN_GEODESIC_M = 10.0
 STD_GEODESIC_M = 3.0
 REFERENCE_SPACING_M = 2.0
 #: goal cells lie this far from the goal object's footprint
@@ -410,6 +410,10 @@ class GeneratedSplit:
     vocab: InstructionVocab
     #: house seeds passed over, with the reason (generation failed, or no valid episode)
     skipped: dict[int, str]
+    #: each episode's instruction with its sub-instruction and landmark spans, by episode id
+    written: dict[int, WrittenInstruction] = field(default_factory=dict)
+    #: the taut shortest path (N, 3) of each episode, by episode id
+    paths: dict[int, NDArray[np.float64]] = field(default_factory=dict)
 
 
 def _episode(draft: EpisodeDraft, episode_id: int, text: str, vocab: InstructionVocab) -> Episode:
@@ -443,8 +447,8 @@ def route_facts(sampler: HouseEpisodeSampler, draft: EpisodeDraft) -> RouteFacts
 
 def house_episodes(
     house: HouseSpec, per_house: int, rng: np.random.Generator, config: AgentConfig | None = None
-) -> list[tuple[EpisodeDraft, str]]:
-    """``per_house`` drafts in one house with their instruction texts."""
+) -> list[tuple[EpisodeDraft, WrittenInstruction]]:
+    """``per_house`` drafts in one house with their instructions (text and segmentation)."""
     sampler = HouseEpisodeSampler(house, config)
     out = []
     for _ in range(per_house):
@@ -476,6 +480,8 @@ def generate_split(
     episodes: list[Episode] = []
     gt: dict[int, GroundTruth] = {}
     skipped: dict[int, str] = {}
+    written: dict[int, WrittenInstruction] = {}
+    paths: dict[int, NDArray[np.float64]] = {}
     budget = min(2 * houses + 10, HOUSES_PER_SPLIT - first_house)
     for house_seed in house_seeds(split, budget, first_house):
         if len(specs) == houses:
@@ -488,14 +494,16 @@ def generate_split(
             skipped[house_seed] = f"{type(exc).__name__}: {exc}"
             continue
         specs.append(house)
-        for draft, text in drafts:
-            ep = _episode(draft, len(episodes) + 1, text, vocab)
+        for draft, instruction in drafts:
+            ep = _episode(draft, len(episodes) + 1, instruction.text, vocab)
             episodes.append(ep)
             gt[ep.episode_id] = draft.ground_truth
+            written[ep.episode_id] = instruction
+            paths[ep.episode_id] = draft.path_xyz
         if progress is not None:
             progress(1)
     if len(specs) < houses:
         raise EpisodeGenerationError(
             f"only {len(specs)} of {houses} houses gave episodes; passed over: {skipped}"
         )
-    return GeneratedSplit(split, tuple(specs), tuple(episodes), gt, vocab, skipped)
+    return GeneratedSplit(split, tuple(specs), tuple(episodes), gt, vocab, skipped, written, paths)

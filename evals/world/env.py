@@ -19,7 +19,10 @@
   state gives the same observation.
 
 Episodes come from ``episodes`` (a list of :class:`evals.datasets.r2r_ce.Episode`), ``episodes_path``
-(an R2R-CE ``{split}.json.gz``), or are generated (``split``, ``houses``, ``per_house``). ``reset()``
+(an R2R-CE ``{split}.json.gz``), or are generated (``split``, ``houses``, ``per_house``). Their
+scenes are the house specs in ``houses_dir`` (by default ``houses/`` beside ``episodes_path``,
+where ``lgvln episodes generate`` writes them); a scene without a spec file there is generated
+from its seed. ``reset()``
 takes the next episode in order; ``reset(seed=s)`` picks one from the seeded generator;
 ``options={"episode_id": i}`` picks that one.
 """
@@ -49,7 +52,7 @@ from evals.datasets.r2r_ce import (
 from evals.metrics import EpisodeMetrics, evaluate_episode
 from evals.world import navigation as nav
 from evals.world.agent import forward_vector, slide_move
-from evals.world.house import HouseSpec, house_from_scene_id, seed_from_scene_id
+from evals.world.house import HouseSpec, house_from_scene_id, houses_dir_for, seed_from_scene_id
 from evals.world.render import Z_FAR_M, HouseRenderer, Instance
 from graph.config import AgentConfig
 
@@ -156,6 +159,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         per_house: int = 4,
         episode_seed: int = 0,
         render_mode: str | None = None,
+        houses_dir: str | Path | None = None,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array' or None")
@@ -171,6 +175,10 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
             )
         if not episodes:
             raise ValueError("no episodes")
+        if houses_dir is None and episodes_path is not None:
+            houses_dir = houses_dir_for(episodes_path)
+        #: where the scenes' spec files are read from (None: every scene is generated from its seed)
+        self.houses_dir: Path | None = None if houses_dir is None else Path(houses_dir)
         for ep in episodes:
             try:
                 seed_from_scene_id(ep.scene_id)
@@ -256,7 +264,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
     def _load_scene(self, scene_id: str) -> None:
         if self._house is not None and self._house.scene_id == scene_id and self._renderer is not None:
             return
-        house = house_from_scene_id(scene_id)
+        house = house_from_scene_id(scene_id, self.houses_dir)
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

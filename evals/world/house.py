@@ -8,7 +8,9 @@ Public API (kept small and stable; other modules build on it):
   read JSON (``to_json`` / ``from_json`` for strings); ``load`` checks that the seed still rebuilds the
   stored house when ``verify=True``.
 - :func:`scene_id_for_seed` / :func:`seed_from_scene_id`: ``"house_000123" <-> 123``.
-- :func:`house_from_scene_id`: the house an R2R-CE ``scene_id`` names, with a clear error otherwise.
+- :func:`houses_dir_for` ``(episodes_path)``: the ``houses/`` directory beside an episode file.
+- :func:`house_from_scene_id` ``(scene_id, houses_dir=None)``: the house an R2R-CE ``scene_id`` names:
+  its spec file in ``houses_dir`` when there is one, else generated; a clear error otherwise.
 
 Frames and units (Habitat's): metres; world ``y`` is up, the floor is ``y = 0``; the floor plan lives
 in ``x`` (map column) and ``z`` (map row). A room is the axis-aligned box ``[x0, x1] x [z0, z1]``
@@ -17,17 +19,22 @@ of its bounding box in the world, ``size`` its full extents along its local ``(x
 height, depth), its front faces local ``+z``, and ``yaw_rad`` (a multiple of 90 deg) turns it about
 world ``+y``, so the front faces world ``(sin yaw, 0, cos yaw)``.
 
-Layout: a hallway spine along ``x`` with public rooms (living room, kitchen, dining room, entryway,
-laundry room) on one side and private rooms (bedrooms, bathrooms, office) on the other; every room
-opens onto the hallway, and some neighbours share a door (kitchen-dining, living-dining, an en-suite
-bathroom). Furniture is placed by room-kind templates (against walls, beds with nightstands, chairs
-around tables, lamps on nightstands, paintings on walls) and never inside a door's clearance zone; the
-generator checks with the navigable grid that every room and every door stays reachable.
+Layout: a floor plan of one of the layout families of :mod:`evals.world.layouts` (a straight
+corridor, an L/T-shaped hallway, an open plan without hallway, rooms reached through rooms, a
+central foyer): axis-aligned room boxes, doors, double doors and wide archways between rooms that
+share a wall, windows and the front door in outside walls. Furniture is placed by room-kind
+templates (against walls, beds with nightstands, chairs around tables, lamps on nightstands,
+paintings on walls) and never inside a door's clearance zone; the generator checks with the
+navigable grid that every room and every door stays reachable.
+
+Scenes are assets: an episode file's houses are the spec files beside it
+(``houses/house_NNNNNN.json``, see :func:`house_from_scene_id`); ``generate_house`` only creates
+specs, and a spec keeps loading, rendering and navigating the same when the generator changes
+(``generator_version`` says which generator wrote it).
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import re
 from collections.abc import Callable, Sequence
@@ -36,33 +43,30 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationError
 
-#: version of the generator; stored in the JSON so that a spec from another version is detected
-GENERATOR_VERSION = 2
-
-RoomKind = Literal[
-    "bedroom",
-    "bathroom",
-    "kitchen",
-    "living room",
-    "dining room",
-    "office",
-    "hallway",
-    "laundry room",
-    "entryway",
-]
-ROOM_KINDS: tuple[RoomKind, ...] = (
-    "bedroom",
-    "bathroom",
-    "kitchen",
-    "living room",
-    "dining room",
-    "office",
-    "hallway",
-    "laundry room",
-    "entryway",
+from evals.world.layouts import (
+    LAYOUT_FAMILIES as LAYOUT_FAMILIES,
 )
+from evals.world.layouts import (
+    ROOM_KINDS as ROOM_KINDS,
+)
+from evals.world.layouts import (
+    LayoutFamily,
+    LinkStyle,
+    Plan,
+    RoomKind,
+    draw_plan,
+    family_for_seed,
+    r3,
+    shared_wall,
+)
+from evals.world.layouts import Rng as _Rng
+
+#: version of the generator; stored in the JSON so that a spec from another version is detected.
+#: 2: two-row corridor houses only; 3: layout families (:mod:`evals.world.layouts`)
+GENERATOR_VERSION = 3
+
 Edge = Literal["north", "south", "west", "east"]
 """A room edge: north is ``z = z0``, south ``z = z1``, west ``x = x0``, east ``x = x1``."""
 
@@ -166,7 +170,8 @@ class Door(_Frozen):
     position: tuple[float, float]
     width: float
     axis: Literal["x", "z"]
-    kind: Literal["single", "double"]
+    #: ``"opening"``: a wide archway without casing between two parts of an open plan
+    kind: Literal["single", "double", "opening"]
 
 
 class Window(_Frozen):
@@ -231,6 +236,9 @@ class HouseSpec(_Frozen):
 
     seed: int
     generator_version: int = GENERATOR_VERSION
+    #: the layout family of the floor plan (generator version 2 wrote corridor houses only, without
+    #: this field)
+    family: LayoutFamily = "corridor"
     wall_height: float = WALL_HEIGHT_M
     rooms: tuple[Room, ...]
     doors: tuple[Door, ...]
@@ -279,14 +287,40 @@ class HouseSpec(_Frozen):
 
     @classmethod
     def load(cls, path: str | Path, verify: bool = False) -> HouseSpec:
-        """Reads a spec; with ``verify`` it must equal ``generate_house(spec.seed)``."""
-        spec = cls.from_json(Path(path).read_text())
-        if verify and generate_house(spec.seed) != spec:
-            raise ValueError(
-                f"{path}: house spec differs from generate_house({spec.seed}) "
-                f"(generator version {GENERATOR_VERSION}, file says {spec.generator_version})"
-            )
+        """Reads a spec (``HouseSpecError`` naming the file and the problem when it is not one).
+
+        A spec is the scene: it loads, renders and navigates the same whatever the generator of
+        today does. With ``verify`` it must also equal ``generate_house(spec.seed)``, which only a
+        spec written by this generator version can.
+        """
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise HouseSpecError(f"{p}: cannot read the house spec: {exc.strerror or exc}") from None
+        try:
+            spec = cls.from_json(text)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = ".".join(str(part) for part in err["loc"])
+            more = f" (and {exc.error_count() - 1} more problems)" if exc.error_count() > 1 else ""
+            raise HouseSpecError(
+                f"{p}: not a house spec: {where + ': ' if where else ''}{err['msg']}{more}"
+            ) from None
+        if verify:
+            if spec.generator_version != GENERATOR_VERSION:
+                raise HouseSpecError(
+                    f"{p}: written by generator version {spec.generator_version}; this is version "
+                    f"{GENERATOR_VERSION}, which builds other houses from the same seed "
+                    "(load it without verify)"
+                )
+            if generate_house(spec.seed) != spec:
+                raise HouseSpecError(f"{p}: house spec differs from generate_house({spec.seed})")
         return spec
+
+
+class HouseSpecError(ValueError):
+    """A house spec file that cannot be read or is not a spec (one line: the file and the problem)."""
 
 
 # ---- scene ids ------------------------------------------------------------------------------
@@ -310,26 +344,28 @@ def seed_from_scene_id(scene_id: str) -> int:
     return int(m.group(1))
 
 
-def house_from_scene_id(scene_id: str) -> HouseSpec:
-    """The generated house a ``scene_id`` names (``ValueError`` naming the scene otherwise)."""
-    return generate_house(seed_from_scene_id(scene_id))
+def houses_dir_for(episodes_path: str | Path) -> Path:
+    """Where the scenes of an episode file live: ``houses/`` beside it."""
+    return Path(episodes_path).parent / "houses"
+
+
+def house_from_scene_id(scene_id: str, houses_dir: str | Path | None = None) -> HouseSpec:
+    """The house a ``scene_id`` names: its spec file ``houses_dir/<scene_id>.json`` when there is
+    one (the scene as it was written), else generated from the seed by today's generator.
+    ``ValueError`` naming the scene when it is no generated house."""
+    seed = seed_from_scene_id(scene_id)
+    if houses_dir is not None:
+        path = Path(houses_dir) / f"{scene_id_for_seed(seed)}.json"
+        if path.is_file():
+            spec = HouseSpec.load(path)
+            if spec.seed != seed:
+                raise HouseSpecError(f"{path}: holds the house of seed {spec.seed}, not {scene_id}")
+            return spec
+    return generate_house(seed)
 
 
 # ---- generator ------------------------------------------------------------------------------
 
-#: room width (along the hallway) ranges per kind, metres
-_WIDTH_RANGE: dict[RoomKind, tuple[float, float]] = {
-    "bedroom": (3.2, 4.4),
-    "bathroom": (2.2, 2.8),
-    "kitchen": (3.0, 4.0),
-    "living room": (4.4, 6.0),
-    "dining room": (3.2, 4.2),
-    "office": (2.8, 3.6),
-    "laundry room": (2.0, 2.6),
-    "entryway": (2.2, 2.8),
-    "hallway": (1.3, 1.6),
-}
-_PUBLIC: tuple[RoomKind, ...] = ("entryway", "living room", "dining room", "kitchen", "laundry room")
 _FLOORS: dict[RoomKind, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "bedroom": (("carpet", "parquet", "wood"), ("beige", "grey", "brown", "cream", "light blue")),
     "bathroom": (("tile",), ("white", "light blue", "grey", "teal", "beige")),
@@ -344,87 +380,7 @@ _FLOORS: dict[RoomKind, tuple[tuple[str, ...], tuple[str, ...]]] = {
 _WALL_COLOURS = ("white", "cream", "beige", "light blue", "pink", "yellow", "grey", "green", "teal")
 
 
-def _r(v: float) -> float:
-    """Rounds to 1 mm so that the JSON is short and identical across platforms."""
-    return round(float(v), 3)
-
-
-class _Rng:
-    """Thin wrapper over numpy's PCG64 with the few draws the generator needs."""
-
-    def __init__(self, seed: int) -> None:
-        self._g = np.random.Generator(np.random.PCG64(seed))
-
-    def uniform(self, lo: float, hi: float) -> float:
-        return float(self._g.uniform(lo, hi))
-
-    def integers(self, lo: int, hi_inclusive: int) -> int:
-        return int(self._g.integers(lo, hi_inclusive + 1))
-
-    def choice(self, items: Sequence[str]) -> str:
-        return items[int(self._g.integers(0, len(items)))]
-
-    def chance(self, p: float) -> bool:
-        return bool(self._g.uniform() < p)
-
-    def shuffled(self, items: Sequence[RoomKind]) -> list[RoomKind]:
-        order = self._g.permutation(len(items))
-        return [items[int(i)] for i in order]
-
-
-def _room_kinds(rng: _Rng, n_rooms: int) -> list[RoomKind]:
-    """Kinds of the non-hallway rooms (``n_rooms - 1`` of them)."""
-    k = n_rooms - 1
-    if k == 3:
-        return ["living room", "bedroom", "bathroom"]
-    base: list[RoomKind] = ["living room", "kitchen", "bedroom", "bathroom"]
-    extra = rng.shuffled(["dining room", "office", "bedroom", "entryway", "laundry room", "bedroom"])
-    return base + extra[: k - 4]
-
-
-def _split_sides(rng: _Rng, kinds: list[RoomKind]) -> tuple[list[RoomKind], list[RoomKind]]:
-    """Public rooms north, private rooms south, in a plausible order along ``x``; balanced in count."""
-    order = {k: i for i, k in enumerate(_PUBLIC)}
-    public = sorted([k for k in kinds if k in _PUBLIC], key=lambda k: order[k])
-    private = [k for k in kinds if k not in _PUBLIC]
-    bedrooms = [k for k in private if k == "bedroom"]
-    others = [k for k in private if k != "bedroom"]
-    # interleave: bedroom, bathroom/office, bedroom, ...
-    private = []
-    while bedrooms or others:
-        if bedrooms:
-            private.append(bedrooms.pop())
-        if others:
-            private.append(others.pop(0))
-    while len(public) > len(private) + 1:
-        private.append(public.pop())
-    while len(private) > len(public) + 1:
-        public.append(private.pop())
-    if rng.chance(0.5):
-        public.reverse()
-        private.reverse()
-    return public, private
-
-
-def _widths(rng: _Rng, kinds: list[RoomKind]) -> list[float]:
-    return [rng.uniform(*_WIDTH_RANGE[k]) for k in kinds]
-
-
-_STRETCHY: tuple[RoomKind, ...] = ("living room", "bedroom", "dining room", "office", "kitchen")
-
-
-def _stretch(kinds: list[RoomKind], widths: list[float], length: float) -> list[float]:
-    """Widens a side's rooms to ``length``: roomy kinds first (up to 1.4x), then all proportionally."""
-    out = list(widths)
-    extra = length - sum(out)
-    stretchy = [i for i, k in enumerate(kinds) if k in _STRETCHY]
-    room_for = sum(0.4 * out[i] for i in stretchy)
-    if extra > 0.0 and room_for > 0.0:
-        share = min(1.0, extra / room_for)
-        for i in stretchy:
-            out[i] += 0.4 * out[i] * share
-    total = sum(out)
-    return [w * length / total for w in out]
+_r = r3
 
 
 @dataclass
@@ -453,171 +409,145 @@ def _make_room(rng: _Rng, index: int, kind: RoomKind, name: str, box: tuple[floa
     )
 
 
-def _names(kinds: list[RoomKind]) -> list[str]:
-    """``"bedroom"``, or ``"bedroom 1"``, ``"bedroom 2"`` when there are several; first bedroom is master."""
+def _names(kinds: Sequence[RoomKind], areas: Sequence[float]) -> list[str]:
+    """``"bedroom"``, or ``"bedroom 1"``, ``"bedroom 2"`` when there are several; the largest bedroom
+    is the master bedroom."""
     counts = {k: kinds.count(k) for k in kinds}
+    beds = [i for i, k in enumerate(kinds) if k == "bedroom"]
+    master = max(beds, key=lambda i: areas[i]) if len(beds) > 1 else -1
     seen: dict[RoomKind, int] = {}
     names: list[str] = []
-    for k in kinds:
-        seen[k] = seen.get(k, 0) + 1
+    for i, k in enumerate(kinds):
         if counts[k] == 1:
             names.append(k)
-        elif k == "bedroom" and seen[k] == 1:
+        elif i == master:
             names.append("master bedroom")
         else:
-            names.append(f"{k} {seen[k]}")
+            seen[k] = seen.get(k, 0) + 1
+            names.append(f"{k} {seen[k] + int(k == 'bedroom')}")
     return names
 
 
-def _layout(rng: _Rng) -> _Layout:
-    n_rooms = rng.integers(4, 9)
-    public, private = _split_sides(rng, _room_kinds(rng, n_rooms))
-    w_pub, w_priv = _widths(rng, public), _widths(rng, private)
-    # a much shorter side gets one more room (while the house has fewer than 9)
-    while 1 + len(public) + len(private) < 9 and min(sum(w_pub), sum(w_priv)) * 1.4 < max(
-        sum(w_pub), sum(w_priv)
-    ):
-        if sum(w_pub) < sum(w_priv):
-            kind: RoomKind = next(
-                (k for k in ("dining room", "laundry room", "entryway") if k not in public), "dining room"
-            )
-            public.append(kind)
-            w_pub.append(rng.uniform(*_WIDTH_RANGE[kind]))
-        else:
-            kind = "office" if "office" not in private else "bedroom"
-            private.append(kind)
-            w_priv.append(rng.uniform(*_WIDTH_RANGE[kind]))
-    length = max(sum(w_pub), sum(w_priv))
-    w_pub, w_priv = _stretch(public, w_pub, length), _stretch(private, w_priv, length)
-    depth_pub = rng.uniform(3.8, 5.0)
-    depth_priv = rng.uniform(3.2, 4.2)
-    hall_w = rng.uniform(*_WIDTH_RANGE["hallway"])
-    z_hall0, z_hall1 = depth_pub, depth_pub + hall_w
-    z_end = z_hall1 + depth_priv
-
-    kinds_all: list[RoomKind] = ["hallway", *public, *private]
-    names = _names(kinds_all)
-    out = _Layout()
-    out.rooms.append(_make_room(rng, 0, "hallway", names[0], (0.0, z_hall0, length, z_hall1)))
-    side_rooms: list[tuple[list[int], bool]] = []
-    for kinds, widths, north in ((public, w_pub, True), (private, w_priv, False)):
-        x = 0.0
-        idxs = []
-        for kind, w in zip(kinds, widths, strict=True):
-            i = len(out.rooms)
-            box = (x, 0.0, x + w, z_hall0) if north else (x, z_hall1, x + w, z_end)
-            out.rooms.append(_make_room(rng, i, kind, names[i], box))
-            idxs.append(i)
-            x += w
-        side_rooms.append((idxs, north))
-    # round the shared boundaries consistently (neighbours must share exactly the same x)
-    _add_doors(rng, out, side_rooms)
-    _add_windows(rng, out, side_rooms, length, z_end)
-    return out
-
-
 def _door_on(rng: _Rng, lo: float, hi: float, width: float) -> float | None:
-    """Centre of a door of ``width`` on the span ``[lo, hi]`` keeping 0.25 m from each end."""
+    """Centre of an opening of ``width`` on the span ``[lo, hi]`` keeping 0.25 m from each end."""
     a, b = lo + HALF_T + 0.25 + width / 2.0, hi - HALF_T - 0.25 - width / 2.0
     if b < a:
         return None
     return _r(rng.uniform(a, b))
 
 
-def _add_doors(rng: _Rng, out: _Layout, side_rooms: list[tuple[list[int], bool]]) -> None:
-    hall = out.rooms[0]
-    wide_kinds = ("living room", "dining room", "entryway")
-    for idxs, north in side_rooms:
-        z_wall = hall.z0 if north else hall.z1
-        for i in idxs:
-            r = out.rooms[i]
-            double = r.kind in wide_kinds and rng.chance(0.7)
-            width = DOUBLE_DOOR_M if double else SINGLE_DOOR_M
-            x = _door_on(rng, r.x0, r.x1, width)
-            if x is None:
-                width, double = SINGLE_DOOR_M, False
-                x = _door_on(rng, r.x0, r.x1, width)
-            assert x is not None, "rooms are wider than a single door"
-            out.doors.append(
-                Door(
-                    rooms=(0, i),
-                    position=(x, z_wall),
-                    width=width,
-                    axis="x",
-                    kind="double" if double else "single",
-                )
-            )
-        # doors between neighbours on the same side
-        for a, b in itertools.pairwise(idxs):
-            ra, rb = out.rooms[a], out.rooms[b]
-            pair = {ra.kind, rb.kind}
-            p = 0.0
-            if pair in ({"kitchen", "dining room"}, {"living room", "dining room"}):
-                p = 1.0
-            elif pair in ({"living room", "kitchen"}, {"living room", "entryway"}):
-                p = 0.6
-            elif pair == {"bedroom", "bathroom"}:
-                p = 0.35
-            if p > 0.0 and rng.chance(p):
-                double = "bathroom" not in pair and rng.chance(0.5)
-                width = DOUBLE_DOOR_M if double else SINGLE_DOOR_M
-                z = _door_on(rng, ra.z0, ra.z1, width)
-                if z is not None:
-                    out.doors.append(
-                        Door(
-                            rooms=(a, b),
-                            position=(ra.x1, z),
-                            width=width,
-                            axis="z",
-                            kind="double" if double else "single",
-                        )
-                    )
+#: the widest open archway between two parts of an open plan, metres
+MAX_OPENING_M = 4.0
 
 
-def _add_windows(
-    rng: _Rng, out: _Layout, side_rooms: list[tuple[list[int], bool]], length: float, z_end: float
-) -> None:
-    for idxs, north in side_rooms:
-        for i in idxs:
-            r = out.rooms[i]
-            z_wall = r.z0 if north else r.z1
-            if r.kind == "entryway" and out.front_door is None:
-                x = _door_on(rng, r.x0, r.x1, 1.0)
-                if x is not None:
-                    out.front_door = FrontDoor(room=i, position=(x, z_wall), width=1.0, axis="x")
-                    continue
-            small = r.kind in ("bathroom", "laundry room")
-            n = 1 if small or r.x1 - r.x0 < 3.5 else rng.integers(1, 2)
-            span = (r.x1 - r.x0) / n
-            for k in range(n):
+def _link_door(rng: _Rng, plan: Plan, a: int, b: int, style: LinkStyle) -> Door:
+    wall = shared_wall(plan.rooms[a], plan.rooms[b])
+    assert wall is not None, "plan_problems checked every link"
+    kind: Literal["single", "double", "opening"] = "single"
+    width = SINGLE_DOOR_M
+    if style == "open":
+        open_w = _r(min(MAX_OPENING_M, wall.length - 2.0 * (HALF_T + 0.25) - 0.01))
+        if open_w >= DOUBLE_DOOR_M:
+            kind, width = "opening", open_w
+    if style in ("double", "open") and kind == "single" and wall.length >= DOUBLE_DOOR_M + 0.6:
+        kind, width = "double", DOUBLE_DOOR_M
+    along = _door_on(rng, wall.lo, wall.hi, width)
+    assert along is not None, "a link's wall is long enough for a single door"
+    position = (along, wall.const) if wall.axis == "x" else (wall.const, along)
+    return Door(rooms=(a, b), position=position, width=width, axis=wall.axis, kind=kind)
+
+
+def _exterior_spans(plan: Plan, i: int) -> list[tuple[Edge, float, float]]:
+    """Pieces of room ``i``'s edges that no other room shares (outside walls), longest first."""
+    room = plan.rooms[i]
+    out: list[tuple[Edge, float, float]] = []
+    edges: tuple[tuple[Edge, Literal["x", "z"], float, float, float], ...] = (
+        ("north", "x", room.z0, room.x0, room.x1),
+        ("south", "x", room.z1, room.x0, room.x1),
+        ("west", "z", room.x0, room.z0, room.z1),
+        ("east", "z", room.x1, room.z0, room.z1),
+    )
+    for edge, axis, const, lo, hi in edges:
+        covered = []
+        for j in range(len(plan.rooms)):
+            wall = shared_wall(room, plan.rooms[j]) if j != i else None
+            if wall is not None and wall.axis == axis and abs(wall.const - const) < 1e-6:
+                covered.append((wall.lo, wall.hi))
+        cursor = lo
+        for c0, c1 in sorted(covered):
+            if c0 - cursor > 0.05:
+                out.append((edge, cursor, c0))
+            cursor = max(cursor, c1)
+        if hi - cursor > 0.05:
+            out.append((edge, cursor, hi))
+    return sorted(out, key=lambda e: -(e[2] - e[1]))
+
+
+def _edge_position(room: Room, edge: Edge, along: float) -> tuple[tuple[float, float], Literal["x", "z"]]:
+    if edge == "north":
+        return (along, room.z0), "x"
+    if edge == "south":
+        return (along, room.z1), "x"
+    return ((room.x0 if edge == "west" else room.x1), along), "z"
+
+
+def _add_openings_outside(rng: _Rng, plan: Plan, out: _Layout) -> None:
+    """The front door in the entrance's longest outside wall, then windows in outside walls."""
+    fd_span: tuple[int, Edge, float, float] | None = None
+    entrance = out.rooms[plan.entrance]
+    for edge, lo, hi in _exterior_spans(plan, plan.entrance):
+        x = _door_on(rng, lo, hi, 1.0)
+        if x is not None:
+            position, axis = _edge_position(entrance, edge, x)
+            out.front_door = FrontDoor(room=entrance.index, position=position, width=1.0, axis=axis)
+            fd_span = (entrance.index, edge, lo, hi)
+            break
+    for room in out.rooms:
+        small = room.kind in ("bathroom", "laundry room")
+        walls_with_windows = 0
+        for k, (edge, lo, hi) in enumerate(_exterior_spans(plan, room.index)):
+            if fd_span == (room.index, edge, lo, hi) or walls_with_windows == 2:
+                continue
+            if room.kind == "hallway" and not rng.chance(0.3):
+                continue
+            if k > 0 and not rng.chance(0.6):
+                continue
+            n = 1 if small or hi - lo < 3.5 else rng.integers(1, 2)
+            span = (hi - lo) / n
+            placed = False
+            for j in range(n):
                 width = _r(
                     rng.uniform(0.6, 0.8) if small else rng.uniform(1.0, max(1.0, min(1.8, span - 0.8)))
                 )
-                x = _door_on(rng, r.x0 + k * span, r.x0 + (k + 1) * span, width)
-                if x is None:
+                along = _door_on(rng, lo + j * span, lo + (j + 1) * span, width)
+                if along is None:
                     continue
+                position, axis = _edge_position(room, edge, along)
                 sill = 1.4 if small else WINDOW_SILL_M
                 out.windows.append(
-                    Window(room=i, position=(x, z_wall), width=width, axis="x", sill=sill, top=WINDOW_TOP_M)
+                    Window(
+                        room=room.index,
+                        position=position,
+                        width=width,
+                        axis=axis,
+                        sill=sill,
+                        top=WINDOW_TOP_M,
+                    )
                 )
-            # corner rooms get a window in the end wall too
-            if r.x0 == 0.0 or abs(r.x1 - length) < 1e-9:
-                x_wall = r.x0 if r.x0 == 0.0 else r.x1
-                if not small and rng.chance(0.6):
-                    width = _r(rng.uniform(0.9, 1.4))
-                    z = _door_on(rng, r.z0, r.z1, width)
-                    if z is not None:
-                        out.windows.append(
-                            Window(
-                                room=i,
-                                position=(x_wall, z),
-                                width=width,
-                                axis="z",
-                                sill=WINDOW_SILL_M,
-                                top=WINDOW_TOP_M,
-                            )
-                        )
-    del z_end
+                placed = True
+            walls_with_windows += int(placed)
+
+
+def _layout(rng: _Rng, family: LayoutFamily) -> tuple[LayoutFamily, _Layout]:
+    plan = draw_plan(rng, family)
+    names = _names([r.kind for r in plan.rooms], [r.width * r.depth for r in plan.rooms])
+    out = _Layout()
+    for i, (pr, name) in enumerate(zip(plan.rooms, names, strict=True)):
+        out.rooms.append(_make_room(rng, i, pr.kind, pr.name or name, (pr.x0, pr.z0, pr.x1, pr.z1)))
+    for a, b, style in plan.links:
+        out.doors.append(_link_door(rng, plan, a, b, style))
+    _add_openings_outside(rng, plan, out)
+    return plan.family, out
 
 
 # ---- wall pieces ----------------------------------------------------------------------------
@@ -1002,7 +932,11 @@ class _Placer:
                 spans.append((along - d.width / 2.0 - 0.3, along + d.width / 2.0 + 0.3))
         fd = self.layout.front_door
         if fd is not None and fd.room == self.room.index and fd.axis == axis:
-            spans.append((fd.position[0] - 0.8, fd.position[0] + 0.8))
+            fd_along, fd_across = (
+                (fd.position[0], fd.position[1]) if axis == "x" else (fd.position[1], fd.position[0])
+            )
+            if abs(fd_across - const) < 1e-6:
+                spans.append((fd_along - 0.8, fd_along + 0.8))
         for w in self.layout.windows:
             along, across = (
                 (w.position[0], w.position[1]) if w.axis == "x" else (w.position[1], w.position[0])
@@ -1291,6 +1225,29 @@ def _furnish(
     return placed
 
 
+#: the piece that makes a room what it is; a plan where one does not fit is drawn again
+DEFINING_PIECES: dict[RoomKind, str] = {
+    "bedroom": "bed",
+    "bathroom": "toilet",
+    "living room": "sofa",
+    "kitchen": "counter",
+    "dining room": "dining table",
+    "office": "desk",
+}
+#: plans drawn at most per house (the last one is kept even when a defining piece is missing)
+_HOUSE_DRAWS = 8
+
+
+def _unfurnished(layout: _Layout, objects: Sequence[FurnitureObject]) -> list[int]:
+    """Rooms whose defining piece could not be placed."""
+    have = {(o.room, o.category) for o in objects}
+    return [
+        r.index
+        for r in layout.rooms
+        if r.kind in DEFINING_PIECES and (r.index, DEFINING_PIECES[r.kind]) not in have
+    ]
+
+
 def generate_house(seed: int) -> HouseSpec:
     """The house of ``seed`` (any int >= 0): same seed, identical spec (and JSON)."""
     if not isinstance(seed, int | np.integer) or isinstance(seed, bool):
@@ -1298,11 +1255,15 @@ def generate_house(seed: int) -> HouseSpec:
     if seed < 0:
         raise ValueError(f"house seed must be >= 0, got {seed}")
     rng = _Rng(int(seed))
-    layout = _layout(rng)
-    walls = _wall_pieces(layout, WALL_HEIGHT_M)
-    objects = _furnish(rng, layout, walls, WALL_HEIGHT_M, int(seed))
+    for _ in range(_HOUSE_DRAWS):
+        family, layout = _layout(rng, family_for_seed(int(seed)))
+        walls = _wall_pieces(layout, WALL_HEIGHT_M)
+        objects = _furnish(rng, layout, walls, WALL_HEIGHT_M, int(seed))
+        if not _unfurnished(layout, objects):
+            break
     return HouseSpec(
         seed=int(seed),
+        family=family,
         rooms=tuple(layout.rooms),
         doors=tuple(layout.doors),
         windows=tuple(layout.windows),

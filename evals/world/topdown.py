@@ -9,7 +9,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.world.house import COLOURS, HouseSpec, RoomKind
+from evals.world.house import COLOURS, HouseSpec
+from evals.world.layouts import RoomKind
 from evals.world.navigation import NavigableGrid
 
 #: fill colour (RGB) of each room kind on the map
@@ -36,11 +37,13 @@ def render_topdown(
     grid: NavigableGrid | None = None,
     pixels_per_m: float = 48.0,
     labels: bool = True,
+    object_labels: bool = True,
 ) -> NDArray[np.uint8]:
     """An RGB uint8 map of ``house``; image x is world x, image y is world z (row from z).
 
     ``path_xyz`` (N, 3) is drawn as a red polyline from a green start to a red goal; ``grid`` shades
-    the cells the agent cannot reach.
+    the cells the agent cannot reach; ``labels`` names the rooms and (with ``object_labels``) the
+    larger furniture.
     """
     x0, z0, x1, z1 = house.bounds_xz
     margin = 0.5
@@ -105,7 +108,7 @@ def render_topdown(
         for room in house.rooms:
             cx, cz = room.center_xz
             _label(img, room.name, _to_px(cx, cz, origin, ppm), 0.5, (20, 20, 20))
-        for obj in house.objects:
+        for obj in house.objects if object_labels else ():
             if obj.blocks and obj.category not in ("chair", "nightstand"):
                 cx, _, cz = obj.position
                 _label(img, obj.category, _to_px(cx, cz, origin, ppm), 0.3, (50, 50, 50))

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from evals.datasets.r2r_ce import Episode
 from evals.world import navigation as nav
-from evals.world.house import HouseSpec, generate_house
+from evals.world.house import HouseSpec, house_from_scene_id, scene_id_for_seed
 from evals.world.render import HouseRenderer, Instance
 from evals.world.topdown import render_topdown
 
@@ -106,9 +106,11 @@ def render_house_views(
     episodes: Sequence[Episode] | None = None,
     width: int = 224,
     height: int = 224,
+    houses_dir: Path | None = None,
 ) -> dict[str, Any]:
-    """Writes the PNGs and the house JSON into ``out_dir``; returns what was written."""
-    house = generate_house(seed)
+    """Writes the PNGs and the house JSON into ``out_dir``; returns what was written. The house is
+    its spec file in ``houses_dir`` when there is one, else generated from ``seed``."""
+    house = house_from_scene_id(scene_id_for_seed(seed), houses_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     grid = nav.navigable_grid(house)
     written: list[str] = []
