@@ -14,7 +14,13 @@ R2R's val_seen reuses training scans). For each house and episode:
 4. the ground truth is a greedy geodesic follower's run with FORWARD 0.25 m / TURN 30 deg from a
    random start yaw: ``locations`` (start, then the position after every action before STOP) and
    ``actions`` (STOP last);
-5. the instruction is generated from the route (:mod:`evals.datasets.instructions`).
+5. the instruction is generated from the route (:mod:`evals.datasets.instructions`), with its
+   ground-truth segmentation into sub-instructions and its landmark phrases.
+
+Houses come from :func:`evals.world.house.generate_house`; the layout family of a seed is
+stratified (:func:`evals.world.layouts.family_for_seed`), so the first N houses of a split cover the
+families evenly. Episode files are written with their house specs (``houses/``), which are the
+scenes from then on.
 
 Everything is seeded: the same (split, houses, per_house, seed) gives identical files.
 Frames: Habitat world, y up, floor at y = 0; the agent looks along -z at yaw 0 and TURN_LEFT adds

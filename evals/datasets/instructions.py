@@ -476,11 +476,12 @@ class StyleRule:
     sentences: tuple[int, int]
 
 
-#: the three styles; weights and sizes set so that the mean instruction has about 26 words and
-#: 3.7 sub-instructions, as R2R (26.5 words) and its Fine-Grained segmentation (3.7) have
+#: the three styles; weights and sizes set (on train houses) so that the mean instruction has
+#: about 27 words and 3.7 sub-instructions, as R2R (26.5 words on val_seen) and its Fine-Grained
+#: segmentation (3.7) have
 STYLES: dict[Style, StyleRule] = {
     "terse": StyleRule(0.3, (2, 3), (0, 1), 0.6, 0.35, 0.2, 3, (1, 2)),
-    "plain": StyleRule(0.45, (3, 4), (0, 1), 0.7, 0.6, 0.4, 5, (2, 3)),
+    "plain": StyleRule(0.45, (3, 5), (0, 2), 0.7, 0.6, 0.4, 5, (2, 3)),
     "rich": StyleRule(0.25, (4, 6), (1, 3), 0.85, 0.9, 0.7, 9, (2, 4)),
 }
 
@@ -601,6 +602,8 @@ class _Namer:
         self.name_room = name_room
         #: rooms named so far, in order
         self.mentioned: list[int] = []
+        #: the goal object, never used to name a room
+        self.goal_id = -1
 
     def room(self, index: int) -> str:
         name = self._room(index)
@@ -639,6 +642,8 @@ class _Namer:
         return str(self.rng.choice(generic))
 
     def _distinctive(self, room: Room, same_kind: list[Room]) -> str | None:
+        """The largest piece of furniture no other room of the kind has in that colour (never the
+        goal: "the bedroom with the red bed ... stop by the red bed" gives the stop away twice)."""
         others = {
             (o.colour, o.category)
             for r in same_kind
@@ -646,7 +651,9 @@ class _Namer:
             for o in self.house.objects_in(r.index)
         }
         cands = [
-            o for o in self.house.objects_in(room.index) if o.blocks and (o.colour, o.category) not in others
+            o
+            for o in self.house.objects_in(room.index)
+            if o.blocks and (o.colour, o.category) not in others and o.id != self.goal_id
         ]
         if not cands:
             return None
@@ -780,6 +787,7 @@ def route_events(facts: RouteFacts, rng: np.random.Generator, style: Style = "pl
     """The route's events in path order (see the module docstring)."""
     rule = STYLES[style]
     namer = _Namer(facts.house, rng, rule.name_room)
+    namer.goal_id = facts.goal_object.id
     path = facts.path_xyz
     dense, arcs = densify(path, 0.1)
     rooms = [facts.grid.room_at(float(p[0]), float(p[2])) for p in dense]
@@ -815,12 +823,14 @@ def route_events(facts: RouteFacts, rng: np.random.Generator, style: Style = "pl
         )
         # the goal room is named more often than rooms on the way
         name = namer.room(room) if last and rng.random() < 0.8 else namer.room_or_generic(room, ROOM_NEXT)
+        # entering the goal room outlives every other event but the stop
+        prio = -1 if last else 0
         if turn_i is not None and (last or kinds[room] != "hallway"):
             used_turns.add(turn_i)
             direction = "left" if turns[turn_i][1] > 0 else "right"
-            events.append(_Event(arc, "enter_turn", {"dir": direction, "room": name}, priority=0))
+            events.append(_Event(arc, "enter_turn", {"dir": direction, "room": name}, priority=prio))
         elif last:
-            events.append(_Event(arc, "enter", {"room": name}, priority=0))
+            events.append(_Event(arc, "enter", {"room": name}, priority=prio))
         else:
             hall = {"hallway": "yes"} if kinds[room] == "hallway" else {}
             events.append(_Event(arc + 0.1, "go_through", {"room": name, **hall}, priority=2))

@@ -31,7 +31,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -46,19 +46,9 @@ RoomKind = Literal[
     "laundry room",
     "entryway",
 ]
-ROOM_KINDS: tuple[RoomKind, ...] = (
-    "bedroom",
-    "bathroom",
-    "kitchen",
-    "living room",
-    "dining room",
-    "office",
-    "hallway",
-    "laundry room",
-    "entryway",
-)
+ROOM_KINDS: tuple[RoomKind, ...] = get_args(RoomKind)
 LayoutFamily = Literal["corridor", "branching", "open_plan", "through_rooms", "foyer"]
-LAYOUT_FAMILIES: tuple[LayoutFamily, ...] = ("corridor", "branching", "open_plan", "through_rooms", "foyer")
+LAYOUT_FAMILIES: tuple[LayoutFamily, ...] = get_args(LayoutFamily)
 
 
 def family_for_seed(seed: int) -> LayoutFamily:
