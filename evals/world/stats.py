@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import statistics
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -189,8 +189,3 @@ def world_stats(
         if fam.get(f)
     }
     return out
-
-
-def instruction_counts(written: Mapping[int, Any], episode_ids: Sequence[int]) -> list[int | None]:
-    """Sub-instruction counts of episodes from their written instructions (None when unknown)."""
-    return [len(written[e].sub_instructions) if e in written else None for e in episode_ids]
