@@ -124,3 +124,14 @@ def test_bad_spec_files_give_one_line_errors(tmp_path: Path) -> None:
     shutil.copy(V2_SPEC, houses / "house_000006.json")
     with pytest.raises(HouseSpecError, match="holds the house of seed 11, not house_000006"):
         house_from_scene_id("house_000006", houses)
+
+
+def test_world_stats_of_an_episode_file_reads_its_houses(capsys: pytest.CaptureFixture[str]) -> None:
+    from evals.cli import main
+
+    assert main(["world", "stats", "--episodes", str(V2 / "train.json.gz"), "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    assert stats["episodes_file"] == str(V2 / "train.json.gz") and stats["episodes"] == 2
+    assert stats["families"]["corridor"] == 1 and stats["two_row_corridor_share"] == 1.0
+    assert stats["geodesic_m"]["mean"] == pytest.approx(sum(EXPECTED["geodesic_m"]) / 2)
+    assert stats["sub_instructions_per_instruction"] is None  # no segmentation file beside it

@@ -52,7 +52,7 @@ def _cmd_stats(args: argparse.Namespace) -> int:
         except (EpisodeFormatError, ValueError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        source: dict[str, Any] = {"episodes": args.episodes}
+        source: dict[str, Any] = {"episodes_file": args.episodes}
     else:
         if args.houses <= 0 or args.per_house <= 0:
             print("error: --houses and --per-house must be positive", file=sys.stderr)
