@@ -29,7 +29,7 @@ from evals.world.layouts import (
 )
 from evals.world.render import HouseRenderer
 from evals.world.stats import door_graph, entrance, rooms_through_rooms, two_row_corridor, world_stats
-from evals.world.topdown import render_topdown
+from evals.world.topdown import _fit_label, _line_height, render_topdown
 
 PER_FAMILY = 2
 
@@ -227,3 +227,24 @@ def test_world_stats_of_a_hand_made_set() -> None:
     assert stats["geodesic_m"]["mean"] == pytest.approx(draft.geodesic_m)
     doors = sum(2 for _ in corridor.doors) / len(corridor.rooms)
     assert stats["by_family"]["corridor"]["doors_per_room"] == pytest.approx(doors)
+
+
+def test_room_names_fit_their_rooms_on_small_maps() -> None:
+    # a wide room keeps the 0.5 one-line name (what the pinned version-2 map was drawn with)
+    assert _fit_label("master bedroom", (300.0, 200.0)) == (0.5, ["master bedroom"], True)
+    # a small square room breaks the name onto two lines before shrinking it below 0.4
+    scale, lines, upright = _fit_label("master bedroom", (70.0, 60.0))
+    assert upright and lines == ["master", "bedroom"] and scale >= 0.4
+    # a hallway 1.3 m wide on a 20 px/m map: the name turns to run along it
+    scale, lines, upright = _fit_label("hallway", (16.0, 200.0))
+    assert not upright and lines == ["hallway"] and scale >= 0.4
+    # whatever is chosen fits the room, as drawn
+    for text, box in (
+        ("laundry room", (50.0, 50.0)),
+        ("bathroom 1", (20.0, 120.0)),
+        ("kitchen", (90.0, 30.0)),
+    ):
+        scale, lines, upright = _fit_label(text, box)
+        width = max(cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0] for t in lines)
+        along, across = box if upright else box[::-1]
+        assert width <= along and len(lines) * _line_height(scale) <= across, (text, box)

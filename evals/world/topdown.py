@@ -107,7 +107,18 @@ def render_topdown(
     if labels:
         for room in house.rooms:
             cx, cz = room.center_xz
-            _label(img, room.name, _to_px(cx, cz, origin, ppm), 0.5, (20, 20, 20))
+            box_px = ((room.x1 - room.x0) * ppm - 10, (room.z1 - room.z0) * ppm - 10)
+            scale, lines, upright = _fit_label(room.name, box_px)
+            if upright:
+                _room_label(img, lines, _to_px(cx, cz, origin, ppm), scale)
+            else:  # a narrow room (a hallway): the name reads bottom to top along it
+                (px0, pz0), (px1, pz1) = (
+                    _to_px(room.x0, room.z0, origin, ppm),
+                    _to_px(room.x1, room.z1, origin, ppm),
+                )
+                region = np.ascontiguousarray(np.rot90(img[pz0:pz1, px0:px1], k=-1))
+                _room_label(region, lines, (region.shape[1] // 2, region.shape[0] // 2), scale)
+                img[pz0:pz1, px0:px1] = np.rot90(region, k=1)
         for obj in house.objects if object_labels else ():
             if obj.blocks and obj.category not in ("chair", "nightstand"):
                 cx, _, cz = obj.position
@@ -135,6 +146,55 @@ def _opening_line(
     a = (x - width / 2.0, z) if axis == "x" else (x, z - width / 2.0)
     b = (x + width / 2.0, z) if axis == "x" else (x, z + width / 2.0)
     cv2.line(img, _to_px(*a, origin, ppm), _to_px(*b, origin, ppm), colour, thickness)
+
+
+#: room-name font scales, largest first: a name that does not fit its room at 0.5 is broken onto two
+#: lines, then drawn smaller (small rooms on small-scale maps)
+_ROOM_LABEL_SCALES = (0.5, 0.45, 0.4, 0.35, 0.3)
+
+
+def _line_height(scale: float) -> int:
+    (_, th), base = cv2.getTextSize("Hg", cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
+    return th + base + 1
+
+
+def _fits(lines: list[str], scale: float, box_px: tuple[float, float]) -> bool:
+    width = max(cv2.getTextSize(t, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)[0][0] for t in lines)
+    return width <= box_px[0] and _line_height(scale) * len(lines) <= box_px[1]
+
+
+def _fit_label(text: str, box_px: tuple[float, float]) -> tuple[float, list[str], bool]:
+    """How ``text`` is drawn in a room of ``box_px`` (width, height) pixels: font scale, lines and
+    whether upright. The largest scale at which it fits upright on one line, else on two (split at
+    the middle space), down to the next-to-smallest scale; then turned along the room on one line
+    (a hallway); then upright at the smallest scale; the smallest two-line form when nothing fits."""
+    words = text.split(" ")
+    splits = [[text]]
+    if len(words) > 1:
+        mid = min(
+            range(1, len(words)), key=lambda k: abs(len(" ".join(words[:k])) - len(" ".join(words[k:])))
+        )
+        splits.append([" ".join(words[:mid]), " ".join(words[mid:])])
+    for scale in _ROOM_LABEL_SCALES[:-1]:
+        for lines in splits:
+            if _fits(lines, scale, box_px):
+                return scale, lines, True
+    if box_px[1] > box_px[0]:
+        for scale in _ROOM_LABEL_SCALES:
+            if _fits([text], scale, (box_px[1], box_px[0])):
+                return scale, [text], False
+    smallest = _ROOM_LABEL_SCALES[-1]
+    for lines in splits:
+        if _fits(lines, smallest, box_px):
+            return smallest, lines, True
+    return smallest, splits[-1], True
+
+
+def _room_label(img: NDArray[np.uint8], lines: list[str], centre: tuple[int, int], scale: float) -> None:
+    step = _line_height(scale)
+    for i, line in enumerate(lines):
+        dy = round((i - (len(lines) - 1) / 2) * step)
+        _label(img, line, (centre[0], centre[1] + dy), scale, (20, 20, 20))
 
 
 def _label(
