@@ -82,6 +82,14 @@ def load_run_episodes(spec: RunSpec) -> list[Episode]:
     return list(generate_split(spec.split, spec.houses, spec.per_house, seed=spec.episode_seed).episodes)  # type: ignore[arg-type]
 
 
+def run_houses_dir(spec: RunSpec) -> Path | None:
+    """Where the scenes of a spec's episodes are: ``houses/`` beside its episode file (None for the
+    generated split, whose houses the generator makes)."""
+    from evals.world.house import houses_dir_for
+
+    return houses_dir_for(spec.episodes) if spec.episodes else None
+
+
 def topology_for(spec: RunSpec, load_plugins: bool = True) -> Topology:
     """The spec's topology: the default, edited by the recorded topology file (its plugins imported
     unless ``load_plugins`` is False: a graph built only to read a thread's history)."""
@@ -172,7 +180,9 @@ def build_context(
     )
     stack = build_stack(config, episode_seed=episode.episode_id)
     if env is None:
-        env = HouseEnv(episodes=[episode], config=WorldConfig.from_agent_config(config))
+        env = HouseEnv(
+            episodes=[episode], config=WorldConfig.from_agent_config(config), houses_dir=run_houses_dir(spec)
+        )
     nav = HouseNavEnv(
         env,
         episode.episode_id,
