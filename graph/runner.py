@@ -7,6 +7,10 @@ map, the environment's agent state, the registration pipeline) is restored by th
 the start of every subgraph run whose state the context is not at (``graph.builder``), so the
 plain LangGraph calls (``invoke(None, config)`` from any checkpoint, ``update_state`` then
 ``invoke``) resume and fork exactly too; the runner adds the checks and the thread metadata.
+
+One process runs a thread at a time: ``start``, ``resume`` and ``fork`` hold the thread's lease in
+the store while they run (:meth:`CheckpointStoreBase.lease`). A resume drops the trace spans the
+killed attempt wrote after the checkpoint it resumes from: the steps it runs again are traced once.
 """
 
 from __future__ import annotations
@@ -14,15 +18,17 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from dataclasses import dataclass
+from datetime import datetime
 from typing import Any
 
 from langchain_core.runnables import RunnableConfig
 from langgraph.constants import START
 from langgraph.types import StateSnapshot
 
-from graph.builder import Granularity, build_graph
+from graph import tracing
+from graph.builder import Granularity, build_graph, prepare_context
 from graph.context import RunContext
-from graph.state import STATE_KEYS, AgentState, initial_state
+from graph.state import STATE_KEYS, AgentState, initial_state, validate_updates
 from graph.store import CheckpointStoreBase, StoreError
 from graph.topology import GRAPH_KEYS, ROUTERS, Topology
 
@@ -108,23 +114,29 @@ class EpisodeRunner:
     def start(
         self, thread: str, episode_id: str, instruction: str, seed: int, meta: dict[str, Any]
     ) -> AgentState:
-        if self.graph.get_state(thread_config(thread)).values:
-            raise RunError(
-                f"thread {thread!r} already exists in {self.store.location}; use resume or a new thread"
-            )
-        self.save_thread_meta(thread, meta)
-        state = initial_state(episode_id, instruction, seed)
-        out = self.graph.invoke(state, thread_config(thread), context=self.ctx)
+        with self.store.lease(thread):
+            if self.graph.get_state(thread_config(thread)).values:
+                raise RunError(
+                    f"thread {thread!r} already exists in {self.store.location}; use resume or a new thread"
+                )
+            self.save_thread_meta(thread, meta)
+            state = initial_state(episode_id, instruction, seed)
+            out = self.graph.invoke(state, thread_config(thread), context=self.ctx)
         return _as_state(out)
 
     def resume(self, thread: str) -> AgentState:
         """Finishes an interrupted thread; a finished thread returns its final state unchanged."""
+        with self.store.lease(thread):
+            return self._resume(thread)
+
+    def _resume(self, thread: str) -> AgentState:
         snap = self.graph.get_state(thread_config(thread))
         if not snap.values and not due_nodes(snap):
             raise RunError(f"thread {thread!r} has no checkpoints in {self.store.location}")
         if not due_nodes(snap):
             return _as_state(snap.values)
         snap = self._step_boundary(thread, snap)
+        self._drop_spans_after(snap)
         if _has_stored_writes(snap):
             # the interrupted step had stored some of its writes: resume from a copy of the
             # checkpoint (LangGraph's fork), where the step runs again in full against the restored
@@ -147,6 +159,21 @@ class EpisodeRunner:
                 f"after the checkpoint, set signal to an outcome of the route after "
                 f"{self._fork_subgraph()}{outs}"
             )
+        try:
+            updates = validate_updates(updates)
+        except ValueError as exc:
+            raise RunError(f"bad --set: {exc}") from None
+        signal = updates.get("signal")
+        route = self.topology.routes.get(self._fork_subgraph())
+        if signal is not None and route is not None and signal not in route.on:
+            raise RunError(
+                f"bad --set: signal {signal!r} is no outcome of the route after {self._fork_subgraph()} "
+                f"({', '.join(route.on)})"
+            )
+        with self.store.lease(new_thread):
+            return self._fork(thread, checkpoint_id, updates, new_thread)
+
+    def _fork(self, thread: str, checkpoint_id: str, updates: dict[str, Any], new_thread: str) -> AgentState:
         if self.graph.get_state(thread_config(new_thread)).values:
             raise RunError(f"thread {new_thread!r} already exists; pick a new --thread")
         snap = self.graph.get_state(thread_config(thread, checkpoint_id))
@@ -161,6 +188,14 @@ class EpisodeRunner:
             "sub_instructions"
         ):
             raise RunError("that checkpoint precedes navigation; start a new thread instead of forking")
+        # everything that can refuse the forked state runs before the new thread is written: the
+        # restoration the graph does at its first node (map, environment, registration pipeline)
+        try:
+            prepare_context(self.ctx, values)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise RunError(
+                f"the forked state cannot be restored ({sorted(updates)}): {_first_line(exc)}"
+            ) from None
         parent = {"thread": thread, "checkpoint_id": checkpoint_id}
         meta = {**self.thread_meta(thread), "forked_from": parent}
         self.save_thread_meta(new_thread, meta)
@@ -246,6 +281,33 @@ class EpisodeRunner:
             parent = cur.parent_config
             cur = self.graph.get_state(parent) if parent else None
         raise RunError(f"thread {thread!r} has no checkpoint at a step boundary")
+
+    def _drop_spans_after(self, snap: StateSnapshot) -> None:
+        """Drops the trace spans written after the checkpoint a resume starts from (the killed
+        attempt's work past it, which runs again). The checkpoint's time and the spans' come from
+        the clock of the process that wrote both."""
+        if not snap.created_at:
+            return
+        cut = datetime.fromisoformat(snap.created_at).timestamp()
+        recorders = [*tracing.get_tracer().recorders, *self.ctx.tracer.recorders]
+        done: set[int] = set()
+        for rec in recorders:
+            if isinstance(rec, tracing.JsonlRecorder) and id(rec) not in done:
+                done.add(id(rec))
+                rec.drop_after(cut)
+
+
+def _first_line(exc: Exception) -> str:
+    """One line of an error: a pydantic validation error by its first field and message."""
+    from pydantic import ValidationError
+
+    if isinstance(exc, ValidationError) and exc.errors():
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in err["loc"])
+        more = f" (and {exc.error_count() - 1} more)" if exc.error_count() > 1 else ""
+        return f"{exc.title}.{where}: {err['msg']}{more}"
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def due_nodes(snap: StateSnapshot) -> tuple[str, ...]:

@@ -13,6 +13,17 @@ from typing import Any
 DEFAULT_DB = "runs/lgvln.db"
 
 
+def _episode_id(text: str) -> int:
+    """``--episode``: an integer episode id of 64 bits (R2R-CE ids are)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"an episode id is an integer, got {text!r}") from None
+    if not -(2**63) <= value < 2**63:
+        raise argparse.ArgumentTypeError(f"an episode id is a 64-bit integer, got {text}")
+    return value
+
+
 def _fail(msg: str) -> int:
     print(f"lgvln: error: {msg}", file=sys.stderr)
     return 2
@@ -88,7 +99,7 @@ def _guard(fn: Any) -> Any:
         from graph.runner import RunError
         from graph.store import StoreError
         from graph.topology import TopologyError
-        from graph.tracing import TracingConfigError
+        from graph.tracing import TraceFileError, TracingConfigError
 
         try:
             code: int = fn(args)
@@ -101,6 +112,7 @@ def _guard(fn: Any) -> Any:
             RunError,
             StoreError,
             TopologyError,
+            TraceFileError,
             TracingConfigError,
             FileNotFoundError,
         ) as exc:
@@ -112,12 +124,8 @@ def _guard(fn: Any) -> Any:
 def cmd_run(args: argparse.Namespace) -> int:
     from evals.agent import RunSpec, build_runner, trace_file
 
-    try:
-        episode_id = int(args.episode)
-    except ValueError:
-        return _fail(f"--episode must be an integer episode id, got {args.episode!r}")
     spec = RunSpec(
-        episode_id=episode_id,
+        episode_id=args.episode,
         profile=args.profile,
         episodes=args.episodes,
         split=args.split,
@@ -207,11 +215,16 @@ def _parse_sets(items: list[str]) -> dict[str, Any]:
 
 def cmd_fork(args: argparse.Namespace) -> int:
     from evals.agent import build_runner, spec_of_thread, trace_file
+    from graph.state import STATE_KEYS, validate_updates
 
     try:
         updates = _parse_sets(args.set or [])
+        unknown = sorted(set(updates) - STATE_KEYS)
+        if unknown:
+            raise ValueError(f"unknown state keys {unknown}; known: {', '.join(sorted(STATE_KEYS))}")
+        validate_updates(updates)  # the types, before anything is loaded (the runner checks again)
     except ValueError as exc:
-        return _fail(str(exc))
+        return _fail(f"bad --set: {exc}")
     _setup_otel(args)
     with _open_store(args.db, must_exist=True) as store:
         spec = spec_of_thread(store, args.thread)
@@ -422,7 +435,7 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser("run", help="run one episode of the agent with checkpoints")
     p.add_argument("--episodes", help="R2R-CE episode file (default: generated val_unseen houses)")
-    p.add_argument("--episode", required=True, help="episode id")
+    p.add_argument("--episode", required=True, type=_episode_id, help="episode id (an integer)")
     p.add_argument("--thread", required=True, help="thread id: the name of this run in the database")
     p.add_argument(
         "--split",
