@@ -159,6 +159,55 @@ def test_verbs_are_not_landmarks_and_a_locative_qualifier_stays_with_its_object(
     ]
 
 
+def _entities(parser: RuleParser, text: str) -> list[ObjectConstraint | LocationConstraint]:
+    return [
+        c
+        for s in parser.parse(text).sub_instructions
+        for c in s.constraints
+        if isinstance(c, ObjectConstraint | LocationConstraint)
+    ]
+
+
+def test_qualifiers_say_which_instance(parser: RuleParser) -> None:
+    (wardrobe,) = _entities(
+        parser, "Stop in front of the dark brown wardrobe in the bedroom with the purple bed."
+    )
+    assert isinstance(wardrobe, ObjectConstraint)
+    # the head moved to the complement of "front of": its modifiers are the object's attributes
+    assert (wardrobe.head, wardrobe.attributes, wardrobe.relation) == ("wardrobe", ("dark", "brown"), "stop_at")
+    assert [(q.relation, q.head, q.attributes, q.region) for q in wardrobe.qualifiers] == [
+        ("in", "bedroom", (), True),
+        ("with", "bed", ("purple",), False),
+    ]
+    (room,) = _entities(parser, "Go into the bedroom with the navy bed.")
+    assert isinstance(room, LocationConstraint)
+    assert (room.region, room.mode) == ("bedroom", "enter")
+    assert [(q.relation, q.head, q.attributes) for q in room.qualifiers] == [("with", "bed", ("navy",))]
+    (plant,) = _entities(parser, "Then wait near the green plant in the living room.")
+    assert [(q.relation, q.head, q.region) for q in plant.qualifiers] == [("in", "living room", True)]
+    (door,) = _entities(parser, "Walk into the doorway that is next to the short lamp.")
+    assert [(q.relation, q.head, q.attributes) for q in door.qualifiers] == [("near", "lamp", ("short",))]
+    # where, not which: the part of a place and a side are no qualifiers
+    (lamp,) = _entities(parser, "Stop by the lamp in the corner on your left.")
+    assert lamp.qualifiers == ()
+
+
+def test_discourse_openers_and_walked_distances(parser: RuleParser) -> None:
+    # "After that" opens the sentence: "wait" is its verb (the tagger reads it as a noun)
+    (sofa,) = _entities(parser, "After that wait next to the blue sofa by the window.")
+    assert isinstance(sofa, ObjectConstraint)
+    assert (sofa.head, sofa.relation, [q.head for q in sofa.qualifiers]) == ("sofa", "stop_at", ["window"])
+    # "to" after a walk's path is where the walk goes: a landmark of its own; a door keeps its room
+    heads = [(c.phrase.text, c.kind) for c in _entities(parser, "Walk down the hall to the kitchen.")]
+    assert heads == [("the hall", "location"), ("the kitchen", "location")]
+    assert [c.phrase.text for c in _entities(parser, "Wait at the door to the bathroom.")] == [
+        "the door to the bathroom"
+    ]
+    # a distance walked is no landmark; stairs climbed are
+    assert _entities(parser, "Take two steps and stop.") == []
+    assert [c.phrase.text for c in _entities(parser, "Go up two steps and stop.")] == ["two steps"]
+
+
 def test_location_modes(parser: RuleParser) -> None:
     p = parser.parse("Exit the bedroom. Walk through the kitchen. Wait inside the bathroom.")
     modes = [

@@ -19,6 +19,7 @@ from graph.instructions.schema import (
     MotionConstraint,
     ObjectConstraint,
     ParsedInstruction,
+    Qualifier,
     SubInstruction,
     TurnConstraint,
 )
@@ -51,6 +52,7 @@ __all__ = [
     "ParseCache",
     "ParsedInstruction",
     "PromptError",
+    "Qualifier",
     "RuleParser",
     "SubInstruction",
     "TurnConstraint",

@@ -183,6 +183,12 @@ RELATIONAL_HEADS: frozenset[str] = word_set(
     "side front back middle center centre end top bottom edge foot base"
 )
 
+#: region nouns that name a part of a place, not a room: "in the corner" says where, not which
+PLACE_PARTS: frozenset[str] = word_set(
+    "floor level corner area space section side steps stairs stair stairway stairwell staircase "
+    "landing aisle walkway passage passageway wing nook alcove outside outdoors"
+)
+
 #: articles and possessives dropped from the attributes of an object
 ARTICLES: frozenset[str] = word_set("a an the this that these those your my its their his her our")
 

@@ -14,6 +14,7 @@ per landmark noun phrase with the relation / region mode asked by its verb or pr
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -31,6 +32,7 @@ from graph.instructions.schema import (
     MotionConstraint,
     ObjectConstraint,
     ParsedInstruction,
+    Qualifier,
     SubInstruction,
     TurnConstraint,
     locates_turn,
@@ -59,6 +61,13 @@ _LEADING_ADVERBS = _words("just right immediately now")
 _TO_OR_DIRECTION = lx.DIRECTIONS | {"to"}
 _LOCATIVE_PREPS = _words("behind between beside near under above")
 _LANDMARK_PREPS = _STATIC_PREPS | _words("onto towards toward from outside")
+#: prepositions whose complement says which instance a landmark is, and how
+_QUALIFIER_PREPS: dict[str, str] = {
+    **dict.fromkeys(("by", "near", "next", "beside", "under", "above", "below", "on"), "near"),
+    **dict.fromkeys(("in", "inside"), "in"),
+    "with": "with",
+    "of": "in",  # "the door of the bedroom" (only with a region: see _qualifiers)
+}
 
 
 # --------------------------------------------------------------------------- segmentation
@@ -192,6 +201,11 @@ class NounPhrase:
     hi: int  # one past the head
     head: int  # token index of the head noun (of the complement for "the end of the hallway")
     ext_hi: int  # one past the attached complements ("on the left", "of the room")
+    #: first token of the run whose modifiers describe the head: the complement's own run when the
+    #: head moved there ("in front of the dark brown wardrobe": "the dark brown wardrobe")
+    attr_lo: int = -1
+    #: attached complements as (preposition token, run start, run end): "by the window"
+    attachments: tuple[tuple[int, int, int], ...] = ()
 
 
 def _np_core(toks: Sequence[Tok], lo: int, hi: int) -> list[tuple[int, int]]:
@@ -220,8 +234,14 @@ def _np_tail(t: Tok, nxt: Tok | None = None) -> bool:
     return (t.pos in _NP_TAIL_POS or t.norm in lx.REGION_NOUNS) and t.norm not in lx.NOT_NOUNS
 
 
+#: two-word openers after which a sentence's verb follows ("After that wait by the sofa")
+_OPENER_PAIRS = frozenset({("after", "that"), ("after", "this"), ("from", "there"), ("from", "here")})
+
+
 def _clause_initial(toks: Sequence[Tok], i: int, lo: int) -> bool:
-    return i == lo or toks[i - 1].norm in lx.CONNECTIVES or not toks[i - 1].is_word
+    if i == lo or toks[i - 1].norm in lx.CONNECTIVES or not toks[i - 1].is_word:
+        return True
+    return i - 2 >= lo and (toks[i - 2].norm, toks[i - 1].norm) in _OPENER_PAIRS
 
 
 def _np_token(toks: Sequence[Tok], i: int, lo: int, hi: int) -> bool:
@@ -246,6 +266,19 @@ def _np_token(toks: Sequence[Tok], i: int, lo: int, hi: int) -> bool:
     )
 
 
+#: heads of a distance walked ("take two steps", "walk a few paces"): a measure, not stairs
+_STEP_MEASURES = _words("step steps pace paces stride strides")
+_MEASURE_VERBS = _words("take walk move go step walking taking moving")
+
+
+def _walked_distance(toks: Sequence[Tok], a: int, b: int, lo: int) -> bool:
+    """"take two steps", "walk a few steps": quantity words and a step noun right after a motion
+    verb are how far to go. "go up two steps" (stairs) keeps its preposition and stays a landmark."""
+    if toks[b - 1].norm not in _STEP_MEASURES or a - 1 < lo or toks[a - 1].norm not in _MEASURE_VERBS:
+        return False
+    return all(t.norm in _QUANTITY | {"a", "an", "of", "more", "another"} for t in toks[a : b - 1])
+
+
 def noun_phrases(toks: Sequence[Tok], lo: int, hi: int) -> list[NounPhrase]:
     """Landmark noun phrases of the token range, with their attached complements."""
     cores: list[tuple[int, int]] = []
@@ -257,6 +290,8 @@ def noun_phrases(toks: Sequence[Tok], lo: int, hi: int) -> list[NounPhrase]:
         ):
             continue
         if b - a >= 1 and toks[a].norm in _QUANTITY and head in _MEASURES:
+            continue
+        if _walked_distance(toks, a, b, lo):
             continue
         if toks[b - 1].norm in {"left", "right"} and not (b < hi and toks[b].norm == "of"):
             continue
@@ -307,7 +342,8 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
     k = 0
     while k < len(cores):
         a, b = cores[k]
-        ext, head = b, b - 1
+        ext, head, attr_lo = b, b - 1, a
+        attachments: list[tuple[int, int, int]] = []
         k += 1
         while ext < hi:
             j = ext
@@ -321,6 +357,8 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
                 toks[j].norm == "you" and j + 1 < hi and toks[j + 1].norm == "see"
             ):
                 ext = _relative_clause_end(toks, j, hi)
+                inner = [c for c in cores[k:] if c[0] < ext]
+                attachments.extend(_relative_clause_qualifiers(toks, j, inner))
                 while k < len(cores) and cores[k][0] < ext:
                     k += 1
                 continue
@@ -333,16 +371,34 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
             if direction is not None and toks[j].norm in {"on", "to"}:
                 ext = direction
                 continue
+            if toks[j].norm == "to" and toks[head].norm not in _PASSAGES:
+                break  # "down the hall to the kitchen": where the walk goes, a landmark of its own
             if k < len(cores) and cores[k][0] == jj:
                 if toks[head].norm in lx.RELATIONAL_HEADS | {"left", "right"} and toks[j].norm == "of":
-                    head = cores[k][1] - 1
+                    head, attr_lo = cores[k][1] - 1, cores[k][0]
+                else:
+                    attachments.append((j, cores[k][0], cores[k][1]))
                 ext = cores[k][1]
                 k += 1
                 continue
             break
         if toks[head].norm in lx.RELATIONAL_HEADS | {"left", "right"}:
             continue  # "the end", "the middle" without a complement
-        out.append(NounPhrase(a, a, b, head, ext))
+        out.append(NounPhrase(a, a, b, head, ext, attr_lo, tuple(attachments)))
+    return out
+
+
+def _relative_clause_qualifiers(
+    toks: Sequence[Tok], j: int, inner: Sequence[tuple[int, int]]
+) -> list[tuple[int, int, int]]:
+    """Qualifying complements inside a relative clause ("the doorway that is next to the lamp")."""
+    out = []
+    for a, b in inner:
+        p = a - 1
+        if p > j and toks[p].norm == "to" and toks[p - 1].norm == "next":
+            p -= 1
+        if p > j and toks[p].norm in _QUALIFIER_PREPS:
+            out.append((p, a, b))
     return out
 
 
@@ -372,10 +428,10 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
     ):
         j, multi = j - 1, True
     relational_side = toks[np.core_lo + (toks[np.core_lo].pos == "DET")].norm in {"left", "right"}
-    if relational_side and w in {"to", "on", "at", "of"}:
-        return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)
+    if relational_side and w in {"on", "at", "of"}:
+        return dataclasses.replace(np, lo=j)
     if j == lo and w == "with":
-        return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)  # "With the sofa on your left, ..."
+        return dataclasses.replace(np, lo=j)  # "With the sofa on your left, ..."
     if w not in _LANDMARK_PREPS and not multi:
         return np
     verb_at = next(
@@ -391,7 +447,7 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
         or (verb in lx.TURN_VERBS and static)
         or (complement_before and static)
     ):
-        return NounPhrase(j, np.core_lo, np.hi, np.head, np.ext_hi)
+        return dataclasses.replace(np, lo=j)
     return np
 
 
@@ -550,18 +606,53 @@ def _entity_constraints(
             # "head out the door": one leaves a room through a door, not away from it
             relation = "pass"
         phrase = _span(text, toks, np.core_lo, np.ext_hi)
+        quals = _qualifiers(text, toks, np)
         if head_tok.norm in lx.REGION_NOUNS:
-            out.append(LocationConstraint(phrase=phrase, region=_region_name(toks, np), mode=mode))
+            region = _region_name(toks, np)
+            out.append(LocationConstraint(phrase=phrase, region=region, mode=mode, qualifiers=quals))
         else:
-            attrs = tuple(
-                t.norm
-                for t in toks[np.core_lo : np.head]
-                if t.is_word and t.norm not in lx.ARTICLES and t.i < np.hi
-            )
+            attr_lo = np.attr_lo if np.attr_lo >= 0 else np.core_lo
+            attrs = _modifiers(toks, attr_lo, np.head)
             out.append(
-                ObjectConstraint(phrase=phrase, head=head_tok.norm, attributes=attrs, relation=relation)
+                ObjectConstraint(
+                    phrase=phrase, head=head_tok.norm, attributes=attrs, relation=relation, qualifiers=quals
+                )
             )
     return _merge_approach_then_leave(out)
+
+
+def _modifiers(toks: Sequence[Tok], lo: int, head: int) -> tuple[str, ...]:
+    """The words of a run before its head, without articles and punctuation: its attributes."""
+    return tuple(t.norm for t in toks[lo:head] if t.is_word and t.norm not in lx.ARTICLES)
+
+
+def _qualifiers(text: str, toks: Sequence[Tok], np: NounPhrase) -> tuple[Qualifier, ...]:
+    """The attached complements that say which instance the landmark is ("the plant in the
+    kitchen", "the lamp by the window", "the bedroom with the purple bed"). Parts of a place
+    ("in the corner", "on the floor") and directions say where, not which: they are left out."""
+    out: list[Qualifier] = []
+    for p, a, b in np.attachments:
+        relation = _QUALIFIER_PREPS.get(toks[p].norm)
+        head = b - 1
+        if relation is None or toks[head].norm in lx.PLACE_PARTS | lx.NON_LANDMARK_HEADS:
+            continue
+        is_region = toks[head].norm in lx.REGION_NOUNS
+        if toks[p].norm == "of" and not is_region:
+            continue  # "the edge of the bed" is a part, not an instance choice
+        if relation == "in" and not is_region:
+            relation = "near"  # "the chair in front of the desk", "the lamp in the corner"
+        name = _region_name(toks, NounPhrase(a, a, b, head, b)) if is_region else toks[head].norm
+        attrs = () if is_region else _modifiers(toks, a, head)
+        out.append(
+            Qualifier(
+                relation=relation,  # type: ignore[arg-type]
+                phrase=_span(text, toks, a, b),
+                head=name,
+                attributes=attrs,
+                region=is_region,
+            )
+        )
+    return tuple(out)
 
 
 def _merge_approach_then_leave(cs: list[Constraint]) -> list[Constraint]:

@@ -54,6 +54,21 @@ ObjectRelation = Literal["approach", "pass", "move_away", "approach_then_move_aw
 LocationMode = Literal["enter", "exit", "inside", "visited", "traverse"]
 TurnDirection = Literal["left", "right", "around"]
 MotionDirection = Literal["forward", "left", "right"]
+QualifierRelation = Literal["near", "in", "with"]
+
+
+class Qualifier(_Frozen):
+    """A phrase attached to a landmark that says WHICH instance is meant: ``near`` another object
+    ("the lamp by the window", "next to the sink"), ``in`` a region ("the plant in the kitchen",
+    "the door of the bedroom"), or, for a region or for an object through its region, ``with`` an
+    object inside it ("the bedroom with the purple bed"). ``region`` is True when ``head`` names a
+    region (then ``head`` is its compound name, e.g. "living room")."""
+
+    relation: QualifierRelation
+    phrase: CharSpan  # e.g. "the window"
+    head: str = Field(min_length=1)  # e.g. "window", "living room"
+    attributes: tuple[str, ...] = ()  # e.g. ("purple",)
+    region: bool = False
 
 
 class ObjectConstraint(_Frozen):
@@ -64,6 +79,7 @@ class ObjectConstraint(_Frozen):
     head: str = Field(min_length=1)  # the head noun, e.g. "table"
     attributes: tuple[str, ...] = ()  # modifiers of the head, e.g. ("round", "wooden")
     relation: ObjectRelation
+    qualifiers: tuple[Qualifier, ...] = ()  # which instance: "by the window", "in the kitchen"
 
 
 class LocationConstraint(_Frozen):
@@ -73,6 +89,7 @@ class LocationConstraint(_Frozen):
     phrase: CharSpan  # e.g. "the hallway"
     region: str = Field(min_length=1)  # head of the region phrase, e.g. "hallway"
     mode: LocationMode
+    qualifiers: tuple[Qualifier, ...] = ()  # which instance: "with the purple bed"
 
 
 class TurnConstraint(_Frozen):
@@ -133,7 +150,11 @@ class SubInstruction(_Frozen):
     def spans(self) -> list[CharSpan]:
         out = list(self.landmarks)
         for c in self.constraints:
-            out.append(c.phrase if isinstance(c, ObjectConstraint | LocationConstraint) else c.trigger)
+            if isinstance(c, ObjectConstraint | LocationConstraint):
+                out.append(c.phrase)
+                out.extend(q.phrase for q in c.qualifiers)
+            else:
+                out.append(c.trigger)
         return out
 
 
