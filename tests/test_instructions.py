@@ -174,7 +174,11 @@ def test_qualifiers_say_which_instance(parser: RuleParser) -> None:
     )
     assert isinstance(wardrobe, ObjectConstraint)
     # the head moved to the complement of "front of": its modifiers are the object's attributes
-    assert (wardrobe.head, wardrobe.attributes, wardrobe.relation) == ("wardrobe", ("dark", "brown"), "stop_at")
+    assert (wardrobe.head, wardrobe.attributes, wardrobe.relation) == (
+        "wardrobe",
+        ("dark", "brown"),
+        "stop_at",
+    )
     assert [(q.relation, q.head, q.attributes, q.region) for q in wardrobe.qualifiers] == [
         ("in", "bedroom", (), True),
         ("with", "bed", ("purple",), False),

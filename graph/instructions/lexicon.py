@@ -65,6 +65,9 @@ NAV_VERBS: dict[str, tuple[str, ...]] = {
     "hook": ("hook",),
     "get": ("get",),
     "end": ("end",),
+    "stroll": ("stroll", "strolls", "strolling"),
+    "wander": ("wander", "wanders", "wandering"),
+    "cut": ("cut",),
 }
 
 #: inflection -> lemma
@@ -74,7 +77,7 @@ VERB_FORMS: dict[str, str] = {form: lemma for lemma, forms in NAV_VERBS.items() 
 CLAUSE_VERBS: frozenset[str] = word_set(
     "walk go head move turn take make stop wait stand stay continue proceed exit leave enter "
     "pass cross climb descend ascend follow veer bear keep step travel approach face pause halt "
-    "come start begin curve navigate jog pivot rotate"
+    "come start begin curve navigate jog pivot rotate stroll wander"
 )
 
 #: verbs whose clause is only a change of heading when followed by a direction
@@ -210,4 +213,4 @@ CLOSED_CLASS: frozenset[str] = word_set(
 
 #: words the tagger may read as nouns that never head a landmark
 #: ("come to a stop by", "after that head to the left", "take a stroll", "move to the right")
-NOT_NOUNS: frozenset[str] = word_set("outside inside way head stop stroll curve move")
+NOT_NOUNS: frozenset[str] = word_set("outside inside way head stop stroll curve move wander")

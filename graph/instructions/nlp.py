@@ -148,22 +148,27 @@ class Tok:
         return self.text[:1].isalnum()
 
 
+#: heads of compound nouns the tagger reads as verbs after their modifier ("the beige tv stand in
+#: the living room": VB), which would then open a clause
+COMPOUND_HEADS = lexicon.word_set("stand stands")
+
+
 def _tokens(doc: Any) -> list[Tok]:
     toks: list[Tok] = []
     for t in doc:
         if t.is_space:
             continue
-        toks.append(
-            Tok(
-                len(toks),
-                t.text,
-                t.idx,
-                t.idx + len(t.text),
-                normalise(t.text),
-                UPOS_OF_TAG.get(t.tag_, "X"),
-                t.tag_,
-            )
-        )
+        norm, tag = normalise(t.text), t.tag_
+        prev = toks[-1] if toks else None
+        if (
+            norm in COMPOUND_HEADS
+            and prev is not None
+            and prev.pos in ("NOUN", "PROPN")
+            and len(toks) >= 2
+            and toks[-2].pos in ("DET", "ADJ", "NOUN", "NUM")
+        ):
+            tag = "NN"  # "the tv stand", "a night stand": a noun after its noun modifier
+        toks.append(Tok(len(toks), t.text, t.idx, t.idx + len(t.text), norm, UPOS_OF_TAG.get(tag, "X"), tag))
     return toks
 
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from graph.config import InstructionConfig
 from graph.instructions import lexicon as lx
 from graph.instructions.lexicon import word_set as _words
-from graph.instructions.nlp import Tok, tokenize
+from graph.instructions.nlp import COMPOUND_HEADS, Tok, tokenize
 from graph.instructions.schema import (
     CharSpan,
     Constraint,
@@ -76,6 +76,8 @@ _QUALIFIER_PREPS: dict[str, str] = {
 def _is_imperative_verb(tok: Tok) -> bool:
     if tok.norm not in lx.CLAUSE_VERBS:
         return False
+    if tok.norm in COMPOUND_HEADS and tok.tag == "NN":
+        return False  # "the tv stand in the living room" (graph.instructions.nlp)
     # a tagger that reads "turn" or "walk" as a noun after "the"/"a" is right there
     return tok.pos not in {"DET", "ADP"} and tok.tag not in {"NNS"}
 
@@ -272,7 +274,7 @@ _MEASURE_VERBS = _words("take walk move go step walking taking moving")
 
 
 def _walked_distance(toks: Sequence[Tok], a: int, b: int, lo: int) -> bool:
-    """"take two steps", "walk a few steps": quantity words and a step noun right after a motion
+    """Distances walked ("take two steps", "walk a few steps"): quantity words and a step noun after a motion
     verb are how far to go. "go up two steps" (stairs) keeps its preposition and stays a landmark."""
     if toks[b - 1].norm not in _STEP_MEASURES or a - 1 < lo or toks[a - 1].norm not in _MEASURE_VERBS:
         return False
@@ -645,7 +647,7 @@ def _qualifiers(text: str, toks: Sequence[Tok], np: NounPhrase) -> tuple[Qualifi
         attrs = () if is_region else _modifiers(toks, a, head)
         out.append(
             Qualifier(
-                relation=relation,  # type: ignore[arg-type]
+                relation=relation,
                 phrase=_span(text, toks, a, b),
                 head=name,
                 attributes=attrs,
