@@ -35,8 +35,9 @@ def test_attribute_agreement() -> None:
     assert attribute_agreement("green painting", obs.instances[1], words) == ATTRIBUTE_MISMATCH
     assert attribute_agreement("painting", obs.instances[1], words) == 1.0  # no attribute named
     assert attribute_agreement("green painting", obs.instances[0], words) == 1.0  # nothing to disagree
-    half = attribute_agreement("dark red painting", obs.instances[1], words)
-    assert ATTRIBUTE_MISMATCH < half < 1.0
+    # one named word the instance lacks contradicts it, whatever else agrees
+    assert attribute_agreement("dark red painting", obs.instances[1], words) == ATTRIBUTE_MISMATCH
+    assert attribute_agreement("red framed painting", obs.instances[2], words) == ATTRIBUTE_MISMATCH
 
 
 def test_detection_and_relevance_follow_the_named_colour(grounder: LabelGrounder) -> None:

@@ -55,15 +55,25 @@ def attribute_words(instances: Mapping[int, Mapping[str, Any]]) -> frozenset[str
     return frozenset(out)
 
 
+def category_words(phrase: str, vocabulary: frozenset[str]) -> str:
+    """The phrase without the attribute words of the scene ("white ceramic toilet" -> "toilet"):
+    what is compared with the category labels. Colour and material are scored on their own by
+    :func:`attribute_agreement`; left in, they pull the phrase's embedding away from its category
+    (measured: 0.22 for "white ceramic toilet" against "toilet", below the 0.25 threshold)."""
+    words = [w for w in phrase.split() if w.lower() not in vocabulary]
+    return " ".join(words) if words else phrase
+
+
 def attribute_agreement(phrase: str, info: Mapping[str, Any], vocabulary: frozenset[str]) -> float:
-    """1 when the phrase names no known attribute word or the instance has none; else between
-    ATTRIBUTE_MISMATCH (no named attribute word matches) and 1 (all match)."""
+    """1 when the phrase names no known attribute word, the instance has none, or it has every
+    word named; ATTRIBUTE_MISMATCH when it lacks one of them. A colour named that the instance does
+    not have contradicts it even when a material named agrees ("the purple fabric bed" is not the
+    blue fabric one), as it would for a person reading the phrase."""
     named = [w for w in phrase.lower().split() if w in vocabulary]
     have = {w for a in (info.get("attributes", ()) or ()) for w in str(a).lower().split()}
     if not named or not have:
         return 1.0
-    share = sum(w in have for w in named) / len(named)
-    return ATTRIBUTE_MISMATCH + (1.0 - ATTRIBUTE_MISMATCH) * share
+    return 1.0 if all(w in have for w in named) else ATTRIBUTE_MISMATCH
 
 
 class OracleGeometry:
@@ -125,7 +135,7 @@ class OracleSemantics:
         best: dict[int, tuple[float, str]] = {}
         words = attribute_words(obs.instances)
         for phrase in phrases:
-            scores = self.grounder.scores(phrase, labels.values())
+            scores = self.grounder.scores(category_words(phrase, words), labels.values())
             for i, lab in labels.items():
                 s = scores.get(lab, 0.0) * attribute_agreement(phrase, obs.instances.get(i, {}), words)
                 if s >= self.detection_threshold and s > best.get(i, (-1.0, ""))[0]:
@@ -144,10 +154,10 @@ class OracleSemantics:
         present = [int(i) for i in np.unique(ids[ids >= 0])]
         cats = {i: instance_label(obs.instances.get(i, {})) for i in present}
         rooms = {i: instance_room(obs.instances.get(i, {})) for i in present}
-        cat_scores = self.grounder.scores(text, [c for c in cats.values() if c])
+        words = attribute_words(obs.instances)
+        cat_scores = self.grounder.scores(category_words(text, words), [c for c in cats.values() if c])
         room_scores = self.grounder.scores(text, [r for r in rooms.values() if r])
         lut = np.zeros(int(ids.max()) + 2 if ids.size else 1, dtype=np.float64)
-        words = attribute_words(obs.instances)
         for i in present:
             agree = attribute_agreement(text, obs.instances.get(i, {}), words)
             lut[i] = max(cat_scores.get(cats[i], 0.0) * agree, room_scores.get(rooms[i], 0.0))
