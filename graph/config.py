@@ -151,6 +151,12 @@ class PerceptionConfig(_Section):
     eta: float = Field(
         0.7, ge=0.0, le=1.0, description="history weight (eq. image_value_temporal); not in the paper"
     )
+    near_m: float = Field(
+        1.5, gt=0.0, description="qualifier 'near / by / next to': the two objects this close; ours"
+    )
+    room_m: float = Field(
+        4.0, gt=0.0, description="qualifier 'with' (the room holds it): this close, about a room; ours"
+    )
 
 
 class EmulatedDepthConfig(_Section):
@@ -367,6 +373,51 @@ class FailureConfig(_Section):
     stagnation_threshold: int = Field(6, gt=0, description="counter value that triggers recovery; ours")
 
 
+class FollowingConfig(_Section):
+    """How the agent moves through the sub-instructions and finds what it has not seen
+    (graph.following, graph.explore); none of it is in the paper, every value is ours."""
+
+    lookahead: int = Field(
+        1, ge=0, description="later sub-instructions (besides the destination) whose landmarks are watched"
+    )
+    stall_steps: int = Field(
+        20,
+        gt=0,
+        description="steps without progress before a sub-instruction is re-grounded (twice: skipped)",
+    )
+    progress_m: float = Field(
+        0.5, gt=0.0, description="a closer approach to the target by this counts as progress"
+    )
+    spin_steps: int = Field(
+        12, gt=1, description="turns in a row without moving that end pending explicit turns"
+    )
+    stop_m: float = Field(
+        1.0, gt=0.0, description="the final approach walks this close to a localised destination object"
+    )
+    approach_steps: int = Field(
+        12, gt=0, description="at most this many actions of final approach, then STOP"
+    )
+    evidence_min: float = Field(
+        0.5,
+        gt=0.0,
+        le=1.0,
+        description="raw relevance the value query's target must reach somewhere in view to count as seen "
+        "(min-max normalisation alone makes the best of anything look like it)",
+    )
+    explore_value_min: float = Field(
+        0.15, ge=0.0, description="best waypoint score below which the value map says nothing: explore"
+    )
+    explore_heading_weight: float = Field(
+        1.0, ge=0.0, description="frontier score per unit cosine to the preferred heading"
+    )
+    explore_distance_m: float = Field(
+        4.0, gt=0.0, description="frontier score falls by one per this many geodesic metres"
+    )
+    explore_commit_steps: int = Field(
+        30, gt=0, description="an exploration target is kept at most this many steps"
+    )
+
+
 class InstructionConfig(_Section):
     """Instruction decomposition and direction-constraint intervals (paper §Instruction Decomposition).
 
@@ -413,6 +464,7 @@ class AgentConfig(_Section):
     mapping: MappingConfig = Field(default_factory=MappingConfig)
     failure: FailureConfig = Field(default_factory=FailureConfig)
     instructions: InstructionConfig = Field(default_factory=InstructionConfig)
+    following: FollowingConfig = Field(default_factory=FollowingConfig)
     backends: BackendsConfig = Field(default_factory=BackendsConfig)
 
     def focal_px(self) -> float:

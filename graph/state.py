@@ -38,6 +38,12 @@ class AgentState(TypedDict):
     targets: dict[str, list[float]]  # sub-instruction index -> world [x, z] of its localised target
     # per sub-instruction: detector phrases, region phrases and the relevance query (aligned entities)
     vocabulary: list[dict[str, Any]]
+    # trackers of the later sub-instructions watched while the active one runs (graph.following),
+    # by sub-instruction index
+    watch: dict[str, dict[str, Any]]
+    # what the planner is committed to beyond the semantic waypoint (graph.explore): an exploration
+    # frontier or a target approach, {"mode", "xz", "since" (step), "sub" (index)}, or None
+    commitment: dict[str, Any] | None
     # ---- geometry (persistent) ------------------------------------------------------------------
     T_body_to_world: list[float]
     s0: float | None
@@ -86,6 +92,8 @@ def initial_state(episode_id: str, instruction: str, seed: int) -> AgentState:
         active_index=0,
         constraint_states=[],
         vocabulary=[],
+        watch={},
+        commitment=None,
         region_states={},
         targets={},
         T_body_to_world=list(IDENTITY_POSE),

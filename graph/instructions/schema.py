@@ -138,6 +138,24 @@ def locates_turn(
     return text[turn.trigger.end - text_start : c.phrase.start - text_start].strip().lower() == "at"
 
 
+#: words between a turn and its landmark that make the landmark where the turn leads
+#: ("turn left into the bedroom", "make a right through the doorway")
+_INTO_WORDS = frozenset({"into", "through", "onto", "to", "towards", "toward", "in to"})
+
+
+def turn_leads_into(
+    text: str, text_start: int, turn: TurnConstraint, c: ObjectConstraint | LocationConstraint
+) -> bool:
+    """Whether ``turn`` leads into the landmark ``c`` ("turn left into the bedroom"): only "into",
+    "through", "onto" or "to(wards)" stand between the turn's trigger and the landmark. The turn then
+    happens where the landmark is entered, not where the agent stands: it says on which side the
+    landmark lies."""
+    if turn.trigger.end > c.phrase.start:
+        return False
+    between = text[turn.trigger.end - text_start : c.phrase.start - text_start].strip().lower()
+    return between in _INTO_WORDS
+
+
 class SubInstruction(_Frozen):
     """One step of the instruction with its span and its completion constraints (eq. subinstruction_done)."""
 

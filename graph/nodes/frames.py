@@ -217,10 +217,15 @@ VALUE_CACHE_SCALE = 2  # the temporal value cache is kept at half resolution, fl
 class Perception:
     """What one semantic perception event produced."""
 
-    objects: dict[str, ObjectSighting | None]
+    objects: dict[str, list[ObjectSighting]]
     regions: dict[str, float]
     value: ValueFrame
     relevance_score: float  # how strongly the current view matches the active query (orientation)
+    #: raw range of the active query's image-text relevance before normalisation: whether what the
+    #: query names is in view at all (graph.following: explore until it is)
+    query_evidence: float = 0.0
+    #: where each region asked about was seen on the floor, world (x, z) (graph.constraints)
+    region_seen: dict[str, tuple[float, float]] | None = None
 
 
 def _patch_pool(e: F32, patch_px: int) -> F32:
@@ -281,9 +286,11 @@ def perceive(
     instances = stack.detect(obs, phrases) if phrases else []
     valid = fp.select
     # B: image-text relevance of the active query
+    evidence = 0.0
     if query:
         rel = stack.relevance(obs, query, valid)
         b, q_b = rel.values, rel.reliability
+        evidence = float(rel.raw_range)
         if vocab.get("invert") and q_b > 0.0:
             # the place to leave: its complement over valid pixels attracts (see relevance_query)
             b = np.where(valid, 1.0 - b, 0.0).astype(np.float32)
@@ -300,23 +307,87 @@ def perceive(
             rm = normalise_relevance(visual_reference_map(desc, ref), valid, cfg.delta_x)
             a, q_a = rm.values, rm.reliability
     value = tracing.call("graph.value_fusion", _value, ctx, state, fp, a, q_a, b, q_b)
-    # object sightings: robust world position of each detected phrase's best instance
-    objects: dict[str, ObjectSighting | None] = {p: None for p in phrases}
+    region_p = {r: float(stack.region_probability(obs, r)) for r in regions}
+    seen = _region_sightings(ctx, stack, obs, fp, regions, query, None if not query else rel)
+    # object sightings: robust world position of every detected instance of each phrase (best
+    # first), with its share of each region a qualifier names ("the plant in the kitchen")
+    shares = _region_shares(stack, obs, valid, list(vocab.get("qualifier_regions", [])), region_p)
+    objects: dict[str, list[ObjectSighting]] = {p: [] for p in phrases}
     for inst in instances:
-        if objects.get(inst.phrase) is not None:
-            continue
         m = inst.mask & valid
         if int(m.sum()) < 5:
             continue
         pts = fp.points_world[m]
-        objects[inst.phrase] = ObjectSighting(
-            float(inst.score), float(np.median(pts[:, 0])), float(np.median(pts[:, 2]))
+        objects.setdefault(inst.phrase, []).append(
+            ObjectSighting(
+                float(inst.score),
+                float(np.median(pts[:, 0])),
+                float(np.median(pts[:, 2])),
+                {r: share(inst.mask) for r, share in shares.items()},
+            )
         )
-    region_p = {r: float(stack.region_probability(obs, r)) for r in regions}
-    score = float(max([s.score for s in objects.values() if s is not None], default=0.0))
+    for found in objects.values():
+        found.sort(key=lambda o: -o.score)
+    score = float(max([o.score for found in objects.values() for o in found], default=0.0))
     score = max(score, float(b[valid].mean()) * q_b if valid.any() else 0.0)
     digest = tracing.call("graph.value_cache", _store_value, ctx, value, fp)
-    return Perception(objects, region_p, value, score), digest
+    return Perception(objects, region_p, value, score, evidence, seen), digest
+
+
+#: floor pixels a region must show in a frame to count as seen there
+MIN_REGION_PIXELS = 50
+
+
+def _region_sightings(
+    ctx: RunContext,
+    stack: Any,
+    obs: Observation,
+    fp: FrameProducts,
+    regions: list[str],
+    query: str,
+    query_rel: Any,
+) -> dict[str, tuple[float, float]]:
+    """Where each region was seen in this frame: the median world (x, z) of the floor pixels whose
+    raw relevance to the region's name (normalised value times the raw range, the map's minimum
+    taken as 0) reaches ``following.evidence_min`` (the region is in view, e.g. through a
+    doorway), when enough such floor shows."""
+    out: dict[str, tuple[float, float]] = {}
+    need = ctx.config.following.evidence_min
+    for r in regions:
+        rel = query_rel if r == query and query_rel is not None else stack.relevance(obs, r, fp.select)
+        if rel.reliability <= 0.0 or rel.raw_range < need:
+            continue
+        m = fp.floor & (rel.values * rel.raw_range >= need)
+        if int(m.sum()) < MIN_REGION_PIXELS:
+            continue
+        pts = fp.points_world[m]
+        out[r] = (float(np.median(pts[:, 0])), float(np.median(pts[:, 2])))
+    return out
+
+
+def _region_shares(
+    stack: Any, obs: Observation, valid: NDArray[np.bool_], regions: list[str], region_p: dict[str, float]
+) -> dict[str, Any]:
+    """Per region name, a function of an instance mask: how much of the instance lies in the region,
+    from the region's image-text relevance over the mask (in [0, 1]). A view without contrast
+    (one region fills it, the relevance map has no reliability) gives every instance the view's
+    region answer."""
+    out: dict[str, Any] = {}
+    for r in regions:
+        rel = stack.relevance(obs, r, valid)
+        if rel.reliability > 0.0:
+            values = rel.values
+
+            def share(mask: NDArray[np.bool_], values: NDArray[np.float32] = values) -> float:
+                m = mask & valid
+                return float(values[m].mean()) if m.any() else 0.0
+
+            out[r] = share
+        else:
+            p = region_p.get(r)
+            p = float(stack.region_probability(obs, r)) if p is None else p
+            out[r] = lambda mask, p=p: p
+    return out
 
 
 def perceive_or_none(

@@ -14,11 +14,17 @@ from typing import Any
 import numpy as np
 from langgraph.runtime import Runtime
 
-from graph import tracing
+from graph import following, tracing
 from graph.constraints import StepEvidence, detector_phrase, relevance_query, start_sub_instruction
 from graph.context import RunContext
 from graph.env import TURN_LEFT, TURN_RIGHT
-from graph.instructions.schema import InstructionError, LocationConstraint, ObjectConstraint, TurnConstraint
+from graph.instructions.schema import (
+    InstructionError,
+    LocationConstraint,
+    ObjectConstraint,
+    SubInstruction,
+    TurnConstraint,
+)
 from graph.nodes.common import (
     active_sub,
     body_from_camera,
@@ -60,7 +66,6 @@ def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[s
 @node("align_entities", reads={"sub_instructions"}, writes={"vocabulary"})
 def align_entities(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Aligns each sub-instruction's entities with the detector / retrieval vocabulary."""
-    from graph.instructions.schema import SubInstruction
 
     vocab = []
     for raw in state["sub_instructions"]:
@@ -196,6 +201,7 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
         "T_body_to_world",
         "pose_history",
         "constraint_states",
+        "watch",
         "geometry_state",
         "frame_index",
         "perception_cache",
@@ -236,12 +242,19 @@ def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict
     x, z, yaw_b = pose_xz_yaw(pose)
     ev = StepEvidence(x, z, yaw_b, perceived=False)
     trackers = [start_sub_instruction(first, ev, {})] if first is not None else []
+    subs = [SubInstruction.model_validate(raw) for raw in state["sub_instructions"]]
+    dest = following.destination_index(subs)
+    watch = {
+        str(j): start_sub_instruction(subs[j], ev, {})
+        for j in following.watched_indices(subs, 0, dest, ctx.config.following.lookahead)
+    }
     geometry_state = export_geometry_state(ctx, {**st, "frame_index": state["frame_index"]})  # type: ignore[typeddict-item]
     return {
         "env_state": env_state,
         "T_body_to_world": pose,
         "pose_history": bounded([], [x, z, yaw_b]),
         "constraint_states": trackers,
+        "watch": watch,
         "geometry_state": geometry_state,
         "frame_index": state["frame_index"] + 1,
         "perception_cache": {"force": True},

@@ -11,18 +11,35 @@ from typing import Any
 from langgraph.runtime import Runtime
 from langgraph.types import RetryPolicy
 
-from graph import tracing
+from graph import explore, following, tracing
 from graph.constraints import (
     StepEvidence,
     ambiguous,
+    detector_phrase,
+    execution_order,
+    hint_turns,
+    is_landmark,
+    object_targets,
     pending_turn,
+    qualifier_phrase,
+    qualifier_targets,
+    reset_objects,
     start_sub_instruction,
+    sub_complete,
     target_position,
+    update_regions,
     update_sub_instruction,
+    waive_turns,
 )
 from graph.context import RunContext
 from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
-from graph.instructions.schema import LocationConstraint, SubInstruction
+from graph.instructions.schema import (
+    LocationConstraint,
+    MotionConstraint,
+    ObjectConstraint,
+    SubInstruction,
+    TurnConstraint,
+)
 from graph.monitor import assess
 from graph.nodes.common import (
     active_sub,
@@ -87,26 +104,92 @@ def _evidence_base(state: AgentState) -> tuple[float, float, float]:
 BACKEND_ATTEMPTS = 2
 
 
+def _next_query(state: AgentState, i: int) -> dict[str, Any] | None:
+    """The value query of the first sub-instruction after ``i`` that names a landmark."""
+    for j in range(i + 1, len(state["vocabulary"])):
+        sub = SubInstruction.model_validate(state["sub_instructions"][j])
+        if any(is_landmark(c) for c in sub.constraints):
+            return dict(state["vocabulary"][j])
+    return None
+
+
 def value_vocabulary(
     state: AgentState, sub: SubInstruction, tracker: dict[str, Any] | None
 ) -> dict[str, Any]:
-    """The active sub-instruction's vocabulary, with the value query of the next one once only
-    traversals remain and their regions have been entered: a traversal is completed by leaving
-    the region, and the way out that matters is the one towards what comes next."""
+    """The active sub-instruction's vocabulary, with the value query of the next one that names a
+    landmark when this one names none ("walk to the right") or once only passages remain that are
+    under way: traversals whose region was entered and objects to pass that were approached. A
+    traversal is completed by leaving the region, a pass by moving on, and the way on that matters
+    is the one towards what comes next."""
     i = state["active_index"]
     vocab: dict[str, Any] = state["vocabulary"][i]
-    if tracker is None or i + 1 >= len(state["vocabulary"]):
+    nxt = _next_query(state, i)
+    if nxt is None:
         return vocab
-    open_constraints = [c for c, ok in zip(sub.constraints, tracker["satisfied"], strict=False) if not ok]
-    if not open_constraints or not all(
-        isinstance(c, LocationConstraint) and c.mode == "traverse" for c in open_constraints
-    ):
+    if not any(is_landmark(c) for c in sub.constraints):
+        return {**vocab, "query": nxt["query"], "invert": nxt.get("invert", False)}
+    if tracker is None:
         return vocab
-    regions = tracker["regions"]
-    if not all(regions.get(c.region, {}).get("entered") for c in open_constraints):  # type: ignore[union-attr]
+    open_constraints = [
+        c for c, ok in zip(sub.constraints, tracker["satisfied"], strict=False) if not ok and is_landmark(c)
+    ]
+    if not open_constraints:
         return vocab
-    nxt = state["vocabulary"][i + 1]
+    regions, objects = tracker["regions"], tracker["objects"]
+    for c in open_constraints:
+        if isinstance(c, LocationConstraint) and c.mode == "traverse":
+            if not regions.get(c.region, {}).get("entered"):
+                return vocab
+        elif isinstance(c, ObjectConstraint) and c.relation in ("pass", "approach_then_move_away"):
+            if not objects.get(c.phrase.text, {}).get("approached"):
+                return vocab
+        else:
+            return vocab
     return {**vocab, "query": nxt["query"], "invert": nxt.get("invert", False)}
+
+
+def _entities(sub: SubInstruction) -> tuple[list[str], list[str], list[str]]:
+    """The object prompts, region names and qualifier region names perception is asked about."""
+    objects: list[str] = []
+    regions: list[str] = []
+    qual_regions: list[str] = []
+    for c in sub.constraints:
+        if isinstance(c, ObjectConstraint):
+            objects.append(detector_phrase(c))
+        elif isinstance(c, LocationConstraint):
+            regions.append(c.region)
+        else:
+            continue
+        for q in c.qualifiers:
+            if q.region:
+                regions.append(q.head)
+                qual_regions.append(q.head)
+            else:
+                objects.append(qualifier_phrase(q))
+    return objects, regions, qual_regions
+
+
+def perception_vocabulary(
+    state: AgentState, sub: SubInstruction, tracker: dict[str, Any] | None
+) -> dict[str, Any]:
+    """What one perception event is asked: the value query of :func:`value_vocabulary`; the objects
+    and regions of the active sub-instruction, of the ones watched ahead (graph.following) and of
+    their qualifiers; and the regions whose share of each detected instance is measured
+    (``in_region``: "the plant in the kitchen")."""
+    vocab = dict(value_vocabulary(state, sub, tracker))
+    subs = [sub] + [SubInstruction.model_validate(state["sub_instructions"][int(j)]) for j in state["watch"]]
+    objects: list[str] = []
+    regions: list[str] = []
+    qual: list[str] = []
+    for s_ in subs:
+        o, r, q = _entities(s_)
+        objects += o
+        regions += r
+        qual += q
+    vocab["objects"] = list(dict.fromkeys(objects))
+    vocab["regions"] = list(dict.fromkeys(regions))
+    vocab["qualifier_regions"] = list(dict.fromkeys(qual))
+    return vocab
 
 
 @node(
@@ -114,7 +197,7 @@ def value_vocabulary(
     retry=RetryPolicy(
         max_attempts=BACKEND_ATTEMPTS, initial_interval=0.05, jitter=False, retry_on=lambda exc: True
     ),
-    reads={"perception_cache", "vocabulary", "active_index", "constraint_states", "region_states"},
+    reads={"perception_cache", "vocabulary", "active_index", "constraint_states", "region_states", "watch"},
     writes={"perception_cache"},
 )
 def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -146,7 +229,7 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     if not decision.due or not fp.usable or sub is None:
         cache["acc_turn_rad"] = acc
         return {"perception_cache": cache}
-    vocab = value_vocabulary(state, sub, tracker)
+    vocab = perception_vocabulary(state, sub, tracker)
     try:
         result, digest = perceive(ctx, state, fp, vocab)
     except Exception as exc:
@@ -200,42 +283,201 @@ def fuse_map(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     return {}
 
 
+def _subs(state: AgentState) -> list[SubInstruction]:
+    return [SubInstruction.model_validate(raw) for raw in state["sub_instructions"]]
+
+
+def step_evidence(ctx: RunContext, state: AgentState, p: Any, *, scanning: bool = False) -> StepEvidence:
+    """The step's evidence for the trackers: the pose, this event's sightings and region answers (if
+    perception ran), what earlier events localised, and the view cone a miss is judged in."""
+    x, z, yaw = _evidence_base(state)
+    known: dict[str, tuple[float, float]] = {}
+    subs = state["sub_instructions"]
+    trackers = [(state["active_index"], state["constraint_states"][-1])] if state["constraint_states"] else []
+    trackers += [(int(j), t) for j, t in state["watch"].items()]
+    for i, t in trackers:
+        if not 0 <= i < len(subs):
+            continue
+        sub = SubInstruction.model_validate(subs[i])
+        for k, tgt in object_targets(sub, t, ctx.config.perception):
+            c = sub.constraints[k]
+            assert isinstance(c, ObjectConstraint)
+            known.setdefault(detector_phrase(c), tgt)
+        for phrase, tgt in qualifier_targets(t, ctx.config.perception).items():
+            known.setdefault(phrase, tgt)
+    return StepEvidence(
+        x,
+        z,
+        yaw,
+        perceived=p is not None,
+        objects={} if p is None else p.objects,
+        regions={} if p is None else p.regions,
+        known=known,
+        view_half_angle_rad=math.radians(ctx.config.camera.hfov_deg) / 2.0,
+        view_range_m=ctx.config.perception.value_max_range_m,
+        scanning=scanning,
+        query_evidence=0.0 if p is None else float(p.query_evidence),
+        region_seen={} if p is None or p.region_seen is None else dict(p.region_seen),
+    )
+
+
+def _activate(
+    sub: SubInstruction, ev: StepEvidence, regions: dict[str, dict[str, Any]], watched: dict[str, Any] | None
+) -> dict[str, Any]:
+    """A fresh tracker for a sub-instruction becoming active; what was seen of its landmarks while
+    it was watched (object support and estimates, region entries) carries over."""
+    tracker = start_sub_instruction(sub, ev, regions)
+    if watched is not None:
+        tracker["objects"] = {k: dict(v) for k, v in watched["objects"].items()}
+        for k, v in watched["regions"].items():
+            if k in tracker["regions"]:
+                tracker["regions"][k] = {
+                    **tracker["regions"][k],
+                    **{
+                        key: bool(tracker["regions"][k].get(key)) or bool(v.get(key))
+                        for key in ("entered", "exited", "left_after_entry", "with_seen")
+                    },
+                }
+                if v.get("seen_xz") is not None:
+                    tracker["regions"][k]["seen_xz"] = v["seen_xz"]
+    return tracker
+
+
+def _target_distance(
+    sub: SubInstruction, tracker: dict[str, Any], ev: StepEvidence, ctx: RunContext
+) -> float | None:
+    targets = object_targets(sub, tracker, ctx.config.perception)
+    open_ = [t for i, t in targets if not tracker["satisfied"][i]]
+    if not open_:
+        return None
+    tx, tz = open_[0]
+    return math.hypot(ev.x - tx, ev.z - tz)
+
+
+def _ended(active: int, reached: int) -> dict[int, following.Outcome]:
+    """The sub-instructions from ``active`` up to a later ``reached`` one: all overtaken but it."""
+    out: dict[int, following.Outcome] = {k: "overtaken" for k in range(active, reached)}
+    out[reached] = "done"
+    return out
+
+
 def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) -> dict[str, Any]:
-    """Folds evidence into the active tracker; advances the sub-instruction when it is complete."""
+    """Folds evidence into the active tracker and the watched ones; ends the active sub-instruction
+    when it is complete, overtaken by a later landmark or the destination, or stalled
+    (graph.following); re-grounds it when it stalls for the first time."""
     sub = active_sub(state)
     if sub is None:
         return {}
+    cfg, fcfg = ctx.config.perception, ctx.config.following
+    turn_deg = ctx.config.actions.turn_deg
+    subs = _subs(state)
+    n, i, step = len(subs), state["active_index"], state["step"]
     trackers = [dict(t) for t in state["constraint_states"]]
     regions = {k: dict(v) for k, v in state["region_states"].items()}
+    watch = {k: dict(v) for k, v in state["watch"].items()}
     tracker = trackers[-1]
-    done = update_sub_instruction(
-        sub, tracker, regions, ev, ctx.config.perception, ctx.config.actions.turn_deg
-    )
-    update: dict[str, Any] = {"constraint_states": trackers, "region_states": regions}
-    tgt = target_position(sub, tracker)
-    if tgt is not None:
-        update["targets"] = {**state["targets"], str(state["active_index"]): [tgt[0], tgt[1]]}
-    if done:
-        nxt = state["active_index"] + 1
-        update["active_index"] = nxt
-        update["waypoint"] = None
-        update["waypoint_progress"] = []
-        update["perception_cache"] = {**state["perception_cache"], "force": True}
-        tracing.call(
-            "rust_tools.GlobalMap.attenuate_semantics",
-            ctx.world_map.attenuate_semantics,
-            ctx.config.mapping.semantic_attenuation,
+    transitions = update_regions(regions, ev, cfg)
+    done = update_sub_instruction(sub, tracker, regions, ev, cfg, turn_deg, transitions)
+    for key, t in watch.items():
+        update_sub_instruction(subs[int(key)], t, regions, ev, cfg, turn_deg, transitions)
+    update: dict[str, Any] = {"constraint_states": trackers, "region_states": regions, "watch": watch}
+    if (
+        not done
+        and following.spinning(
+            list(state["action_history"]),
+            list(state["pose_history"]),
+            fcfg,
+            ctx.config.failure.min_translation_m,
         )
-        if nxt < len(state["sub_instructions"]):
-            nsub = active_sub({**state, "active_index": nxt})
-            assert nsub is not None
-            trackers.append(start_sub_instruction(nsub, ev, regions))
+        and waive_turns(sub, tracker)
+    ):
+        tracker["turns_waived_step"] = step
+        done = sub_complete(sub, tracker, cfg)
+    if tracker.get("evidence_step") is None and (
+        (ev.perceived and ev.query_evidence >= fcfg.evidence_min)
+        or object_targets(sub, tracker, cfg)
+        or any(r.get("seen_xz") is not None for r in tracker["regions"].values())
+    ):
+        tracker["evidence_step"] = step  # what the value query names has been in view
+    following.note_progress(tracker, step, _target_distance(sub, tracker, ev, ctx), fcfg)
+    tgt = target_position(sub, tracker)
+    targets = dict(state["targets"])
+    if tgt is not None:
+        targets[str(i)] = [tgt[0], tgt[1]]
+    dest = following.destination_index(subs)
+    nxt: int | None = None  # the sub-instruction that becomes active
+    ended: dict[int, following.Outcome] = {}
+    if done:
+        nxt, ended = i + 1, {i: "done"}
+    elif (
+        dest is not None
+        and str(dest) in watch
+        and following.arrival_met(subs[dest], watch[str(dest)], True)
+        and following.verified(subs[dest], watch[str(dest)])
+        and following.route_ok(subs, dest, {i: tracker} | {int(k): t for k, t in watch.items()}, regions)
+    ):
+        nxt = dest + 1
+        ended = _ended(i, dest)
+    else:
+        for j in sorted((int(k) for k in watch), reverse=True):
+            if j != dest and following.arrival_met(subs[j], watch[str(j)], False):
+                nxt = j + 1
+                ended = _ended(i, j)
+                break
+    if nxt is None:
+        action = following.stall_action(tracker, step, i == dest, fcfg)
+        if action == "skip":
+            nxt, ended = i + 1, {i: "stalled"}
+        elif action == "reground":
+            reset_objects(tracker)
+            tracker["regrounded"] = step
+            tracker["progress_step"] = step
+            tracker["evidence_step"] = None
+            targets.pop(str(i), None)
+            update["perception_cache"] = {**state["perception_cache"], "force": True}
+            update["commitment"] = None
+    update["targets"] = targets
+    if nxt is None:
+        return update
+    # the ended sub-instructions, in order: the active one, then the watched ones it skipped
+    following.end_tracker(tracker, ended[i], step)
+    for k in range(i + 1, nxt):
+        t = watch.get(str(k)) or _activate(subs[k], ev, regions, None)
+        following.end_tracker(t, ended.get(k, "overtaken"), step)
+        trackers.append(t)
+        tk = target_position(subs[k], t)
+        if tk is not None:
+            targets[str(k)] = [tk[0], tk[1]]
+    update["active_index"] = nxt
+    update["waypoint"] = None
+    update["waypoint_progress"] = []
+    update["commitment"] = None
+    update["perception_cache"] = {**state["perception_cache"], "force": True}
+    tracing.call(
+        "rust_tools.GlobalMap.attenuate_semantics",
+        ctx.world_map.attenuate_semantics,
+        ctx.config.mapping.semantic_attenuation,
+    )
+    new_watch: dict[str, dict[str, Any]] = {}
+    if nxt < n:
+        trackers.append(_activate(subs[nxt], ev, regions, watch.get(str(nxt))))
+        for j in following.watched_indices(subs, nxt, dest, fcfg.lookahead):
+            new_watch[str(j)] = watch.get(str(j)) or start_sub_instruction(subs[j], ev, regions)
+    update["watch"] = new_watch
     return update
 
 
 @node(
     "track_constraints",
-    reads={"sub_instructions", "active_index", "constraint_states", "region_states", "targets"},
+    reads={
+        "sub_instructions",
+        "active_index",
+        "constraint_states",
+        "region_states",
+        "targets",
+        "watch",
+        "step",
+    },
     writes={
         "constraint_states",
         "region_states",
@@ -244,44 +486,62 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
         "waypoint",
         "perception_cache",
         "waypoint_progress",
+        "watch",
+        "commitment",
     },
 )
 def track_constraints(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Constraint evaluation and sub-instruction advance (eq. subinstruction_done)."""
+    """Constraint evaluation and sub-instruction advance (eq. subinstruction_done, graph.following)."""
     ctx = runtime.context
-    x, z, yaw = _evidence_base(state)
-    p = ctx.scratch.values.get("perception")
-    ev = StepEvidence(
-        x,
-        z,
-        yaw,
-        perceived=p is not None,
-        objects={} if p is None else p.objects,
-        regions={} if p is None else p.regions,
-    )
-    return advance_constraints(ctx, state, ev)
+    return advance_constraints(ctx, state, step_evidence(ctx, state, ctx.scratch.values.get("perception")))
 
 
-def final_target_reached(ctx: RunContext, state: AgentState) -> bool:
-    """The last sub-instruction is complete and its target (if one was localised) is within range."""
-    if state["active_index"] < len(state["sub_instructions"]):
-        return False
-    x, z, _ = _evidence_base(state)
-    key = str(len(state["sub_instructions"]) - 1)
-    tgt = state["targets"].get(key)
+def final_decision(ctx: RunContext, state: AgentState) -> tuple[bool, list[float] | None]:
+    """Once every sub-instruction has ended: ``(True, None)`` = STOP, ``(False, goal)`` = walk on to
+    ``goal``, the free cell nearest the destination object (paper: final target refinement). The
+    agent stops within ``stop_m`` of the object, where it can get no closer, or after
+    ``approach_steps`` of approach; without a localised destination object (a region to enter,
+    an instruction without landmarks) at once. Before the end: ``(False, None)``."""
+    subs = state["sub_instructions"]
+    if state["active_index"] < len(subs):
+        return False, None
+    dest = following.destination_index(_subs(state))
+    tgt = None if dest is None else state["targets"].get(str(dest))
     if tgt is None:
-        return True
-    return math.hypot(x - tgt[0], z - tgt[1]) <= ctx.config.mapping.final_target_m
+        return True, None
+    fcfg = ctx.config.following
+    x, z, _ = _evidence_base(state)
+    if math.hypot(x - tgt[0], z - tgt[1]) <= fcfg.stop_m:
+        return True, None
+    c = state.get("commitment") or {}
+    if c.get("mode") == "final" and state["step"] - int(c.get("since", state["step"])) >= fcfg.approach_steps:
+        return True, None
+    region = explore.safe_region_at(ctx.world_map, x, z, ctx.config)
+    goal = None if region is None else explore.nearest_reachable(region, (tgt[0], tgt[1]))
+    if goal is None or math.hypot(x - goal[0], z - goal[1]) <= ctx.config.mapping.d_wp_m:
+        return True, None
+    return False, [goal[0], goal[1]]
 
 
-def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None = None) -> dict[str, Any]:
+#: hysteresis margin that keeps a committed goal as the waypoint whatever the candidates score
+KEEP_MARGIN = 1e9
+
+
+def plan(
+    ctx: RunContext, state: AgentState, goal_override: list[float] | None = None, keep: bool = False
+) -> dict[str, Any]:
     """Safe region, semantic SLIC, waypoint selection, FMM and the discrete action, straight on the
-    map (``GlobalMap.plan``: no copy of the local window; its grids only when recording)."""
+    map (``GlobalMap.plan``: no copy of the local window; its grids only when recording).
+    ``goal_override`` is the previous waypoint the selection weighs; with ``keep`` it stays the
+    waypoint while it is reachable and not reached (a committed goal: graph.explore)."""
     m = ctx.config.mapping
     x, z, yaw = _evidence_base(state)
     wp = goal_override or state.get("waypoint")
     previous = None if wp is None else ((wp[0], wp[1]), False)
     history = [((h[0], h[1]), (h[2], h[3])) for h in state["waypoint_history"]]
+    settings = m.plan_settings()
+    if keep:
+        settings["hysteresis_margin"] = KEEP_MARGIN
 
     def call(d_safe_m: float) -> dict[str, Any]:
         out: dict[str, Any] = tracing.call(
@@ -291,7 +551,7 @@ def plan(ctx: RunContext, state: AgentState, goal_override: list[float] | None =
             yaw,
             previous,
             history,
-            **{**m.plan_settings(), "d_safe_m": d_safe_m},
+            **{**settings, "d_safe_m": d_safe_m},
             with_grids=ctx.recorder is not None,
         )
         return out
@@ -315,6 +575,144 @@ def explicit_turn(ctx: RunContext, state: AgentState) -> int | None:
     return None if sign is None else (TURN_LEFT if sign > 0 else TURN_RIGHT)
 
 
+_MOTION_OFFSET_RAD = {"forward": 0.0, "left": math.pi / 2, "right": -math.pi / 2}
+
+
+def preferred_yaw(state: AgentState, sub: SubInstruction | None, tracker: dict[str, Any] | None) -> float:
+    """The heading exploration prefers: the side an open relative-motion constraint or a turn into
+    a landmark names ("go to the left", "turn left into the bedroom": the start heading turned 90
+    deg left), else the current heading (after the instruction's turns, ahead is where it points)."""
+    _, _, yaw = _evidence_base(state)
+    if sub is None or tracker is None:
+        return yaw
+    waived = set(tracker.get("waived", []))
+    for i, c in enumerate(sub.constraints):
+        if isinstance(c, MotionConstraint) and not tracker["satisfied"][i] and i not in waived:
+            return float(tracker["ref_yaw_rad"]) + _MOTION_OFFSET_RAD[c.direction]
+    for i in hint_turns(sub):
+        c = sub.constraints[i]
+        if isinstance(c, TurnConstraint) and not tracker["turns_done"][i]:
+            # "turn left into the bedroom": the bedroom is on the left of where the step began
+            return float(tracker["ref_yaw_rad"]) + _MOTION_OFFSET_RAD[c.direction]
+    return yaw
+
+
+def _landmark_xz(
+    sub: SubInstruction, tracker: dict[str, Any], k: int, cfg: Any
+) -> tuple[float, float] | None:
+    """Where constraint ``k``'s landmark was seen: a confirmed object target (or, while it was not,
+    the object a "near" / "with" qualifier places it by: "the painting beside the plant"), or a
+    region's floor."""
+    c = sub.constraints[k]
+    if isinstance(c, ObjectConstraint):
+        own = next((t for i, t in object_targets(sub, tracker, cfg) if i == k), None)
+        if own is not None:
+            return own
+        anchors = qualifier_targets(tracker, cfg)
+        return next(
+            (anchors[qualifier_phrase(q)] for q in c.qualifiers if qualifier_phrase(q) in anchors), None
+        )
+    if isinstance(c, LocationConstraint):
+        # "the bedroom with the purple bed": where its bed was seen says which bedroom
+        anchors = qualifier_targets(tracker, cfg)
+        for q in c.qualifiers:
+            if q.relation == "with" and qualifier_phrase(q) in anchors:
+                return anchors[qualifier_phrase(q)]
+        seen = tracker["regions"].get(c.region, {}).get("seen_xz")
+        return None if seen is None else (float(seen[0]), float(seen[1]))
+    return None
+
+
+def _first_seen_landmark(
+    sub: SubInstruction, tracker: dict[str, Any], cfg: Any
+) -> tuple[float, float] | None:
+    """Where the first landmark of ``sub`` the agent still has to reach was seen ("the kitchen",
+    seen through its door; "the sofa"), in execution order; None if it was not."""
+    for k in execution_order(sub):
+        c = sub.constraints[k]
+        if not is_landmark(c) or tracker["satisfied"][k]:
+            continue
+        if isinstance(c, ObjectConstraint) and (
+            c.relation == "move_away"
+            or (
+                c.relation in ("pass", "approach_then_move_away")
+                and tracker["objects"][c.phrase.text]["approached"]
+            )
+        ):
+            continue  # left behind, or already reached on the way past it
+        if isinstance(c, LocationConstraint) and (
+            c.mode in ("exit", "visited")
+            or (c.mode == "traverse" and tracker["regions"][c.region]["entered"])
+        ):
+            continue  # where the agent is, not where it goes
+        return _landmark_xz(sub, tracker, k, cfg)
+    return None
+
+
+def target_goal(
+    ctx: RunContext,
+    state: AgentState,
+    sub: SubInstruction,
+    tracker: dict[str, Any],
+    region: explore.SafeRegion,
+) -> tuple[float, float] | None:
+    """The free cell next to where the next landmark to reach was seen: the active
+    sub-instruction's, or, when its own open landmarks only say where the agent is or what it
+    leaves ("walk out of the living room", a hallway it walks through), the next watched
+    sub-instruction's ("... across the kitchen": the kitchen seen through its door). Once the
+    landmark was seen, walk to it (paper §Semantic Waypoint Selection, target refinement)."""
+    cfg = ctx.config.perception
+    xz = _first_seen_landmark(sub, tracker, cfg)
+    if xz is None:
+        watch = state["watch"]
+        nxt = min((int(j) for j in watch), default=None)
+        if nxt is not None and nxt == state["active_index"] + 1:
+            nsub = SubInstruction.model_validate(state["sub_instructions"][nxt])
+            xz = _first_seen_landmark(nsub, watch[str(nxt)], cfg)
+    return None if xz is None else explore.nearest_reachable(region, xz)
+
+
+def exploration_goal(
+    ctx: RunContext,
+    state: AgentState,
+    region: explore.SafeRegion,
+    sub: SubInstruction | None,
+    tracker: dict[str, Any] | None,
+) -> tuple[list[float] | None, dict[str, Any] | None]:
+    """The frontier to explore and the commitment that keeps it (graph.explore): the committed
+    one while it is in the safe region, farther than MIN_FRONTIER_M and younger than
+    ``explore_commit_steps``, else a new choice."""
+    x, z, _ = _evidence_base(state)
+    step, i = state["step"], state["active_index"]
+    c = state.get("commitment") or {}
+    if (
+        c.get("mode") == "explore"
+        and c.get("sub") == i
+        and step - int(c["since"]) < ctx.config.following.explore_commit_steps
+    ):
+        gx, gz = c["xz"]
+        cell = region.window.world_to_window(gx, gz)
+        if math.hypot(gx - x, gz - z) > explore.MIN_FRONTIER_M and cell is not None and region.mask[cell]:
+            return [gx, gz], c
+    goal = tracing.call(
+        "explore.frontier_target",
+        explore.frontier_target,
+        region,
+        (x, z),
+        preferred_yaw(state, sub, tracker),
+        ctx.config,
+    )
+    if goal is None:
+        return None, None
+    return [goal[0], goal[1]], {"mode": "explore", "xz": [goal[0], goal[1]], "since": step, "sub": i}
+
+
+def uninformative(out: dict[str, Any], cfg: Any) -> bool:
+    """The value map names no waypoint: every candidate's score is below ``explore_value_min``."""
+    scores = [float(s) for _, s in out.get("candidates") or []]
+    return not scores or max(scores) < cfg.following.explore_value_min
+
+
 @node(
     "plan",
     reads={
@@ -326,6 +724,10 @@ def explicit_turn(ctx: RunContext, state: AgentState) -> int | None:
         "sub_instructions",
         "active_index",
         "constraint_states",
+        "commitment",
+        "step",
+        "action_history",
+        "pose_history",
     },
     writes={
         "waypoint",
@@ -334,34 +736,78 @@ def explicit_turn(ctx: RunContext, state: AgentState) -> int | None:
         "pending_action",
         "short_term_goal",
         "phase",
+        "commitment",
     },
 )
 def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Waypoint selection and local planning (paper §Waypoint Selection and Local Planning)."""
+    """Waypoint selection and local planning (paper §Waypoint Selection and Local Planning), with
+    the follower's goals of graph.explore: walk up to a localised target, explore a frontier in the
+    instruction's direction when the value map says nothing, walk up to the destination before STOP."""
     ctx = runtime.context
-    if final_target_reached(ctx, state):
+    stop, final_goal = final_decision(ctx, state)
+    if stop:
         return {"pending_action": STOP, "phase": "termination"}
     control = state.get("recovery_control") or {}
     override = control.get("frontier")
-    turn = explicit_turn(ctx, state) if override is None else None
-    out = plan(ctx, state, override) if turn is None or ctx.recorder is not None else None
+    sub = active_sub(state)
+    tracker = state["constraint_states"][-1] if state["constraint_states"] and sub is not None else None
+    turn = explicit_turn(ctx, state) if override is None and final_goal is None else None
+    x, z, _ = _evidence_base(state)
+    step = state["step"]
+    old_c = state.get("commitment") or {}
+    goal = override or final_goal
+    commitment: dict[str, Any] | None = None
+    if final_goal is not None and override is None:
+        since = int(old_c["since"]) if old_c.get("mode") == "final" else step
+        commitment = {"mode": "final", "xz": final_goal, "since": since, "sub": state["active_index"]}
+    region: explore.SafeRegion | None = None
+    if goal is None and turn is None and sub is not None and tracker is not None:
+        region = explore.safe_region_at(ctx.world_map, x, z, ctx.config)
+        tgt = None if region is None else target_goal(ctx, state, sub, tracker, region)
+        if tgt is not None:
+            goal = [tgt[0], tgt[1]]
+            commitment = {"mode": "approach", "xz": goal, "since": step, "sub": state["active_index"]}
+    out = plan(ctx, state, goal, keep=goal is not None) if turn is None or ctx.recorder is not None else None
+    # what the value query names never came into view in this sub-instruction: its values are
+    # noise of the min-max normalisation, the geometry is a better guide (paper Fig. NAVI, task 1)
+    unseen = tracker is not None and tracker.get("evidence_step") is None
+    if (
+        turn is None
+        and out is not None
+        and goal is None
+        and sub is not None
+        and (unseen or uninformative(out, ctx.config))
+    ):
+        region = region or explore.safe_region_at(ctx.world_map, x, z, ctx.config)
+        if region is not None:
+            goal, commitment = exploration_goal(ctx, state, region, sub, tracker)
+            if goal is not None:
+                out = plan(ctx, state, goal, keep=True)
     if ctx.recorder is not None and out is not None:
         fp = ctx.scratch.values.get("frame")
         if fp is not None:
-            x0, z0, _ = _evidence_base(state)
-            win = ctx.world_map.local_window((x0, z0), ctx.config.mapping.local_window_cells)
+            win = ctx.world_map.local_window((x, z), ctx.config.mapping.local_window_cells)
             ctx.recorder.log_step(state["step"], fp, out, win, ctx.config.camera.height_m)
     if turn is not None or out is None:
         # an explicit turn of the instruction takes precedence over the semantic waypoint (the
         # plan above only feeds a recording)
-        return {"pending_action": turn}
+        return {"pending_action": turn, "commitment": None}
     sel = out["selection"]
     wp = sel["xz"]
-    x, z, _ = _evidence_base(state)
-    update: dict[str, Any] = {"short_term_goal": None if out["goal_xz"] is None else list(out["goal_xz"])}
+    update: dict[str, Any] = {
+        "short_term_goal": None if out["goal_xz"] is None else list(out["goal_xz"]),
+        "commitment": commitment,
+    }
     if wp is None:
-        # no reachable candidate yet (nothing mapped around): turn to look for free space
-        update.update({"waypoint": None, "pending_action": TURN_LEFT})
+        # no reachable candidate yet (nothing mapped around): turn to look for free space, or,
+        # after a whole circle of that, try a step forward
+        spin = following.spinning(
+            list(state["action_history"]),
+            list(state["pose_history"]),
+            ctx.config.following,
+            ctx.config.failure.min_translation_m,
+        )
+        update.update({"waypoint": None, "pending_action": FORWARD if spin else TURN_LEFT})
         return update
     wp = [float(wp[0]), float(wp[1])]
     old = state.get("waypoint")

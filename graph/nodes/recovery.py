@@ -19,12 +19,17 @@ from langgraph.runtime import Runtime
 
 import rust_tools
 from graph import tracing
-from graph.constraints import StepEvidence
 from graph.context import RunContext
 from graph.env import TURN_LEFT
-from graph.nodes.common import commit, execute, pose_xz_yaw
+from graph.nodes.common import active_sub, commit, execute, pose_xz_yaw
 from graph.nodes.frames import fuse, perceive_or_none
-from graph.nodes.navigation import advance_constraints, geometry_update, plan
+from graph.nodes.navigation import (
+    advance_constraints,
+    geometry_update,
+    perception_vocabulary,
+    plan,
+    step_evidence,
+)
 from graph.state import AgentState, bounded
 from graph.topology import node
 
@@ -43,6 +48,10 @@ PANORAMA_WRITES = (
     "targets",
     "active_index",
     "region_states",
+    "watch",
+    "commitment",
+    "waypoint",
+    "waypoint_progress",
 )
 
 
@@ -99,8 +108,10 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         fp, upd = geometry_update(ctx, st)  # type: ignore[arg-type]
         st.update(upd)
         p = None
-        if fp.usable and st["active_index"] < len(st["vocabulary"]):
-            vocab = st["vocabulary"][st["active_index"]]
+        sub = active_sub(cast(AgentState, st))
+        if fp.usable and sub is not None:
+            tracker = st["constraint_states"][-1] if st["constraint_states"] else None
+            vocab = perception_vocabulary(cast(AgentState, st), sub, tracker)
             p, digest = perceive_or_none(ctx, cast(AgentState, st), fp, vocab)
         if p is not None:
             x, z, yaw = pose_xz_yaw(st["T_body_to_world"])
@@ -114,7 +125,9 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
                 "step": st["step"],
                 "value_blob": digest,
             }
-            ev = StepEvidence(x, z, yaw, perceived=True, objects=p.objects, regions=p.regions)
+        if sub is not None:
+            # a look-around: its turns are not the instruction's (graph.constraints)
+            ev = step_evidence(ctx, cast(AgentState, st), p, scanning=True)
             st.update(advance_constraints(ctx, cast(AgentState, st), ev))
         fuse(ctx, fp, None if p is None else p.value.value, None if p is None else p.value.confidence)
     ctx.caches["next_obs"] = ctx.scratch.obs

@@ -35,7 +35,7 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
 
 @node(
     "finalize",
-    reads={"outcome", "step", "action_history"},
+    reads={"outcome", "step", "action_history", "constraint_states", "active_index"},
     writes={"done", "phase", "record", "env_state", "action_history", "pending_action"},
 )
 def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -54,8 +54,12 @@ def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
         "outcome": state.get("outcome"),
         "steps": state["step"],
         "scan_steps": state["scan_steps"],
-        "sub_instructions_done": min(state["active_index"], n),
+        # sub-instructions ended other than by being given up (graph.following)
+        "sub_instructions_done": sum(
+            1 for t in state["constraint_states"][: state["active_index"]] if t.get("outcome") != "stalled"
+        ),
         "sub_instructions": n,
+        "sub_outcomes": [t.get("outcome") for t in state["constraint_states"]],
         "recovery_attempts": state["recovery_attempts"],
         "final_pose_xz_yaw": [x, z, yaw],
         "target_distance_m": None if tgt is None else math.hypot(x - tgt[0], z - tgt[1]),

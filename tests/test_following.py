@@ -1,0 +1,300 @@
+"""The follower's decision rules (graph.following, graph.explore, graph.constraints) on small
+scripted scenes: instructions parsed by the real rule parser, evidence scripted step by step, maps
+built from synthetic points in the real Rust map, the real node functions of the navigation
+subgraph. Nothing of ours is mocked."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+import rust_tools
+from graph import explore, following, tracing
+from graph.config import AgentConfig
+from graph.constraints import (
+    ObjectSighting,
+    StepEvidence,
+    detector_phrase,
+    pending_turn,
+    qualifier_phrase,
+    start_sub_instruction,
+    update_sub_instruction,
+)
+from graph.context import RunContext
+from graph.instructions import (
+    LocationConstraint,
+    MotionConstraint,
+    ObjectConstraint,
+    RuleParser,
+    SubInstruction,
+)
+from graph.mapstore import new_map
+from graph.nodes.navigation import advance_constraints, final_decision
+from graph.state import initial_state
+
+CFG = AgentConfig()
+PCFG = CFG.perception
+
+
+@pytest.fixture(scope="module")
+def parser() -> RuleParser:
+    return RuleParser()
+
+
+def _subs(parser: RuleParser, text: str) -> list[SubInstruction]:
+    return list(parser.parse(text).sub_instructions)
+
+
+def _ev(x: float = 0.0, z: float = 0.0, yaw_deg: float = 0.0, **kw: Any) -> StepEvidence:
+    perceived = bool(kw.pop("perceived", bool(kw.get("objects") or kw.get("regions"))))
+    return StepEvidence(x=x, z=z, yaw_rad=math.radians(yaw_deg), perceived=perceived, **kw)
+
+
+def _track(sub: SubInstruction, evidence: list[StepEvidence]) -> tuple[dict[str, Any], list[bool]]:
+    regions: dict[str, dict[str, Any]] = {}
+    tracker = start_sub_instruction(sub, evidence[0], regions)
+    done = [update_sub_instruction(sub, tracker, regions, ev, PCFG) for ev in evidence[1:]]
+    return tracker, done
+
+
+# ---- which instance ------------------------------------------------------------------------------
+
+
+def test_a_region_qualifier_picks_the_instance_in_that_room(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Stop next to the green plant in the kitchen.")
+    (c,) = sub.constraints
+    assert isinstance(c, ObjectConstraint)
+    plants = [
+        ObjectSighting(1.0, 4.0, 0.0, {"kitchen": 0.0}),  # a plant in the living room, nearer
+        ObjectSighting(1.0, -1.0, -1.5, {"kitchen": 1.0}),
+    ]
+    seen = {detector_phrase(c): plants}
+    tracker, done = _track(sub, [_ev()] + [_ev(objects=seen)] * 3)
+    est = tracker["objects"][c.phrase.text]["estimates"]
+    assert est and all(e == [-1.0, -1.5] for e in est), "the plant in the kitchen, not the nearer one"
+    assert done[-1], "stop_at within r_obj of the plant in the kitchen"
+    # a plant seen only outside the kitchen is no sighting of "the plant in the kitchen"
+    tracker, done = _track(sub, [_ev()] + [_ev(objects={detector_phrase(c): plants[:1]})] * 3)
+    assert not any(tracker["objects"][c.phrase.text]["events"]) and not any(done)
+
+
+def test_a_near_qualifier_picks_the_instance_by_the_other_object(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Wait by the lamp near the window.")
+    (c,) = sub.constraints
+    assert isinstance(c, ObjectConstraint) and [q.head for q in c.qualifiers] == ["window"]
+    lamps = [ObjectSighting(0.9, 1.0, -1.0), ObjectSighting(0.9, -1.0, -1.0)]
+    window = [ObjectSighting(1.0, -1.5, -1.5)]
+    seen = {detector_phrase(c): lamps, qualifier_phrase(c.qualifiers[0]): window}
+    tracker, _ = _track(sub, [_ev()] + [_ev(objects=seen)] * 3)
+    assert tracker["objects"][c.phrase.text]["estimates"][-1] == [-1.0, -1.0]
+    # the window remembered elsewhere does not contradict a lamp (there may be other windows)
+    tracker, _ = _track(
+        sub, [_ev()] + [_ev(objects={detector_phrase(c): lamps[:1]}, known={"window": (5.0, 5.0)})] * 3
+    )
+    assert tracker["objects"][c.phrase.text]["estimates"][-1] == [1.0, -1.0]
+
+
+def test_a_missing_detection_is_a_miss_only_where_the_target_could_be_seen(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Walk to the sofa.")
+    (c,) = sub.constraints
+    sofa = {detector_phrase(c): [ObjectSighting(0.9, 0.0, -4.0)]}
+    cone: dict[str, Any] = {"view_half_angle_rad": math.radians(45.0), "view_range_m": 6.0}
+    seen = [_ev(objects=sofa, **cone)] * 2
+    looking_away = [_ev(yaw_deg=180.0, perceived=True, **cone)] * 3
+    looking_at = [_ev(perceived=True, **cone)] * 3
+    tracker, _ = _track(sub, [_ev(), *seen, *looking_away])
+    assert tracker["objects"][c.phrase.text]["events"] == [True, True], "behind the agent: no miss"
+    tracker, _ = _track(sub, [_ev(), *seen, *looking_at])
+    assert tracker["objects"][c.phrase.text]["events"] == [True, True, False, False, False]
+
+
+# ---- motion, turns and look-arounds ----------------------------------------------------------------
+
+
+def test_a_manner_is_waived_once_the_landmark_is_reached(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Walk straight through the hallway.")
+    kinds = [type(c) for c in sub.constraints]
+    assert kinds == [MotionConstraint, LocationConstraint]
+    inside = {"regions": {"hallway": 0.9}}
+    outside = {"regions": {"hallway": 0.1}}
+    # the agent walks through the hallway sideways (the corridor bends): never "forward"
+    path = [_ev(x=-0.3 * i, **(inside if i <= 4 else outside)) for i in range(8)]
+    tracker, done = _track(sub, [_ev(), *path])
+    assert done[-1] and tracker["waived"] == [0], "the traversal is the goal, 'straight' its manner"
+    # the same walk without a landmark to reach is no "walk straight"
+    (plain,) = _subs(parser, "Walk straight ahead.")
+    _, done = _track(plain, [_ev(), *(_ev(x=-0.3 * i) for i in range(8))])
+    assert not any(done)
+
+
+def test_a_turn_into_a_region_is_no_turn_on_the_spot(parser: RuleParser) -> None:
+    (into,) = _subs(parser, "Turn left into the kitchen.")
+    tracker = start_sub_instruction(into, _ev(), {})
+    assert pending_turn(into, tracker, 30.0) is None, "the kitchen is on the left: walk there"
+    kitchen = [_ev(z=-0.3 * i, regions={"kitchen": 0.9}) for i in range(1, 4)]
+    _, done = _track(into, [_ev(), *kitchen])
+    assert done == [False, False, True], "entered (kappa_in = 3) without turning on the spot"
+    (sequential,) = _subs(parser, "Turn left and enter the kitchen.")
+    assert pending_turn(sequential, start_sub_instruction(sequential, _ev(), {}), 30.0) == 1
+
+
+def test_a_look_around_does_not_make_the_instructions_turn(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Turn left.")
+    scan = [_ev(yaw_deg=30.0 * i, scanning=True) for i in range(12)]
+    tracker, done = _track(sub, [_ev(), *scan])
+    assert not any(done) and tracker["delta_psi_deg"] == 0.0
+    assert pending_turn(sub, tracker, 30.0) == 1, "the turn is still to be made"
+
+
+# ---- moving through the sub-instructions -------------------------------------------------------------
+
+
+def _ctx() -> RunContext:
+    return RunContext(
+        config=CFG,
+        env=None,  # type: ignore[arg-type]  (the tracker logic never touches the world)
+        perception=None,
+        world_map=new_map(CFG),
+        tracer=tracing.Tracer([tracing.MemoryRecorder()]),
+    )
+
+
+def _state(subs: list[SubInstruction]) -> dict[str, Any]:
+    st: dict[str, Any] = dict(initial_state("e", " ".join(s.text for s in subs), 0))
+    st["sub_instructions"] = [s.model_dump(mode="json") for s in subs]
+    st["phase"] = "navigation"
+    st["perception_cache"] = {}
+    ev = _ev()
+    st["constraint_states"] = [start_sub_instruction(subs[0], ev, st["region_states"])]
+    dest = following.destination_index(subs)
+    st["watch"] = {
+        str(j): start_sub_instruction(subs[j], ev, st["region_states"])
+        for j in following.watched_indices(subs, 0, dest, CFG.following.lookahead)
+    }
+    st["pose_history"] = [[0.0, 0.0, 0.0]]
+    return st
+
+
+def _step(ctx: RunContext, st: dict[str, Any], ev: StepEvidence) -> dict[str, Any]:
+    st = {**st, **advance_constraints(ctx, st, ev)}  # type: ignore[arg-type]
+    st["step"] += 1
+    return st
+
+
+ROUTE = "Walk past the piano. Enter the kitchen. Stop next to the red sofa."
+
+
+def test_a_stalled_step_is_regrounded_then_skipped_but_never_the_destination(parser: RuleParser) -> None:
+    subs = _subs(parser, ROUTE)
+    ctx, st = _ctx(), _state(subs)
+    n = CFG.following.stall_steps
+    for _ in range(n):
+        st = _step(ctx, st, _ev(perceived=True))
+    assert "regrounded" not in st["constraint_states"][0], "stall_steps without progress: not yet"
+    st = _step(ctx, st, _ev(perceived=True))
+    assert st["active_index"] == 0 and st["constraint_states"][0]["regrounded"] == n
+    assert st["perception_cache"]["force"], "re-grounding refreshes perception"
+    for _ in range(n):
+        st = _step(ctx, st, _ev(perceived=True))
+    assert st["active_index"] == 1 and st["constraint_states"][0]["outcome"] == "stalled"
+    for _ in range(2 * n + 1):
+        st = _step(ctx, st, _ev(perceived=True))
+    assert st["active_index"] == 2, "the kitchen step is skipped as well"
+    for _ in range(4 * n):
+        st = _step(ctx, st, _ev(perceived=True))
+    assert st["active_index"] == 2, "the destination is never skipped"
+    assert st["constraint_states"][2]["regrounded"] is not None
+
+
+def test_reaching_a_later_landmark_overtakes_the_steps_before_it(parser: RuleParser) -> None:
+    subs = _subs(parser, ROUTE)
+    ctx, st = _ctx(), _state(subs)
+    for i in range(3):
+        st = _step(ctx, st, _ev(z=-0.5 * i, regions={"kitchen": 0.9}))
+    assert st["active_index"] == 2, "in the kitchen: the piano is behind, the kitchen entered"
+    assert [t.get("outcome") for t in st["constraint_states"][:2]] == ["overtaken", "done"]
+    assert list(st["watch"]) == [], "nothing after the destination to watch"
+
+
+def test_the_destination_ends_the_route_only_inside_the_room_the_route_names(parser: RuleParser) -> None:
+    subs = _subs(parser, ROUTE)
+    sofa_phrase = detector_phrase(subs[2].constraints[0])  # type: ignore[arg-type]
+    sofa = {sofa_phrase: [ObjectSighting(0.9, 0.0, -1.0)]}
+    ctx, st = _ctx(), _state(subs)
+    for _ in range(3):  # the red sofa next to the agent, but the kitchen was never entered
+        st = _step(ctx, st, _ev(objects=sofa, regions={"kitchen": 0.1}))
+    assert st["active_index"] == 0, "a red sofa outside the kitchen is not the destination"
+    ctx, st = _ctx(), _state(subs)
+    for _ in range(3):
+        st = _step(ctx, st, _ev(objects=sofa, regions={"kitchen": 0.9}))
+    assert st["active_index"] == 3, "destination confirmed and reached in the kitchen: done"
+    assert [t.get("outcome") for t in st["constraint_states"]] == ["overtaken", "overtaken", "done"]
+    assert st["targets"]["2"] == [0.0, -1.0]
+
+
+def test_turning_in_place_ends_the_pending_turns(parser: RuleParser) -> None:
+    subs = _subs(parser, "Turn around and walk to the red sofa.")
+    ctx, st = _ctx(), _state(subs)
+    st["constraint_states"][0]["delta_psi_deg"] = 0.0
+    # a turn that never registers (the heading is stuck), a whole circle of turn actions
+    st["action_history"] = [2] * CFG.following.spin_steps
+    st["pose_history"] = [[0.0, 0.0, 0.0]] * (CFG.following.spin_steps + 1)
+    st = _step(ctx, st, _ev())
+    tracker = st["constraint_states"][0]
+    assert tracker["turns_waived_step"] == 0 and tracker["turns_done"][0] and 0 in tracker["waived"]
+    assert pending_turn(subs[0], tracker, 30.0) is None
+
+
+# ---- exploring and stopping ---------------------------------------------------------------------------
+
+
+def _corridor(length_m: float = 6.0, width_m: float = 1.6) -> rust_tools.GlobalMap:
+    """A corridor along x through the origin, walls along its sides; beyond its ends nothing is known."""
+    m = new_map(CFG)
+    xs = np.arange(-length_m / 2, length_m / 2, 0.05, dtype=np.float32)
+    zs = np.arange(-width_m / 2, width_m / 2 + 1e-6, 0.05, dtype=np.float32)
+    gx, gz = np.meshgrid(xs, zs)
+    wall = np.abs(gz) > width_m / 2 - 0.06
+    pts = np.stack([gx, np.where(wall, 0.8, 0.0), gz], axis=-1).reshape(-1, 3).astype(np.float32)
+    m.integrate(pts, np.ones(len(pts), np.float32), 0.0)
+    return m
+
+
+def test_exploration_goes_the_way_the_instruction_points() -> None:
+    m = _corridor()
+    region = explore.safe_region_at(m, 0.0, 0.0, CFG)
+    assert region is not None
+    east = explore.frontier_target(region, (0.0, 0.0), -math.pi / 2, CFG)  # heading +x
+    west = explore.frontier_target(region, (0.0, 0.0), math.pi / 2, CFG)  # heading -x
+    assert east is not None and west is not None
+    assert east[0] > 2.0 and west[0] < -2.0, (east, west)
+    # all around mapped: nothing left to explore
+    closed = new_map(CFG)
+    xs = np.arange(-2.0, 2.0, 0.05, dtype=np.float32)
+    gx, gz = np.meshgrid(xs, xs)
+    border = (np.abs(gx) > 1.9) | (np.abs(gz) > 1.9)
+    pts = np.stack([gx, np.where(border, 0.8, 0.0), gz], axis=-1).reshape(-1, 3).astype(np.float32)
+    closed.integrate(pts, np.ones(len(pts), np.float32), 0.0)
+    room = explore.safe_region_at(closed, 0.0, 0.0, CFG)
+    assert room is not None and explore.frontier_target(room, (0.0, 0.0), 0.0, CFG) is None
+
+
+def test_the_final_approach_walks_up_to_the_destination_then_stops(parser: RuleParser) -> None:
+    subs = _subs(parser, "Stop next to the red sofa.")
+    ctx = _ctx()
+    ctx.world_map = _corridor()
+    st = _state(subs)
+    st["active_index"] = 1
+    st["targets"] = {"0": [2.5, 0.9]}  # the sofa against the corridor's wall
+    stop, goal = final_decision(ctx, st)  # type: ignore[arg-type]
+    assert not stop and goal is not None
+    assert math.hypot(goal[0] - 2.5, goal[1] - 0.9) < 0.7, "the free cell next to the sofa"
+    st["T_body_to_world"] = [1.0, 0.0, 0.0, 0.0, 1.0, 2.4, 0.0, 0.4]
+    assert final_decision(ctx, st) == (True, None), "within stop_m of the sofa"  # type: ignore[arg-type]
+    # a destination never localised: STOP only as the instruction ends without one (no object)
+    st["targets"] = {}
+    st["T_body_to_world"] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
+    assert final_decision(ctx, st) == (True, None)  # type: ignore[arg-type]
