@@ -1,4 +1,4 @@
-"""The navigation subgraph: one decision step (DESIGN §3, paper §Closed-Loop Navigation).
+"""The navigation subgraph: one decision step (graph/README.md §3, paper §Closed-Loop Navigation).
 
 observe -> geometry -> perceive -> fuse_map -> track_constraints -> plan -> act -> monitor -> commit_map
 """
@@ -45,7 +45,6 @@ from graph.nodes.common import (
     active_sub,
     body_from_camera,
     commit,
-    current_obs,
     execute,
     pending_commands,
     pose_xz_yaw,
@@ -60,20 +59,19 @@ from graph.topology import node
 ACTIONS = {"FORWARD": FORWARD, "TURN_LEFT": TURN_LEFT, "TURN_RIGHT": TURN_RIGHT}
 
 
-@node("observe", reads={"env_state"}, writes=set())
+@node("observe", reads=set(), writes=set(), gives={"obs"})
 def observe(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """The observation at the current agent state (the one the last action returned, or re-rendered)."""
     ctx = runtime.context
-    ctx.scratch.clear()
     obs = ctx.caches.pop("next_obs", None)
-    ctx.scratch.obs = obs if obs is not None else tracing.call("env.observe", ctx.env.observe)
+    ctx.step.obs = obs if obs is not None else tracing.call("env.observe", ctx.env.observe)
     return {}
 
 
 def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, dict[str, Any]]:
     """Reconstructs the step's frame and returns it with the pose/histories update."""
-    fp = reconstruct(ctx, state, current_obs(ctx), state["frame_index"])
-    ctx.scratch.values["frame"] = fp
+    fp = reconstruct(ctx, state, ctx.step.obs, state["frame_index"])
+    ctx.step.frame = fp
     T_body = body_from_camera(fp.T_cam_to_world, ctx.config.camera.height_m)
     pose = sim3_to_state(T_body)
     x, z, yaw = pose_xz_yaw(pose)
@@ -87,8 +85,10 @@ def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, 
 
 @node(
     "geometry",
-    reads={"frame_index", "pose_history", "T_body_to_world"},
+    reads={"frame_index", "pose_history", "T_body_to_world", "geometry_state", "env_state"},
     writes={"T_body_to_world", "frame_index", "pose_history", "geometry_state"},
+    takes={"obs"},
+    gives={"frame"},
 )
 def geometry(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Reconstruction and registration of every frame (paper §Semantics-Enhanced Monocular 3D)."""
@@ -197,13 +197,27 @@ def perception_vocabulary(
     retry=RetryPolicy(
         max_attempts=BACKEND_ATTEMPTS, initial_interval=0.05, jitter=False, retry_on=lambda exc: True
     ),
-    reads={"perception_cache", "vocabulary", "active_index", "constraint_states", "region_states", "watch"},
+    requires={"vocabulary"},
+    reads={
+        "perception_cache",
+        "active_index",
+        "constraint_states",
+        "region_states",
+        "sub_instructions",
+        "pose_history",
+        "T_body_to_world",
+        "episode_id",
+        "step",
+        "watch",
+    },
     writes={"perception_cache"},
+    takes={"frame"},
+    gives={"perception"},
 )
 def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Event-driven semantic perception and value estimation (Appendix perception_failure)."""
     ctx = runtime.context
-    fp: FrameProducts = ctx.scratch.values["frame"]
+    fp: FrameProducts = ctx.step.frame
     x, z, yaw = _evidence_base(state)
     cache = dict(state["perception_cache"])
     hist = state["pose_history"]
@@ -243,7 +257,7 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         cache["acc_turn_rad"] = acc
         cache["error"] = f"{type(exc).__name__}: {exc}"[:200]
         return {"perception_cache": cache}
-    ctx.scratch.values["perception"] = result
+    ctx.step.perception = result
     return {
         "perception_cache": {
             "active_index": state["active_index"],
@@ -259,12 +273,12 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     }
 
 
-@node("fuse_map", reads={"pose_history", "action_history"}, writes=set())
+@node("fuse_map", reads={"pose_history", "action_history"}, writes=set(), takes={"frame", "perception"})
 def fuse_map(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Map fusion (paper §Global BEV map) with the motion-consistency correction."""
     ctx = runtime.context
-    fp: FrameProducts = ctx.scratch.values["frame"]
-    p = ctx.scratch.values.get("perception")
+    fp: FrameProducts = ctx.step.frame
+    p = ctx.step.perception
     values = None if p is None else p.value.value
     conf = None if p is None else p.value.confidence
     fuse(ctx, fp, values, conf)
@@ -469,15 +483,21 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
 
 @node(
     "track_constraints",
+    requires={"constraint_states"},
     reads={
         "sub_instructions",
         "active_index",
-        "constraint_states",
         "region_states",
         "targets",
+        "T_body_to_world",
+        "perception_cache",
         "watch",
         "step",
+        "action_history",
+        "pose_history",
+        "vocabulary",
     },
+    takes={"perception"},
     writes={
         "constraint_states",
         "region_states",
@@ -493,7 +513,7 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
 def track_constraints(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Constraint evaluation and sub-instruction advance (eq. subinstruction_done, graph.following)."""
     ctx = runtime.context
-    return advance_constraints(ctx, state, step_evidence(ctx, state, ctx.scratch.values.get("perception")))
+    return advance_constraints(ctx, state, step_evidence(ctx, state, ctx.step.perception))
 
 
 def final_decision(ctx: RunContext, state: AgentState) -> tuple[bool, list[float] | None]:
@@ -724,10 +744,13 @@ def uninformative(out: dict[str, Any], cfg: Any) -> bool:
         "sub_instructions",
         "active_index",
         "constraint_states",
-        "commitment",
+        "recovery_control",
         "step",
+        "commitment",
         "action_history",
         "pose_history",
+        "watch",
+        "vocabulary",
     },
     writes={
         "waypoint",
@@ -735,9 +758,10 @@ def uninformative(out: dict[str, Any], cfg: Any) -> bool:
         "waypoint_progress",
         "pending_action",
         "short_term_goal",
-        "phase",
         "commitment",
     },
+    takes={"frame"},
+    emits={"stop"},
 )
 def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Waypoint selection and local planning (paper §Waypoint Selection and Local Planning), with
@@ -746,7 +770,7 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     ctx = runtime.context
     stop, final_goal = final_decision(ctx, state)
     if stop:
-        return {"pending_action": STOP, "phase": "termination"}
+        return {"pending_action": STOP, "signal": "stop"}
     control = state.get("recovery_control") or {}
     override = control.get("frontier")
     sub = active_sub(state)
@@ -784,7 +808,7 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
             if goal is not None:
                 out = plan(ctx, state, goal, keep=True)
     if ctx.recorder is not None and out is not None:
-        fp = ctx.scratch.values.get("frame")
+        fp = ctx.step.frame
         if fp is not None:
             win = ctx.world_map.local_window((x, z), ctx.config.mapping.local_window_cells)
             ctx.recorder.log_step(state["step"], fp, out, win, ctx.config.camera.height_m)
@@ -828,7 +852,8 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
 
 @node(
     "act",
-    reads={"pending_action", "step", "action_history", "geometry_state"},
+    reads={"step", "action_history", "geometry_state"},
+    fresh={"pending_action"},
     writes={"env_state", "step", "action_history", "last_outcome", "pending_action", "geometry_state"},
 )
 def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -852,16 +877,29 @@ def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
 
 @node(
     "monitor",
-    reads={"pose_history", "action_history", "waypoint_progress", "stagnation", "step", "phase"},
-    writes={"stagnation", "phase", "recovery_control"},
+    reads={
+        "pose_history",
+        "action_history",
+        "waypoint_progress",
+        "stagnation",
+        "step",
+        "signal",
+        "sub_instructions",
+        "active_index",
+        "constraint_states",
+        "recovery_control",
+        "T_body_to_world",
+    },
+    writes={"stagnation", "recovery_control"},
+    emits={"failure", "budget"},
 )
 def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Windowed failure detection and the route: navigation, recovery or termination."""
     ctx = runtime.context
-    if state["phase"] == "termination":
+    if state["signal"] is not None:  # the planner already ended this step (STOP)
         return {}
     if ctx.config.actions.budget_spent(state["step"]):
-        return {"phase": "termination"}
+        return {"signal": "budget"}
     sub = active_sub(state)
     tracker = state["constraint_states"][-1] if state["constraint_states"] else {}
     turning = sub is not None and any(c.kind == "turn" for c in sub.constraints)
@@ -886,12 +924,12 @@ def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
             # the redirection target is reached: resume semantic planning with fresh perception
             update["recovery_control"] = None
     if rep.failed:
-        update["phase"] = "recovery"
+        update["signal"] = "failure"
         update["recovery_control"] = {"events": rep.events}
     return update
 
 
 @node("commit_map", reads=set(), writes={"map_manifest"})
 def commit_map_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Stores changed map tiles content-addressed; the state keeps the manifest hash (DESIGN §4)."""
+    """Stores changed map tiles content-addressed; the state keeps the manifest hash (graph/README.md §4)."""
     return commit(runtime.context)
