@@ -196,6 +196,17 @@ def test_qualifiers_say_which_instance(parser: RuleParser) -> None:
     assert lamp.qualifiers == ()
 
 
+def test_prepositions_and_adverbs_the_tagger_reads_as_nouns_start_no_landmark(parser: RuleParser) -> None:
+    # LAR2R (val_seen): "Walk past art piece", "walk away [from the closet]", "Go indoors"
+    def marks(text: str) -> list[str]:
+        return [lm.text for lm in parser.parse(text).landmarks]
+
+    assert marks("Walk past art piece. Make right at the sofa.") == ["art piece", "at the sofa"]
+    assert marks("Walk away from the closet, past the sinks.") == ["from the closet", "the sinks"]
+    assert marks("Walk down the hallway walk past the chair.") == ["the hallway", "the chair"]
+    assert marks("Go indoors and stop by the table.") == ["by the table"]
+
+
 def test_discourse_openers_and_walked_distances(parser: RuleParser) -> None:
     # "After that" opens the sentence: "wait" is its verb (the tagger reads it as a noun)
     (sofa,) = _entities(parser, "After that wait next to the blue sofa by the window.")

@@ -213,4 +213,6 @@ CLOSED_CLASS: frozenset[str] = word_set(
 
 #: words the tagger may read as nouns that never head a landmark
 #: ("come to a stop by", "after that head to the left", "take a stroll", "move to the right")
-NOT_NOUNS: frozenset[str] = word_set("outside inside way head stop stroll curve move wander")
+NOT_NOUNS: frozenset[str] = word_set(
+    "outside inside way head stop stroll curve move wander walk past away indoors"
+)

@@ -425,10 +425,10 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
     w, multi = toks[j].norm, False
     if w == "of" and j - 2 >= lo and toks[j - 1].norm == "front" and toks[j - 2].norm == "in":
         j, multi = j - 2, True
-    elif (w == "to" and j - 1 >= lo and toks[j - 1].norm in {"next", "close"}) or (
-        w == "from" and j - 1 >= lo and toks[j - 1].norm == "away"
-    ):
+    elif w == "to" and j - 1 >= lo and toks[j - 1].norm in {"next", "close"}:
         j, multi = j - 1, True
+    elif w == "from" and j - 1 >= lo and toks[j - 1].norm == "away":
+        multi = True  # "walk away from the closet": LAR2R marks "from the closet", "away" is the motion
     relational_side = toks[np.core_lo + (toks[np.core_lo].pos == "DET")].norm in {"left", "right"}
     if relational_side and w in {"on", "at", "of"}:
         return dataclasses.replace(np, lo=j)
