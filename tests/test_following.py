@@ -298,3 +298,53 @@ def test_the_final_approach_walks_up_to_the_destination_then_stops(parser: RuleP
     st["targets"] = {}
     st["T_body_to_world"] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]
     assert final_decision(ctx, st) == (True, None)  # type: ignore[arg-type]
+
+
+# ---- the trackers' reading of passing, walking, entering and traversing ---------------------------
+
+
+def test_walking_on_around_an_object_passes_it(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Walk past the sofa.")
+    (c,) = sub.constraints
+    sofa = {detector_phrase(c): [ObjectSighting(0.9, 0.0, -1.0)]}
+    # around the sofa at a constant 1 m: never farther than at the closest approach
+    arc = [_ev(x=math.sin(0.4 * i), z=-1.0 + math.cos(0.4 * i), objects=sofa) for i in range(1, 6)]
+    _, done = _track(sub, [_ev(), *arc])
+    assert done[-1] and not done[1], "walked move_away_m on from the closest approach"
+    # standing by it is no pass
+    _, done = _track(sub, [_ev()] + [_ev(objects=sofa)] * 5)
+    assert not any(done)
+
+
+def test_a_weaving_walk_is_forward_overall(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Walk forward.")
+    # six steps to the front right, six to the front left: no window of tau steps is "forward",
+    # the whole walk is (0, -1.2): straight ahead
+    steps = [(0.3, -0.1)] * 6 + [(-0.3, -0.1)] * 6
+    path, x, z = [], 0.0, 0.0
+    for dx, dz in steps:
+        x, z = x + dx, z + dz
+        path.append(_ev(x=x, z=z))
+    _, done = _track(sub, [_ev(), *path])
+    assert done[-1] and not any(done[:-1])
+
+
+def test_entering_a_room_the_agent_is_already_in_is_met(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Enter the kitchen.")
+    inside = {"kitchen": {"state": "inside", "pos_run": 3, "neg_run": 0, "visited": True}}
+    tracker = start_sub_instruction(sub, _ev(), inside)
+    assert update_sub_instruction(sub, tracker, inside, _ev(z=-0.3, regions={"kitchen": 0.9}), PCFG)
+    # from outside it takes the entry (kappa_in inside answers)
+    outside = {"kitchen": {"state": "outside", "pos_run": 0, "neg_run": 3, "visited": False}}
+    tracker = start_sub_instruction(sub, _ev(), outside)
+    assert not update_sub_instruction(sub, tracker, outside, _ev(z=-0.3, regions={"kitchen": 0.9}), PCFG)
+
+
+def test_a_traversal_ends_when_the_region_is_left_after_the_entry(parser: RuleParser) -> None:
+    (sub,) = _subs(parser, "Walk through the hallway.")
+    out = [_ev(z=-0.3 * i, regions={"hallway": 0.1}) for i in range(1, 4)]
+    inside = [_ev(z=-0.3 * i, regions={"hallway": 0.9}) for i in range(4, 12)]
+    left = [_ev(z=-0.3 * i, regions={"hallway": 0.1}) for i in range(12, 15)]
+    _, done = _track(sub, [_ev(), *out, *inside, *left])
+    # the outside answers before the entry are where the agent came from, not the traversal's end
+    assert not any(done[: len(out) + len(inside)]) and done[-1]
