@@ -65,6 +65,9 @@ NAV_VERBS: dict[str, tuple[str, ...]] = {
     "hook": ("hook",),
     "get": ("get",),
     "end": ("end",),
+    "stroll": ("stroll", "strolls", "strolling"),
+    "wander": ("wander", "wanders", "wandering"),
+    "cut": ("cut",),
 }
 
 #: inflection -> lemma
@@ -74,7 +77,7 @@ VERB_FORMS: dict[str, str] = {form: lemma for lemma, forms in NAV_VERBS.items() 
 CLAUSE_VERBS: frozenset[str] = word_set(
     "walk go head move turn take make stop wait stand stay continue proceed exit leave enter "
     "pass cross climb descend ascend follow veer bear keep step travel approach face pause halt "
-    "come start begin curve navigate jog pivot rotate"
+    "come start begin curve navigate jog pivot rotate stroll wander"
 )
 
 #: verbs whose clause is only a change of heading when followed by a direction
@@ -183,6 +186,12 @@ RELATIONAL_HEADS: frozenset[str] = word_set(
     "side front back middle center centre end top bottom edge foot base"
 )
 
+#: region nouns that name a part of a place, not a room: "in the corner" says where, not which
+PLACE_PARTS: frozenset[str] = word_set(
+    "floor level corner area space section side steps stairs stair stairway stairwell staircase "
+    "landing aisle walkway passage passageway wing nook alcove outside outdoors"
+)
+
 #: articles and possessives dropped from the attributes of an object
 ARTICLES: frozenset[str] = word_set("a an the this that these those your my its their his her our")
 
@@ -204,4 +213,6 @@ CLOSED_CLASS: frozenset[str] = word_set(
 
 #: words the tagger may read as nouns that never head a landmark
 #: ("come to a stop by", "after that head to the left", "take a stroll", "move to the right")
-NOT_NOUNS: frozenset[str] = word_set("outside inside way head stop stroll curve move")
+NOT_NOUNS: frozenset[str] = word_set(
+    "outside inside way head stop stroll curve move wander walk past away indoors"
+)

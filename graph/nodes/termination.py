@@ -51,6 +51,7 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         "episode_id",
         "scan_steps",
         "active_index",
+        "constraint_states",
         "recovery_attempts",
     },
     writes={"done", "record", "env_state", "action_history", "pending_action"},
@@ -71,8 +72,12 @@ def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
         "outcome": state.get("outcome"),
         "steps": state["step"],
         "scan_steps": state["scan_steps"],
-        "sub_instructions_done": min(state["active_index"], n),
+        # sub-instructions ended other than by being given up (graph.following)
+        "sub_instructions_done": sum(
+            1 for t in state["constraint_states"][: state["active_index"]] if t.get("outcome") != "stalled"
+        ),
         "sub_instructions": n,
+        "sub_outcomes": [t.get("outcome") for t in state["constraint_states"]],
         "recovery_attempts": state["recovery_attempts"],
         "final_pose_xz_yaw": [x, z, yaw],
         "target_distance_m": None if tgt is None else math.hypot(x - tgt[0], z - tgt[1]),
