@@ -5,6 +5,7 @@ parser, tracer and checkpoint store. The command line (``lgvln run`` / ``resume`
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -276,10 +277,19 @@ def build_agent(
     return Agent(graph, ctx, ep, store)
 
 
+#: longest trace file stem (file systems allow 255 bytes per name, with ".jsonl")
+MAX_TRACE_NAME = 200
+
+
 def trace_file(db: str | Path, thread: str) -> Path:
-    """Where a thread's spans are written: ``<db stem>.traces/<thread>.jsonl`` beside the database."""
+    """Where a thread's spans are written: ``<db stem>.traces/<thread>.jsonl`` beside the database.
+    A name too long for a file system (a run with many ``--set`` overrides) keeps its first
+    characters and gets a hash of the whole thread name instead of the rest."""
     p = Path(db)
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in thread)
+    if len(safe) > MAX_TRACE_NAME:
+        digest = hashlib.blake2b(thread.encode(), digest_size=8).hexdigest()
+        safe = f"{safe[: MAX_TRACE_NAME - len(digest) - 1]}-{digest}"
     return p.with_name(p.name + ".traces") / f"{safe}.jsonl"
 
 

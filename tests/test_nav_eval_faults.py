@@ -267,3 +267,17 @@ def test_a_read_only_out_is_a_one_line_error(tmp_path: Path, capsys: pytest.Capt
         assert code == 2
         (line,) = _error_lines(capsys.readouterr().err)
         assert f"cannot write to {ro}" in line
+
+
+def test_trace_file_names_of_long_threads_fit_a_file_system(tmp_path: Path) -> None:
+    """A run with many ``--set`` overrides has a thread name longer than a file name may be: its
+    trace file keeps the first characters and a hash of the whole name (two such names differ)."""
+    from evals.agent import MAX_TRACE_NAME, trace_file
+
+    long_a = "backends.emulated_depth.scale_sigma_0_" * 12 + "1"
+    long_b = "backends.emulated_depth.scale_sigma_0_" * 12 + "2"
+    a, b = trace_file(tmp_path / "c.sqlite", long_a), trace_file(tmp_path / "c.sqlite", long_b)
+    assert len(a.stem) <= MAX_TRACE_NAME and a != b
+    a.parent.mkdir(parents=True)
+    a.write_text("")  # the file system takes it
+    assert trace_file(tmp_path / "c.sqlite", "default/6").name == "default_6.jsonl"
