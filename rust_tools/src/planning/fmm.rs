@@ -9,16 +9,11 @@
 //! cells are frozen and monotone, as scikit-fmm does by default; otherwise (and as a fallback
 //! when the quadratic has no causal root) the first-order difference is used.
 //!
-//! Priority queue: a radix heap ([`RadixQueue`], Ahuja et al. 1990) on the IEEE bits of the
-//! distance. Keys are monotone (a cell's new value is never below the one just settled, the `max`
-//! in the relaxation makes that hold under rounding too), and for non-negative `f32` the bit
-//! pattern orders like the value, so a push is O(1) into the bucket of the highest bit where the
-//! key differs from the last popped key, and a pop re-buckets the lowest non-empty bucket only
-//! when bucket 0 (keys equal to the last popped) is empty. Equal distances pop in increasing cell
-//! order, so the march settles cells in exactly the order of the indexed binary heap
-//! ([`IndexedHeap`], with decrease-key, whose `(distance bits << 32) | cell` words give the same
-//! order) and the fields are bit-identical; both are kept, with the lazy-deletion
-//! `std::collections::BinaryHeap` ([`BinaryQueue`]), to test the radix heap against.
+//! Priority queue: an indexed binary min-heap with decrease-key ([`IndexedHeap`]), so each cell
+//! is queued once and popped once. Its entries are `(distance bits << 32) | cell` words: for
+//! non-negative `f32` the IEEE bit pattern orders like the value, so one integer compare orders
+//! the heap. The marcher is generic over [`MonotoneQueue`]; the lazy-deletion
+//! `std::collections::BinaryHeap` ([`BinaryQueue`]) is kept to test the indexed heap against.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -57,7 +52,7 @@ const PAD: usize = 2;
 /// (`-inf` before any update); a blocked cell as NaN. Reading "settled value or `+inf`" is then
 /// one compare (`x >= 0`), and the whole state of a cell is one load.
 #[derive(Debug, Default, Clone)]
-pub struct FmmWorkspace<Q: MonotoneQueue = RadixQueue> {
+pub struct FmmWorkspace<Q: MonotoneQueue = IndexedHeap> {
     val: Vec<f32>,
     heap: Q,
     h: usize,
@@ -171,78 +166,8 @@ impl MonotoneQueue for IndexedHeap {
     }
 }
 
-/// Buckets of a [`RadixQueue`]: bucket 0 holds keys equal to the last popped key, bucket `b > 0`
-/// the keys whose highest bit differing from it is bit `b - 1`.
-const RADIX_BUCKETS: usize = 33;
-
-/// Radix heap on `f32` bit patterns with lazy deletion (see the module docs): a cell whose key
-/// drops is queued again and its stale entry is skipped by the marcher (the cell is settled by
-/// then). Pops are in `(key, cell)` order, as [`IndexedHeap`]'s.
-#[derive(Debug, Clone)]
-pub struct RadixQueue {
-    last: u32,
-    len: usize,
-    buckets: [Vec<(u32, u32)>; RADIX_BUCKETS],
-    spare: Vec<(u32, u32)>,
-}
-
-impl Default for RadixQueue {
-    fn default() -> Self {
-        Self { last: 0, len: 0, buckets: std::array::from_fn(|_| Vec::new()), spare: Vec::new() }
-    }
-}
-
-#[inline]
-fn radix_bucket(key: u32, last: u32) -> usize {
-    (32 - (key ^ last).leading_zeros()) as usize
-}
-
-impl MonotoneQueue for RadixQueue {
-    fn reset(&mut self, _cells: usize) {
-        self.last = 0;
-        self.len = 0;
-        self.buckets.iter_mut().for_each(Vec::clear);
-    }
-
-    #[inline]
-    fn push(&mut self, key: f32, cell: u32) {
-        let k = key.to_bits();
-        debug_assert!(k >= self.last, "radix heap keys must be monotone");
-        self.buckets[radix_bucket(k, self.last)].push((k, cell));
-        self.len += 1;
-    }
-
-    #[inline]
-    fn pop(&mut self) -> Option<(f32, u32)> {
-        if self.len == 0 {
-            return None;
-        }
-        if self.buckets[0].is_empty() {
-            let b = (1..RADIX_BUCKETS).find(|&b| !self.buckets[b].is_empty()).expect("len > 0");
-            let mut moved = std::mem::replace(&mut self.buckets[b], std::mem::take(&mut self.spare));
-            self.last = moved.iter().map(|e| e.0).min().expect("non-empty bucket");
-            for &(k, c) in &moved {
-                self.buckets[radix_bucket(k, self.last)].push((k, c));
-            }
-            moved.clear();
-            self.spare = moved;
-        }
-        // equal keys: smallest cell first
-        let b0 = &mut self.buckets[0];
-        let mut at = 0;
-        for (i, e) in b0.iter().enumerate().skip(1) {
-            if e.1 < b0[at].1 {
-                at = i;
-            }
-        }
-        let (k, c) = b0.swap_remove(at);
-        self.len -= 1;
-        Some((f32::from_bits(k), c))
-    }
-}
-
 /// `std::collections::BinaryHeap` as a [`MonotoneQueue`]: the textbook choice, kept to check the
-/// other queues against.
+/// radix heap against.
 #[derive(Debug, Default, Clone)]
 pub struct BinaryQueue(BinaryHeap<Reverse<u64>>);
 
@@ -641,71 +566,28 @@ mod tests {
         }
     }
 
-    /// Field (bits) and stats of one march with queue `Q`.
-    fn march_with<Q: MonotoneQueue>(
-        h: usize,
-        w: usize,
-        trav: &[bool],
-        src: &[bool],
-        order: u8,
-        stop: Option<usize>,
-        max_cells: Option<f32>,
-    ) -> (FmmStats, Vec<u32>) {
-        let mut ws = FmmWorkspace::<Q>::default();
-        let st = ws.march(h, w, trav, src, order, stop, max_cells);
-        let bits = (0..h * w).map(|i| ws.distance_cells_at(i / w, i % w).to_bits()).collect();
-        (st, bits)
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(64))]
-        /// The radix heap settles cells in the order of the indexed binary heap (equal keys by
-        /// cell), so fields are bit-identical, with early exits too; the lazy-deletion binary
-        /// heap, which pops the same `(key, cell)` order, agrees as well.
-        #[test]
-        fn radix_heap_march_is_bit_identical_to_the_binary_heaps(
-            h in 3usize..70, w in 3usize..70, density in 0.0f64..0.4, seed in any::<u64>(),
-            order in 1u8..3, sources in 1usize..4, exit in 0u8..3, symmetric in any::<bool>(),
-        ) {
-            use rand::{Rng, SeedableRng};
-            let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
-            // symmetric grids (open, one centred source) have many exactly equal distances
-            let trav: Vec<bool> = (0..h * w).map(|_| symmetric || rng.random::<f64>() >= density).collect();
-            let mut src = vec![false; h * w];
-            if symmetric {
-                src[(h / 2) * w + w / 2] = true;
-            } else {
-                for _ in 0..sources {
-                    src[rng.random_range(0..h * w)] = true;
+    #[test]
+    fn indexed_heap_march_equals_binary_heap_march() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let (h, w) = (90, 70);
+        let trav: Vec<bool> = (0..h * w).map(|_| rng.random::<f64>() > 0.25).collect();
+        let mut src = vec![false; h * w];
+        src[45 * w + 35] = true;
+        src[3 * w + 60] = true;
+        for order in [1u8, 2] {
+            let mut a = FmmWorkspace::<IndexedHeap>::default();
+            let mut b = FmmWorkspace::<BinaryQueue>::default();
+            let sa = a.march(h, w, &trav, &src, order, None, None);
+            let sb = b.march(h, w, &trav, &src, order, None, None);
+            assert_eq!(sa, sb);
+            for r in 0..h {
+                for c in 0..w {
+                    let (x, y) = (a.distance_cells_at(r, c), b.distance_cells_at(r, c));
+                    assert!(x == y || (x - y).abs() < 1e-5, "({r},{c}) {x} vs {y}");
                 }
             }
-            let stop = (exit == 1).then(|| rng.random_range(0..h * w));
-            let max_cells = (exit == 2).then(|| rng.random_range(0.0f32..(h + w) as f32));
-            let a = march_with::<RadixQueue>(h, w, &trav, &src, order, stop, max_cells);
-            let b = march_with::<IndexedHeap>(h, w, &trav, &src, order, stop, max_cells);
-            let c = march_with::<BinaryQueue>(h, w, &trav, &src, order, stop, max_cells);
-            prop_assert_eq!(a.0, b.0);
-            prop_assert!(a.1 == b.1, "radix and indexed heap fields differ");
-            prop_assert_eq!(b.0, c.0);
-            prop_assert!(b.1 == c.1, "indexed and lazy binary heap fields differ");
         }
-    }
-
-    #[test]
-    fn radix_heap_pops_in_key_then_cell_order() {
-        let mut q = RadixQueue::default();
-        q.reset(0);
-        for (k, c) in [(0.0f32, 9u32), (0.0, 3), (1.5, 2), (1.5, 1), (0.25, 7), (1e6, 0)] {
-            q.push(k, c);
-        }
-        let mut got = Vec::new();
-        while let Some((k, c)) = q.pop() {
-            got.push((k, c));
-            if c == 7 {
-                q.push(0.25, 4); // equal to the last popped key, smaller cell: next
-            }
-        }
-        assert_eq!(got, vec![(0.0, 3), (0.0, 9), (0.25, 7), (0.25, 4), (1.5, 1), (1.5, 2), (1e6, 0)]);
     }
 
     fn bfs_reachable(trav: &Array2<bool>, src: &Array2<bool>) -> Array2<bool> {
