@@ -27,7 +27,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Hashable, Mapping
 from typing import Any, Literal, Protocol
 
 from langgraph.checkpoint.base import BaseCheckpointSaver
@@ -291,6 +291,6 @@ def build_graph(
             continue
         router_fn: Any = _inspection_node(route.router) if inspect else ROUTERS[route.router]
         # outcomes that cannot occur may lead to subgraphs that were never built (Topology.reachable)
-        path_map = {o: first[t] for o, t in route.on.items() if t in first}
+        path_map: dict[Hashable, str] = {o: first[t] for o, t in route.on.items() if t in first}
         b.add_conditional_edges(last[sg], router_fn, path_map)
     return b.compile(checkpointer=checkpointer, name="lgvln")

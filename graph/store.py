@@ -4,8 +4,12 @@ Large arrays never enter LangGraph state (DESIGN §4). Map tiles and other array
 ``hash -> bytes`` (hex BLAKE3-256 of the raw bytes, the hash the Rust map already computes for its
 tiles), written once however many checkpoints refer to them; the state keeps only the hash of a
 small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) when that saves
-space. Nothing is pickled: the checkpoint serializer refuses pickle and the blobs are plain bytes
-whose layout the reader checks.
+space. A blob that is a new version of an earlier one of the same length (a map tile after a step)
+can be stored as a delta: the base's hash and the zstd of the XOR of the two byte strings, so the
+unchanged bytes cost almost nothing; reading it follows the chain of bases down to a whole blob
+(the writer keeps chains short, see ``graph.mapstore``) and checks the result against its hash like
+any blob. Checkpoints are compressed too (:class:`ZstdSerializer`). Nothing is pickled: the
+checkpoint serializer refuses pickle and the blobs are plain bytes whose layout the reader checks.
 
 Blobs are written synchronously, in one transaction per call, by the node that produced them, so
 they are stored before the task's writes and the checkpoint that name them: whenever the process
@@ -26,13 +30,15 @@ import sqlite3
 import threading
 import urllib.parse
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Iterable, Iterator, Sequence
+from collections.abc import AsyncIterator, Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import asynccontextmanager, contextmanager
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 import zstandard
 from langgraph.checkpoint.base import BaseCheckpointSaver
+from langgraph.checkpoint.serde.base import SerializerProtocol
 from langgraph.checkpoint.serde.jsonplus import JsonPlusSerializer
 from langgraph.checkpoint.sqlite import SqliteSaver
 
@@ -61,6 +67,11 @@ SCHEMA_VERSION = "2"
 
 CODEC_RAW = 0
 CODEC_ZSTD = 1
+#: payload = the base blob's 32-byte BLAKE3 digest + zstd(data XOR base), base of the same length
+CODEC_XOR_ZSTD = 2
+_DIGEST_BYTES = 32
+#: longest chain of deltas a read follows (writers keep theirs far shorter); guards a corrupt store
+MAX_DELTA_DEPTH = 64
 #: blobs shorter than this are stored as they are (compression would cost more than it saves)
 COMPRESS_MIN_BYTES = 512
 ZSTD_LEVEL = 1
@@ -82,8 +93,19 @@ def json_bytes(value: Any) -> bytes:
     return json.dumps(value, sort_keys=True, separators=(",", ":")).encode()
 
 
-def encode_blob(data: bytes) -> tuple[int, bytes]:
-    """``(codec, payload)``: zstd for blobs it shrinks, the raw bytes otherwise."""
+#: ``blob hash -> (base hash, base bytes)``: the blobs of a write to store as deltas
+Bases = Mapping[str, tuple[str, bytes]]
+
+
+def _xor(a: bytes, b: bytes) -> bytes:
+    return np.bitwise_xor(np.frombuffer(a, np.uint8), np.frombuffer(b, np.uint8)).tobytes()
+
+
+def encode_blob(data: bytes, base: tuple[str, bytes] | None = None) -> tuple[int, bytes]:
+    """``(codec, payload)``: a delta against ``base = (hash, bytes)`` when one of the same length is
+    given, else zstd for blobs it shrinks, else the raw bytes."""
+    if base is not None and len(base[1]) == len(data):
+        return CODEC_XOR_ZSTD, bytes.fromhex(base[0]) + zstandard.compress(_xor(data, base[1]), ZSTD_LEVEL)
     if len(data) < COMPRESS_MIN_BYTES:
         return CODEC_RAW, data
     packed = zstandard.compress(data, ZSTD_LEVEL)
@@ -91,19 +113,63 @@ def encode_blob(data: bytes) -> tuple[int, bytes]:
 
 
 def decode_blob(digest: str, size: int, codec: int, payload: bytes, where: str) -> bytes:
-    """The raw bytes of a stored blob, checked against its size and content hash."""
+    """The raw bytes of a stored whole (not delta) blob, checked against its size and content hash."""
     if codec == CODEC_RAW:
         data = payload
     elif codec == CODEC_ZSTD:
-        try:
-            data = zstandard.decompress(payload, max_output_size=size)
-        except zstandard.ZstdError as exc:
-            raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+        data = _unzstd(digest, payload, size, where)
     else:
         raise StoreError(f"blob {digest} in {where} has unknown codec {codec}")
+    _check(digest, size, data, where)
+    return data
+
+
+def _unzstd(digest: str, payload: bytes, size: int, where: str) -> bytes:
+    try:
+        return zstandard.decompress(payload, max_output_size=size)
+    except zstandard.ZstdError as exc:
+        raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+
+
+def _check(digest: str, size: int, data: bytes, where: str) -> None:
     if len(data) != size or blob_hash(data) != digest:
         raise StoreError(f"blob {digest} in {where} is corrupt: it does not match its hash")
-    return data
+
+
+#: ``(size, codec, payload)`` of a stored blob, or None
+BlobRow = tuple[int, int, bytes]
+
+
+def read_blob(digest: str, read_row: Callable[[str], BlobRow | None], where: str) -> bytes:
+    """The raw bytes of a blob, following its chain of deltas down to a whole blob: that one is
+    checked against its hash, the deltas' XORs are applied to it in one buffer, and the result is
+    checked against ``digest`` (a corrupt link anywhere fails that check)."""
+    deltas: list[tuple[str, int, bytes]] = []
+    cur = digest
+    while True:
+        row = read_row(cur)
+        if row is None:
+            via = "" if cur == digest else f" (the base of a delta of blob {digest})"
+            raise StoreError(f"blob {cur}{via} is missing from {where}")
+        size, codec, payload = row
+        if codec != CODEC_XOR_ZSTD:
+            break
+        if len(deltas) >= MAX_DELTA_DEPTH:
+            raise StoreError(f"blob {digest} in {where}: delta chain longer than {MAX_DELTA_DEPTH}")
+        deltas.append((cur, size, payload))
+        cur = payload[:_DIGEST_BYTES].hex()
+    data = decode_blob(cur, size, codec, payload, where)
+    if not deltas:
+        return data
+    acc = np.frombuffer(data, np.uint8).copy()
+    for d, dsize, dpayload in reversed(deltas):
+        x = _unzstd(d, dpayload[_DIGEST_BYTES:], dsize, where)
+        if len(x) != len(acc):
+            raise StoreError(f"blob {d} in {where} is corrupt: its base has another length")
+        np.bitwise_xor(acc, np.frombuffer(x, np.uint8), out=acc)
+    out = acc.tobytes()
+    _check(digest, deltas[0][1], out, where)
+    return out
 
 
 class CheckpointStoreBase(ABC):
@@ -125,8 +191,8 @@ class CheckpointStoreBase(ABC):
         """Inserts ``(hash, size, codec, payload)`` rows in one transaction, keeping existing ones."""
 
     @abstractmethod
-    def _read_blob(self, digest: str) -> tuple[int, int, bytes] | None:
-        """``(size, codec, payload)`` of a blob, or None."""
+    def _read_blob(self, digest: str) -> BlobRow | None:
+        """``(size, codec, payload)`` of a blob as stored (a delta's payload names its base), or None."""
 
     @abstractmethod
     def meta(self, key: str) -> str | None: ...
@@ -155,19 +221,17 @@ class CheckpointStoreBase(ABC):
         self.put_blobs([(digest, data)])
         return digest
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
-        """Stores many ``(hash, bytes)`` pairs in one transaction. The hashes are the callers'
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], bases: Bases | None = None) -> None:
+        """Stores many ``(hash, bytes)`` pairs in one transaction, those named in ``bases`` as
+        deltas against their base (which must be stored already). The hashes are the callers'
         (e.g. the map's tile hashes); :meth:`get_blob` checks them on every read."""
         batch = list(items)
         if batch:
-            self._write_blobs([(d, len(b), *encode_blob(b)) for d, b in batch])
+            bases = bases or {}
+            self._write_blobs([(d, len(b), *encode_blob(b, bases.get(d))) for d, b in batch])
 
     def get_blob(self, digest: str) -> bytes:
-        row = self._read_blob(digest)
-        if row is None:
-            raise StoreError(f"blob {digest} is missing from {self.location}")
-        size, codec, payload = row
-        return decode_blob(digest, size, codec, payload, self.location)
+        return read_blob(digest, self._read_blob, self.location)
 
     def put_json(self, value: Any) -> str:
         """Stores a JSON document (sorted keys, so equal values share a hash)."""
@@ -215,7 +279,7 @@ class CheckpointStore(CheckpointStoreBase):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.conn = sqlite3.connect(str(self.path), check_same_thread=False, isolation_level=None)
-            self.saver = SqliteSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
+            self.saver = SqliteSaver(self.conn, serde=checkpoint_serde())
             # the saver's lock guards the shared connection for our blob writes too
             self.lock = self.saver.lock
             self.conn.execute("PRAGMA journal_mode=WAL")
@@ -342,7 +406,7 @@ class PostgresStore(CheckpointStoreBase):
                 f"cannot connect to the checkpoint server {self.location}: {exc}".strip()
             ) from exc
         try:
-            saver = PostgresSaver(self.conn, serde=JsonPlusSerializer(pickle_fallback=False))
+            saver = PostgresSaver(self.conn, serde=checkpoint_serde())
             self.saver = saver
             self.lock = saver.lock
             self.saver.setup()
@@ -443,7 +507,7 @@ class BlobStore(Protocol):
 
     def put_blob(self, data: bytes, digest: str | None = None) -> str: ...
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None: ...
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], bases: Bases | None = None) -> None: ...
 
     def get_blob(self, digest: str) -> bytes: ...
 
@@ -466,32 +530,66 @@ class LangGraphBlobStore:
         self.put_blobs([(digest, data)])
         return digest
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], bases: Bases | None = None) -> None:
         import base64
 
+        bases = bases or {}
         for digest, data in items:
-            codec, payload = encode_blob(data)
+            codec, payload = encode_blob(data, bases.get(digest))
             value = {"size": len(data), "codec": codec, "data": base64.b64encode(payload).decode("ascii")}
             self.store.put(self.NAMESPACE, digest, value, index=False)
 
     def get_blob(self, digest: str) -> bytes:
+        return read_blob(digest, self._read_row, self.location)
+
+    def _read_row(self, digest: str) -> BlobRow | None:
         import base64
 
         item = self.store.get(self.NAMESPACE, digest)
         if item is None:
-            raise StoreError(f"blob {digest} is missing from {self.location}")
+            return None
         v = item.value
-        return decode_blob(
-            digest, int(v["size"]), int(v["codec"]), base64.b64decode(v["data"]), self.location
-        )
+        return int(v["size"]), int(v["codec"]), base64.b64decode(v["data"])
 
     def get_json(self, digest: str) -> Any:
         return json.loads(self.get_blob(digest))
 
 
-def checkpoint_serde() -> JsonPlusSerializer:
-    """The serializer of every saver of ours (no pickle)."""
-    return JsonPlusSerializer(pickle_fallback=False)
+class ZstdSerializer(SerializerProtocol):
+    """LangGraph's ``JsonPlusSerializer`` (no pickle) whose msgpack payloads of
+    :data:`COMPRESS_MIN_BYTES` or more are zstd-compressed (type tag ``msgpack+zstd``) when that
+    saves space: a checkpoint holds the whole state (pose and waypoint histories, parsed
+    instruction, constraint states), about 12 KB per step of msgpack that compresses ~3x. Payloads
+    under other tags, and stores written before, read as they are."""
+
+    TAG = "msgpack"
+    ZTAG = "msgpack+zstd"
+
+    def __init__(self) -> None:
+        self.inner = JsonPlusSerializer(pickle_fallback=False)
+
+    def dumps_typed(self, obj: Any) -> tuple[str, bytes]:
+        tag, data = self.inner.dumps_typed(obj)
+        if tag == self.TAG and len(data) >= COMPRESS_MIN_BYTES:
+            packed = zstandard.compress(data, ZSTD_LEVEL)
+            if len(packed) < len(data):
+                return self.ZTAG, packed
+        return tag, data
+
+    def loads_typed(self, data: tuple[str, bytes]) -> Any:
+        tag, payload = data
+        if tag == self.ZTAG:
+            try:
+                payload = zstandard.decompress(payload)
+            except zstandard.ZstdError as exc:
+                raise StoreError(f"a checkpoint payload is corrupt: {exc}") from exc
+            tag = self.TAG
+        return self.inner.loads_typed((tag, payload))
+
+
+def checkpoint_serde() -> ZstdSerializer:
+    """The serializer of every saver of ours (no pickle, large payloads compressed)."""
+    return ZstdSerializer()
 
 
 @asynccontextmanager

@@ -34,7 +34,9 @@ def _config_outside_clone(workdir: Path) -> Path:
     runtime keeps its state files in the working directory, which must not be the clone."""
     cfg = json.loads((ROOT / "langgraph.json").read_text())
     cfg["dependencies"] = [str((ROOT / d).resolve()) for d in cfg["dependencies"]]
-    cfg["graphs"] = {k: str((ROOT / v).resolve()) if v.startswith(".") else v for k, v in cfg["graphs"].items()}
+    cfg["graphs"] = {
+        k: str((ROOT / v).resolve()) if v.startswith(".") else v for k, v in cfg["graphs"].items()
+    }
     out = workdir / "langgraph.json"
     out.write_text(json.dumps(cfg))
     return out
@@ -48,9 +50,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     env = {**os.environ, "LANGGRAPH_CLI_NO_ANALYTICS": "1", "LANGSMITH_TRACING": "false"}
     with log.open("w") as fh:
         proc = subprocess.Popen(
-            [str(exe), "dev", "--config", str(_config_outside_clone(log.parent)), "--host", "127.0.0.1"]
-            + ["--port", str(port)]
-            + ["--no-browser", "--no-reload"],
+            [
+                *(str(exe), "dev", "--config", str(_config_outside_clone(log.parent))),
+                *("--host", "127.0.0.1", "--port", str(port), "--no-browser", "--no-reload"),
+            ],
             cwd=log.parent,
             stdout=fh,
             stderr=subprocess.STDOUT,

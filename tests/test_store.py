@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import zstandard
 
 from graph.store import CheckpointStore, StoreError, blob_hash
 
@@ -150,3 +151,95 @@ def test_a_failed_blob_write_is_a_store_error(tmp_path: Path) -> None:
     with pytest.raises(StoreError):
         store.put_blobs([(blob_hash(b"x" * 600), b"x" * 600)])
     store.close()
+
+
+def test_delta_blobs_round_trip_and_refuse_bad_bases(tmp_path: Path) -> None:
+    from graph.store import CODEC_XOR_ZSTD, MAX_DELTA_DEPTH
+
+    rng = np.random.default_rng(3)
+    base = rng.integers(0, 256, 20_000, dtype=np.uint8).tobytes()
+    new = bytearray(base)
+    new[100:140] = bytes(40)  # a small change of an incompressible blob
+    with CheckpointStore(tmp_path / "d.db") as store:
+        hb = store.put_blob(base)
+        hn = blob_hash(bytes(new))
+        store.put_blobs([(hn, bytes(new))], {hn: (hb, base)})
+        codec, stored = store.conn.execute(
+            "SELECT codec, LENGTH(data) FROM lgvln_blobs WHERE hash = ?", (hn,)
+        ).fetchone()
+        assert codec == CODEC_XOR_ZSTD and stored < 200  # the base is 20 000 bytes
+        assert store.get_blob(hn) == bytes(new)
+        # a tampered base fails the delta's own hash check too
+        store.conn.execute("UPDATE lgvln_blobs SET data = ?, codec = 0 WHERE hash = ?", (bytes(20_000), hb))
+        with pytest.raises(StoreError, match="corrupt"):
+            store.get_blob(hn)
+        store.conn.execute("DELETE FROM lgvln_blobs WHERE hash = ?", (hb,))
+        with pytest.raises(StoreError, match="missing"):
+            store.get_blob(hn)
+        # a delta that names itself as its base (a corrupt store) ends at the depth guard
+        payload = bytes.fromhex(hn) + zstandard.compress(bytes(20_000))
+        store.conn.execute("UPDATE lgvln_blobs SET data = ? WHERE hash = ?", (payload, hn))
+        with pytest.raises(StoreError, match="delta chain"):
+            store.get_blob(hn)
+        assert MAX_DELTA_DEPTH < 1000  # below Python's recursion limit
+
+
+def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: Path) -> None:
+    from graph.config import AgentConfig
+    from graph.mapstore import DELTA_CHAIN, commit_map, new_map, restore_map
+    from graph.store import CODEC_XOR_ZSTD
+
+    rng = np.random.default_rng(5)
+    with CheckpointStore(tmp_path / "m.db") as store:
+        ctx = SimpleNamespace(store=store, caches={}, world_map=new_map(AgentConfig()), config=AgentConfig())
+        steps: list[tuple[str, list[str]]] = []
+        for i in range(DELTA_CHAIN + 6):  # past one chain, so a tile is stored whole again
+            pts = rng.uniform(-1.5, 1.5, (400, 3)).astype(np.float32)
+            pts[:, 1] = 0.0 if i % 3 else 0.6  # floor, and now and then an obstacle band
+            ctx.world_map.integrate(pts, np.ones(400, np.float32), 0.0)
+            digest = commit_map(ctx)  # type: ignore[arg-type]
+            assert digest is not None
+            steps.append((digest, [t[1] for t in ctx.world_map.snapshot_all()]))
+        tiles = store.get_json(steps[-1][0])["tiles"]
+        marks = ",".join("?" * len(tiles))
+        rows = store.conn.execute(
+            f"SELECT codec, size, LENGTH(data) FROM lgvln_blobs WHERE hash IN ({marks})", list(tiles.values())
+        ).fetchall()
+        assert rows and all(size > 100_000 for _, size, _ in rows)
+        counts = dict(
+            store.conn.execute("SELECT codec, COUNT(*) FROM lgvln_blobs WHERE size > 100000 GROUP BY codec")
+        )
+        n_tiles = len(tiles)
+        # the first version and every (DELTA_CHAIN + 1)-th one whole, all others deltas
+        assert counts[CODEC_XOR_ZSTD] == n_tiles * (len(steps) - 2)
+        for digest, want in steps:  # every step's map comes back bit for bit
+            restore_map(ctx, store, digest)  # type: ignore[arg-type]
+            assert [t[1] for t in ctx.world_map.snapshot_all()] == want
+        # after a restore the next version of each tile is stored whole (its chain is not known)
+        restore_map(ctx, store, steps[3][0])  # type: ignore[arg-type]
+        ctx.world_map.integrate(np.array([[0.2, 0.0, 0.2]], np.float32), np.ones(1, np.float32), 0.0)
+        fork = commit_map(ctx)  # type: ignore[arg-type]
+        changed = [h for h in store.get_json(fork)["tiles"].values() if h not in steps[3][1]]
+        assert changed and all(
+            store.conn.execute("SELECT codec FROM lgvln_blobs WHERE hash = ?", (h,)).fetchone()[0]
+            != CODEC_XOR_ZSTD
+            for h in changed
+        )
+        want = [t[1] for t in ctx.world_map.snapshot_all()]
+        restore_map(ctx, store, fork)  # type: ignore[arg-type]
+        assert [t[1] for t in ctx.world_map.snapshot_all()] == want
+
+
+def test_checkpoint_payloads_are_compressed_and_old_ones_still_read() -> None:
+    from graph.store import checkpoint_serde
+
+    serde = checkpoint_serde()
+    state = {"pose_history": [[0.1 * i, 0.0, 0.2 * i] for i in range(200)], "step": 7}
+    tag, data = serde.dumps_typed(state)
+    plain_tag, plain = serde.inner.dumps_typed(state)
+    assert (tag, plain_tag) == ("msgpack+zstd", "msgpack") and len(data) < len(plain) / 2
+    assert serde.loads_typed((tag, data)) == state
+    assert serde.loads_typed((plain_tag, plain)) == state  # stores written before read as they are
+    assert serde.dumps_typed({"step": 7})[0] == "msgpack"  # small payloads stay plain
+    with pytest.raises(StoreError, match="corrupt"):
+        serde.loads_typed(("msgpack+zstd", b"not zstd"))

@@ -4,7 +4,9 @@
 (ransac_sim3 vs Open3D, from ``evals.benchmarks.ransac_case``) and ``step`` (one whole
 mapping-and-planning step vs the numpy/scipy/scikit-fmm/scikit-image reference). Each case is a
 function returning flat ``{key: float}``; the JSON output prefixes the keys with the case name
-(``fmm.ratio``). Other groups add their own subcommand with a ``_register_NAME(bench_sub)``
+(``fmm.ratio``). ``lgvln bench graph`` measures the LangGraph overhead per step and ``lgvln bench
+store`` the checkpoint store's bytes per step and episode (map deltas vs whole tiles). Other groups
+add their own subcommand with a ``_register_NAME(bench_sub)``
 function listed in ``SUBCOMMANDS``.
 """
 
@@ -145,6 +147,46 @@ def _register_graph(bench_sub: Any) -> None:
 
 
 SUBCOMMANDS.append(_register_graph)
+
+
+def _cmd_store(args: argparse.Namespace) -> int:
+    from evals.benchmarks.store_bench import run_store_bench
+
+    out = run_store_bench(max_actions=args.max_actions, episode_id=args.episode, profile=args.profile)
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    steps = out["steps"]
+    print(
+        f"store per episode ({out['profile']}, {steps:.0f} steps): "
+        f"ours {out['ours_bytes_per_episode'] / 1e6:.2f} MB, "
+        f"reference (whole tiles) {out['ref_bytes_per_episode'] / 1e6:.2f} MB, ratio {out['ratio']:.1f}x; "
+        f"per step {out['ours_bytes_per_step'] / 1024:.1f} KB vs {out['ref_bytes_per_step'] / 1024:.1f} KB"
+    )
+    print(
+        f"fork at step {out['fork_step']:.0f}: map restore {out['ours_restore_ms']:.1f} ms "
+        f"(reference {out['ref_restore_ms']:.1f} ms), fork to the end {out['fork_s']:.1f} s, "
+        f"same actions {bool(out['fork_same_actions'])}"
+    )
+    return 0
+
+
+def _register_store(bench_sub: Any) -> None:
+    p = bench_sub.add_parser(
+        "store",
+        help="checkpoint store bytes per step and episode, map deltas vs whole tiles; fork from the middle",
+        description="Runs one real episode with the SQLite store and reports its bytes per step and per "
+        "episode beside the same store with whole tiles (the reference), the map restore time on both from "
+        "the middle of the episode, and a fork from there that must repeat the episode's actions.",
+    )
+    p.add_argument("--max-actions", type=int, default=150, help="action budget (default: the paper's 150)")
+    p.add_argument("--episode", type=int, default=1, help="generated episode id")
+    p.add_argument("--profile", choices=["oracle", "mono"], default="oracle", help="perception profile")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_store)
+
+
+SUBCOMMANDS.append(_register_store)
 
 
 def _print_flat(result: dict[str, Any], as_json: bool) -> None:
