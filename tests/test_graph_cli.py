@@ -244,7 +244,10 @@ def test_graph_check_and_show(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 
 @pytest.mark.parametrize(
     ("group", "subs"),
-    [("bench", {"tools", "graph", "world", "perception"}), ("eval", {"instructions", "depth", "pose"})],
+    [
+        ("bench", {"tools", "graph", "store", "world", "perception"}),
+        ("eval", {"instructions", "depth", "pose"}),
+    ],
 )
 def test_command_groups_list_every_subcommand(
     group: str, subs: set[str], capsys: pytest.CaptureFixture[str]

@@ -243,3 +243,15 @@ def test_checkpoint_payloads_are_compressed_and_old_ones_still_read() -> None:
     assert serde.dumps_typed({"step": 7})[0] == "msgpack"  # small payloads stay plain
     with pytest.raises(StoreError, match="corrupt"):
         serde.loads_typed(("msgpack+zstd", b"not zstd"))
+
+
+def test_store_bench_episode_forks_exactly_from_delta_tiles() -> None:
+    """A short real episode: its tiles are stored as deltas, the store is smaller than the same
+    store with whole tiles, and a fork from the middle repeats the episode's actions."""
+    from evals.benchmarks.store_bench import run_store_bench
+
+    out = run_store_bench(max_actions=10)
+    assert out["ours_delta_blobs"] > 0 and out["ref_delta_blobs"] == 0
+    assert out["ours_blob_bytes"] < out["ref_blob_bytes"]
+    assert out["ratio"] > 1.0
+    assert out["fork_same_actions"] == 1.0 and out["fork_same_outcome"] == 1.0
