@@ -34,9 +34,8 @@ def _config_outside_clone(workdir: Path) -> Path:
     runtime keeps its state files in the working directory, which must not be the clone."""
     cfg = json.loads((ROOT / "langgraph.json").read_text())
     cfg["dependencies"] = [str((ROOT / d).resolve()) for d in cfg["dependencies"]]
-    cfg["graphs"] = {
-        k: str((ROOT / v).resolve()) if v.startswith(".") else v for k, v in cfg["graphs"].items()
-    }
+    graphs: dict[str, str] = cfg["graphs"]
+    cfg["graphs"] = {k: str((ROOT / v).resolve()) if v.startswith(".") else v for k, v in graphs.items()}
     out = workdir / "langgraph.json"
     out.write_text(json.dumps(cfg))
     return out
