@@ -8,8 +8,8 @@ rebuilds a bit-identical map from it (the Rust side checks every tile against it
 
 A step changes a few hundred of a tile's 4096 cells, so a tile's new version is stored as a delta
 against its previous version (the store's XOR + zstd codec), and so is the manifest against the
-previous manifest; every :data:`DELTA_CHAIN`-th version of a tile is stored whole, so restoring a
-map reads at most that many blobs per tile whichever step it is restored at.
+previous manifest; after :data:`DELTA_CHAIN` deltas a tile is stored whole again, so restoring a
+map reads at most ``DELTA_CHAIN + 1`` blobs per tile whichever step it is restored at.
 """
 
 from __future__ import annotations
