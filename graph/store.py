@@ -4,8 +4,12 @@ Large arrays never enter LangGraph state (graph/README.md §4). Map tiles and ot
 ``hash -> bytes`` (hex BLAKE3-256 of the raw bytes, the hash the Rust map already computes for its
 tiles), written once however many checkpoints refer to them; the state keeps only the hash of a
 small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) when that saves
-space. Nothing is pickled: the checkpoint serializer refuses pickle and the blobs are plain bytes
-whose layout the reader checks.
+space. A blob that is a new version of an earlier one of the same length (a map tile after a step)
+can be stored as a delta: the base's hash and the zstd of the XOR of the two byte strings, so the
+unchanged bytes cost almost nothing; reading it follows the chain of bases down to a whole blob
+(the writer keeps chains short, see ``graph.mapstore``) and checks the result against its hash like
+any blob. Checkpoints are compressed too (:class:`StrictSerializer`). Nothing is pickled: the
+checkpoint serializer refuses pickle and the blobs are plain bytes whose layout the reader checks.
 
 A store is safe to open whoever wrote it (checkpoint files are shared: that is what resume and fork
 are for). The agent's state holds only JSON-like values, so :class:`StrictSerializer` reads plain
@@ -42,12 +46,13 @@ import time
 import urllib.parse
 import uuid
 from abc import ABC, abstractmethod
-from collections.abc import AsyncIterator, Iterable, Iterator, Sequence
+from collections.abc import AsyncIterator, Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import asynccontextmanager, contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 import ormsgpack
 import zstandard
 from langchain_core.runnables import RunnableConfig
@@ -94,8 +99,16 @@ SCHEMA_VERSION = "2"
 
 CODEC_RAW = 0
 CODEC_ZSTD = 1
+#: payload = the base blob's 32-byte BLAKE3 digest + zstd(data XOR base), base of the same length
+CODEC_XOR_ZSTD = 2
+_DIGEST_BYTES = 32
+#: longest chain of deltas a read follows (writers keep theirs far shorter); guards a corrupt store
+MAX_DELTA_DEPTH = 64
 #: blobs shorter than this are stored as they are (compression would cost more than it saves)
 COMPRESS_MIN_BYTES = 512
+#: the largest decompressed checkpoint payload read (a state is a few KB; a crafted frame must not
+#: claim gigabytes)
+MAX_CHECKPOINT_BYTES = 64 * 1024 * 1024
 ZSTD_LEVEL = 1
 
 _POSTGRES_SCHEMES = ("postgresql://", "postgres://")
@@ -156,13 +169,37 @@ class StrictSerializer(JsonPlusSerializer):
     def __init__(self) -> None:
         super().__init__(pickle_fallback=False, allowed_json_modules=None, allowed_msgpack_modules=None)
 
+    #: the type tag of a msgpack payload stored zstd-compressed (a checkpoint holds the whole state,
+    #: about 12 KB of msgpack per step that compresses about 3x)
+    ZTAG = "msgpack+zstd"
+
+    def dumps_typed(self, obj: Any) -> tuple[str, bytes]:
+        tag, data = super().dumps_typed(obj)
+        if tag == "msgpack" and len(data) >= COMPRESS_MIN_BYTES:
+            packed = zstandard.compress(data, ZSTD_LEVEL)
+            if len(packed) < len(data):
+                return self.ZTAG, packed
+        return tag, data
+
     def loads_typed(self, data: tuple[str, bytes]) -> Any:
-        type_, payload = data
+        type_, stored = data
+        payload = stored
         if type_ in ("null", "bytes", "bytearray"):
             return super().loads_typed(data)
+        if type_ == self.ZTAG:
+            try:
+                size = zstandard.frame_content_size(stored)
+                if size < 0 or size > MAX_CHECKPOINT_BYTES:
+                    raise RefusedValueError(
+                        f"a compressed payload of unknown or excessive size ({size} bytes)", bytes(stored)
+                    )
+                payload = zstandard.ZstdDecompressor().decompress(stored)
+            except zstandard.ZstdError as exc:
+                raise RefusedValueError(f"a corrupt compressed payload ({exc})", bytes(stored)) from None
+            type_ = "msgpack"
         if type_ != "msgpack":
             kind = "a pickle" if type_ == "pickle" else f"a value of serialization type {type_[:40]!r}"
-            raise RefusedValueError(f"{kind} (this store writes plain msgpack only)", bytes(payload))
+            raise RefusedValueError(f"{kind} (this store writes plain msgpack only)", bytes(stored))
         found: list[str] = []
 
         def refuse(code: int, raw: bytes) -> Any:
@@ -173,7 +210,7 @@ class StrictSerializer(JsonPlusSerializer):
             return ormsgpack.unpackb(payload, ext_hook=refuse, option=ormsgpack.OPT_NON_STR_KEYS)
         except ValueError as exc:  # ormsgpack.MsgpackDecodeError is a ValueError
             what = found[0] if found else f"undecodable msgpack ({exc})"
-            raise RefusedValueError(what, bytes(payload)) from None
+            raise RefusedValueError(what, bytes(stored)) from None
 
 
 def _refusal(location: str, thread: Any, checkpoint: Any, exc: RefusedValueError) -> StoreError:
@@ -326,8 +363,19 @@ def json_bytes(value: Any) -> bytes:
     return json.dumps(value, sort_keys=True, separators=(",", ":")).encode()
 
 
-def encode_blob(data: bytes) -> tuple[int, bytes]:
-    """``(codec, payload)``: zstd for blobs it shrinks, the raw bytes otherwise."""
+#: ``blob hash -> (base hash, base bytes)``: the blobs of a write to store as deltas
+Bases = Mapping[str, tuple[str, bytes]]
+
+
+def _xor(a: bytes, b: bytes) -> bytes:
+    return np.bitwise_xor(np.frombuffer(a, np.uint8), np.frombuffer(b, np.uint8)).tobytes()
+
+
+def encode_blob(data: bytes, base: tuple[str, bytes] | None = None) -> tuple[int, bytes]:
+    """``(codec, payload)``: a delta against ``base = (hash, bytes)`` when one of the same length is
+    given, else zstd for blobs it shrinks, else the raw bytes."""
+    if base is not None and len(base[1]) == len(data):
+        return CODEC_XOR_ZSTD, bytes.fromhex(base[0]) + zstandard.compress(_xor(data, base[1]), ZSTD_LEVEL)
     if len(data) < COMPRESS_MIN_BYTES:
         return CODEC_RAW, data
     packed = zstandard.compress(data, ZSTD_LEVEL)
@@ -335,19 +383,63 @@ def encode_blob(data: bytes) -> tuple[int, bytes]:
 
 
 def decode_blob(digest: str, size: int, codec: int, payload: bytes, where: str) -> bytes:
-    """The raw bytes of a stored blob, checked against its size and content hash."""
+    """The raw bytes of a stored whole (not delta) blob, checked against its size and content hash."""
     if codec == CODEC_RAW:
         data = payload
     elif codec == CODEC_ZSTD:
-        try:
-            data = zstandard.decompress(payload, max_output_size=size)
-        except zstandard.ZstdError as exc:
-            raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+        data = _unzstd(digest, payload, size, where)
     else:
         raise StoreError(f"blob {digest} in {where} has unknown codec {codec}")
+    _check(digest, size, data, where)
+    return data
+
+
+def _unzstd(digest: str, payload: bytes, size: int, where: str) -> bytes:
+    try:
+        return zstandard.decompress(payload, max_output_size=size)
+    except zstandard.ZstdError as exc:
+        raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+
+
+def _check(digest: str, size: int, data: bytes, where: str) -> None:
     if len(data) != size or blob_hash(data) != digest:
         raise StoreError(f"blob {digest} in {where} is corrupt: it does not match its hash")
-    return data
+
+
+#: ``(size, codec, payload)`` of a stored blob, or None
+BlobRow = tuple[int, int, bytes]
+
+
+def read_blob(digest: str, read_row: Callable[[str], BlobRow | None], where: str) -> bytes:
+    """The raw bytes of a blob, following its chain of deltas down to a whole blob: that one is
+    checked against its hash, the deltas' XORs are applied to it in one buffer, and the result is
+    checked against ``digest`` (a corrupt link anywhere fails that check)."""
+    deltas: list[tuple[str, int, bytes]] = []
+    cur = digest
+    while True:
+        row = read_row(cur)
+        if row is None:
+            via = "" if cur == digest else f" (the base of a delta of blob {digest})"
+            raise StoreError(f"blob {cur}{via} is missing from {where}")
+        size, codec, payload = row
+        if codec != CODEC_XOR_ZSTD:
+            break
+        if len(deltas) >= MAX_DELTA_DEPTH:
+            raise StoreError(f"blob {digest} in {where}: delta chain longer than {MAX_DELTA_DEPTH}")
+        deltas.append((cur, size, payload))
+        cur = payload[:_DIGEST_BYTES].hex()
+    data = decode_blob(cur, size, codec, payload, where)
+    if not deltas:
+        return data
+    acc = np.frombuffer(data, np.uint8).copy()
+    for d, dsize, dpayload in reversed(deltas):
+        x = _unzstd(d, dpayload[_DIGEST_BYTES:], dsize, where)
+        if len(x) != len(acc):
+            raise StoreError(f"blob {d} in {where} is corrupt: its base has another length")
+        np.bitwise_xor(acc, np.frombuffer(x, np.uint8), out=acc)
+    out = acc.tobytes()
+    _check(digest, deltas[0][1], out, where)
+    return out
 
 
 class CheckpointStoreBase(ABC):
@@ -369,8 +461,8 @@ class CheckpointStoreBase(ABC):
         """Inserts ``(hash, size, codec, payload)`` rows in one transaction, keeping existing ones."""
 
     @abstractmethod
-    def _read_blob(self, digest: str) -> tuple[int, int, bytes] | None:
-        """``(size, codec, payload)`` of a blob, or None."""
+    def _read_blob(self, digest: str) -> BlobRow | None:
+        """``(size, codec, payload)`` of a blob as stored (a delta's payload names its base), or None."""
 
     @abstractmethod
     def meta(self, key: str) -> str | None: ...
@@ -430,19 +522,17 @@ class CheckpointStoreBase(ABC):
         self.put_blobs([(digest, data)])
         return digest
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
-        """Stores many ``(hash, bytes)`` pairs in one transaction. The hashes are the callers'
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], bases: Bases | None = None) -> None:
+        """Stores many ``(hash, bytes)`` pairs in one transaction, those named in ``bases`` as
+        deltas against their base (which must be stored already). The hashes are the callers'
         (e.g. the map's tile hashes); :meth:`get_blob` checks them on every read."""
         batch = list(items)
         if batch:
-            self._write_blobs([(d, len(b), *encode_blob(b)) for d, b in batch])
+            bases = bases or {}
+            self._write_blobs([(d, len(b), *encode_blob(b, bases.get(d))) for d, b in batch])
 
     def get_blob(self, digest: str) -> bytes:
-        row = self._read_blob(digest)
-        if row is None:
-            raise StoreError(f"blob {digest} is missing from {self.location}")
-        size, codec, payload = row
-        return decode_blob(digest, size, codec, payload, self.location)
+        return read_blob(digest, self._read_blob, self.location)
 
     def put_json(self, value: Any) -> str:
         """Stores a JSON document (sorted keys, so equal values share a hash)."""
@@ -825,7 +915,7 @@ class BlobStore(Protocol):
 
     def put_blob(self, data: bytes, digest: str | None = None) -> str: ...
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None: ...
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], bases: Bases | None = None) -> None: ...
 
     def get_blob(self, digest: str) -> bytes: ...
 
@@ -848,24 +938,26 @@ class LangGraphBlobStore:
         self.put_blobs([(digest, data)])
         return digest
 
-    def put_blobs(self, items: Iterable[tuple[str, bytes]]) -> None:
+    def put_blobs(self, items: Iterable[tuple[str, bytes]], bases: Bases | None = None) -> None:
         import base64
 
+        bases = bases or {}
         for digest, data in items:
-            codec, payload = encode_blob(data)
+            codec, payload = encode_blob(data, bases.get(digest))
             value = {"size": len(data), "codec": codec, "data": base64.b64encode(payload).decode("ascii")}
             self.store.put(self.NAMESPACE, digest, value, index=False)
 
     def get_blob(self, digest: str) -> bytes:
+        return read_blob(digest, self._read_row, self.location)
+
+    def _read_row(self, digest: str) -> BlobRow | None:
         import base64
 
         item = self.store.get(self.NAMESPACE, digest)
         if item is None:
-            raise StoreError(f"blob {digest} is missing from {self.location}")
+            return None
         v = item.value
-        return decode_blob(
-            digest, int(v["size"]), int(v["codec"]), base64.b64decode(v["data"]), self.location
-        )
+        return int(v["size"]), int(v["codec"]), base64.b64decode(v["data"])
 
     def get_json(self, digest: str) -> Any:
         return json.loads(self.get_blob(digest))
@@ -873,7 +965,7 @@ class LangGraphBlobStore:
 
 def checkpoint_serde() -> JsonPlusSerializer:
     """The serializer of every saver of ours: :class:`StrictSerializer` (no pickle, no msgpack
-    extension, nothing imported or called while reading)."""
+    extension, nothing imported or called while reading; large payloads zstd-compressed)."""
     return StrictSerializer()
 
 

@@ -35,6 +35,7 @@ from typing import Any
 
 import ormsgpack
 import pytest
+import zstandard
 
 from evals.agent import trace_file
 from evals.cli import main
@@ -108,16 +109,27 @@ def _craft_checkpoint(db: Path, index: int, channel: str, value: Any) -> str:
     """Replaces one channel of the ``index``-th checkpoint by ``value``; returns its id."""
     cid = _checkpoint_ids(db)[index]
     with sqlite3.connect(db) as conn:
-        (blob,) = conn.execute(
-            "SELECT checkpoint FROM checkpoints WHERE thread_id = ? AND checkpoint_id = ?", (THREAD, cid)
-        ).fetchone()
-        cp = ormsgpack.unpackb(blob)
+        cp = _stored_checkpoint(conn, cid)
         cp["channel_values"][channel] = value
+        raw = ormsgpack.packb(cp)
+        # written as the store writes a checkpoint of this size: zstd-compressed msgpack
         conn.execute(
-            "UPDATE checkpoints SET checkpoint = ? WHERE thread_id = ? AND checkpoint_id = ?",
-            (ormsgpack.packb(cp), THREAD, cid),
+            "UPDATE checkpoints SET type = 'msgpack+zstd', checkpoint = ? "
+            "WHERE thread_id = ? AND checkpoint_id = ?",
+            (zstandard.compress(raw), THREAD, cid),
         )
     return cid
+
+
+def _stored_checkpoint(conn: sqlite3.Connection, cid: str) -> dict[str, Any]:
+    """The checkpoint row as stored (plain or zstd-compressed msgpack), decoded without the store."""
+    kind, blob = conn.execute(
+        "SELECT type, checkpoint FROM checkpoints WHERE thread_id = ? AND checkpoint_id = ?", (THREAD, cid)
+    ).fetchone()
+    if kind == "msgpack+zstd":
+        blob = zstandard.decompress(blob)
+    out: dict[str, Any] = ormsgpack.unpackb(blob)
+    return out
 
 
 @pytest.mark.parametrize("code", [0, 1, 2, 5])
@@ -293,11 +305,7 @@ def _cut(src: Path, dst: Path, n: int) -> str:
     with sqlite3.connect(dst) as conn:
         kill_at = float("inf")
         if n < len(ids):
-            (blob,) = conn.execute(
-                "SELECT checkpoint FROM checkpoints WHERE thread_id = ? AND checkpoint_id = ?",
-                (THREAD, ids[n]),
-            ).fetchone()
-            kill_at = datetime.fromisoformat(ormsgpack.unpackb(blob)["ts"]).timestamp()
+            kill_at = datetime.fromisoformat(_stored_checkpoint(conn, ids[n])["ts"]).timestamp()
         conn.execute("DELETE FROM checkpoints WHERE thread_id = ? AND checkpoint_id > ?", (THREAD, head))
         conn.execute("DELETE FROM writes WHERE thread_id = ? AND checkpoint_id >= ?", (THREAD, head))
     path = trace_file(dst, THREAD)
