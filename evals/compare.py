@@ -14,12 +14,10 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from evals import stats
-
-if TYPE_CHECKING:
-    from evals.report import EpisodeRecord, RunData
+from evals.rundir import EPISODES_FILE, EpisodeRecord, RunData, load_run
 
 
 class CompareError(ValueError):
@@ -186,15 +184,13 @@ def _run_json(r: RunData) -> dict[str, Any]:
 
 def load_run_dir(path: Path) -> RunData:
     """A run directory of ``lgvln eval nav``; one without records is a :class:`CompareError`."""
-    from evals.report import load_run
-
     if not path.is_dir():
         raise CompareError(f"{path} is not a directory (expected an `lgvln eval nav --out` directory)")
-    if not (path / "episodes.jsonl").exists():
-        raise CompareError(f"{path} has no episodes.jsonl: not an `lgvln eval nav --out` directory")
+    if not (path / EPISODES_FILE).exists():
+        raise CompareError(f"{path} has no {EPISODES_FILE}: not an `lgvln eval nav --out` directory")
     run = load_run(path)
     if run is None:
-        raise CompareError(f"{path}/episodes.jsonl holds no finished episode yet")
+        raise CompareError(f"{path}/{EPISODES_FILE} holds no finished episode yet")
     return run
 
 

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 if TYPE_CHECKING:
     from evals.datasets.r2r_ce import Episode
-    from evals.report import EpisodeRecord, ReportOptions, RunData
+    from evals.rundir import EpisodeRecord, RunData
     from evals.world.house import HouseSpec
 
 U8 = NDArray[np.uint8]
@@ -558,14 +558,28 @@ def trajectory_figure(
 # ---- all figures of a report --------------------------------------------------------------------
 
 
-def _episodes_by_id(run: RunData | None, opts: ReportOptions) -> tuple[dict[int, Episode], Path | None]:
+@dataclass(frozen=True)
+class FigureOptions:
+    """What the report's figures need: the report directory (figures go to ``out/figures``), the
+    episodes when a run does not say (``--split/--houses/--per-house``), the steps of Fig. NAVI and
+    how many episodes get a trajectory plot."""
+
+    out: Path
+    split: str = "val_unseen"
+    houses: int = 2
+    per_house: int = 3
+    navi_steps: tuple[int, ...] = (20,)
+    trajectory_episodes: int = 4
+
+
+def _episodes_by_id(run: RunData | None, opts: FigureOptions) -> tuple[dict[int, Episode], Path | None]:
     """The episodes of a run and the directory of their scenes: from its ``run.json`` (written by
     ``lgvln eval nav``) or its graph threads' metadata when there is one, else the report's split
     (``--split/--houses/--per-house``)."""
     from evals.agent import RunSpec, load_run_episodes, run_houses_dir, spec_of_thread
     from graph.store import CheckpointStore
 
-    spec = RunSpec(0, split=opts.start.split, houses=opts.start.houses, per_house=opts.start.per_house)
+    spec = RunSpec(0, split=opts.split, houses=opts.houses, per_house=opts.per_house)
     ident = None if run is None else run.identity()
     db = None if run is None else run.db()
     thread = None if run is None else next((r.thread for r in run.records if r.thread), None)
@@ -573,9 +587,9 @@ def _episodes_by_id(run: RunData | None, opts: ReportOptions) -> tuple[dict[int,
         spec = RunSpec(
             0,
             episodes=ident.get("episodes"),
-            split=str(ident.get("run", {}).get("split", opts.start.split)),
-            houses=int(ident.get("houses") or opts.start.houses),
-            per_house=int(ident.get("per_house") or opts.start.per_house),
+            split=str(ident.get("run", {}).get("split", opts.split)),
+            houses=int(ident.get("houses") or opts.houses),
+            per_house=int(ident.get("per_house") or opts.per_house),
             episode_seed=int(ident.get("episode_seed") or 0),
         )
     elif db is not None and thread is not None:
@@ -601,7 +615,7 @@ def navi_source(runs: Sequence[RunData], lg: RunData | None) -> tuple[RunData, E
 
 
 def draw_report_figures(
-    runs: Sequence[RunData], lg: RunData | None, opts: ReportOptions, log: Callable[[str], None]
+    runs: Sequence[RunData], lg: RunData | None, opts: FigureOptions, log: Callable[[str], None]
 ) -> dict[str, Any]:
     """Fig. NAVI (when a graph run with checkpoints exists), a depth example and trajectory plots.
     Paths are relative to the report directory."""

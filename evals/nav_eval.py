@@ -3,10 +3,10 @@ baselines (issue 8).
 
 Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, profile, variant) per DIR:
 
-- ``episodes.jsonl``: one JSON object per episode run, appended whole and fsynced (see
-  :func:`episode_record` for the keys); a later line of an episode replaces an earlier one. A write
-  that cannot be completed (a full disk) is undone and fails the command; a last line cut short by a
-  kill is dropped on the next run.
+- ``episodes.jsonl``: one JSON object per episode run, appended whole and fsynced (the format and
+  its one reader and writer are :mod:`evals.rundir`); a later line of an episode replaces an earlier
+  one. A write that cannot be completed (a full disk) is undone and fails the command; a last line
+  cut short by a kill is dropped on the next run.
 - ``summary.json``: ``episodes``, ``sr``, ``spl``, ``osr`` (fractions in [0, 1]), ``ne_m`` (mean final
   geodesic distance to the goal, m), ``ndtw``, ``sdtw``, ``steps_mean`` (actions incl. STOP),
   ``sec_per_episode`` (mean worker seconds per episode; a resumed episode counts only the time of
@@ -40,11 +40,9 @@ store from its URL or path (:func:`open_checkpoint_store`), so any worker can re
 
 from __future__ import annotations
 
-import errno
 import json
 import math
 import multiprocessing as mp
-import os
 import queue
 import sys
 import time
@@ -54,6 +52,20 @@ from pathlib import Path
 from typing import Any, Literal
 
 from evals.datasets.r2r_ce import Episode
+from evals.metrics import EpisodeMetrics
+from evals.rundir import (
+    DEFAULT_DB_FILE,
+    EPISODES_FILE,
+    SUMMARY_FILE,
+    EpisodeRecord,
+    Outcome,
+    RecordWriter,
+    RunInfo,
+    claim_run_dir,
+    latest_records,
+    read_records,
+    write_json,
+)
 from evals.stats import rate_intervals, wilson_interval
 
 AgentName = Literal["lgvln", "random", "forward", "frontier", "follower"]
@@ -82,10 +94,6 @@ _VARIANT_OVERRIDES: dict[str, tuple[str, ...]] = {
     "beta_b=0": ("perception.beta_b=0.0",),
 }
 
-EPISODES_FILE = "episodes.jsonl"
-SUMMARY_FILE = "summary.json"
-RUN_FILE = "run.json"
-DEFAULT_DB_NAME = "checkpoints.sqlite"
 
 
 class NavEvalError(ValueError):
@@ -341,8 +349,8 @@ def episode_record(
     episode: Episode,
     actions: Sequence[int],
     positions: Sequence[Sequence[float]],
-    metrics: dict[str, Any],
-    outcome: str,
+    metrics: EpisodeMetrics | dict[str, Any],
+    outcome: Outcome,
     sec: float,
     *,
     error: str | None = None,
@@ -350,27 +358,27 @@ def episode_record(
     subs_total: int | None = None,
     recoveries: int | None = None,
     thread: str | None = None,
-) -> dict[str, Any]:
-    """One line of ``episodes.jsonl`` (the contract of issue 8)."""
-    return {
-        "run": run.run_dict(),
-        "episode_id": int(episode.episode_id),
-        "scene_id": episode.scene_id,
-        "instruction": episode.instruction.instruction_text,
-        "actions": [ACTION_NAMES[int(a)] for a in actions],
-        "trajectory": [[float(c) for c in p] for p in positions],
-        "metrics": dict(metrics),
-        "outcome": outcome,
-        "error": error,
-        "subs_done": subs_done,
-        "subs_total": subs_total,
-        "recoveries": recoveries,
-        "thread": thread,
-        "sec": round(float(sec), 4),
-    }
+) -> EpisodeRecord:
+    """One line of ``episodes.jsonl`` (:class:`evals.rundir.EpisodeRecord`)."""
+    return EpisodeRecord(
+        run=RunInfo.model_validate(run.run_dict()),
+        episode_id=int(episode.episode_id),
+        scene_id=episode.scene_id,
+        instruction=episode.instruction.instruction_text,
+        actions=[ACTION_NAMES[int(a)] for a in actions],
+        trajectory=[[float(c) for c in p] for p in positions],
+        metrics=EpisodeMetrics.model_validate(metrics),
+        outcome=outcome,
+        error=error,
+        subs_done=subs_done,
+        subs_total=subs_total,
+        recoveries=recoveries,
+        thread=thread,
+        sec=round(float(sec), 4),
+    )
 
 
-_GRAPH_OUTCOMES = {
+_GRAPH_OUTCOMES: dict[str, Outcome] = {
     "instruction_complete": "stop",
     "stopped": "stop",
     "budget_exhausted": "budget",
@@ -425,7 +433,7 @@ class Worker:
         if self.env is not None:
             self.env.close()
 
-    def episode(self, episode_id: int) -> dict[str, Any]:
+    def episode(self, episode_id: int) -> EpisodeRecord:
         """Runs (or resumes) one episode and returns its record; failures become an ``error`` record."""
         ep = self.by_id[episode_id]
         t0 = time.perf_counter()
@@ -436,7 +444,7 @@ class Worker:
         except Exception as exc:  # one broken episode must not end the evaluation: it is recorded
             return self._error_record(ep, f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
 
-    def _simple_episode(self, ep: Episode, t0: float) -> dict[str, Any]:
+    def _simple_episode(self, ep: Episode, t0: float) -> EpisodeRecord:
         from evals.baselines import run_simple_episode
 
         agent: Any = self.run.agent
@@ -447,7 +455,7 @@ class Worker:
             self.run, ep, res.actions, res.positions, res.metrics, res.outcome, time.perf_counter() - t0
         )
 
-    def _graph_episode(self, ep: Episode, t0: float) -> dict[str, Any]:
+    def _graph_episode(self, ep: Episode, t0: float) -> EpisodeRecord:
         from evals.agent import RunSpec, build_runner, trace_file
         from graph import tracing
         from graph.runner import due_nodes, load_thread_meta, thread_config
@@ -528,7 +536,7 @@ class Worker:
             "use another --db"
         )
 
-    def _error_record(self, ep: Episode, error: str, sec: float) -> dict[str, Any]:
+    def _error_record(self, ep: Episode, error: str, sec: float) -> EpisodeRecord:
         env = self.env
         try:
             current = env.episode.episode_id
@@ -542,7 +550,7 @@ class Worker:
             ep,
             state.actions,
             state.positions,
-            env.episode_metrics().model_dump(mode="json"),
+            env.episode_metrics(),
             "error",
             sec,
             error=error,
@@ -550,93 +558,19 @@ class Worker:
         )
 
 
-# ---- records on disk ----------------------------------------------------------------------------
+# ---- the summary -------------------------------------------------------------------------------
 
 
-def read_records(path: Path) -> list[dict[str, Any]]:
-    """The finished episodes of ``episodes.jsonl``. A last line without its newline (the process was
-    killed while writing it) is cut off the file; a broken line before it is an error."""
-    if not path.exists():
-        return []
-    data = path.read_bytes()
-    end = data.rfind(b"\n") + 1
-    if end < len(data):
-        print(
-            f"lgvln: {path}: dropping an incomplete last line ({len(data) - end} bytes, the run was killed "
-            "while writing it)",
-            file=sys.stderr,
-        )
-        with path.open("r+b") as fh:
-            fh.truncate(end)
-            fh.flush()
-            os.fsync(fh.fileno())
-    records = []
-    for n, line in enumerate(data[:end].splitlines(), 1):
-        if not line.strip():
-            continue
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise NavEvalError(
-                f"{path}:{n}: not a JSON record ({exc}); remove the line or the file"
-            ) from None
-        if not isinstance(rec, dict) or "episode_id" not in rec or "metrics" not in rec:
-            raise NavEvalError(f"{path}:{n}: not an episode record")
-        records.append(rec)
-    return records
-
-
-class RecordWriter:
-    """Appends records to ``episodes.jsonl``: whole lines, fsynced, or a loud failure.
-
-    A short ``os.write`` (a full disk, a file-size limit) is continued until the line is complete;
-    when the rest cannot be written, the file is cut back to where the line began and
-    :class:`NavEvalError` says so: a record is never left half-written for the next one to be glued
-    to."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        try:
-            self.fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise NavEvalError(f"cannot write {path}: {exc.strerror or exc}") from None
-
-    def write(self, record: dict[str, Any]) -> None:
-        line = (json.dumps(record, separators=(",", ":")) + "\n").encode()
-        start = os.lseek(self.fd, 0, os.SEEK_END)
-        rest = memoryview(line)
-        try:
-            while rest:
-                n = os.write(self.fd, rest)
-                if n <= 0:
-                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-                rest = rest[n:]
-            os.fsync(self.fd)
-        except OSError as exc:
-            cut = ""
-            try:
-                os.ftruncate(self.fd, start)
-                os.fsync(self.fd)
-            except OSError as undo:
-                cut = f"; cutting the partial line failed too ({undo.strerror}), the next run drops it"
-            raise NavEvalError(
-                f"{self.path}: writing the record of episode {record.get('episode_id')} failed "
-                f"({exc.strerror or exc}){cut}; free space and rerun the same command"
-            ) from None
-
-    def close(self) -> None:
-        os.close(self.fd)
-
-
-def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def summarize(run: NavRun, records: Sequence[EpisodeRecord]) -> dict[str, Any]:
     """The summary of the records (episode-id order; every mean over the same episodes); an
     ``error`` record counts with the metrics of where it stopped, and in ``errors``."""
-    recs = sorted(records, key=lambda r: int(r["episode_id"]))
-    errored = [int(r["episode_id"]) for r in recs if r.get("outcome") == "error"]
+    recs = sorted(records, key=lambda r: r.episode_id)
+    errored = [r.episode_id for r in recs if r.outcome == "error"]
+    metrics = [r.metrics.model_dump() for r in recs]
     n = len(recs)
 
     def mean(key: str) -> float:
-        return float(sum(float(r["metrics"][key]) for r in recs) / n) if n else math.nan
+        return float(sum(float(m[key]) for m in metrics) / n) if n else math.nan
 
     return {
         "episodes": n,
@@ -647,48 +581,12 @@ def summarize(run: NavRun, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "ndtw": mean("ndtw"),
         "sdtw": mean("sdtw"),
         "steps_mean": mean("steps_taken"),
-        "sec_per_episode": float(sum(float(r["sec"]) for r in recs) / n) if n else math.nan,
+        "sec_per_episode": float(sum(r.sec for r in recs) / n) if n else math.nan,
         "errors": len(errored),
         "error_episodes": errored,
-        "ci95": rate_intervals([r["metrics"] for r in recs]),
+        "ci95": rate_intervals(metrics),
         "run": run.run_dict(),
     }
-
-
-def check_writable_dir(out: Path) -> None:
-    """Creates ``out`` if needed and checks a file can be written there (one line when not)."""
-    import tempfile
-
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=out):
-            pass
-    except OSError as exc:
-        raise NavEvalError(f"cannot write to {out}: {exc.strerror or exc}") from None
-
-
-def _check_run_dir(out: Path, run: NavRun) -> None:
-    """Writes ``run.json`` for a new directory; a directory of another run is an error."""
-    check_writable_dir(out)
-    path = out / RUN_FILE
-    ident = run.identity()
-    if path.exists():
-        try:
-            old = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise NavEvalError(f"{path} is not JSON ({exc}); is {out} an evaluation directory?") from None
-        if old != ident:
-            diff = [k for k in sorted(set(old) | set(ident)) if old.get(k) != ident.get(k)]
-            raise NavEvalError(
-                f"{out} holds another run ({', '.join(f'{k}: {old.get(k)!r}' for k in diff)}; "
-                f"this command: {', '.join(f'{k}: {ident.get(k)!r}' for k in diff)}); use another --out"
-            )
-        return
-    if (out / EPISODES_FILE).exists():
-        raise NavEvalError(f"{out} has {EPISODES_FILE} but no {RUN_FILE}: not a directory of this tool")
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(ident, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
 
 
 # ---- executors ----------------------------------------------------------------------------------
@@ -722,7 +620,7 @@ def _worker_main(run: NavRun, episodes: list[Episode], db: str, tasks: Any, resu
 
 def _run_processes(
     run: NavRun, episodes: list[Episode], todo: list[Episode], db: str, workers: int
-) -> Iterable[dict[str, Any]]:
+) -> Iterable[EpisodeRecord]:
     if workers == 1:
         worker = Worker(run, episodes, db)
         try:
@@ -777,7 +675,7 @@ def _run_processes(
 _RAY_WORKER: dict[str, Worker] = {}
 
 
-def _ray_episode(run: NavRun, episodes: list[Episode], db: str, episode_id: int) -> dict[str, Any]:
+def _ray_episode(run: NavRun, episodes: list[Episode], db: str, episode_id: int) -> EpisodeRecord:
     """A Ray task: one episode, with the worker process's :class:`Worker` built once and reused."""
     key = json.dumps([run.identity(), run.variant_key, db])
     worker = _RAY_WORKER.get(key)
@@ -791,7 +689,7 @@ def _ray_episode(run: NavRun, episodes: list[Episode], db: str, episode_id: int)
 
 def _run_ray(
     run: NavRun, episodes: list[Episode], todo: list[Episode], db: str, workers: int, address: str | None
-) -> Iterable[dict[str, Any]]:
+) -> Iterable[EpisodeRecord]:
     try:
         import ray
     except ImportError:
@@ -840,15 +738,16 @@ def evaluate(
     if workers <= 0:
         raise NavEvalError(f"--workers must be positive, got {workers}")
     out_dir = Path(out)
-    _check_run_dir(out_dir, run)
-    db_path = db or str(out_dir / DEFAULT_DB_NAME)
+    claim_run_dir(out_dir, run.identity())
+    db_path = db or str(out_dir / DEFAULT_DB_FILE)
     episodes = select_episodes(run, limit)
     wanted = {e.episode_id for e in episodes}
     jsonl = out_dir / EPISODES_FILE
-    done = {int(r["episode_id"]): r for r in read_records(jsonl) if int(r["episode_id"]) in wanted}
+    finished = latest_records(read_records(jsonl, repair=True))
+    done = {r.episode_id: r for r in finished if r.episode_id in wanted}
     # an episode whose run raised (a full disk, a lost server) is not finished: it runs again
-    todo = [e for e in episodes if e.episode_id not in done or done[e.episode_id]["outcome"] == "error"]
-    done = {k: r for k, r in done.items() if r["outcome"] != "error"}
+    todo = [e for e in episodes if e.episode_id not in done or done[e.episode_id].outcome == "error"]
+    done = {k: r for k, r in done.items() if r.outcome != "error"}
     bar = tqdm(
         total=len(episodes),
         initial=len(done),
@@ -858,7 +757,7 @@ def evaluate(
         disable=not progress,
         dynamic_ncols=True,
     )
-    successes = sum(float(r["metrics"]["success"]) for r in done.values())
+    successes = sum(r.metrics.success for r in done.values())
 
     def _sr() -> str:
         """SR with its Wilson 95 % interval over the episodes finished so far."""
@@ -876,17 +775,15 @@ def evaluate(
             )
             for rec in stream:
                 writer.write(rec)
-                done[int(rec["episode_id"])] = rec
-                successes += float(rec["metrics"]["success"])
+                done[rec.episode_id] = rec
+                successes += rec.metrics.success
                 bar.update(1)
                 bar.set_postfix_str(_sr())
     finally:
         writer.close()
         bar.close()
     summary = summarize(run, [done[e.episode_id] for e in episodes])
-    tmp = out_dir / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    tmp.replace(out_dir / SUMMARY_FILE)
+    write_json(out_dir / SUMMARY_FILE, summary)
     return NavEvalResult(summary, ran=len(todo), skipped=len(episodes) - len(todo), out=out_dir)
 
 

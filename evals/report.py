@@ -28,162 +28,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, ValidationError
-
 from evals import stats
 from evals.compare import CompareError, difference_vs
-from evals.metrics import EpisodeMetrics, aggregate
-
-EPISODES_FILE = "episodes.jsonl"
-SUMMARY_FILE = "summary.json"
-RUN_FILE = "run.json"
-DEFAULT_DB_FILE = "checkpoints.sqlite"
-
-#: the outcomes a record may carry (the eval runner's contract)
-OUTCOMES = ("stop", "budget", "unrecoverable", "error")
+from evals.metrics import aggregate
+from evals.rundir import OUTCOMES, EpisodeRecord, RunData, find_runs, run_dir_name
 
 
 class ReportError(ValueError):
     """Runs that cannot be read or started: a bad record, a missing evaluation runner."""
-
-
-# ---- records ------------------------------------------------------------------------------------
-
-
-class RunInfo(BaseModel):
-    """Which run a record belongs to."""
-
-    model_config = ConfigDict(frozen=True, extra="allow")
-    agent: str
-    profile: str | None = None
-    variant: str = "default"
-    split: str = "val_unseen"
-
-
-class EpisodeRecord(BaseModel):
-    """One line of ``episodes.jsonl`` (fields the report reads; others are kept, not checked)."""
-
-    model_config = ConfigDict(frozen=True, extra="allow")
-    run: RunInfo
-    episode_id: int
-    scene_id: str
-    instruction: str = ""
-    actions: list[str] = []
-    trajectory: list[list[float]] = []
-    metrics: EpisodeMetrics
-    outcome: str
-    error: str | None = None
-    subs_done: int | None = None
-    subs_total: int | None = None
-    recoveries: int | None = None
-    thread: str | None = None
-    sec: float = 0.0
-
-
-@dataclass
-class RunData:
-    """One run directory, read."""
-
-    path: Path
-    run: RunInfo
-    records: list[EpisodeRecord]
-    summary: dict[str, Any] | None = None
-
-    @property
-    def key(self) -> tuple[str, str | None, str]:
-        return (self.run.agent, self.run.profile, self.run.variant)
-
-    @property
-    def name(self) -> str:
-        return run_dir_name(self.run.agent, self.run.profile, self.run.variant)
-
-    @property
-    def episode_ids(self) -> set[int]:
-        return {r.episode_id for r in self.records}
-
-    @property
-    def episode_keys(self) -> set[tuple[int, str]]:
-        """(episode id, scene id): an id names the same episode in two runs only in the same scene."""
-        return {(r.episode_id, r.scene_id) for r in self.records}
-
-    def db(self) -> Path | None:
-        """The run's checkpoint database: ``checkpoints.sqlite``, else the one SQLite file there."""
-        default = self.path / DEFAULT_DB_FILE
-        if default.exists():
-            return default
-        found = sorted(p for p in self.path.iterdir() if p.suffix in (".sqlite", ".db") and p.is_file())
-        return found[0] if found else None
-
-    def identity(self) -> dict[str, Any] | None:
-        """The run's ``run.json`` (episodes, houses, budget) when the eval runner wrote one."""
-        f = self.path / RUN_FILE
-        if not f.exists():
-            return None
-        try:
-            data = json.loads(f.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise ReportError(f"{f}: {exc}") from None
-        return data if isinstance(data, dict) else None
-
-    def trace_files(self) -> list[Path]:
-        db = self.db()
-        if db is None:
-            return []
-        return sorted(db.with_name(db.name + ".traces").glob("*.jsonl"))
-
-
-def run_dir_name(agent: str, profile: str | None, variant: str) -> str:
-    """``<agent>-<profile>-<variant>`` with characters unsafe in a path replaced by ``_``."""
-    raw = f"{agent}-{profile or 'none'}-{variant}"
-    return "".join(c if c.isalnum() or c in "-_.=" else "_" for c in raw)
-
-
-def read_records(path: Path) -> list[EpisodeRecord]:
-    """The records of an ``episodes.jsonl``; a later line of the same episode replaces an earlier
-    one, and a last line without its newline (a writer killed mid-line) is left out."""
-    by_id: dict[int, EpisodeRecord] = {}
-    text = path.read_text(encoding="utf-8")
-    lines = text.split("\n")
-    if lines and lines[-1]:
-        lines = lines[:-1]  # cut short: the eval runner drops it on its next run too
-    for lineno, line in enumerate(lines, start=1):
-        if not line.strip():
-            continue
-        try:
-            rec = EpisodeRecord.model_validate(json.loads(line))
-        except (json.JSONDecodeError, ValidationError) as exc:
-            raise ReportError(f"{path}: line {lineno}: not an episode record: {exc}") from None
-        by_id[rec.episode_id] = rec
-    return [by_id[k] for k in sorted(by_id)]
-
-
-def load_run(path: Path) -> RunData | None:
-    """The run in ``path`` (None when it holds no records yet)."""
-    records = read_records(path / EPISODES_FILE)
-    if not records:
-        return None
-    runs = {(r.run.agent, r.run.profile, r.run.variant) for r in records}
-    if len(runs) > 1:
-        raise ReportError(f"{path / EPISODES_FILE} mixes runs {sorted(runs, key=str)}; one run per directory")
-    summary = None
-    if (path / SUMMARY_FILE).exists():
-        try:
-            summary = json.loads((path / SUMMARY_FILE).read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise ReportError(f"{path / SUMMARY_FILE}: {exc}") from None
-    return RunData(path, records[0].run, records, summary)
-
-
-def find_runs(root: Path) -> list[RunData]:
-    """Every run directory under ``root`` (any depth), in path order."""
-    if not root.exists():
-        return []
-    out = []
-    for f in sorted(root.rglob(EPISODES_FILE)):
-        run = load_run(f.parent)
-        if run is not None:
-            out.append(run)
-    return out
 
 
 # ---- what the tables hold -----------------------------------------------------------------------
@@ -487,11 +339,10 @@ PAPER_RUNTIME_MS = {
 
 def runtime_table(trace_files: Sequence[Path]) -> dict[str, Any]:
     """Per tool (``lgvln trace --summary``'s table over all threads) and per paper module."""
-    from evals.commands.run import summary_table
     from graph import tracing
 
     spans = [s for f in trace_files for s in tracing.read_jsonl(f)]
-    per_tool = summary_table(spans)
+    per_tool = tracing.tool_summary(spans)
     steps = len({(s.episode, s.step) for s in spans if s.subgraph == "navigation"})
     modules = []
     for label, prefixes, when in RUNTIME_MODULES:
@@ -669,9 +520,17 @@ def build_report(
         log(f"depth and pose on {opts.perception_episodes} val_seen episodes ...")
         report["perception"] = perception_tables(opts.perception_episodes, opts.perception_frames)
     if opts.figures:
-        from evals.figures import draw_report_figures
+        from evals.figures import FigureOptions, draw_report_figures
 
-        report["figures"] = draw_report_figures(runs, lg, opts, log)
+        figure_opts = FigureOptions(
+            out=opts.out,
+            split=opts.start.split,
+            houses=opts.start.houses,
+            per_house=opts.start.per_house,
+            navi_steps=opts.navi_steps,
+            trajectory_episodes=opts.trajectory_episodes,
+        )
+        report["figures"] = draw_report_figures(runs, lg, figure_opts, log)
     opts.out.mkdir(parents=True, exist_ok=True)
     (opts.out / "report.json").write_text(
         json.dumps(report, indent=2, allow_nan=True) + "\n", encoding="utf-8"

@@ -268,6 +268,25 @@ def read_jsonl(path: str | Path) -> list[Span]:
     return [span for _, span in _span_lines(Path(path))]
 
 
+def tool_summary(spans: list[Span]) -> dict[str, dict[str, Any]]:
+    """Per tool of the call spans: call count, total, p50 and p95 milliseconds (``lgvln trace
+    --summary`` and the report's runtime table, the paper's Table runtime)."""
+    by_tool: dict[str, list[float]] = {}
+    for s in spans:
+        if not s.is_call:
+            continue
+        by_tool.setdefault(s.tool, []).append(float(s.duration_ms))
+    return {
+        tool: {
+            "count": len(ms),
+            "total_ms": float(np.sum(ms)),
+            "p50_ms": float(np.percentile(ms, 50)),
+            "p95_ms": float(np.percentile(ms, 95)),
+        }
+        for tool, ms in by_tool.items()
+    }
+
+
 def _span_lines(p: Path) -> list[tuple[str, Span]]:
     """``(line, span)`` of every span line of a trace file (see :func:`read_jsonl`)."""
     lines = p.read_text(encoding="utf-8", errors="replace").split("\n")

@@ -16,7 +16,8 @@ from scipy.stats import binomtest
 
 from evals.cli import main
 from evals.compare import CompareError, compare_runs, load_run_dir, render_text
-from evals.nav_eval import EPISODES_FILE, RUN_FILE, SUMMARY_FILE, NavRun, evaluate, read_records
+from evals.nav_eval import NavRun, evaluate
+from evals.rundir import EPISODES_FILE, RUN_FILE, SUMMARY_FILE, read_records
 
 HOUSES, PER_HOUSE, MAX_ACTIONS = 2, 2, 60
 
@@ -33,7 +34,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def _metrics(run_dir: Path) -> dict[int, dict[str, Any]]:
-    return {int(r["episode_id"]): r["metrics"] for r in read_records(run_dir / EPISODES_FILE)}
+    return {r.episode_id: r.metrics.model_dump() for r in read_records(run_dir / EPISODES_FILE)}
 
 
 def _cli(*args: str) -> tuple[int, str]:

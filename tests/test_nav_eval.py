@@ -22,15 +22,13 @@ from evals.baselines import frontier_topology, nearest_frontier, no_recovery_top
 from evals.cli import main
 from evals.metrics import EpisodeMetrics
 from evals.nav_eval import (
-    EPISODES_FILE,
-    SUMMARY_FILE,
     NavEvalError,
     NavRun,
     apply_overrides,
     config_for,
     evaluate,
-    read_records,
 )
+from evals.rundir import EPISODES_FILE, SUMMARY_FILE, RunDirError, read_records
 from graph.config import AgentConfig
 from graph.topology import check_topology
 
@@ -72,7 +70,7 @@ GRAPH_OPTS = ["--houses", "2", "--per-house", "1", "--max-actions", "4", "--prof
 
 
 def _records(out: Path) -> dict[int, dict[str, Any]]:
-    return {int(r["episode_id"]): r for r in read_records(out / EPISODES_FILE)}
+    return {r.episode_id: r.model_dump(mode="json") for r in read_records(out / EPISODES_FILE)}
 
 
 def _no_time(summary: dict[str, Any]) -> dict[str, Any]:
@@ -257,15 +255,15 @@ def test_truncated_last_line_is_dropped_and_rerun(tmp_path: Path, capsys: pytest
     assert _no_time(again.summary) == _no_time(first.summary)
     assert len(read_records(path)) == 3
     path.write_bytes(b"{not json\n" + path.read_bytes())
-    with pytest.raises(NavEvalError, match=r"episodes.jsonl:1: not a JSON record"):
+    with pytest.raises(RunDirError, match=r"episodes.jsonl:1: not an episode record"):
         evaluate(run, tmp_path, workers=1, progress=False)
 
 
 def test_a_directory_holds_one_run(tmp_path: Path) -> None:
     evaluate(NavRun("follower", houses=1, per_house=1, max_actions=20), tmp_path, progress=False)
-    with pytest.raises(NavEvalError, match=r"holds another run.*random"):
+    with pytest.raises(RunDirError, match=r"holds another run.*random"):
         evaluate(NavRun("random", houses=1, per_house=1, max_actions=20), tmp_path, progress=False)
-    with pytest.raises(NavEvalError, match="max_actions"):
+    with pytest.raises(RunDirError, match="max_actions"):
         evaluate(NavRun("follower", houses=1, per_house=1, max_actions=30), tmp_path, progress=False)
 
 

@@ -29,15 +29,13 @@ import pytest
 from evals.agent import trace_file
 from evals.cli import main
 from evals.nav_eval import (
-    EPISODES_FILE,
-    SUMMARY_FILE,
     NavRun,
     config_for,
     identity_digest,
-    read_records,
     thread_identity,
     topology_for_run,
 )
+from evals.rundir import EPISODES_FILE, SUMMARY_FILE, read_records
 
 #: one graph episode, two actions after the initial scan
 GRAPH = ["--houses", "1", "--per-house", "1", "--profile", "oracle"]
@@ -67,7 +65,7 @@ def _error_lines(err: str) -> list[str]:
 
 
 def _records(out: Path) -> dict[int, dict[str, Any]]:
-    return {int(r["episode_id"]): r for r in read_records(out / EPISODES_FILE)}
+    return {r.episode_id: r.model_dump(mode="json") for r in read_records(out / EPISODES_FILE)}
 
 
 def _nav_here(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, dict[str, Any]]:
@@ -167,17 +165,23 @@ def test_the_thread_digest_covers_what_defines_the_run(tmp_path: Path) -> None:
 _WRITER = """
 import json, resource, sys
 from pathlib import Path
-from evals.nav_eval import NavEvalError, RecordWriter
+from evals.metrics import EpisodeMetrics
+from evals.rundir import EpisodeRecord, RecordWriter, RunDirError, RunInfo
 path = Path(sys.argv[1])
-first = {"episode_id": 1, "metrics": {}, "pad": "a" * 300}
-second = {"episode_id": 2, "metrics": {}, "pad": "b" * 300}
-limit = len(json.dumps(first, separators=(",", ":"))) + 1 + 150  # room for half the second line
+def record(eid, pad):
+    m = EpisodeMetrics(episode_id=eid, scene_id="s", success=0.0, oracle_success=0.0, spl=0.0, ndtw=0.0,
+                       sdtw=0.0, distance_to_goal=1.0, path_length=0.0, steps_taken=0, collisions=0,
+                       geodesic_distance=1.0)
+    return EpisodeRecord(run=RunInfo(agent="random"), episode_id=eid, scene_id="s", instruction=pad * 300,
+                         metrics=m, outcome="budget")
+first, second = record(1, "a"), record(2, "b")
+limit = len(first.to_line()) + 150  # room for half the second line
 resource.setrlimit(resource.RLIMIT_FSIZE, (limit, resource.RLIM_INFINITY))
 w = RecordWriter(path)
 w.write(first)
 try:
     w.write(second)
-except NavEvalError as exc:
+except RunDirError as exc:
     print("refused:", exc)
 else:
     print("written")
@@ -193,7 +197,7 @@ def test_a_record_is_written_whole_or_not_at_all(tmp_path: Path) -> None:
     assert out.stdout.startswith("refused:") and "episode 2" in out.stdout and "\n" not in out.stdout.strip()
     data = path.read_bytes()
     assert data.endswith(b"\n") and data.count(b"\n") == 1, "the cut second line was taken back"
-    assert [r["episode_id"] for r in read_records(path)] == [1]
+    assert [r.episode_id for r in read_records(path)] == [1]
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,6 @@ from evals.figures import PANEL_PX, topdown_px, trajectory_figure
 from evals.report import (
     MAIN_ENTRIES,
     Entry,
-    ReportError,
     ReportOptions,
     StartOptions,
     build_report,
@@ -37,6 +36,7 @@ from evals.report import (
     missing_entries,
     run_dir_name,
 )
+from evals.rundir import RunDirError
 from evals.world.env import HouseEnv
 from evals.world.follower import RandomAgent, ShortestPathFollower, run_episode
 from evals.world.house import house_from_scene_id
@@ -337,7 +337,7 @@ def test_cli_json_and_bad_records(root: Path, tmp_path: Path) -> None:
     bad = tmp_path / "bad" / "x"
     bad.mkdir(parents=True)
     (bad / "episodes.jsonl").write_text('{"run": {"agent": "random"}, "episode_id": "one"}\n')
-    with pytest.raises(ReportError, match=r"episodes.jsonl: line 1"):
+    with pytest.raises(RunDirError, match=r"episodes.jsonl:1: not an episode record"):
         find_runs(tmp_path / "bad")
     assert main(["report", "--out", str(tmp_path / "r2"), "--runs", str(tmp_path / "bad"), "--no-start"]) == 2
     assert (

@@ -11,11 +11,11 @@ from typing import Any
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from evals.compare import CompareError, compare_runs, load_run_dir, render_text
-    from evals.report import ReportError
+    from evals.rundir import RunDirError
 
     try:
         result = compare_runs(load_run_dir(Path(args.run_a)), load_run_dir(Path(args.run_b)))
-    except (CompareError, ReportError) as exc:
+    except (CompareError, RunDirError) as exc:
         print(f"lgvln: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -35,8 +35,9 @@ def _non_negative(text: str) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from evals.figures import FigureError
-    from evals.nav_eval import NavEvalError, check_writable_dir
+    from evals.nav_eval import NavEvalError
     from evals.report import ReportError, ReportOptions, StartOptions, build_report
+    from evals.rundir import RunDirError, check_writable_dir
 
     opts = ReportOptions(
         out=Path(args.out),
@@ -53,7 +54,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     try:
         check_writable_dir(opts.out)  # before the work, not after it
         report = build_report(opts, log=log)
-    except (ReportError, FigureError, FileNotFoundError, NavEvalError) as exc:
+    except (ReportError, RunDirError, FigureError, FileNotFoundError, NavEvalError) as exc:
         print(f"lgvln: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

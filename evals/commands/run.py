@@ -234,26 +234,6 @@ def cmd_fork(args: argparse.Namespace) -> int:
     return 0
 
 
-def summary_table(spans: list[Any]) -> dict[str, dict[str, Any]]:
-    """Per tool: call count, total, p50 and p95 milliseconds (the paper's runtime table)."""
-    import numpy as np
-
-    by_tool: dict[str, list[float]] = {}
-    for s in spans:
-        if not s.is_call:
-            continue
-        by_tool.setdefault(s.tool, []).append(float(s.duration_ms))
-    return {
-        tool: {
-            "count": len(ms),
-            "total_ms": float(np.sum(ms)),
-            "p50_ms": float(np.percentile(ms, 50)),
-            "p95_ms": float(np.percentile(ms, 95)),
-        }
-        for tool, ms in by_tool.items()
-    }
-
-
 def _print_tree(spans: list[Any]) -> None:
     """The span tree of a trace: episode -> step -> subgraph -> node -> calls, in start order."""
     by_id = {s.span_id: s for s in spans if s.span_id}
@@ -300,7 +280,7 @@ def cmd_trace(args: argparse.Namespace) -> int:
             grew = bool(more)
         spans = [s for s in spans if s.span_id in keep or (s.span_id is None and s.step == args.step)]
     if args.summary:
-        stats = summary_table(spans)
+        stats = tracing.tool_summary(spans)
         if args.json:
             print(json.dumps(stats))
         else:
