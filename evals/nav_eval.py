@@ -236,61 +236,16 @@ def _topology_digest(path: str) -> dict[str, str]:
     }
 
 
-def _parse_value(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def apply_overrides(config: Any, overrides: Iterable[str]) -> Any:
-    """``config`` (an :class:`AgentConfig`) with ``section.key=value`` overrides, validated.
-
-    Values are JSON (``0.5``, ``true``, ``"mono"``) or plain strings; dotted paths reach nested
-    sections (``backends.emulated_depth.drift_sigma=0.1``). An unknown section or key, or a value the
-    field rejects, is a :class:`NavEvalError` naming what is allowed.
-    """
-    from pydantic import ValidationError
-
-    from graph.config import AgentConfig
-
-    data: dict[str, Any] = config.model_dump()
-    for item in overrides:
-        path, sep, raw = item.partition("=")
-        keys = [k for k in path.strip().split(".") if k]
-        if not sep or len(keys) < 2:
-            raise NavEvalError(f"bad override {item!r}: expected section.key=value, e.g. perception.beta_a=0")
-        node: dict[str, Any] = data
-        for depth, key in enumerate(keys[:-1]):
-            child = node.get(key)
-            if not isinstance(child, dict):
-                where = ".".join(keys[:depth]) or "the configuration"
-                known = ", ".join(k for k, v in node.items() if isinstance(v, dict))
-                raise NavEvalError(
-                    f"bad override {item!r}: {where} has no section {key!r} (sections: {known})"
-                )
-            node = child
-        if keys[-1] not in node or isinstance(node[keys[-1]], dict):
-            known = ", ".join(k for k, v in node.items() if not isinstance(v, dict))
-            raise NavEvalError(
-                f"bad override {item!r}: section {'.'.join(keys[:-1])} has no key {keys[-1]!r} "
-                f"(keys: {known})"
-            )
-        node[keys[-1]] = _parse_value(raw.strip())
-    try:
-        return AgentConfig.model_validate(data)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        loc = ".".join(str(p) for p in first["loc"])
-        raise NavEvalError(f"bad override: {loc}: {first['msg']}") from None
-
-
 def config_for(run: NavRun) -> Any:
-    """The :class:`AgentConfig` of a run: defaults, the variant's overrides, then ``--set``."""
-    from graph.config import AgentConfig
+    """The :class:`AgentConfig` of a run: defaults, the variant's overrides, then ``--set``; a bad
+    override is a :class:`NavEvalError` naming what is allowed."""
+    from graph.config import AgentConfig, ConfigOverrideError, apply_overrides
 
-    config = apply_overrides(AgentConfig(), (*_VARIANT_OVERRIDES[run.variant], *run.overrides))
-    return apply_overrides(config, [f"backends.profile={json.dumps(run.profile)}"])
+    try:
+        config = apply_overrides(AgentConfig(), (*_VARIANT_OVERRIDES[run.variant], *run.overrides))
+        return apply_overrides(config, [f"backends.profile={json.dumps(run.profile)}"])
+    except ConfigOverrideError as exc:
+        raise NavEvalError(str(exc)) from None
 
 
 def topology_for_run(run: NavRun) -> Any:

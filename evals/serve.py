@@ -72,8 +72,7 @@ def _settings(runtime: Runtime[Any]) -> ServeSettings:
 
 def _context(request: dict[str, Any], runtime: Runtime[Any]) -> RunContext:
     from evals.agent import RunSpec, build_context
-    from evals.nav_eval import apply_overrides
-    from graph.config import AgentConfig
+    from graph.config import AgentConfig, apply_overrides
 
     settings = _settings(runtime)
     thread = runtime.execution_info.thread_id if runtime.execution_info is not None else None

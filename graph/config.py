@@ -7,10 +7,12 @@ Nodes read this object from the runtime context; they hold no magic numbers.
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Iterable
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 
 class _Section(BaseModel):
@@ -473,3 +475,56 @@ class AgentConfig(_Section):
     def focal_px(self) -> float:
         """Pinhole focal length in pixels from the HFOV and image width."""
         return 0.5 * self.camera.width_px / math.tan(math.radians(self.camera.hfov_deg) / 2.0)
+
+
+class ConfigOverrideError(ValueError):
+    """A ``section.key=value`` override that does not apply: unknown section or key, bad value."""
+
+
+def _override_value(text: str) -> Any:
+    """A JSON value (``0.5``, ``true``, ``"mono"``), else the plain string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def apply_overrides(config: AgentConfig, overrides: Iterable[str]) -> AgentConfig:
+    """``config`` with ``section.key=value`` overrides (``--set``, variants, the server's
+    settings), validated as a whole.
+
+    Values are JSON (``0.5``, ``true``, ``"mono"``) or plain strings; dotted paths reach nested
+    sections (``backends.emulated_depth.drift_sigma=0.1``). An unknown section or key, or a value the
+    field rejects, is a :class:`ConfigOverrideError` naming what is allowed.
+    """
+    data: dict[str, Any] = config.model_dump()
+    for item in overrides:
+        path, sep, raw = item.partition("=")
+        keys = [k for k in path.strip().split(".") if k]
+        if not sep or len(keys) < 2:
+            raise ConfigOverrideError(
+                f"bad override {item!r}: expected section.key=value, e.g. perception.beta_a=0"
+            )
+        node: dict[str, Any] = data
+        for depth, key in enumerate(keys[:-1]):
+            child = node.get(key)
+            if not isinstance(child, dict):
+                where = ".".join(keys[:depth]) or "the configuration"
+                known = ", ".join(k for k, v in node.items() if isinstance(v, dict))
+                raise ConfigOverrideError(
+                    f"bad override {item!r}: {where} has no section {key!r} (sections: {known})"
+                )
+            node = child
+        if keys[-1] not in node or isinstance(node[keys[-1]], dict):
+            known = ", ".join(k for k, v in node.items() if not isinstance(v, dict))
+            raise ConfigOverrideError(
+                f"bad override {item!r}: section {'.'.join(keys[:-1])} has no key {keys[-1]!r} "
+                f"(keys: {known})"
+            )
+        node[keys[-1]] = _override_value(raw.strip())
+    try:
+        return AgentConfig.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(p) for p in first["loc"])
+        raise ConfigOverrideError(f"bad override: {loc}: {first['msg']}") from None

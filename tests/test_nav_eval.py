@@ -22,14 +22,12 @@ from evals.baselines import frontier_topology, nearest_frontier, no_recovery_top
 from evals.cli import main
 from evals.metrics import EpisodeMetrics
 from evals.nav_eval import (
-    NavEvalError,
     NavRun,
-    apply_overrides,
     config_for,
     evaluate,
 )
 from evals.rundir import EPISODES_FILE, SUMMARY_FILE, RunDirError, read_records
-from graph.config import AgentConfig
+from graph.config import AgentConfig, ConfigOverrideError, apply_overrides
 from graph.topology import check_topology
 
 RECORD_KEYS = {
@@ -115,15 +113,15 @@ def test_set_overrides_apply_and_fail_clearly() -> None:
     )
     assert cfg.perception.beta_a == 0.25 and cfg.backends.emulated_depth.drift_sigma == 0.5
     assert cfg.perception.beta_b == AgentConfig().perception.beta_b
-    with pytest.raises(NavEvalError, match="no section 'percepton'"):
+    with pytest.raises(ConfigOverrideError, match="no section 'percepton'"):
         apply_overrides(AgentConfig(), ["percepton.beta_a=0"])
-    with pytest.raises(NavEvalError, match=r"no key 'beta_c'.*beta_a"):
+    with pytest.raises(ConfigOverrideError, match=r"no key 'beta_c'.*beta_a"):
         apply_overrides(AgentConfig(), ["perception.beta_c=0"])
-    with pytest.raises(NavEvalError, match=r"perception\.beta_a"):
+    with pytest.raises(ConfigOverrideError, match=r"perception\.beta_a"):
         apply_overrides(AgentConfig(), ["perception.beta_a=-1"])  # the field requires >= 0
-    with pytest.raises(NavEvalError, match=r"section\.key=value"):
+    with pytest.raises(ConfigOverrideError, match=r"section\.key=value"):
         apply_overrides(AgentConfig(), ["beta_a"])
-    with pytest.raises(NavEvalError, match="graph agent"):
+    with pytest.raises(ConfigOverrideError, match="graph agent"):
         NavRun(agent="random", variant="beta_a=0")
     assert (
         main(["eval", "nav", "--agent", "lgvln", "--set", "mapping.nope=1", "--out", "/nonexistent/x"]) == 2
