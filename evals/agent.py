@@ -86,7 +86,7 @@ def load_run_episodes(spec: RunSpec) -> list[Episode]:
 def run_houses_dir(spec: RunSpec) -> Path | None:
     """Where the scenes of a spec's episodes are: ``houses/`` beside its episode file (None for the
     generated split, whose houses the generator makes)."""
-    from evals.world.house import houses_dir_for
+    from evals.world.spec import houses_dir_for
 
     return houses_dir_for(spec.episodes) if spec.episodes else None
 

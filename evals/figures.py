@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:
     from evals.datasets.r2r_ce import Episode
     from evals.rundir import EpisodeRecord, RunData
-    from evals.world.house import HouseSpec
+    from evals.world.spec import HouseSpec
 
 U8 = NDArray[np.uint8]
 F32 = NDArray[np.float32]

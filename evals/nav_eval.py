@@ -95,7 +95,6 @@ _VARIANT_OVERRIDES: dict[str, tuple[str, ...]] = {
 }
 
 
-
 class NavEvalError(ValueError):
     """An evaluation that cannot run as asked: bad override, foreign output directory, bad records."""
 
@@ -359,7 +358,7 @@ class Worker:
 
     def __post_init__(self) -> None:
         from evals.world.env import HouseEnv, WorldConfig
-        from evals.world.house import houses_dir_for
+        from evals.world.spec import houses_dir_for
 
         self.config = config_for(self.run)
         if self.run.max_actions is not None:

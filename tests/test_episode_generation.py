@@ -41,7 +41,8 @@ from evals.datasets.instructions import (
 )
 from evals.metrics import evaluate_episode
 from evals.world import navigation as nav
-from evals.world.house import generate_house, seed_from_scene_id
+from evals.world.house import generate_house
+from evals.world.spec import seed_from_scene_id
 
 REAL = Path(__file__).parent / "data" / "r2r_ce_val_seen_3.json.gz"
 

@@ -9,19 +9,16 @@ import numpy as np
 import pytest
 
 from evals.world import navigation as nav
-from evals.world.house import (
-    CATEGORIES,
+from evals.world.house import CATEGORIES, ROOM_KINDS, generate_house, house_from_scene_id, load_verified
+from evals.world.layouts import family_for_seed
+from evals.world.spec import (
     DOOR_CLEARANCE_M,
     GENERATOR_VERSION,
-    ROOM_KINDS,
     HouseSpec,
     HouseSpecError,
-    generate_house,
-    house_from_scene_id,
     scene_id_for_seed,
     seed_from_scene_id,
 )
-from evals.world.layouts import family_for_seed
 from evals.world.stats import reachable_rooms
 
 SEEDS = (0, 1, 6, 11)
@@ -38,7 +35,7 @@ def test_same_seed_gives_identical_json_and_json_round_trips(tmp_path, houses) -
         assert house.generator_version == GENERATOR_VERSION and house.family == family_for_seed(seed)
         path = tmp_path / f"{house.scene_id}.json"
         house.save(path)
-        assert HouseSpec.load(path, verify=True) == house
+        assert load_verified(path) == house
     assert houses[0].to_json() != houses[1].to_json()
 
 
@@ -48,7 +45,7 @@ def test_tampered_spec_fails_verification(tmp_path, houses) -> None:
     path = tmp_path / "h.json"
     moved.save(path)
     with pytest.raises(HouseSpecError, match="differs from generate_house"):
-        HouseSpec.load(path, verify=True)
+        load_verified(path)
     assert HouseSpec.load(path) == moved  # without verify the file is the scene, whatever it holds
 
 

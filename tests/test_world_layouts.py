@@ -16,7 +16,7 @@ from evals.datasets.instructions import world_vocab
 from evals.world import navigation as nav
 from evals.world.env import HouseEnv
 from evals.world.follower import ShortestPathFollower, run_episode
-from evals.world.house import DEFINING_PIECES, HouseSpec, generate_house
+from evals.world.house import DEFINING_PIECES, generate_house
 from evals.world.layouts import (
     LAYOUT_FAMILIES,
     MIN_DOOR_SPAN_M,
@@ -28,6 +28,7 @@ from evals.world.layouts import (
     shared_wall,
 )
 from evals.world.render import HouseRenderer
+from evals.world.spec import HouseSpec
 from evals.world.stats import door_graph, entrance, rooms_through_rooms, two_row_corridor, world_stats
 from evals.world.topdown import _fit_label, _line_height, render_topdown
 

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from evals.world import navigation as nav
-from evals.world.house import HALF_T, HouseSpec, generate_house
+from evals.world.house import generate_house
 from evals.world.render import HouseRenderer, fovy_from_hfov
+from evals.world.spec import HALF_T, HouseSpec
 
 SEED = 0  # a small open-plan house (5 rooms, wide archways between its living, dining and kitchen)
 

@@ -15,15 +15,9 @@ from evals.datasets.generate import quat_xyzw_to_yaw
 from evals.datasets.r2r_ce import load_episodes, load_ground_truth
 from evals.world import navigation as nav
 from evals.world.env import HouseEnv
-from evals.world.house import (
-    GENERATOR_VERSION,
-    HouseSpec,
-    HouseSpecError,
-    generate_house,
-    house_from_scene_id,
-    houses_dir_for,
-)
+from evals.world.house import generate_house, house_from_scene_id, load_verified
 from evals.world.render import HouseRenderer
+from evals.world.spec import GENERATOR_VERSION, HouseSpec, HouseSpecError, houses_dir_for
 from evals.world.stats import two_row_corridor
 from evals.world.topdown import render_topdown
 
@@ -43,7 +37,7 @@ def test_a_version_2_spec_loads_as_it_was_written(v2_house: HouseSpec) -> None:
     assert v2_house.family == "corridor" and two_row_corridor(v2_house)
     assert generate_house(11) != v2_house  # today's generator builds another house from seed 11
     with pytest.raises(HouseSpecError, match="generator version 2"):
-        HouseSpec.load(V2_SPEC, verify=True)
+        load_verified(V2_SPEC)
 
 
 def test_a_version_2_spec_navigates_and_maps_exactly_as_then(v2_house: HouseSpec) -> None:

@@ -11,7 +11,7 @@ from typing import Any
 
 def _cmd_render(args: argparse.Namespace) -> int:
     from evals.datasets.r2r_ce import EpisodeFormatError, load_episodes
-    from evals.world.house import houses_dir_for
+    from evals.world.spec import houses_dir_for
     from evals.world.views import render_house_views
 
     if args.house < 0:
@@ -99,7 +99,8 @@ def _file_inputs(path: Path) -> tuple[list[Any], list[Any], list[tuple[str, int 
 
     from evals.datasets.r2r_ce import load_episodes
     from evals.world import navigation as nav
-    from evals.world.house import house_from_scene_id, houses_dir_for
+    from evals.world.house import house_from_scene_id
+    from evals.world.spec import houses_dir_for
 
     episodes = load_episodes(path)
     houses_dir = houses_dir_for(path)

@@ -50,7 +50,8 @@ from evals.datasets.r2r_ce import (
 )
 from evals.world import navigation as nav
 from evals.world.agent import forward_vector, slide_move
-from evals.world.house import FurnitureObject, HouseSpec, generate_house
+from evals.world.house import generate_house
+from evals.world.spec import FurnitureObject, HouseSpec
 from graph.config import AgentConfig
 
 Split = Literal["train", "val_seen", "val_unseen", "test"]

@@ -36,8 +36,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evals.datasets.r2r_ce import InstructionVocab
-from evals.world.house import CATEGORIES, COLOURS, MATERIALS, ROOM_KINDS, FurnitureObject, HouseSpec, Room
+from evals.world.house import CATEGORIES, ROOM_KINDS
 from evals.world.navigation import NavigableGrid
+from evals.world.spec import COLOURS, MATERIALS, FurnitureObject, HouseSpec, Room
 
 # ---- phrasings (lower case; slots in braces) ------------------------------------------------
 

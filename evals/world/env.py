@@ -52,8 +52,9 @@ from evals.datasets.r2r_ce import (
 from evals.metrics import EpisodeMetrics, evaluate_episode
 from evals.world import navigation as nav
 from evals.world.agent import forward_vector, slide_move
-from evals.world.house import HouseSpec, house_from_scene_id, houses_dir_for, seed_from_scene_id
+from evals.world.house import house_from_scene_id
 from evals.world.render import Z_FAR_M, HouseRenderer, Instance
+from evals.world.spec import HouseSpec, houses_dir_for, seed_from_scene_id
 from graph.config import AgentConfig
 
 ENV_ID = "LGVLN-House-v0"

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 import rust_tools
-from evals.world.house import AGENT_BODY_HEIGHT_M, HouseSpec
+from evals.world.spec import AGENT_BODY_HEIGHT_M, HouseSpec
 
 RESOLUTION_M = 0.05
 AGENT_RADIUS_M = 0.1

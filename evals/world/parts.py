@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
-from evals.world.house import COLOURS, FurnitureObject
+from evals.world.spec import COLOURS, FurnitureObject
 
 Shape = Literal["box", "cylinder", "ellipsoid"]
 RGB = tuple[float, float, float]

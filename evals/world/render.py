@@ -1,6 +1,6 @@
 """MuJoCo offscreen rendering of a house: RGB and metric depth from one pass, instance segmentation.
 
-- :func:`build_scene` turns a :class:`~evals.world.house.HouseSpec` into MJCF text, its texture
+- :func:`build_scene` turns a :class:`~evals.world.spec.HouseSpec` into MJCF text, its texture
   assets and the instance label of every geom.
 - :class:`HouseRenderer` renders first-person frames from an agent pose: ``rgb`` uint8 (H, W, 3),
   ``depth`` float32 (H, W) metres along the optical axis (z-depth, not ray length), ``semantic``
@@ -33,8 +33,8 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.world.house import COLOURS, DOOR_HEIGHT_M, HALF_T, HouseSpec, WallPiece
 from evals.world.parts import RGB, Part, object_parts
+from evals.world.spec import COLOURS, DOOR_HEIGHT_M, HALF_T, HouseSpec, WallPiece
 from evals.world.textures import TILE_M, texture_png
 
 #: near and far clip planes, metres

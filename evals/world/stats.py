@@ -28,8 +28,8 @@ from numpy.typing import NDArray
 
 from evals.datasets.instructions import densify, path_turns, room_runs
 from evals.world import navigation as nav
-from evals.world.house import HouseSpec
 from evals.world.layouts import LAYOUT_FAMILIES
+from evals.world.spec import HouseSpec
 
 #: a hallway box spanning this share of the house makes a two-row corridor plan
 TWO_ROW_SPAN = 0.8

@@ -1,6 +1,6 @@
 """Procedural surface textures (PNG bytes) for the MuJoCo houses.
 
-Each material name of :data:`evals.world.house.MATERIALS` has a grey-level texture that the
+Each material name of :data:`evals.world.spec.MATERIALS` has a grey-level texture that the
 renderer tints with the surface's colour (MuJoCo multiplies a texture by its material's rgba), so a
 few textures give every colour. Textures are deterministic (fixed seeds) and rich in local structure
 (grain, grout, weave, speckle) so that feature matching and dense descriptors find something to hold.

@@ -9,9 +9,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.world.house import COLOURS, HouseSpec
 from evals.world.layouts import RoomKind
 from evals.world.navigation import NavigableGrid
+from evals.world.spec import COLOURS, HouseSpec
 
 #: fill colour (RGB) of each room kind on the map
 KIND_COLOURS: dict[RoomKind, tuple[int, int, int]] = {

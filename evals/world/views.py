@@ -19,8 +19,9 @@ from numpy.typing import NDArray
 
 from evals.datasets.r2r_ce import Episode
 from evals.world import navigation as nav
-from evals.world.house import HouseSpec, house_from_scene_id, scene_id_for_seed
+from evals.world.house import house_from_scene_id
 from evals.world.render import HouseRenderer, Instance
+from evals.world.spec import HouseSpec, scene_id_for_seed
 from evals.world.topdown import render_topdown
 
 #: depth colour map range, metres
