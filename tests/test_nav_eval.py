@@ -22,6 +22,7 @@ from evals.baselines import frontier_topology, nearest_frontier, no_recovery_top
 from evals.cli import main
 from evals.metrics import EpisodeMetrics
 from evals.nav_eval import (
+    NavEvalError,
     NavRun,
     config_for,
     evaluate,
@@ -121,7 +122,7 @@ def test_set_overrides_apply_and_fail_clearly() -> None:
         apply_overrides(AgentConfig(), ["perception.beta_a=-1"])  # the field requires >= 0
     with pytest.raises(ConfigOverrideError, match=r"section\.key=value"):
         apply_overrides(AgentConfig(), ["beta_a"])
-    with pytest.raises(ConfigOverrideError, match="graph agent"):
+    with pytest.raises(NavEvalError, match="graph agent"):
         NavRun(agent="random", variant="beta_a=0")
     assert (
         main(["eval", "nav", "--agent", "lgvln", "--set", "mapping.nope=1", "--out", "/nonexistent/x"]) == 2

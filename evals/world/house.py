@@ -9,12 +9,7 @@ Public API (kept small and stable; other modules build on it):
 - :func:`house_from_scene_id` ``(scene_id, houses_dir=None)``: the house an R2R-CE ``scene_id`` names:
   its spec file in ``houses_dir`` when there is one, else generated; a clear error otherwise.
 
-Frames and units (Habitat's): metres; world ``y`` is up, the floor is ``y = 0``; the floor plan lives
-in ``x`` (map column) and ``z`` (map row). A room is the axis-aligned box ``[x0, x1] x [z0, z1]``
-between wall centre lines. Furniture has a pose ``(position, yaw_rad)``: ``position`` is the centre
-of its bounding box in the world, ``size`` its full extents along its local ``(x, y, z)`` (width,
-height, depth), its front faces local ``+z``, and ``yaw_rad`` (a multiple of 90 deg) turns it about
-world ``+y``, so the front faces world ``(sin yaw, 0, cos yaw)``.
+The spec, its frames and units are :mod:`evals.world.spec`.
 
 Layout: a floor plan of one of the layout families of :mod:`evals.world.layouts` (a straight
 corridor, an L/T-shaped hallway, an open plan without hallway, rooms reached through rooms, a
