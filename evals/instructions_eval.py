@@ -182,6 +182,15 @@ def load_fgr2r(path: Path) -> tuple[list[SegmentedInstruction], int]:
     return out, skipped
 
 
+def in_half(path_id: int, half: str) -> bool:
+    """Whether a path belongs to ``half``: "all", "even" (the tuning half of the rules) or "odd" (held out)."""
+    if half == "all":
+        return True
+    if half not in {"even", "odd"}:
+        raise ValueError(f"unknown half {half!r}")
+    return (path_id % 2 == 0) == (half == "even")
+
+
 def predicted_starts(instruction: str, segment_starts_char: Sequence[int]) -> tuple[int, ...]:
     """Raw token indices of predicted sub-instructions 1.. (first word token at/after each start)."""
     tokens = regex_tokens(instruction)

@@ -40,6 +40,13 @@ def add_instructions(eval_sub: Any) -> None:
         default=DEFAULT_TOLERANCE_TOKENS,
         help="tokens a boundary may be off by (default: %(default)s)",
     )
+    p.add_argument(
+        "--paths",
+        choices=("all", "even", "odd"),
+        default="all",
+        help="score only the paths whose path_id is even (the half the rules are tuned on) or odd "
+        "(the held-out half); default: %(default)s",
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     add_parser_options(p)
     p.set_defaults(func=_eval_instructions)

@@ -269,6 +269,7 @@ def cmd_eval_instructions(args: argparse.Namespace) -> int:
             return 2
     try:
         segmented, skipped = ev.load_fgr2r(args.fgr2r)
+        segmented = [s for s in segmented if ev.in_half(s.path_id, args.paths)]
         texts = {(s.path_id, s.instruction_index): s.instruction for s in segmented}
         landmarked = ev.load_lar2r(args.lar2r, texts)
     except (ev.DataFormatError, ValueError, SyntaxError) as exc:
@@ -290,6 +291,7 @@ def cmd_eval_instructions(args: argparse.Namespace) -> int:
         "fgr2r_skipped_unaligned": skipped,
         "lar2r_instructions": len(landmarked),
         "tolerance_tokens": args.tolerance,
+        "paths": args.paths,
         "methods": [r.as_dict() for r in reports],
         "segment_count_errors": counts,
     }
@@ -298,7 +300,8 @@ def cmd_eval_instructions(args: argparse.Namespace) -> int:
         return 0
     print(
         f"FGR2R: {len(segmented)} instructions ({skipped} without segments or not aligned, skipped); "
-        f"LAR2R: {len(landmarked)} instructions; boundaries match within {args.tolerance} token(s)"
+        f"LAR2R: {len(landmarked)} instructions; boundaries match within {args.tolerance} token(s); "
+        f"paths: {args.paths}"
     )
     header = f"{'method':36s} {'bnd P':>6s} {'bnd R':>6s} {'bnd F1':>6s} {'count':>6s} "
     header += f"{'lm R':>6s} {'lm P':>6s} {'lmO R':>6s} {'lmO P':>6s} {'inst/s':>8s}"
