@@ -183,7 +183,7 @@ def load_fgr2r(path: Path) -> tuple[list[SegmentedInstruction], int]:
 
 
 def in_half(path_id: int, half: str) -> bool:
-    """Whether a path belongs to ``half``: "all", "even" (the tuning half of the rules) or "odd" (held out)."""
+    """Whether a path is in ``half``: "all", "even" (the tuning half of the rules) or "odd" (held out)."""
     if half == "all":
         return True
     if half not in {"even", "odd"}:

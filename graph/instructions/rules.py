@@ -364,7 +364,15 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
                 while k < len(cores) and cores[k][0] < ext:
                     k += 1
                 continue
-            if toks[j].norm not in _ATTACH_PREPS:
+            outside_end = _outside_complement(toks, j, hi)
+            if outside_end is not None:
+                ext = outside_end
+                continue
+            pronoun_end = _pronoun_complement(toks, j, hi)
+            if pronoun_end is not None:
+                ext = pronoun_end
+                continue
+            if toks[j].norm not in _ATTACH_PREPS | {"facing"}:
                 break
             jj = j + 1
             if toks[j].norm == "next" and jj < hi and toks[jj].norm == "to":
@@ -388,6 +396,52 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
             continue  # "the end", "the middle" without a complement
         out.append(NounPhrase(a, a, b, head, ext, attr_lo, tuple(attachments)))
     return out
+
+
+_LEADING_WORDS = _words("leading going opening")
+
+
+def _outside_complement(toks: Sequence[Tok], j: int, hi: int) -> int | None:
+    """One past "outside" that belongs to the landmark before it, starting at j, or None: "the doors
+    leading outside", "the doorway to the outside", "the round table outside." (at the end of the
+    clause). Human annotators (LAR2R) mark it as part of the landmark; "go outside" (a verb's
+    adverb) is no landmark."""
+    k = j
+    if toks[k].norm in _LEADING_WORDS:
+        k += 1
+    if k < hi and toks[k].norm == "to":
+        k += 1
+        if k < hi and toks[k].norm == "the":
+            k += 1
+    if k >= hi or toks[k].norm != "outside":
+        return None
+    if k == j and k + 1 < hi and toks[k + 1].is_word:
+        return None  # "the doors outside to the patio": where the walk goes next
+    return k + 1
+
+
+#: pronouns that end a landmark's locative complement ("the table behind you", "the wall with holes in it")
+_OBJECT_PRONOUNS = _words("you it them")
+_PRONOUN_PREPS = _words("behind in on of near beside above below under")
+
+
+def _pronoun_complement(toks: Sequence[Tok], j: int, hi: int) -> int | None:
+    """One past "behind you" / "in front of you" / "in it" starting at j, or None.
+
+    The complement locates the landmark relative to the agent or to the landmark itself, and
+    human annotators (LAR2R) mark it as part of the landmark."""
+    k = j
+    if toks[k].norm == "in" and k + 2 < hi and toks[k + 1].norm == "front" and toks[k + 2].norm == "of":
+        k += 2
+    elif toks[k].norm == "front" and k + 1 < hi and toks[k + 1].norm == "of":
+        k += 1  # the "in front" already attached to the phrase
+    if toks[k].norm not in _PRONOUN_PREPS:
+        return None
+    if toks[k].norm == "of" and k == j:
+        return None  # "the top of it" is not a place
+    if k + 1 < hi and toks[k + 1].norm in _OBJECT_PRONOUNS:
+        return k + 2
+    return None
 
 
 def _relative_clause_qualifiers(
@@ -427,6 +481,8 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
         j, multi = j - 2, True
     elif w == "to" and j - 1 >= lo and toks[j - 1].norm in {"next", "close"}:
         j, multi = j - 1, True
+    elif w == "of" and j - 1 >= lo and toks[j - 1].norm == "outside":
+        j, w = j - 1, "outside"  # "stop outside of the office" reads as "outside the office"
     elif w == "from" and j - 1 >= lo and toks[j - 1].norm == "away":
         multi = True  # "walk away from the closet": LAR2R marks "from the closet", "away" is the motion
     relational_side = toks[np.core_lo + (toks[np.core_lo].pos == "DET")].norm in {"left", "right"}

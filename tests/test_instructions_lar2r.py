@@ -1,0 +1,74 @@
+"""Rule-parser landmark conventions checked against instructions written by people (LAR2R).
+
+Each case is a real R2R val_seen instruction with its LAR2R landmark tokens, copied into
+``tests/data/lar2r_val_seen_cases.json`` (sources in ``tests/data/README.md``). A test names the
+landmark span the parser must produce and checks that every word of it is a human-marked landmark
+token, so a rule that drifted from the annotation convention fails here.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from evals import instructions_eval as ev
+from graph.instructions import ObjectConstraint, ParsedInstruction, RuleParser
+
+CASES = Path(__file__).parent / "data" / "lar2r_val_seen_cases.json"
+
+
+@pytest.fixture(scope="module")
+def parser() -> RuleParser:
+    return RuleParser()
+
+
+def _case(path_id: int, index: int) -> tuple[str, frozenset[int]]:
+    for rec in json.loads(CASES.read_text()):
+        if (rec["path_id"], rec["instruction_index"]) == (path_id, index):
+            return rec["instruction"], frozenset(rec["landmark_tokens"])
+    raise KeyError((path_id, index))
+
+
+def _landmarks(parser: RuleParser, path_id: int, index: int) -> tuple[ParsedInstruction, frozenset[int]]:
+    text, gold = _case(path_id, index)
+    return parser.parse(text), gold
+
+
+def _assert_marked(parsed: ParsedInstruction, gold: frozenset[int], span_text: str) -> None:
+    """``span_text`` is one of the parser's landmarks and all its words are LAR2R landmark tokens."""
+    spans = [lm for lm in parsed.landmarks if lm.text == span_text]
+    assert spans, f"{span_text!r} not in {[lm.text for lm in parsed.landmarks]}"
+    tokens = ev.covered_tokens(parsed.instruction, spans)
+    words = {i for i in tokens if ev.is_content(ev.regex_tokens(parsed.instruction)[i].text)}
+    assert words <= gold
+
+
+def test_a_pronoun_complement_belongs_to_its_landmark(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 1242, 2)
+    _assert_marked(parsed, gold, "the large round dining table behind you")
+    table = [c for s in parsed.sub_instructions for c in s.constraints if isinstance(c, ObjectConstraint)]
+    assert table[0].head == "table"  # the complement extends the span, not the object
+    parsed, gold = _landmarks(parser, 6854, 0)
+    _assert_marked(parsed, gold, "the wall with holes in it")
+    # "before you reach ..." is a clause, not a complement
+    before = parser.parse("Stop beside the column before you reach the door.")
+    assert [lm.text for lm in before.landmarks] == ["beside the column", "the door"]
+
+
+def test_what_a_landmark_faces_belongs_to_it(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 4334, 0)
+    _assert_marked(parsed, gold, "in front of the couch facing the doors leading outside")
+    couch = [c for s in parsed.sub_instructions for c in s.constraints if isinstance(c, ObjectConstraint)]
+    assert [c.head for c in couch] == ["couch"]
+
+
+def test_outside_after_a_landmark_belongs_to_it(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 1358, 2)
+    _assert_marked(parsed, gold, "by the round table outside")
+    parsed, gold = _landmarks(parser, 2828, 2)
+    _assert_marked(parsed, gold, "the middle doors leading outside")
+    # "outside" before where the walk goes next is the walk's, and "go outside" names no landmark
+    later = parser.parse("Go through the double doors outside to the patio. Then go outside.")
+    assert [lm.text for lm in later.landmarks] == ["the double doors", "the patio"]
