@@ -54,7 +54,7 @@ def test_a_pronoun_complement_belongs_to_its_landmark(parser: RuleParser) -> Non
     _assert_marked(parsed, gold, "the wall with holes in it")
     # "before you reach ..." is a clause, not a complement
     before = parser.parse("Stop beside the column before you reach the door.")
-    assert [lm.text for lm in before.landmarks] == ["beside the column", "the door"]
+    assert [lm.text for lm in before.landmarks] == ["beside the column"]
 
 
 def test_what_a_landmark_faces_belongs_to_it(parser: RuleParser) -> None:
@@ -72,3 +72,18 @@ def test_outside_after_a_landmark_belongs_to_it(parser: RuleParser) -> None:
     # "outside" before where the walk goes next is the walk's, and "go outside" names no landmark
     later = parser.parse("Go through the double doors outside to the patio. Then go outside.")
     assert [lm.text for lm in later.landmarks] == ["the double doors", "the patio"]
+
+
+def test_a_bound_short_of_which_the_agent_stops_is_no_landmark(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 5104, 2)
+    assert [lm.text for lm in parsed.landmarks] == ["the office", "in the hallway"]
+    # the constraint keeps the rug: the agent needs it to know where to stop
+    heads = [c.head for s in parsed.sub_instructions for c in s.constraints if isinstance(c, ObjectConstraint)]
+    assert heads == ["rug"]
+    parsed, gold = _landmarks(parser, 2034, 1)
+    assert "the chairs" not in [lm.text for lm in parsed.landmarks]
+    _assert_marked(parsed, gold, "the table")
+    _assert_marked(parsed, gold, "the house")
+    # "before" bounds only the phrase it governs
+    two = parser.parse("Walk past the sofa and turn left before entering the kitchen.")
+    assert [lm.text for lm in two.landmarks] == ["the sofa"]

@@ -518,6 +518,22 @@ def _direction_np(toks: Sequence[Tok], j: int, hi: int) -> int | None:
     return None
 
 
+#: words between "before" and the phrase it bounds: "before you reach", "before getting to"
+_BEFORE_FILLERS = _words("you i reach reaching get getting to pass passing hit hitting enter entering the")
+
+
+def _short_of(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
+    """Whether the phrase is where the agent stops or turns *before* arriving ("stop before the
+    rug", "turn left before you reach the kitchen"): a bound it does not reach. Human annotators
+    (LAR2R) mark what the agent reaches or passes as landmarks, and not these; the constraint keeps
+    the phrase (the agent still needs it to know where to stop)."""
+    j = np.lo - 1
+    steps = 0
+    while j >= lo and toks[j].norm in _BEFORE_FILLERS | _PRE_NP_ADVERBS and steps < 4:
+        j, steps = j - 1, steps + 1
+    return j >= lo and toks[j].norm == "before"
+
+
 def _span(text: str, toks: Sequence[Tok], lo: int, hi: int) -> CharSpan:
     start, end = toks[lo].start, toks[hi - 1].end
     return CharSpan(text=text[start:end], start=start, end=end)
@@ -806,7 +822,7 @@ class RuleParser:
         all_landmarks: list[CharSpan] = []
         for lo, hi in ranges:
             nps = noun_phrases(toks, lo, hi)
-            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps]
+            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps if not _short_of(toks, lo, np)]
             constraints = _turns_at_landmarks(
                 text,
                 _directions(text, toks, lo, hi, self.config),
