@@ -78,8 +78,8 @@ def test_a_bound_short_of_which_the_agent_stops_is_no_landmark(parser: RuleParse
     parsed, gold = _landmarks(parser, 5104, 2)
     assert [lm.text for lm in parsed.landmarks] == ["the office", "in the hallway"]
     # the constraint keeps the rug: the agent needs it to know where to stop
-    heads = [c.head for s in parsed.sub_instructions for c in s.constraints if isinstance(c, ObjectConstraint)]
-    assert heads == ["rug"]
+    constraints = [c for s in parsed.sub_instructions for c in s.constraints]
+    assert [c.head for c in constraints if isinstance(c, ObjectConstraint)] == ["rug"]
     parsed, gold = _landmarks(parser, 2034, 1)
     assert "the chairs" not in [lm.text for lm in parsed.landmarks]
     _assert_marked(parsed, gold, "the table")
