@@ -87,3 +87,22 @@ def test_a_bound_short_of_which_the_agent_stops_is_no_landmark(parser: RuleParse
     # "before" bounds only the phrase it governs
     two = parser.parse("Walk past the sofa and turn left before entering the kitchen.")
     assert [lm.text for lm in two.landmarks] == ["the sofa"]
+
+
+def test_the_side_of_an_object_is_its_landmark(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 7280, 0)
+    _assert_marked(parsed, gold, "the left side of the bed")
+    bed = [c for s in parsed.sub_instructions for c in s.constraints if isinstance(c, ObjectConstraint)]
+    assert bed[0].head == "bed" and bed[0].relation == "pass"
+    # "the left side" without an object is a direction
+    assert [lm.text for lm in parser.parse("Walk to the left side and stop.").landmarks] == []
+
+
+def test_a_step_counted_from_the_top_or_bottom_is_one_landmark(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 5614, 0)
+    _assert_marked(parsed, gold, "on the second stair from the bottom")
+    parsed, gold = _landmarks(parser, 1942, 1)
+    _assert_marked(parsed, gold, "on the fourth stair from the top")
+    # a walk away from a landmark stays two phrases
+    away = parser.parse("Walk down the stairs from the kitchen.")
+    assert [lm.text for lm in away.landmarks] == ["the stairs", "the kitchen"]

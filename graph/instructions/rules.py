@@ -256,7 +256,9 @@ def _np_token(toks: Sequence[Tok], i: int, lo: int, hi: int) -> bool:
         # "the left side" (adjective); "the left of the table" (relational); "the left" alone is a direction
         nxt = toks[i + 1] if i + 1 < hi else None
         return nxt is not None and (
-            nxt.norm == "of" or (nxt.pos in _NP_TAIL_POS and nxt.norm not in lx.NON_LANDMARK_HEADS)
+            nxt.norm == "of"
+            or (nxt.pos in _NP_TAIL_POS and nxt.norm not in lx.NON_LANDMARK_HEADS)
+            or (nxt.norm == "side" and i + 2 < hi and toks[i + 2].norm == "of")  # "the left side of the bed"
         )
     if t.text in {"-", "'"} or (t.norm == "s" and i > lo and toks[i - 1].text == "'"):
         return lo < i < hi - 1
@@ -372,6 +374,15 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
             if pronoun_end is not None:
                 ext = pronoun_end
                 continue
+            from_next = toks[j].norm == "from" and k < len(cores) and cores[k][0] == j + 1
+            if (
+                from_next
+                and toks[head].norm in _STAIR_PARTS
+                and toks[cores[k][1] - 1].norm in {"top", "bottom"}
+            ):
+                ext = cores[k][1]  # "the second step from the top": which step, counted from where
+                k += 1
+                continue
             if toks[j].norm not in _ATTACH_PREPS | {"facing"}:
                 break
             jj = j + 1
@@ -399,6 +410,7 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
 
 
 _LEADING_WORDS = _words("leading going opening")
+_STAIR_PARTS = _words("step steps stair stairs")
 
 
 def _outside_complement(toks: Sequence[Tok], j: int, hi: int) -> int | None:
