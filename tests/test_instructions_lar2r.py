@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from evals import instructions_eval as ev
-from graph.instructions import ObjectConstraint, ParsedInstruction, RuleParser
+from graph.instructions import LocationConstraint, ObjectConstraint, ParsedInstruction, RuleParser
 
 CASES = Path(__file__).parent / "data" / "lar2r_val_seen_cases.json"
 
@@ -76,7 +76,7 @@ def test_outside_after_a_landmark_belongs_to_it(parser: RuleParser) -> None:
 
 def test_a_bound_short_of_which_the_agent_stops_is_no_landmark(parser: RuleParser) -> None:
     parsed, gold = _landmarks(parser, 5104, 2)
-    assert [lm.text for lm in parsed.landmarks] == ["the office", "in the hallway"]
+    assert [lm.text for lm in parsed.landmarks] == ["the office"]  # LAR2R marks only that one
     # the constraint keeps the rug: the agent needs it to know where to stop
     constraints = [c for s in parsed.sub_instructions for c in s.constraints]
     assert [c.head for c in constraints if isinstance(c, ObjectConstraint)] == ["rug"]
@@ -106,3 +106,20 @@ def test_a_step_counted_from_the_top_or_bottom_is_one_landmark(parser: RuleParse
     # a walk away from a landmark stays two phrases
     away = parser.parse("Walk down the stairs from the kitchen.")
     assert [lm.text for lm in away.landmarks] == ["the stairs", "the kitchen"]
+
+
+def test_the_region_a_turn_happens_in_is_no_landmark_span(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 4884, 1)
+    texts = [lm.text for lm in parsed.landmarks]
+    assert "in the foyer" not in texts and texts[:2] == ["the massage room", "the hall"]
+    # the location constraint stays: the follower still knows where the turn happens
+    regions = [
+        c.region for s in parsed.sub_instructions for c in s.constraints if isinstance(c, LocationConstraint)
+    ]
+    assert "foyer" in regions
+    parsed, gold = _landmarks(parser, 3250, 2)
+    assert "in the hallway" not in [lm.text for lm in parsed.landmarks]
+    _assert_marked(parsed, gold, "the bedroom straight ahead")
+    # a turn in front of a landmark reaches it; a walk in a region is no turn
+    front = parser.parse("Turn right in front of the sign. Walk in the hallway.")
+    assert [lm.text for lm in front.landmarks] == ["in front of the sign", "the hallway"]

@@ -546,6 +546,21 @@ def _short_of(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
     return j >= lo and toks[j].norm == "before"
 
 
+def _turn_setting(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
+    """Whether the phrase is the region a turn happens in ("make a left in the hallway", "turn
+    right in the foyer"): the agent is already there, so it is the turn's setting, not a landmark
+    to reach, and human annotators (LAR2R) leave it unmarked. The location constraint stays."""
+    p = np.core_lo - 1
+    if p - 1 < lo or toks[p].norm not in {"in", "inside", "within"} or toks[p + 1].norm == "front":
+        return False  # "turn right in front of the sign": the sign is reached
+    q = p - 1
+    while q > lo and toks[q].norm in {"again", "immediately", "slightly", "here", "there"}:
+        q -= 1
+    if toks[q].norm not in {"left", "right"}:
+        return False
+    return any(lx.VERB_FORMS.get(t.norm) in lx.TURN_VERBS for t in toks[max(lo, q - 3) : q])
+
+
 def _span(text: str, toks: Sequence[Tok], lo: int, hi: int) -> CharSpan:
     start, end = toks[lo].start, toks[hi - 1].end
     return CharSpan(text=text[start:end], start=start, end=end)
@@ -834,7 +849,7 @@ class RuleParser:
         all_landmarks: list[CharSpan] = []
         for lo, hi in ranges:
             nps = noun_phrases(toks, lo, hi)
-            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps if not _short_of(toks, lo, np)]
+            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps if not _short_of(toks, lo, np) and not _turn_setting(toks, lo, np)]
             constraints = _turns_at_landmarks(
                 text,
                 _directions(text, toks, lo, hi, self.config),
