@@ -561,6 +561,12 @@ def _turn_setting(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
     return any(lx.VERB_FORMS.get(t.norm) in lx.TURN_VERBS for t in toks[max(lo, q - 3) : q])
 
 
+def _marks_landmark(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
+    """Whether a noun phrase of the step starting at ``lo`` is one of the instruction's landmark
+    spans (every phrase still gives its constraint)."""
+    return not _short_of(toks, lo, np) and not _turn_setting(toks, lo, np)
+
+
 def _span(text: str, toks: Sequence[Tok], lo: int, hi: int) -> CharSpan:
     start, end = toks[lo].start, toks[hi - 1].end
     return CharSpan(text=text[start:end], start=start, end=end)
@@ -849,7 +855,7 @@ class RuleParser:
         all_landmarks: list[CharSpan] = []
         for lo, hi in ranges:
             nps = noun_phrases(toks, lo, hi)
-            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps if not _short_of(toks, lo, np) and not _turn_setting(toks, lo, np)]
+            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps if _marks_landmark(toks, lo, np)]
             constraints = _turns_at_landmarks(
                 text,
                 _directions(text, toks, lo, hi, self.config),
