@@ -123,3 +123,10 @@ def test_the_region_a_turn_happens_in_is_no_landmark_span(parser: RuleParser) ->
     # a turn in front of a landmark reaches it; a walk in a region is no turn
     front = parser.parse("Turn right in front of the sign. Walk in the hallway.")
     assert [lm.text for lm in front.landmarks] == ["in front of the sign", "the hallway"]
+
+
+def test_a_side_with_a_degree_belongs_to_its_landmark(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 2684, 2)
+    _assert_marked(parsed, gold, "the bathroom to your immediate left")
+    far = parser.parse("Enter the doorway on the far right.")
+    assert [lm.text for lm in far.landmarks] == ["the doorway on the far right"]

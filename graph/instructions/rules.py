@@ -521,10 +521,16 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
     return np
 
 
+#: words between "the/your" and a side that say how far to that side
+_SIDE_DEGREES = _words("immediate immediately slight far hard sharp")
+
+
 def _direction_np(toks: Sequence[Tok], j: int, hi: int) -> int | None:
     """End of "the/your left|right" starting at j, or None."""
     if j < hi and toks[j].norm in {"the", "your", "my"}:
         j += 1
+    if j < hi and toks[j].norm in _SIDE_DEGREES:
+        j += 1  # "to your immediate left", "on the far right"
     if j < hi and toks[j].norm in {"left", "right"} and not (j + 1 < hi and toks[j + 1].norm == "of"):
         return j + 1
     return None
