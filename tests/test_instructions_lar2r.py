@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from evals import instructions_eval as ev
+from evals.cli import main
 from graph.instructions import LocationConstraint, ObjectConstraint, ParsedInstruction, RuleParser
 
 CASES = Path(__file__).parent / "data" / "lar2r_val_seen_cases.json"
@@ -130,3 +131,20 @@ def test_a_side_with_a_degree_belongs_to_its_landmark(parser: RuleParser) -> Non
     _assert_marked(parsed, gold, "the bathroom to your immediate left")
     far = parser.parse("Enter the doorway on the far right.")
     assert [lm.text for lm in far.landmarks] == ["the doorway on the far right"]
+
+
+def test_the_tuning_and_held_out_halves_split_by_path_id(capsys: pytest.CaptureFixture[str]) -> None:
+    assert [ev.in_half(p, "even") for p in (0, 1, 2, 711)] == [True, False, True, False]
+    assert [ev.in_half(p, "odd") for p in (0, 1, 2, 711)] == [False, True, False, True]
+    assert all(ev.in_half(p, "all") for p in (0, 1, 711))
+    with pytest.raises(ValueError):
+        ev.in_half(1, "first")
+    data = Path(__file__).parent / "data"
+    args = ["eval", "instructions", "--fgr2r", str(data / "fgr2r_val_seen_2paths.json")]
+    args += ["--lar2r", str(data / "lar2r_val_seen_2paths.json"), "--json"]
+    counts = {}
+    for half in ("all", "even", "odd"):  # both copied paths (5593, 711) are odd
+        assert main([*args, "--paths", half]) == 0
+        result = json.loads(capsys.readouterr().out)
+        counts[half] = (result["fgr2r_instructions"], result["lar2r_instructions"])
+    assert counts == {"all": (6, 6), "even": (0, 0), "odd": (6, 6)}
