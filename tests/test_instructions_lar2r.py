@@ -148,3 +148,11 @@ def test_the_tuning_and_held_out_halves_split_by_path_id(capsys: pytest.CaptureF
         result = json.loads(capsys.readouterr().out)
         counts[half] = (result["fgr2r_instructions"], result["lar2r_instructions"])
     assert counts == {"all": (6, 6), "even": (0, 0), "odd": (6, 6)}
+
+
+def test_a_possessive_stays_inside_its_landmark(parser: RuleParser) -> None:
+    parsed, gold = _landmarks(parser, 4884, 1)
+    _assert_marked(parsed, gold, "near the women's locker room door")
+    objects = [c for s in parsed.sub_instructions for c in s.constraints if isinstance(c, ObjectConstraint)]
+    assert [c.head for c in objects] == ["door"]  # not a landmark "the women" of its own
+    assert "women" in objects[0].attributes

@@ -260,7 +260,7 @@ def _np_token(toks: Sequence[Tok], i: int, lo: int, hi: int) -> bool:
             or (nxt.pos in _NP_TAIL_POS and nxt.norm not in lx.NON_LANDMARK_HEADS)
             or (nxt.norm == "side" and i + 2 < hi and toks[i + 2].norm == "of")  # "the left side of the bed"
         )
-    if t.text in {"-", "'"} or (t.norm == "s" and i > lo and toks[i - 1].text == "'"):
+    if t.text in {"-", "'"} or t.tag == "POS" or (t.norm == "s" and i > lo and toks[i - 1].text == "'"):
         return lo < i < hi - 1
     if t.pos in _NP_POS or t.norm in lx.REGION_NOUNS:
         return True
