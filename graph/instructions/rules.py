@@ -256,9 +256,11 @@ def _np_token(toks: Sequence[Tok], i: int, lo: int, hi: int) -> bool:
         # "the left side" (adjective); "the left of the table" (relational); "the left" alone is a direction
         nxt = toks[i + 1] if i + 1 < hi else None
         return nxt is not None and (
-            nxt.norm == "of" or (nxt.pos in _NP_TAIL_POS and nxt.norm not in lx.NON_LANDMARK_HEADS)
+            nxt.norm == "of"
+            or (nxt.pos in _NP_TAIL_POS and nxt.norm not in lx.NON_LANDMARK_HEADS)
+            or (nxt.norm == "side" and i + 2 < hi and toks[i + 2].norm == "of")  # "the left side of the bed"
         )
-    if t.text in {"-", "'"} or (t.norm == "s" and i > lo and toks[i - 1].text == "'"):
+    if t.text in {"-", "'"} or t.tag == "POS" or (t.norm == "s" and i > lo and toks[i - 1].text == "'"):
         return lo < i < hi - 1
     if t.pos in _NP_POS or t.norm in lx.REGION_NOUNS:
         return True
@@ -364,7 +366,24 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
                 while k < len(cores) and cores[k][0] < ext:
                     k += 1
                 continue
-            if toks[j].norm not in _ATTACH_PREPS:
+            outside_end = _outside_complement(toks, j, hi)
+            if outside_end is not None:
+                ext = outside_end
+                continue
+            pronoun_end = _pronoun_complement(toks, j, hi)
+            if pronoun_end is not None:
+                ext = pronoun_end
+                continue
+            from_next = toks[j].norm == "from" and k < len(cores) and cores[k][0] == j + 1
+            if (
+                from_next
+                and toks[head].norm in _STAIR_PARTS
+                and toks[cores[k][1] - 1].norm in {"top", "bottom"}
+            ):
+                ext = cores[k][1]  # "the second step from the top": which step, counted from where
+                k += 1
+                continue
+            if toks[j].norm not in _ATTACH_PREPS | {"facing"}:
                 break
             jj = j + 1
             if toks[j].norm == "next" and jj < hi and toks[jj].norm == "to":
@@ -388,6 +407,53 @@ def _attach(toks: Sequence[Tok], cores: list[tuple[int, int]], hi: int) -> list[
             continue  # "the end", "the middle" without a complement
         out.append(NounPhrase(a, a, b, head, ext, attr_lo, tuple(attachments)))
     return out
+
+
+_LEADING_WORDS = _words("leading going opening")
+_STAIR_PARTS = _words("step steps stair stairs")
+
+
+def _outside_complement(toks: Sequence[Tok], j: int, hi: int) -> int | None:
+    """One past "outside" that belongs to the landmark before it, starting at j, or None: "the doors
+    leading outside", "the doorway to the outside", "the round table outside." (at the end of the
+    clause). Human annotators (LAR2R) mark it as part of the landmark; "go outside" (a verb's
+    adverb) is no landmark."""
+    k = j
+    if toks[k].norm in _LEADING_WORDS:
+        k += 1
+    if k < hi and toks[k].norm == "to":
+        k += 1
+        if k < hi and toks[k].norm == "the":
+            k += 1
+    if k >= hi or toks[k].norm != "outside":
+        return None
+    if k == j and k + 1 < hi and toks[k + 1].is_word:
+        return None  # "the doors outside to the patio": where the walk goes next
+    return k + 1
+
+
+#: pronouns that end a landmark's locative complement ("the table behind you", "the wall with holes in it")
+_OBJECT_PRONOUNS = _words("you it them")
+_PRONOUN_PREPS = _words("behind in on of near beside above below under")
+
+
+def _pronoun_complement(toks: Sequence[Tok], j: int, hi: int) -> int | None:
+    """One past "behind you" / "in front of you" / "in it" starting at j, or None.
+
+    The complement locates the landmark relative to the agent or to the landmark itself, and
+    human annotators (LAR2R) mark it as part of the landmark."""
+    k = j
+    if toks[k].norm == "in" and k + 2 < hi and toks[k + 1].norm == "front" and toks[k + 2].norm == "of":
+        k += 2
+    elif toks[k].norm == "front" and k + 1 < hi and toks[k + 1].norm == "of":
+        k += 1  # the "in front" already attached to the phrase
+    if toks[k].norm not in _PRONOUN_PREPS:
+        return None
+    if toks[k].norm == "of" and k == j:
+        return None  # "the top of it" is not a place
+    if k + 1 < hi and toks[k + 1].norm in _OBJECT_PRONOUNS:
+        return k + 2
+    return None
 
 
 def _relative_clause_qualifiers(
@@ -427,6 +493,8 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
         j, multi = j - 2, True
     elif w == "to" and j - 1 >= lo and toks[j - 1].norm in {"next", "close"}:
         j, multi = j - 1, True
+    elif w == "of" and j - 1 >= lo and toks[j - 1].norm == "outside":
+        j, w = j - 1, "outside"  # "stop outside of the office" reads as "outside the office"
     elif w == "from" and j - 1 >= lo and toks[j - 1].norm == "away":
         multi = True  # "walk away from the closet": LAR2R marks "from the closet", "away" is the motion
     relational_side = toks[np.core_lo + (toks[np.core_lo].pos == "DET")].norm in {"left", "right"}
@@ -453,13 +521,56 @@ def _with_preposition(toks: Sequence[Tok], np: NounPhrase, lo: int) -> NounPhras
     return np
 
 
+#: words between "the/your" and a side that say how far to that side
+_SIDE_DEGREES = _words("immediate immediately slight far hard sharp")
+
+
 def _direction_np(toks: Sequence[Tok], j: int, hi: int) -> int | None:
     """End of "the/your left|right" starting at j, or None."""
     if j < hi and toks[j].norm in {"the", "your", "my"}:
         j += 1
+    if j < hi and toks[j].norm in _SIDE_DEGREES:
+        j += 1  # "to your immediate left", "on the far right"
     if j < hi and toks[j].norm in {"left", "right"} and not (j + 1 < hi and toks[j + 1].norm == "of"):
         return j + 1
     return None
+
+
+#: words between "before" and the phrase it bounds: "before you reach", "before getting to"
+_BEFORE_FILLERS = _words("you i reach reaching get getting to pass passing hit hitting enter entering the")
+
+
+def _short_of(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
+    """Whether the phrase is where the agent stops or turns *before* arriving ("stop before the
+    rug", "turn left before you reach the kitchen"): a bound it does not reach. Human annotators
+    (LAR2R) mark what the agent reaches or passes as landmarks, and not these; the constraint keeps
+    the phrase (the agent still needs it to know where to stop)."""
+    j = np.lo - 1
+    steps = 0
+    while j >= lo and toks[j].norm in _BEFORE_FILLERS | _PRE_NP_ADVERBS and steps < 4:
+        j, steps = j - 1, steps + 1
+    return j >= lo and toks[j].norm == "before"
+
+
+def _turn_setting(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
+    """Whether the phrase is the region a turn happens in ("make a left in the hallway", "turn
+    right in the foyer"): the agent is already there, so it is the turn's setting, not a landmark
+    to reach, and human annotators (LAR2R) leave it unmarked. The location constraint stays."""
+    p = np.core_lo - 1
+    if p - 1 < lo or toks[p].norm not in {"in", "inside", "within"} or toks[p + 1].norm == "front":
+        return False  # "turn right in front of the sign": the sign is reached
+    q = p - 1
+    while q > lo and toks[q].norm in {"again", "immediately", "slightly", "here", "there"}:
+        q -= 1
+    if toks[q].norm not in {"left", "right"}:
+        return False
+    return any(lx.VERB_FORMS.get(t.norm) in lx.TURN_VERBS for t in toks[max(lo, q - 3) : q])
+
+
+def _marks_landmark(toks: Sequence[Tok], lo: int, np: NounPhrase) -> bool:
+    """Whether a noun phrase of the step starting at ``lo`` is one of the instruction's landmark
+    spans (every phrase still gives its constraint)."""
+    return not _short_of(toks, lo, np) and not _turn_setting(toks, lo, np)
 
 
 def _span(text: str, toks: Sequence[Tok], lo: int, hi: int) -> CharSpan:
@@ -750,7 +861,7 @@ class RuleParser:
         all_landmarks: list[CharSpan] = []
         for lo, hi in ranges:
             nps = noun_phrases(toks, lo, hi)
-            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps]
+            landmarks = [_span(text, toks, np.lo, np.ext_hi) for np in nps if _marks_landmark(toks, lo, np)]
             constraints = _turns_at_landmarks(
                 text,
                 _directions(text, toks, lo, hi, self.config),
