@@ -51,6 +51,8 @@ def _eval_depth(args: argparse.Namespace) -> int:
     from evals.perception_eval import evaluate_depth, print_depth_tables, rendered_episodes
     from graph.config import AgentConfig
 
+    if args.agent_trajectories:
+        return _agent_trajectories(args, "depth")
     config = AgentConfig()
     episodes = list(rendered_episodes(args.split, args.episodes, config, args.max_frames, args.seed))
     result = evaluate_depth(episodes, config)
@@ -67,6 +69,8 @@ def _eval_pose(args: argparse.Namespace) -> int:
     from evals.perception_eval import evaluate_pose, print_pose_table, rendered_episodes
     from graph.config import AgentConfig
 
+    if args.agent_trajectories:
+        return _agent_trajectories(args, "pose")
     config = AgentConfig()
     episodes = list(rendered_episodes(args.split, args.episodes, config, args.max_frames, args.seed))
     result = evaluate_pose(episodes, config, args.out)
@@ -90,6 +94,47 @@ def _perception_options(p: Any) -> None:
     p.add_argument("--max-frames", type=int, default=60, help="frames per episode incl. the 12-heading scan")
     p.add_argument("--seed", type=int, default=0, help="episode generation seed")
     p.add_argument("--json", action="store_true", help="print JSON")
+    g = p.add_argument_group(
+        "agent trajectories",
+        "run the graph agent closed-loop instead of following the expert path: every frame of its own "
+        "path over the whole episode with the errors it sees, no alignment (evals/drift_eval.py); "
+        "--episodes houses x --per-house episodes",
+    )
+    g.add_argument(
+        "--agent-trajectories", action="store_true", help="evaluate on the agent's own trajectories"
+    )
+    g.add_argument("--per-house", type=int, default=1, help="episodes per house (default: %(default)s)")
+    g.add_argument(
+        "--profile",
+        choices=("mono", "hybrid", "oracle"),
+        default="mono",
+        help="perception profile (default: %(default)s)",
+    )
+    g.add_argument(
+        "--set", action="append", metavar="SECTION.KEY=VALUE", help="configuration override; repeatable"
+    )
+    g.add_argument("--series", action="store_true", help="with --json: every frame's drift too")
+
+
+def _agent_trajectories(args: argparse.Namespace, what: str) -> int:
+    import json
+
+    from evals.drift_eval import AgentTrajectories, print_drift, run_agent_trajectories
+
+    run = AgentTrajectories(
+        profile=args.profile,
+        split=args.split,
+        houses=args.episodes,
+        per_house=args.per_house,
+        seed=args.seed,
+        overrides=tuple(args.set or ()),
+    )
+    summary = run_agent_trajectories(run, with_series=args.series)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print_drift(summary, what)
+    return 0
 
 
 def add_depth(eval_sub: Any) -> None:
