@@ -307,14 +307,14 @@ def print_drift(summary: dict[str, Any], what: str) -> None:
         f"fused {100 * m['fused_share']:.0f} %"
     )
     print(
-        f"  {'episode':>8s}{'outcome':>18s}{'k end':>8s}{'|log k| max':>12s}"
+        f"  {'episode':>8s}{'outcome':>21s}{'k end':>8s}{'|log k| max':>12s}"
         f"{'head end':>10s}{'head max':>10s}{'pos end':>9s}"
     )
     for e in summary["per_episode"]:
         k = e["k_end"]
         worst = e["abs_log_k_worst"]
         print(
-            f"  {e['episode_id']:>8d}{e['outcome']:>18s}{'-' if k is None else f'{k:.3f}':>8s}"
+            f"  {e['episode_id']:>8d}{e['outcome']:>21s}{'-' if k is None else f'{k:.3f}':>8s}"
             f"{'-' if worst is None else f'{worst:.3f}':>12s}{e['heading_err_end_deg']:10.1f}"
             f"{e['heading_err_worst_deg']:10.1f}{e['position_err_end_m']:9.2f}"
         )

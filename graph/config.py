@@ -107,6 +107,56 @@ class RegistrationConfig(_Section):
         description="candidate matches farther than this (plus 15 % of their depth) from where the commanded "
         "motion puts them are dropped before RANSAC; not in the paper",
     )
+    # not in the paper: the registered and the commanded motion of a frame are combined by their
+    # uncertainty (graph.perception.registration.fuse_planar); registration sigmas measured on
+    # val_seen expert paths (issue 14: forward steps 0.16 deg / 0.013 m rms, 30 deg turns 1.0 deg /
+    # 0.05 m rms). VLN-CE's actuation is exact; a real base's turn and step noise would go here
+    registration_rotation_sigma_deg: float = Field(
+        0.2, gt=0.0, description="heading std of a registered step; not in the paper"
+    )
+    registration_rotation_sigma_turn_deg: float = Field(
+        0.8, ge=0.0, description="added to it for a registered 30 deg turn (in proportion); not in the paper"
+    )
+    registration_translation_sigma_m: float = Field(
+        0.015, gt=0.0, description="displacement std of a registered step; not in the paper"
+    )
+    registration_translation_sigma_turn_m: float = Field(
+        0.035,
+        ge=0.0,
+        description="added to it for a registered 30 deg turn (in proportion); not in the paper",
+    )
+    command_rotation_sigma_deg: float = Field(
+        0.5, gt=0.0, description="heading std of one commanded action (actuation model); not in the paper"
+    )
+    command_translation_sigma_m: float = Field(
+        0.02,
+        gt=0.0,
+        description="displacement std of one commanded action (actuation model); not in the paper",
+    )
+    # not in the paper: the ground plane of every frame as a measurement of the pose chain's scale
+    # (graph.perception.registration.fuse_log_scale), a Kalman filter on log s
+    ground_scale_sigma: float = Field(
+        0.05, gt=0.0, description="log-scale std of one frame's ground-plane scale; not in the paper"
+    )
+    chain_scale_sigma: float = Field(
+        0.02, gt=0.0, description="log-scale std added by one registration; not in the paper"
+    )
+    frame_scale_sigma: float = Field(
+        0.10,
+        gt=0.0,
+        description="log-scale std added by a frame that did not register (its depth's own scale); ours",
+    )
+    scale_gate_sigmas: float = Field(
+        3.0,
+        gt=0.0,
+        description="a ground scale farther than this many stds from the chain's is not the floor",
+    )
+    ground_below_share_max: float = Field(
+        0.10,
+        ge=0.0,
+        le=1.0,
+        description="a plane with more of the lower rows' points 10 % below it is a furniture top; ours",
+    )
 
 
 class PerceptionConfig(_Section):

@@ -29,6 +29,8 @@ def export_geometry_state(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         "T_cam_to_world": sim3_to_state(odo.T_cam_to_world),
         "T_ref_to_world": sim3_to_state(odo._T_ref_to_world),
         "failures": int(getattr(odo, "_failures", 0)),
+        "log_scale_var": float(getattr(odo, "log_scale_var", 0.0)),
+        "ref_log_scale_var": float(getattr(odo, "_ref_log_scale_var", 0.0)),
         "ref_env_state": prev.get("ref_env_state"),
         "ref_frame_index": prev.get("ref_frame_index"),
     }
@@ -53,6 +55,9 @@ def restore_geometry_state(ctx: RunContext, state: AgentState) -> None:
     odo.T_cam_to_world = sim3_from_state(g["T_cam_to_world"])
     odo._T_ref_to_world = sim3_from_state(g["T_ref_to_world"])
     odo._failures = int(g["failures"])
+    if "log_scale_var" in g:
+        odo.log_scale_var = float(g["log_scale_var"])
+        odo._ref_log_scale_var = float(g["ref_log_scale_var"])
     odo._ref = None
     pipe.pending_actions = [(int(a), bool(c)) for a, c in g.get("pending_actions", [])]
     if g.get("ref_env_state") is None or pipe.geometry is None:

@@ -169,7 +169,8 @@ class GeometryPipeline:
             ok = True
         else:
             record = FrameRecord(obs.rgb, geo, desc, scale)
-            reg = tracing.call("perception.register", self.odometry.step, record, frame_index, prior)
+            ground = self._ground_scale(geo, frame_index, scale)
+            reg = tracing.call("perception.register", self.odometry.step, record, frame_index, prior, ground)
             pose = self.odometry.T_cam_to_world
             ok = reg.ok
         return FrameGeometry(
@@ -185,6 +186,14 @@ class GeometryPipeline:
             registration=reg,
             descriptors=desc,
         )
+
+    def _ground_scale(self, geo: GeometryResult, frame_index: int, working_scale: float) -> float | None:
+        """The pose scale this frame's floor asks for once s0 is fixed (``MetricScale.frame_scale``
+        gives the metres per unit of its raw depth; the pose scales the working unit), else None."""
+        if self.s0 is None:
+            return None
+        s, _ = tracing.call("perception.ground_scale", self.scale_model.frame_scale, geo, frame_index)
+        return None if s is None else s / working_scale
 
     def register_frames(
         self,

@@ -240,6 +240,48 @@ def close_yaw_loop(step_yaws_rad: list[float]) -> list[float]:
     return headings
 
 
+def fuse_planar(
+    T_prev: rust_tools.Sim3,
+    T_reg: rust_tools.Sim3,
+    T_cmd: rust_tools.Sim3,
+    rot_var: tuple[float, float],
+    trans_var: tuple[float, float],
+) -> rust_tools.Sim3:
+    """Inverse-variance combination of two estimates of a level camera's pose that moved from
+    ``T_prev``: the registered one ``T_reg`` and the commanded one ``T_cmd``. Their heading
+    increments (about +y) and their displacements are averaged with weights ``1 / var``
+    (``rot_var = (registered, commanded)`` in rad^2, ``trans_var`` in m^2 per axis): the
+    least-squares estimate of two independent Gaussian measurements of the same motion. The
+    height and the scale are ``T_reg``'s."""
+    w_r, w_c = 1.0 / rot_var[0], 1.0 / rot_var[1]
+    yaw0 = yaw_rad(T_prev.rotation)
+    d_reg = wrap_angle(yaw_rad(T_reg.rotation) - yaw0)
+    d_cmd = wrap_angle(yaw_rad(T_cmd.rotation) - yaw0)
+    yaw = yaw0 + (w_r * d_reg + w_c * d_cmd) / (w_r + w_c)
+    v_r, v_c = 1.0 / trans_var[0], 1.0 / trans_var[1]
+    t0 = np.asarray(T_prev.translation, dtype=np.float64)
+    t_reg = np.asarray(T_reg.translation, dtype=np.float64)
+    t_cmd = np.asarray(T_cmd.translation, dtype=np.float64)
+    t = t0 + (v_r * (t_reg - t0) + v_c * (t_cmd - t0)) / (v_r + v_c)
+    level = yaw_rotation_sim3(yaw, [float(t[0]), float(t_reg[1]), float(t[2])])
+    return rust_tools.Sim3(T_reg.scale, level.quat_xyzw, list(level.translation))
+
+
+def fuse_log_scale(
+    log_pred: float, var_pred: float, log_obs: float, var_obs: float, gate_sigmas: float
+) -> tuple[float, float, bool]:
+    """One Kalman update of the log scale of the pose chain with one frame's ground-plane
+    measurement: ``(log s, variance, accepted)``. A measurement whose innovation is beyond
+    ``gate_sigmas`` standard deviations of ``var_pred + var_obs`` is not the floor (a table top,
+    a seat, a depth spike) and leaves the prediction unchanged."""
+    innovation = log_obs - log_pred
+    s = var_pred + var_obs
+    if innovation * innovation > gate_sigmas * gate_sigmas * s:
+        return log_pred, var_pred, False
+    gain = var_pred / s
+    return log_pred + gain * innovation, (1.0 - gain) * var_pred, True
+
+
 def _sample(img: NDArray[np.generic], uv: NDArray[np.float64]) -> NDArray[np.generic]:
     h, w = img.shape[:2]
     cols = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
@@ -372,6 +414,11 @@ class MonoOdometry:
         self._failures = 0
         self.frames = 0
         self.failed_frames = 0
+        #: variance of log T_cam_to_world.scale (the chain's scale) and of the reference's
+        self.log_scale_var = self.config.registration.ground_scale_sigma**2
+        self._ref_log_scale_var = self.log_scale_var
+        self.ground_accepted = 0
+        self.ground_rejected = 0
 
     def rescale(self, old_scale: float, new_scale: float) -> None:
         """The working unit changes (s0 became known): the world built in the old unit becomes
@@ -406,14 +453,15 @@ class MonoOdometry:
         return T_prev @ local
 
     def _agrees(self, T_cur: rust_tools.Sim3, T_pred: rust_tools.Sim3, prior: MotionPrior) -> str | None:
-        """None if the registered pose agrees with the commanded motion, else why not.
+        """None unless the registered pose is a gross outlier of the commanded motion (wrong matches
+        that agree with each other); within these bounds the two are combined by their uncertainty
+        (:meth:`_fuse_motion`), not accepted or rejected.
 
         Rotation: within ``prior_rotation_gate_deg``. Displacement from the previous pose: for a
-        turn in place at most ``prior_translation_gate_m``; for a step, along the commanded
-        direction (perpendicular part within the same gate) with a length between 1 / r and r
-        times the commanded one, ``r = prior_step_ratio_max``: the working unit is metres only as
-        far as the ground-plane s0 is right, so the length is a weak check (0 after a collision).
-        The gates grow with the number of frames since the reference."""
+        turn in place at most ``prior_step_ratio_max`` times ``prior_translation_gate_m``; for a
+        step, along the commanded direction (perpendicular part within ``prior_translation_gate_m``)
+        with a length between 1 / r and r times the commanded one, ``r = prior_step_ratio_max``
+        (0 after a collision). The gates grow with the number of frames since the reference."""
         reg = self.config.registration
         n = self._failures + 1  # frames since the reference (failures reset together with it)
         rot = rotation_angle_deg(T_cur.rotation.T @ T_pred.rotation)
@@ -424,27 +472,90 @@ class MonoOdometry:
         commanded = T_pred.translation - start
         length = float(np.linalg.norm(commanded))
         gate = reg.prior_translation_gate_m * n
+        r = reg.prior_step_ratio_max
         if length < 1e-9:
             dist = float(np.linalg.norm(moved))
-            return None if dist <= gate else f"moved {dist:.2f} m on a turn in place"
+            return None if dist <= gate * r else f"moved {dist:.2f} m on a turn in place"
         along = float(moved @ commanded) / length
         across = float(np.linalg.norm(moved - along * commanded / length))
-        r = reg.prior_step_ratio_max
         low = 0.0 if prior.translation_slack_m > 0 else length / r
         if across > gate or not low <= along <= (length + prior.translation_slack_m) * r:
             return f"moved {along:.2f} along / {across:.2f} across the commanded {length:.2f} step"
         return None
 
+    def _fuse_motion(
+        self, T_reg: rust_tools.Sim3, T_pred: rust_tools.Sim3, prior: MotionPrior, n_inliers: int
+    ) -> rust_tools.Sim3:
+        """The registered and the commanded pose combined by their variances (:func:`fuse_planar`).
+
+        Registration: ``registration_*_sigma`` plus the ``*_turn`` share in proportion to the
+        commanded rotation (turns register worse than steps: fewer shared features), scaled by
+        ``sqrt(N_min / inliers)``. Command: ``command_*_sigma`` per frame since the reference (the
+        previous pose was dead-reckoned on the commands after a failure), the displacement's
+        widened by the prior's slack (a collided step moved somewhere in [0, forward_m])."""
+        reg = self.config.registration
+        n = self._failures + 1
+        turn_share = rotation_angle_deg(prior.T_cur_to_prev.rotation) / max(
+            self.config.actions.turn_deg, 1e-9
+        )
+        quality = reg.min_inliers / max(n_inliers, reg.min_inliers)
+        rot_reg = math.radians(
+            reg.registration_rotation_sigma_deg + reg.registration_rotation_sigma_turn_deg * turn_share
+        )
+        t_reg = reg.registration_translation_sigma_m + reg.registration_translation_sigma_turn_m * turn_share
+        rot_cmd = math.radians(reg.command_rotation_sigma_deg)
+        t_cmd = reg.command_translation_sigma_m + prior.translation_slack_m
+        return fuse_planar(
+            self.T_cam_to_world,
+            T_reg,
+            T_pred,
+            (rot_reg**2 * quality, n * rot_cmd**2),
+            (t_reg**2 * quality, n * t_cmd**2),
+        )
+
+    def _fuse_ground(self, ground_scale: float | None, registered: bool) -> None:
+        """Updates the scale of ``T_cam_to_world`` with this frame's ground-plane scale (the scale
+        its floor asks for, None when no floor was found): a Kalman filter on log s whose prediction
+        is the chain (the reference's variance plus ``chain_scale_sigma`` for a registered frame;
+        the previous pose's plus ``frame_scale_sigma`` for one that did not register, whose depth
+        has a scale of its own). The camera centre stays; only the scale of its points changes."""
+        reg = self.config.registration
+        T = self.T_cam_to_world
+        if registered:
+            var = self._ref_log_scale_var + reg.chain_scale_sigma**2
+        else:
+            var = self.log_scale_var + reg.frame_scale_sigma**2
+        log_s = math.log(T.scale)
+        if ground_scale is not None and ground_scale > 0.0:
+            log_s, var, ok = fuse_log_scale(
+                log_s, var, math.log(ground_scale), reg.ground_scale_sigma**2, reg.scale_gate_sigmas
+            )
+            self.ground_accepted += int(ok)
+            self.ground_rejected += int(not ok)
+        self.log_scale_var = var
+        self.T_cam_to_world = rust_tools.Sim3(math.exp(log_s), T.quat_xyzw, list(T.translation))
+
+    def _make_reference(self, record: FrameRecord) -> None:
+        self._ref = record
+        self._T_ref_to_world = self.T_cam_to_world
+        self._ref_log_scale_var = self.log_scale_var
+        self._failures = 0
+
     def step(
-        self, record: FrameRecord, frame_index: int, prior: MotionPrior | None = None
+        self,
+        record: FrameRecord,
+        frame_index: int,
+        prior: MotionPrior | None = None,
+        ground_scale: float | None = None,
     ) -> RegistrationResult:
         """Registers ``record`` against the reference frame and updates ``T_cam_to_world``.
 
-        ``prior``: the commanded motion since the previous frame (None if unknown)."""
+        ``prior``: the commanded motion since the previous frame (None if unknown);
+        ``ground_scale``: the ``T_cam_to_world.scale`` this frame's ground plane asks for (camera
+        height / the floor's drop in the record's working unit), None when no floor was found."""
         self.frames += 1
         if self._ref is None:
-            self._ref = record
-            self._T_ref_to_world = self.T_cam_to_world
+            self._make_reference(record)
             return RegistrationResult(True, np.eye(4), 0, 0, 0, "first frame")
         T_pred = None if prior is None else self._predict(prior)
         T_ref_to_cur_prior = None if T_pred is None else T_pred.inverse() @ self._T_ref_to_world
@@ -465,12 +576,14 @@ class MonoOdometry:
             T_cur = self._T_ref_to_world @ T_ref_to_cur.inverse()
             why = None if T_pred is None or prior is None else self._agrees(T_cur, T_pred, prior)
             if why is not None and self._agrees(T_cur, self.T_cam_to_world, MotionPrior(_IDENTITY)) is None:
-                why = None  # the commanded motion did not happen (e.g. the episode had ended)
+                # the commanded motion did not happen (e.g. the episode had ended)
+                why, T_pred, prior = None, self.T_cam_to_world, MotionPrior(_IDENTITY)
             if why is None:
+                if T_pred is not None and prior is not None:
+                    T_cur = self._fuse_motion(T_cur, T_pred, prior, res.n_inliers)
                 self.T_cam_to_world = self._planar(T_cur) if self.config.registration.planar_motion else T_cur
-                self._ref = record
-                self._T_ref_to_world = self.T_cam_to_world
-                self._failures = 0
+                self._fuse_ground(ground_scale, registered=True)
+                self._make_reference(record)
                 return res
             res = RegistrationResult(
                 False, None, res.n_candidates, res.n_filtered, res.n_inliers, why, res.extras
@@ -479,9 +592,9 @@ class MonoOdometry:
         self._failures += 1
         if T_pred is not None:
             self.T_cam_to_world = T_pred  # dead reckoning on the commanded motion; not fused
+        self._fuse_ground(ground_scale, registered=False)
         if self._failures >= self.max_consecutive_failures:
-            # tracking is lost: restart from the current frame at the kept pose
-            self._ref = record
-            self._T_ref_to_world = self.T_cam_to_world
-            self._failures = 0
+            # tracking is lost: restart from the current frame at the kept pose, with the scale its
+            # own floor gave (not the old reference's)
+            self._make_reference(record)
         return res

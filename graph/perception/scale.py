@@ -6,6 +6,10 @@ tau_geo and the confidence percentile. ``rust_tools.fit_ground_plane`` removes t
 points (RANSAC) and fits a confidence-weighted plane; ``rust_tools.scale_from_ground`` turns an
 accepted plane into ``s_t = h_cam / |b_t|``; ``s0`` is the median of at least
 ``min_valid_scale_frames`` valid estimates (``rust_tools.initial_scale``), None until then.
+
+Not in the paper: a plane with many candidates well below it is not the floor (a table top, a
+seat filling the lower rows; :func:`below_share`). The same per-frame estimate is, after s0, a
+measurement of the pose chain's scale on every frame (``graph.perception.registration``).
 """
 
 from __future__ import annotations
@@ -23,6 +27,19 @@ def confidence_floor(confidence: np.ndarray, valid: np.ndarray, tau_geo: float, 
     if vals.size == 0:
         return float("inf")
     return max(tau_geo, float(np.percentile(vals, percentile)))
+
+
+def below_share(points_cam: np.ndarray, inliers: np.ndarray) -> float:
+    """Share of ``points_cam`` (camera frame, y up, level camera) more than 10 % farther below the
+    camera than the median drop of the plane's ``inliers``: the floor is the lowest surface, so a
+    plane with points well below it is a table top or a seat, not the floor."""
+    drop = -points_cam[:, 1]
+    if not inliers.any():
+        return 1.0
+    plane_drop = float(np.median(drop[inliers]))
+    if not plane_drop > 0.0:
+        return 1.0
+    return float(np.mean(drop > 1.1 * plane_drop))
 
 
 class MetricScale:
@@ -60,6 +77,9 @@ class MetricScale:
         )
         if not plane.ok:
             return None, f"ground plane rejected: {plane.reason}"
+        below = below_share(pts, np.asarray(plane.inliers, dtype=bool))
+        if below > reg.ground_below_share_max:
+            return None, f"{100 * below:.0f} % of the ground candidates lie below the plane: not the floor"
         s = rust_tools.scale_from_ground(
             plane, self.config.camera.height_m, scale_min=reg.scale_min, scale_max=reg.scale_max
         )
