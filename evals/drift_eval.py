@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 import rust_tools
 from evals.perception_eval import depth_metrics, summarize
 from graph.config import AgentConfig
-from graph.env import Observation
+from graph.env import FORWARD, TURN_LEFT, TURN_RIGHT, Observation
 from graph.perception.registration import wrap_angle, yaw_rad
 
 #: fused frames whose median k is the episode's k at its end (one frame can be a depth spike)
@@ -55,6 +55,11 @@ class FrameDrift:
     position_err_m: float
     absrel_s0: float | None
     absrel_med: float | None
+    #: the motion commanded since the previous frame: "turn", "forward" or "none"
+    command: str = "none"
+    #: heading error of the frame's own registration against the true relative motion, when it
+    #: registered against the previous frame (degrees; None otherwise)
+    registration_yaw_err_deg: float | None = None
 
 
 def true_camera_pose(env: Any) -> NDArray[np.float64]:
@@ -115,6 +120,7 @@ class DriftRecorder:
         self.own_world = bool(ctx.perception.uses_odometry)
         self.frames: list[FrameDrift] = []
         self._T_start: NDArray[np.float64] | None = None
+        self._prev: tuple[NDArray[np.float64], bool] | None = None  # true pose, registered
         self._process: Callable[..., Any] = self.pipe.process
         self.pipe.process = self.process
 
@@ -122,9 +128,20 @@ class DriftRecorder:
         T_true = true_camera_pose(self.env)
         if self._T_start is None:
             self._T_start = T_true
+        done = [a for a, _ in self.pipe.pending_actions] if actions is None else list(actions)
         out = self._process(obs, frame_index, actions)
         if out.scale_valid and obs.depth_m is not None and out.error is None:
-            self.frames.append(frame_drift(out, obs.depth_m, self.relative(T_true), self.tau_geo))
+            d = frame_drift(out, obs.depth_m, self.relative(T_true), self.tau_geo)
+            command = "turn" if any(a in (TURN_LEFT, TURN_RIGHT) for a in done) else "none"
+            command = "forward" if FORWARD in done else command
+            err = None
+            reg = out.registration
+            first = reg is not None and reg.reason == "first frame"  # a new chain starts here
+            if reg is not None and reg.ok and not first and self._prev is not None and self._prev[1]:
+                T_rel = np.linalg.inv(T_true) @ self._prev[0]  # true prev -> cur
+                err = math.degrees(wrap_angle(yaw_rad(reg.T_prev_to_cur[:3, :3]) - yaw_rad(T_rel[:3, :3])))
+            self.frames.append(replace(d, command=command, registration_yaw_err_deg=err))
+        self._prev = (T_true, bool(out.fusion_ok))
         return out
 
     def relative(self, T_true: NDArray[np.float64]) -> NDArray[np.float64]:

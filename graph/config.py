@@ -110,7 +110,10 @@ class RegistrationConfig(_Section):
     # not in the paper: the registered and the commanded motion of a frame are combined by their
     # uncertainty (graph.perception.registration.fuse_planar); registration sigmas measured on
     # val_seen expert paths (issue 14: forward steps 0.16 deg / 0.013 m rms, 30 deg turns 1.0 deg /
-    # 0.05 m rms). VLN-CE's actuation is exact; a real base's turn and step noise would go here
+    # 0.05 m rms) and on the agent's own (0.18 / 1.16 deg rms, means +0.06 / -0.17 deg: a bias
+    # that a chain of 100 steps turns into 6 deg). VLN-CE's actuation is noiseless (a turn is
+    # exactly 30 deg, a step that did not collide exactly 0.25 m straight on): the command sigmas
+    # are a tenth of a degree and a centimetre; a real base's actuation noise would go here
     registration_rotation_sigma_deg: float = Field(
         0.2, gt=0.0, description="heading std of a registered step; not in the paper"
     )
@@ -126,10 +129,10 @@ class RegistrationConfig(_Section):
         description="added to it for a registered 30 deg turn (in proportion); not in the paper",
     )
     command_rotation_sigma_deg: float = Field(
-        0.5, gt=0.0, description="heading std of one commanded action (actuation model); not in the paper"
+        0.1, gt=0.0, description="heading std of one commanded action (actuation model); not in the paper"
     )
     command_translation_sigma_m: float = Field(
-        0.02,
+        0.01,
         gt=0.0,
         description="displacement std of one commanded action (actuation model); not in the paper",
     )
@@ -424,6 +427,12 @@ class FailureConfig(_Section):
     min_translation_m: float = Field(0.25, ge=0.0, description="translation that counts as progress; ours")
     min_waypoint_progress_m: float = Field(0.2, ge=0.0, description="geodesic progress per window; ours")
     stagnation_threshold: int = Field(6, gt=0, description="counter value that triggers recovery; ours")
+    recovery_progress_m: float = Field(
+        1.0,
+        gt=0.0,
+        description="commanded-path distance from where a recovery succeeded that ends the count of "
+        "consecutive attempts toward R_max; ours",
+    )
 
 
 class FollowingConfig(_Section):

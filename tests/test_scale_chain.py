@@ -188,3 +188,74 @@ def test_without_a_floor_the_scale_is_kept_but_less_certain() -> None:
     odo.step(_blank_record(cfg, 1.0), 1, motion_prior([(TURN_LEFT, False)], cfg), ground_scale=None)
     assert odo.T_cam_to_world.scale == pytest.approx(1.0)
     assert odo.log_scale_var > var0
+
+
+# ---- recovery panorama -------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command_sigma_deg", [0.5, 50.0])
+def test_the_recovery_panorama_is_loop_closed(command_sigma_deg: float) -> None:
+    """A panorama of TURN_LEFTs from a pose along a val_seen path (not the start: navigation has
+    run): after the loop is closed the headings of its frames are within a degree of the truth
+    and no worse than the chained ones, the position is the one before the panorama, and the
+    odometry ends back at the heading it started from. With the commanded turns nearly ignored
+    (sigma 50 deg) the chain drifts by the registrations' errors and the closure removes it."""
+    from evals.datasets.generate import generate_split, quat_xyzw_to_yaw
+    from evals.perception_eval import camera_pose
+    from evals.world.house import house_from_scene_id
+    from evals.world.render import HouseRenderer
+    from graph.env import Observation
+    from graph.perception.descriptor import EmbeddedDescriptor
+    from graph.perception.mono import EmulatedMonoGeometry
+    from graph.perception.pipeline import GeometryPipeline
+
+    base = AgentConfig()
+    reg = base.registration.model_copy(update={"command_rotation_sigma_deg": command_sigma_deg})
+    cfg = base.model_copy(update={"registration": reg})
+    gen = generate_split("val_seen", houses=1, per_house=1, seed=0, config=cfg)
+    ep = gen.episodes[0]
+    gt = gen.ground_truth[ep.episode_id]
+    pos = tuple(float(v) for v in gt.locations[min(6, len(gt.locations) - 1)])
+    yaw0 = quat_xyzw_to_yaw(ep.start_rotation) + 0.4
+    cam = cfg.camera
+    geo = EmulatedMonoGeometry(cfg, ep.episode_id)
+    desc = EmbeddedDescriptor(cfg.backends.descriptor_stride, cfg.backends.descriptor_radius)
+    pipe = GeometryPipeline(cfg, geo, desc)
+    T_true0 = camera_pose(pos, yaw0, cam.height_m)
+    pipe.reset(rust_tools.Sim3.from_matrix(T_true0, 1e-6), episode_seed=ep.episode_id)
+    pipe.s0 = pipe._working_scale = 1.0  # metric, the truth's (the test is about headings)
+    pipe.scan_done = True
+    frames, rgbs, truth = [], [], []
+    with HouseRenderer(
+        house_from_scene_id(ep.scene_id), cam.width_px, cam.height_px, cam.hfov_deg, cam.height_m
+    ) as r:
+        for k in range(cfg.registration.init_headings + 1):
+            yaw = yaw0 + k * math.radians(cfg.actions.turn_deg)
+            f = r.render(pos, yaw, depth=True)
+            out = pipe.process(Observation(rgb=f.rgb, depth_m=f.depth), k, [] if k == 0 else [TURN_LEFT])
+            if k:
+                frames.append(out)
+                rgbs.append(f.rgb)
+                truth.append(yaw)
+    T_before = rust_tools.Sim3.from_matrix(T_true0, 1e-6)
+    chained = [
+        abs(math.degrees(wrap_angle(yaw_rad(f.T_cam_to_world.rotation) - y)))
+        for f, y in zip(frames, truth, strict=True)
+    ]
+    poses = pipe.close_panorama(frames, rgbs, TURN_LEFT, T_before)
+    assert poses is not None
+    closed = [
+        abs(math.degrees(wrap_angle(yaw_rad(T.rotation) - y))) for T, y in zip(poses, truth, strict=True)
+    ]
+    print("chained", np.round(chained, 2), "closed", np.round(closed, 2))
+    if command_sigma_deg > 10:
+        # the heading the panorama ends at (where navigation resumes) and the mean over its frames
+        assert closed[-1] < chained[-1] / 2 and np.mean(closed) < np.mean(chained), (closed, chained)
+    assert max(closed) < 1.5, closed
+    assert np.mean(closed) <= np.mean(chained) + 0.2, (closed, chained)
+    assert all(np.allclose(T.translation, T_before.translation) for T in poses)
+    pipe.apply_correction(frames[-1].T_cam_to_world, poses[-1])
+    assert np.allclose(pipe.odometry.T_cam_to_world.matrix(), poses[-1].matrix(), atol=1e-9)
+    # back at the heading the panorama started from, within the loop's residual
+    assert abs(math.degrees(wrap_angle(yaw_rad(pipe.odometry.T_cam_to_world.rotation) - yaw0))) < 1.5

@@ -2,9 +2,10 @@
 
 recovery_level -> recovery_execute -> recovery_check -> commit_map
 
-Levels are progressive: R1 viewpoint (a panorama at the current pose), R2 semantic reset
-(invalidate the current target hypothesis and rebuild it), R3 redirection (a reachable frontier
-as an intermediate target, keeping the instruction). At most R_max attempts, then unrecoverable.
+Levels are progressive: R1 viewpoint (a panorama at the current pose, loop-closed), R2 semantic
+reset (invalidate the current target hypothesis and rebuild it), R3 redirection (a reachable
+frontier as an intermediate target, keeping the instruction). At most R_max consecutive attempts
+without progress in between, then unrecoverable.
 On success the map, semantic memory and histories stay; the temporary waypoint, pending action and
 stagnation are cleared and perception is forced to refresh.
 """
@@ -21,8 +22,16 @@ import rust_tools
 from graph import tracing
 from graph.context import RunContext
 from graph.env import TURN_LEFT
-from graph.nodes.common import active_sub, commit, execute, pose_xz_yaw
-from graph.nodes.frames import fuse, perceive_or_none
+from graph.nodes.common import (
+    active_sub,
+    body_from_camera,
+    commit,
+    execute,
+    floor_points,
+    pose_xz_yaw,
+    sim3_to_state,
+)
+from graph.nodes.frames import FrameProducts, fuse, perceive_or_none
 from graph.nodes.navigation import (
     advance_constraints,
     geometry_update,
@@ -30,6 +39,7 @@ from graph.nodes.navigation import (
     plan,
     step_evidence,
 )
+from graph.nodes.pipeline_state import export_geometry_state
 from graph.state import AgentState, bounded
 from graph.topology import node
 
@@ -82,7 +92,13 @@ def record_failure(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     emits={"unrecoverable"},
 )
 def recovery_level(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Chooses the next level; beyond R_max attempts the episode is unrecoverable."""
+    """Chooses the next level; beyond R_max attempts the episode is unrecoverable.
+
+    The attempts (and the level) count consecutive recoveries that did not lead to progress: the
+    monitor resets both once the navigation after a successful recovery progressed
+    (``graph.monitor.recovery_progress``), so R_max bounds the attempts of one stuck situation,
+    not of the episode ("if repeated recovery attempts remain unsuccessful, the episode is
+    eventually marked as unrecoverable", paper §Recovery Subgraph)."""
     ctx = runtime.context
     attempts = state["recovery_attempts"] + 1
     if attempts > ctx.config.mapping.r_max:
@@ -94,9 +110,15 @@ def recovery_level(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
 
 
 def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
-    """R1: turn a full circle observing every heading, fusing geometry and semantic evidence."""
+    """R1: turn a full circle observing every heading, then fuse geometry and semantic evidence.
+
+    With our odometry the circle is loop-closed like the initial scan before its frames enter the
+    map (:func:`_close_loop`): the chained turn registrations would otherwise leave the heading
+    after the panorama, and the walls it maps, off by their accumulated error."""
     n = ctx.config.registration.init_headings
     st: dict[str, Any] = dict(state)
+    T_before = ctx.perception.geometry.odometry.T_cam_to_world
+    seen: list[tuple[FrameProducts, Any]] = []
     for _ in range(n):
         if ctx.config.actions.budget_spent(st["step"]):
             break
@@ -131,9 +153,57 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
             # a look-around: its turns are not the instruction's (graph.constraints)
             ev = step_evidence(ctx, cast(AgentState, st), p, scanning=True)
             st.update(advance_constraints(ctx, cast(AgentState, st), ev))
+        seen.append((fp, p))
+    if ctx.perception.uses_odometry:
+        st.update(_close_loop(ctx, st, [fp for fp, _ in seen], T_before))
+    for fp, p in seen:
         fuse(ctx, fp, None if p is None else p.value.value, None if p is None else p.value.confidence)
     ctx.caches["next_obs"] = ctx.step.peek("obs")
     return st
+
+
+def _close_loop(
+    ctx: RunContext, st: dict[str, Any], frames: list[FrameProducts], T_before: rust_tools.Sim3
+) -> dict[str, Any]:
+    """Loop-closes a full panorama (``GeometryPipeline.close_panorama``): its frames are re-posed in
+    place, the odometry moved by the correction of the last one, and the pose, the panorama's
+    pose history entries and the resumable pipeline state updated. Nothing when the circle is
+    incomplete (the budget ended it) or does not close."""
+    pipe = ctx.perception.geometry
+    poses = tracing.call(
+        "perception.close_panorama",
+        pipe.close_panorama,
+        [f.frame for f in frames],
+        [f.obs.rgb for f in frames],
+        TURN_LEFT,
+        T_before,
+    )
+    if poses is None:
+        return {}
+    h = ctx.config.camera.height_m
+    pipe.apply_correction(frames[-1].T_cam_to_world, poses[-1])
+    for f, T in zip(frames, poses, strict=True):
+        repose_frame(ctx, f, T)
+    history = list(st["pose_history"])
+    k = min(len(frames), len(history))
+    for i, f in enumerate(frames[len(frames) - k :]):
+        x, z, yaw = pose_xz_yaw(sim3_to_state(body_from_camera(f.T_cam_to_world, h)))
+        history[len(history) - k + i] = [x, z, yaw]
+    pose = sim3_to_state(body_from_camera(pipe.odometry.T_cam_to_world, h))
+    upd: dict[str, Any] = {"T_body_to_world": pose, "pose_history": history}
+    upd["geometry_state"] = export_geometry_state(ctx, cast(AgentState, {**st, **upd}))
+    return upd
+
+
+def repose_frame(ctx: RunContext, f: FrameProducts, T: rust_tools.Sim3) -> None:
+    """Re-expresses a frame's selected points, floor and pose with the camera pose ``T`` (in place)."""
+    pts = f.frame.points_cam.reshape(-1, 3).astype(np.float64)
+    world = T.apply(pts).reshape(f.points_world.shape).astype(np.float32)
+    world[~f.select] = np.nan
+    f.points_world = world
+    f.T_cam_to_world = T
+    f.floor_y = float(T.translation[1]) - ctx.config.camera.height_m
+    f.floor = floor_points(world, f.select, f.floor_y, ctx.config.mapping.ground_tolerance_m)
 
 
 def _semantic_reset(ctx: RunContext, state: AgentState) -> dict[str, Any]:
@@ -237,6 +307,7 @@ def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[st
         "T_body_to_world",
         "waypoint",
         "waypoint_history",
+        "active_index",
     },
     emits={"retry", "recovered", "budget"},
     writes={
@@ -273,7 +344,11 @@ def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
         "short_term_goal": None,
         "waypoint_progress": [],
         "perception_cache": {**state["perception_cache"], "force": True},
-        "recovery_control": {"frontier": frontier} if frontier is not None else None,
+        # where the count of consecutive attempts may end (graph.monitor.recovery_progress)
+        "recovery_control": {
+            "since": {"step": state["step"], "index": state["active_index"]},
+            **({"frontier": frontier} if frontier is not None else {}),
+        },
     }
 
 

@@ -34,6 +34,7 @@ from graph.perception.registration import (
     register_with_prior,
     wrap_angle,
     yaw_rad,
+    yaw_rotation_sim3,
 )
 from graph.perception.scale import MetricScale
 from graph.perception.types import DescriptorMap, GeometryResult, RegistrationResult
@@ -251,6 +252,43 @@ class GeometryPipeline:
         else:
             last = wrap_angle(yaw_rad(closing.inverse().rotation))
         return close_yaw_loop([*steps, last])
+
+    def close_panorama(
+        self,
+        frames: Sequence[FrameGeometry],
+        rgbs: Sequence[NDArray[np.uint8]],
+        turn_action: int,
+        T_before: rust_tools.Sim3,
+    ) -> list[rust_tools.Sim3] | None:
+        """Loop-closed poses of a panorama in place (the recovery's R1), like the initial scan's.
+
+        ``frames`` were taken one ``turn_action`` apart after the pose ``T_before`` (the first one
+        turn after it, the last back at its heading: a full circle), so the last is one turn before
+        the first. Their headings are :meth:`scan_headings` (relative to the first frame), anchored
+        at the first frame's registered heading; their position is ``T_before``'s (a turn in place
+        does not move the camera) and each keeps its own scale. None when the poses are not ours
+        or the circle is incomplete. After it, :meth:`apply_correction` moves the odometry along."""
+        n = self.config.registration.init_headings
+        if len(frames) != n:
+            return None
+        headings = self.scan_headings(frames, rgbs, turn_action)
+        if headings is None:
+            return None
+        anchor = yaw_rad(frames[0].T_cam_to_world.rotation)
+        t = [float(v) for v in T_before.translation]
+        out = []
+        for f, h in zip(frames, headings, strict=True):
+            level = yaw_rotation_sim3(anchor + h, t)
+            out.append(rust_tools.Sim3(f.T_cam_to_world.scale, level.quat_xyzw, list(level.translation)))
+        return out
+
+    def apply_correction(self, T_old: rust_tools.Sim3, T_new: rust_tools.Sim3) -> None:
+        """Moves the odometry's current and reference poses by the rigid correction that takes the
+        last frame's pose ``T_old`` to ``T_new`` (both with the same scale)."""
+        odo = self.odometry
+        C = T_new @ T_old.inverse()
+        odo.T_cam_to_world = C @ odo.T_cam_to_world
+        odo._T_ref_to_world = C @ odo._T_ref_to_world
 
     def _metric(self, geo: GeometryResult, frame_index: int) -> FrameGeometry:
         if geo.T_cam_to_world is None:
