@@ -109,16 +109,17 @@ class RegistrationConfig(_Section):
     )
     # not in the paper: the registered and the commanded motion of a frame are combined by their
     # uncertainty (graph.perception.registration.fuse_planar); registration sigmas measured on
-    # val_seen expert paths (issue 14: forward steps 0.16 deg / 0.013 m rms, 30 deg turns 1.0 deg /
-    # 0.05 m rms) and on the agent's own (0.18 / 1.16 deg rms, means +0.06 / -0.17 deg: a bias
-    # that a chain of 100 steps turns into 6 deg). VLN-CE's actuation is noiseless (a turn is
+    # val_seen (issue 14) on expert paths (forward steps 0.16 deg / 0.013 m rms, 30 deg turns
+    # 1.0 deg / 0.05 m rms) and on the agent's own (steps 0.24 deg, turns 1.6 deg rms, means +0.07
+    # and -0.17 deg, in some episodes 0.3-0.5 deg per step of one sign: a bias a chain of 100 steps
+    # turns into degrees). VLN-CE's actuation is noiseless (a turn is
     # exactly 30 deg, a step that did not collide exactly 0.25 m straight on): the command sigmas
     # are a tenth of a degree and a centimetre; a real base's actuation noise would go here
     registration_rotation_sigma_deg: float = Field(
-        0.2, gt=0.0, description="heading std of a registered step; not in the paper"
+        0.25, gt=0.0, description="heading std of a registered step; not in the paper"
     )
     registration_rotation_sigma_turn_deg: float = Field(
-        0.8, ge=0.0, description="added to it for a registered 30 deg turn (in proportion); not in the paper"
+        1.35, ge=0.0, description="added to it for a registered 30 deg turn (in proportion); not in the paper"
     )
     registration_translation_sigma_m: float = Field(
         0.015, gt=0.0, description="displacement std of a registered step; not in the paper"

@@ -484,21 +484,22 @@ class MonoOdometry:
         return None
 
     def _fuse_motion(
-        self, T_reg: rust_tools.Sim3, T_pred: rust_tools.Sim3, prior: MotionPrior, n_inliers: int
+        self, T_reg: rust_tools.Sim3, T_pred: rust_tools.Sim3, prior: MotionPrior
     ) -> rust_tools.Sim3:
         """The registered and the commanded pose combined by their variances (:func:`fuse_planar`).
 
         Registration: ``registration_*_sigma`` plus the ``*_turn`` share in proportion to the
-        commanded rotation (turns register worse than steps: fewer shared features), scaled by
-        ``sqrt(N_min / inliers)``. Command: ``command_*_sigma`` per frame since the reference (the
-        previous pose was dead-reckoned on the commands after a failure), the displacement's
-        widened by the prior's slack (a collided step moved somewhere in [0, forward_m])."""
+        commanded rotation (turns register worse than steps: fewer shared features), as measured
+        on the agent's own paths (the inlier count does not tell the error: steps with hundreds
+        of inliers were off by 0.3-0.5 deg of one sign in some episodes). Command:
+        ``command_*_sigma`` per frame since the reference (the previous pose was dead-reckoned on
+        the commands after a failure), the displacement's widened by the prior's slack (a collided
+        step moved somewhere in [0, forward_m])."""
         reg = self.config.registration
         n = self._failures + 1
         turn_share = rotation_angle_deg(prior.T_cur_to_prev.rotation) / max(
             self.config.actions.turn_deg, 1e-9
         )
-        quality = reg.min_inliers / max(n_inliers, reg.min_inliers)
         rot_reg = math.radians(
             reg.registration_rotation_sigma_deg + reg.registration_rotation_sigma_turn_deg * turn_share
         )
@@ -509,8 +510,8 @@ class MonoOdometry:
             self.T_cam_to_world,
             T_reg,
             T_pred,
-            (rot_reg**2 * quality, n * rot_cmd**2),
-            (t_reg**2 * quality, n * t_cmd**2),
+            (rot_reg**2, n * rot_cmd**2),
+            (t_reg**2, n * t_cmd**2),
         )
 
     def _fuse_ground(self, ground_scale: float | None, registered: bool) -> None:
@@ -580,7 +581,7 @@ class MonoOdometry:
                 why, T_pred, prior = None, self.T_cam_to_world, MotionPrior(_IDENTITY)
             if why is None:
                 if T_pred is not None and prior is not None:
-                    T_cur = self._fuse_motion(T_cur, T_pred, prior, res.n_inliers)
+                    T_cur = self._fuse_motion(T_cur, T_pred, prior)
                 self.T_cam_to_world = self._planar(T_cur) if self.config.registration.planar_motion else T_cur
                 self._fuse_ground(ground_scale, registered=True)
                 self._make_reference(record)
