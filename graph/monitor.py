@@ -52,6 +52,29 @@ def ineffective_forward(
     return bad >= cfg.ineffective_forward_count
 
 
+def commanded_path(poses: list[list[float]], actions: list[int], act: ActionConfig) -> list[list[float]]:
+    """The estimated path with every step's length bounded by what its action could move: a
+    FORWARD at most ``forward_m``, a turn nothing. Directions and headings are the estimate's.
+
+    A monocular scale that runs high inflates the estimated steps (0.32-0.44 m for a 0.25 m step
+    was seen), so a path judged on them "moves" more than it did; this path is scale-consistent.
+    Histories are aligned at their ends as in :func:`ineffective_forward`; poses older than the
+    oldest action are left out."""
+    m = min(len(poses), len(actions))
+    if m < 2:
+        return [list(p) for p in poses[-1:]]
+    P, A = poses[-m:], actions[-m:]
+    out = [[float(P[0][0]), float(P[0][1]), float(P[0][2])]]
+    for i in range(m - 1):
+        a, b = P[i], P[i + 1]
+        dx, dz = b[0] - a[0], b[1] - a[1]
+        d = math.hypot(dx, dz)
+        limit = act.forward_m if A[i] == FORWARD else 0.0
+        f = min(1.0, limit / d) if d > 1e-12 else 0.0
+        out.append([out[-1][0] + f * dx, out[-1][1] + f * dz, float(b[2])])
+    return out
+
+
 def spatial_recurrence(poses: list[list[float]], mcfg: MappingConfig, cfg: FailureConfig) -> bool:
     """The current position is within d_cyc,pos of a position visited at least
     ``recurrence_min_gap_steps`` ago, while the agent moved in between (not standing still)."""
@@ -120,13 +143,16 @@ def assess(
 
     ``constraint_progress``: the active constraints advanced this step (counts as progress).
     ``turning_allowed``: an explicit turn constraint is active, so oscillation is not a failure.
+    Ineffective forward motion is judged on the estimated steps (a blocked step registers short);
+    recurrence, oscillation and effective motion on the :func:`commanded_path` (scale-consistent).
     """
+    path = commanded_path(poses, actions, act)
     ineff = ineffective_forward(poses, actions, act, cfg)
-    recur = spatial_recurrence(poses, mcfg, cfg)
-    osc = heading_oscillation(poses, actions, mcfg, cfg) and not turning_allowed
+    recur = spatial_recurrence(path, mcfg, cfg)
+    osc = heading_oscillation(path, actions, mcfg, cfg) and not turning_allowed
     stalled = no_waypoint_progress(waypoint_distances_m, cfg) and not constraint_progress
     negatives = sum((ineff, recur, osc, stalled))
-    moved = len(poses) >= 2 and math.hypot(poses[-1][0] - poses[-2][0], poses[-1][1] - poses[-2][1]) >= (
+    moved = len(path) >= 2 and math.hypot(path[-1][0] - path[-2][0], path[-1][1] - path[-2][1]) >= (
         cfg.min_forward_ratio * act.forward_m
     )
     if negatives:
@@ -134,3 +160,28 @@ def assess(
     elif moved or constraint_progress:
         stagnation = max(0, stagnation - 1)
     return MonitorReport(ineff, recur, osc, stalled, stagnation, stagnation > cfg.stagnation_threshold)
+
+
+def recovery_progress(
+    poses: list[list[float]],
+    actions: list[int],
+    steps_since: int,
+    index_since: int,
+    active_index: int,
+    act: ActionConfig,
+    cfg: FailureConfig,
+) -> bool:
+    """Whether the navigation since the last successful recovery (``steps_since`` steps ago, at
+    sub-instruction ``index_since``) made progress: a later sub-instruction is active, or the
+    :func:`commanded_path` got at least ``recovery_progress_m`` away from where it recovered.
+
+    The paper marks an episode unrecoverable when "repeated recovery attempts remain
+    unsuccessful" and bounds the attempts by R_max: the attempts are counted while they fail one
+    after the other, and a recovery that led to progress ends the count (graph.nodes.recovery)."""
+    if active_index > index_since:
+        return True
+    path = commanded_path(poses, actions, act)
+    if steps_since <= 0 or len(path) < 2:
+        return False
+    start = path[-min(steps_since + 1, len(path))]
+    return math.hypot(path[-1][0] - start[0], path[-1][1] - start[1]) >= cfg.recovery_progress_m

@@ -40,7 +40,7 @@ from graph.instructions.schema import (
     SubInstruction,
     TurnConstraint,
 )
-from graph.monitor import assess
+from graph.monitor import assess, recovery_progress
 from graph.nodes.common import (
     active_sub,
     body_from_camera,
@@ -889,8 +889,9 @@ def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
         "constraint_states",
         "recovery_control",
         "T_body_to_world",
+        "recovery_attempts",
     },
-    writes={"stagnation", "recovery_control"},
+    writes={"stagnation", "recovery_control", "recovery_attempts", "recovery_level"},
     emits={"failure", "budget"},
 )
 def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -916,13 +917,31 @@ def monitor(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
         cfg=ctx.config.failure,
     )
     update: dict[str, Any] = {"stagnation": rep.stagnation}
-    control = state.get("recovery_control") or {}
+    control = dict(state.get("recovery_control") or {})
     frontier = control.get("frontier")
     if frontier is not None:
         x, z, _ = _evidence_base(state)
         if math.hypot(x - frontier[0], z - frontier[1]) <= ctx.config.mapping.d_wp_m * 2:
             # the redirection target is reached: resume semantic planning with fresh perception
-            update["recovery_control"] = None
+            control.pop("frontier")
+            update["recovery_control"] = control or None
+    since = control.get("since")
+    if (
+        since is not None
+        and state["recovery_attempts"] > 0
+        and recovery_progress(
+            state["pose_history"],
+            state["action_history"],
+            state["step"] - int(since["step"]),
+            int(since["index"]),
+            state["active_index"],
+            ctx.config.actions,
+            ctx.config.failure,
+        )
+    ):
+        # the last recovery led to progress: the next failure starts a new count toward R_max
+        control.pop("since")
+        update.update(recovery_attempts=0, recovery_level=0, recovery_control=control or None)
     if rep.failed:
         update["signal"] = "failure"
         update["recovery_control"] = {"events": rep.events}
