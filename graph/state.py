@@ -68,7 +68,8 @@ class AgentState(TypedDict):
     scan_steps: int
     stagnation: int
     recovery_level: int
-    recovery_attempts: int
+    recovery_attempts: int  # consecutive attempts without progress in between (R_max bounds them)
+    recoveries: NotRequired[int]  # every attempt of the episode
     perception_cache: dict[str, Any]
     env_state: dict[str, Any]
     last_outcome: dict[str, Any]
@@ -120,6 +121,7 @@ def initial_state(episode_id: str, instruction: str, seed: int) -> AgentState:
         stagnation=0,
         recovery_level=0,
         recovery_attempts=0,
+        recoveries=0,
         perception_cache={},
         env_state={},
         last_outcome={},

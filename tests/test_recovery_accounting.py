@@ -159,3 +159,4 @@ def test_a_recovery_that_leads_to_progress_ends_the_count() -> None:
         s = _navigate(s, [FORWARD] * 5)
         assert s["recovery_attempts"] == 0 and s["recovery_level"] == 0
         assert "since" not in (s["recovery_control"] or {})
+    assert s["recoveries"] == 2 * CFG.mapping.r_max  # the episode's record counts every attempt

@@ -87,8 +87,8 @@ def record_failure(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
 
 @node(
     "recovery_level",
-    reads={"recovery_attempts", "recovery_level", "recovery_control"},
-    writes={"recovery_level", "recovery_attempts", "outcome", "recovery_control"},
+    reads={"recovery_attempts", "recovery_level", "recovery_control", "recoveries"},
+    writes={"recovery_level", "recovery_attempts", "outcome", "recovery_control", "recoveries"},
     emits={"unrecoverable"},
 )
 def recovery_level(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -106,7 +106,12 @@ def recovery_level(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     level = min(state["recovery_level"], len(LEVELS) - 1)
     control = dict(state.get("recovery_control") or {})
     control["level"] = LEVELS[level]
-    return {"recovery_level": level + 1, "recovery_attempts": attempts, "recovery_control": control}
+    return {
+        "recovery_level": level + 1,
+        "recovery_attempts": attempts,
+        "recovery_control": control,
+        "recoveries": state.get("recoveries", 0) + 1,
+    }
 
 
 def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:

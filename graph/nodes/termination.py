@@ -53,6 +53,7 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         "active_index",
         "constraint_states",
         "recovery_attempts",
+        "recoveries",
     },
     writes={"done", "record", "env_state", "action_history", "pending_action"},
 )
@@ -78,7 +79,8 @@ def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
         ),
         "sub_instructions": n,
         "sub_outcomes": [t.get("outcome") for t in state["constraint_states"]],
-        "recovery_attempts": state["recovery_attempts"],
+        # every recovery of the episode (recovery_attempts only counts the last run without progress)
+        "recovery_attempts": state.get("recoveries", state["recovery_attempts"]),
         "final_pose_xz_yaw": [x, z, yaw],
         "target_distance_m": None if tgt is None else math.hypot(x - tgt[0], z - tgt[1]),
         "metrics": ctx.env.metrics(),
