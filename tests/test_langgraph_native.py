@@ -87,7 +87,7 @@ def test_plain_langgraph_time_travel_replays_exactly(tmp_path: Path, reference: 
             agent.config("t-fork"), {**mid.values, "signal": "failure"}, as_node="navigation"
         )
         out = agent.graph.invoke(None, forked, context=agent.context)
-    assert out["done"] and out["recovery_attempts"] >= 1
+    assert out["done"] and out["recoveries"] >= 1  # recovery_attempts may have been reset by progress
     assert out["action_history"][:2] == reference[:2]
 
 

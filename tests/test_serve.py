@@ -107,4 +107,4 @@ def test_sdk_runs_streams_reads_history_and_forks(server: str) -> None:
     out = client.runs.wait(tid, "lgvln", input=None, checkpoint_id=forked["checkpoint"]["checkpoint_id"])
     assert isinstance(out, dict) and out["done"] is True
     assert out["action_history"][:2] == final["action_history"][:2], "the fork shares the steps before it"
-    assert out["recovery_attempts"] >= 1, "the forked episode went through recovery"
+    assert out["recoveries"] >= 1, "the forked episode went through recovery"
