@@ -188,9 +188,18 @@ class EmulatedDepthConfig(_Section):
     )
     noise_sigma: float = Field(0.005, ge=0.0, description="per-pixel multiplicative noise std")
     conf_edge_rel: float = Field(
-        0.02, gt=0.0, description="relative deviation from the 5x5 mean halving confidence"
+        0.03,
+        gt=0.0,
+        description="relative excess of the predicted inverse depth's gradient over its 7x7 minimum halving "
+        "confidence",
     )
-    conf_far_m: float = Field(10.0, gt=0.0, description="range halving confidence, metres")
+    conf_far_rel: float = Field(
+        4.0, gt=0.0, description="range, in medians of the frame's predicted depth, halving confidence"
+    )
+    conf_image_weight: float = Field(0.2, ge=0.0, le=1.0, description="confidence drop on strong image edges")
+    conf_noise_sigma: float = Field(
+        0.25, ge=0.0, description="log-std of the smooth, per-frame miscalibration of the confidence"
+    )
 
 
 class BackendsConfig(_Section):

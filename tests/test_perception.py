@@ -182,12 +182,20 @@ def test_emulated_depth_is_seeded_scale_free_and_structurally_close() -> None:
 def test_emulated_confidence_low_at_edges_far_and_on_blank_frames() -> None:
     gt = _room_depth()
     model = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=1)
-    _, conf, valid = model.predict(gt, _textured(4), 0)
-    assert conf[45, 30] < 0.5 * conf[45, 40]  # the box's left edge vs its face
+    d_hat, conf, valid = model.predict(gt, _textured(4), 0)
+    # the mixed depths of the smoothed box edge (between 2 m and 4 m) vs the box's face
+    assert conf[45, 29] < 0.3 * conf[45, 40] and conf[45, 30] < 0.3 * conf[45, 40]
+    k = model.frame_scale(0)
+    mixed = valid & (d_hat > 1.2 * 2.0 * k) & (d_hat < 0.8 * 4.0 * k)
+    mixed[:, 36:44] = False  # the box's face and the floor's continuum of depths are not mixed
+    mixed[:32] = mixed[58:] = False
+    assert mixed.sum() > 20 and np.median(conf[mixed]) < 0.25 * np.median(conf[valid])
+    # a floor seen at grazing angles is a plane: it keeps its confidence away from edges
+    assert np.median(conf[75:90, 55:90]) > 0.5
     far = gt.copy()
-    far[:] = 30.0
+    far[:, :30] = 30.0  # far relative to the frame's median depth
     _, conf_far, _ = model.predict(far, _textured(4), 0)
-    assert conf_far.mean() < 0.2 * conf[valid].mean()
+    assert conf_far[5:40, 5:25].mean() < 0.3 * conf_far[5:40, 60:90].mean()
     _, conf_black, _ = model.predict(gt, np.zeros((96, 96, 3), np.uint8), 0)
     assert not conf_black.any()
     bad = gt.copy()
@@ -197,6 +205,20 @@ def test_emulated_confidence_low_at_edges_far_and_on_blank_frames() -> None:
     assert not v[:20].any() and not c[:20].any() and not d[:20].any() and np.isfinite(d).all()
     d, c, v = model.predict(np.full((8, 8), np.nan, np.float32), None, 0)
     assert not v.any() and not d.any()
+
+
+def test_emulated_confidence_knows_only_the_prediction_and_the_image() -> None:
+    """The confidence is a function of the predicted depth, the image and seeded noise: not of the
+    simulator depth, and not of the prediction's unknown scale."""
+    gt = _room_depth()
+    rgb = _textured(4)
+    model = EmulatedMonoDepth(CFG.backends.emulated_depth, episode_seed=2)
+    d_hat, conf, valid = model.predict(gt, rgb, 3)
+    np.testing.assert_array_equal(conf, model.confidence(d_hat, valid, rgb, 3))
+    np.testing.assert_allclose(model.confidence(3.0 * d_hat, valid, rgb, 3), conf, atol=1e-4)
+    assert conf.min() >= 0.0 and conf.max() <= 1.0 and not conf[~valid].any()
+    # a learned head's miscalibration: different frames, different noise on the same prediction
+    assert not np.allclose(model.confidence(d_hat, valid, rgb, 4), conf)
 
 
 def test_ground_plane_scale_recovers_the_unknown_unit() -> None:

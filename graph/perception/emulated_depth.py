@@ -25,11 +25,27 @@ For frame ``t`` of an episode with seed ``e``, with ``d`` the simulator depth in
    (``drift_rho``, stationary std ``drift_sigma``) plus, with probability ``spike_prob``, a severe
    jump ``N(spike_log_mean, spike_log_std)`` (the right-skewed tail of AbsRel_s0).
 
-Confidence in [0, 1]: ``c = 1 / (1 + (e / conf_edge_rel)^2) * 1 / (1 + (d / conf_far_m)^2)`` with
-``e = |d - box5(d)| / d`` the relative deviation from the local 5x5 mean (zero on planes, large at
-occluding edges),
-times a frame factor ``min(1, std(gray) / 4)`` that drives it to zero on a black or constant
-image (where a real network has nothing to go on). Invalid simulator depth (NaN, inf, <= 0)
+Confidence in [0, 1], from what a depth network's confidence head could know: its own predicted
+depth ``d_hat`` and the image, never the simulator depth (VGGT-like edge artefacts: the mixed depths
+step 1 leaves at an occluding edge get LOW confidence because the predicted depth has a
+discontinuity there)::
+
+    c = c_edge * c_image * c_range * n * frame
+
+- ``c_edge = 1 / (1 + (e / conf_edge_rel)^2)`` with ``e = (|grad u| - min_7x7 |grad u|) / u`` and
+  ``u = 1 / d_hat`` the predicted inverse depth: on a plane ``u`` is affine in the pixel
+  coordinates, so its gradient is constant and ``e`` vanishes (floors at grazing angles keep their
+  confidence); across a smoothed occluding edge the gradient peaks over a few pixels, so the band
+  of mixed depths (and the pixels next to invalid ones) is low;
+- ``c_image = 1 - conf_image_weight * min(1, |grad gray| / 32)``: a mild drop on strong image
+  edges, where a network's depth is least sure;
+- ``c_range = 1 / (1 + (d_hat / (conf_far_rel * median(d_hat)))^2)``: the range relative to the
+  frame's median predicted depth (a network knows its depth only up to its unknown unit);
+- ``n = exp(conf_noise_sigma z)``, ``z`` a smooth unit-variance field (bicubic from a 6 x 6 grid)
+  drawn per frame: the miscalibration of a learned head;
+- ``frame = min(1, std(gray) / 4)``: zero on a black or constant image (nothing to go on).
+
+All terms are invariant to the scale of ``d_hat``. Invalid simulator depth (NaN, inf, <= 0)
 gives invalid output pixels with zero confidence. Every draw comes from
 ``numpy.random.default_rng([e, t, k])``, so a frame is reproducible from (episode seed, index).
 """
@@ -191,30 +207,28 @@ class EmulatedMonoDepth:
         depth_hat = (d3 * self.frame_scale(frame_index)).astype(np.float32)
         depth_hat = np.where(valid & (depth_hat > 0), depth_hat, 0.0).astype(np.float32)
         valid = valid & (depth_hat > 0)
-        conf = self._confidence(d, d1, valid, rgb)
+        conf = self.confidence(depth_hat, valid, rgb, frame_index)
         return depth_hat, conf, valid
 
-    def _confidence(
+    def confidence(
         self,
-        d: NDArray[np.float32],
-        d1: NDArray[np.float32],
+        depth_hat: NDArray[np.floating],
         valid: NDArray[np.bool_],
         rgb: NDArray[np.uint8] | None,
+        frame_index: int,
     ) -> NDArray[np.float32]:
+        """The confidence of the module docs: a function of the predicted depth, the image and the
+        frame's seeded noise only (scale-free in ``depth_hat``)."""
         c = self.config
-        # depth discontinuities: relative deviation of the true depth from its 5x5 mean (near zero
-        # on planes, where depth varies smoothly, large across an occluding edge)
-        dz = np.where(valid, d, 0.0).astype(np.float32)
-        local = cv2.blur(dz, (5, 5))
-        count = cv2.blur(valid.astype(np.float32), (5, 5))
-        local = np.where(count > 0, local / np.maximum(count, 1e-6), 0.0)
-        rel = np.abs(dz - local) / np.maximum(dz, 1e-3)
-        # pixels next to invalid ones are edges too
-        near_invalid = cv2.dilate((~valid).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-        rel = np.where(near_invalid, np.inf, rel)
-        c_edge = 1.0 / (1.0 + (rel / c.conf_edge_rel) ** 2)
-        c_far = 1.0 / (1.0 + (np.where(valid, d, np.inf) / c.conf_far_m) ** 2)
-        frame = 1.0
+        valid = valid & np.isfinite(depth_hat) & (depth_hat > 0)
+        h, w = valid.shape
+        if not valid.any():
+            return np.zeros((h, w), np.float32)
+        d = np.where(valid, depth_hat, 0.0).astype(np.float32)
+        c_edge = _edge_confidence(d, valid, c.conf_edge_rel)
+        med = float(np.median(d[valid]))
+        c_range = 1.0 / (1.0 + (d / (c.conf_far_rel * med)) ** 2)
+        frame, c_image = 1.0, np.ones((h, w), np.float32)
         if rgb is not None:
             gray = (
                 np.asarray(rgb, dtype=np.float32).mean(axis=-1)
@@ -222,5 +236,39 @@ class EmulatedMonoDepth:
                 else np.asarray(rgb, np.float32)
             )
             frame = float(min(1.0, gray.std() / 4.0))
-        conf = np.where(valid, c_edge * c_far * frame, 0.0)
-        return np.nan_to_num(conf, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
+            gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+            gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+            grad = np.sqrt(gx * gx + gy * gy)
+            c_image = 1.0 - c.conf_image_weight * np.minimum(1.0, grad / IMAGE_EDGE_GRAY)
+        rng = np.random.default_rng([self.episode_seed, frame_index, 5])
+        grid = rng.standard_normal((NOISE_CELLS, NOISE_CELLS)).astype(np.float32)
+        z = cv2.resize(grid, (w, h), interpolation=cv2.INTER_CUBIC)
+        noise = np.exp(c.conf_noise_sigma * z)
+        conf = np.where(valid, c_edge * c_image * c_range * noise * frame, 0.0)
+        out: NDArray[np.float32] = np.clip(
+            np.nan_to_num(conf, nan=0.0, posinf=0.0, neginf=0.0), 0.0, 1.0
+        ).astype(np.float32)
+        return out
+
+
+#: image gradient (gray levels per pixel, Sobel / 8) at which ``c_image`` reaches its floor
+IMAGE_EDGE_GRAY = 32.0
+#: grid cells per side of the smooth confidence noise field
+NOISE_CELLS = 6
+
+
+def _edge_confidence(
+    d: NDArray[np.float32], valid: NDArray[np.bool_], edge_rel: float
+) -> NDArray[np.float32]:
+    """``c_edge`` of the module docs from the predicted depth ``d`` (0 where invalid)."""
+    u = np.where(valid, 1.0 / np.maximum(d, 1e-6), 0.0).astype(np.float32)
+    gx = cv2.Sobel(u, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+    gy = cv2.Sobel(u, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+    g = np.sqrt(gx * gx + gy * gy)
+    g_min = cv2.erode(g, np.ones((7, 7), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    e = (g - g_min) / np.maximum(u, 1e-6)
+    # pixels next to invalid ones are edges too
+    near_invalid = cv2.dilate((~valid).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    c_edge = 1.0 / (1.0 + (e / edge_rel) ** 2)
+    out: NDArray[np.float32] = np.where(near_invalid | ~valid, 0.0, c_edge).astype(np.float32)
+    return out
