@@ -11,7 +11,14 @@ from numpy.typing import NDArray
 
 import rust_tools
 from graph.config import AgentConfig
-from graph.nodes.frames import MAX_FLOOR_RESCALE, FrameProducts, _needs_floor_check, floor_rescale, fuse
+from graph.nodes.frames import (
+    MAX_FLOOR_RESCALE,
+    FrameProducts,
+    _needs_floor_check,
+    floor_rescale,
+    fuse,
+    fusion_select,
+)
 
 H = W = 224
 F = (W / 2) / np.tan(np.radians(45.0))  # hfov 90 deg
@@ -124,3 +131,18 @@ def test_an_unchecked_frame_is_not_fused() -> None:
     fp.scale_checked = True
     assert fuse(ctx, fp, None, None)["fused"] is True
     assert ctx.world_map.calls == 1
+
+
+def test_fusion_keeps_far_low_confidence_points_above_the_bound() -> None:
+    """Selection is an absolute confidence floor, not a per-frame quantile: with confidence falling
+    with range, the far pixels above tau_geo are all kept (they weigh less in the map)."""
+    tau = AgentConfig().registration.tau_geo
+    depth = np.tile(np.linspace(0.5, 9.0, W, dtype=np.float32), (H, 1))
+    conf = (1.0 / (1.0 + (depth / 4.0) ** 2)).astype(np.float32)
+    valid = np.ones((H, W), bool)
+    valid[:, :3] = False
+    sel = fusion_select(depth, valid, conf, tau)
+    assert np.array_equal(sel, valid & (conf >= tau))
+    assert sel[:, -1].all() and conf[0, -1] < np.percentile(conf, 25)  # the far column stays
+    depth[0, 10] = np.nan
+    assert not fusion_select(depth, valid, conf, tau)[0, 10]

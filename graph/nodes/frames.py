@@ -54,16 +54,22 @@ def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_inde
     return tracing.call("graph.world_points", _world_points, ctx, obs, frame)
 
 
+def fusion_select(
+    depth: NDArray[np.floating], valid: NDArray[np.bool_], confidence: NDArray[np.floating], tau_geo: float
+) -> NDArray[np.bool_]:
+    """The pixels fused into the map: valid depth with confidence at least ``tau_geo``, the paper's
+    low-confidence filter as an absolute bound. No per-frame quantile: far and floor points, whose
+    confidence is lower, stay and weigh less (the map fuses with the confidence as weight)."""
+    d = np.asarray(depth)
+    out: NDArray[np.bool_] = valid & np.isfinite(d) & (d > 0) & (np.asarray(confidence) >= tau_geo)
+    return out
+
+
 def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProducts:
     cfg = ctx.config
     T = frame.T_cam_to_world
     conf = frame.confidence
-    valid = frame.valid & np.isfinite(frame.depth) & (frame.depth > 0)
-    select = valid & (conf >= cfg.registration.tau_geo)
-    if select.any():
-        cut = float(np.percentile(conf[select], cfg.registration.confidence_percentile))
-        if cut > cfg.registration.tau_geo:
-            select &= conf >= cut
+    select = fusion_select(frame.depth, frame.valid, conf, cfg.registration.tau_geo)
     pts = frame.points_cam.reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(frame.points_cam.shape).astype(np.float32)
     world[~select] = np.nan
