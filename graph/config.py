@@ -319,6 +319,27 @@ class MappingConfig(_Section):
     occ_hit_logodds: float = Field(
         0.85, gt=0.0, description="l_obs of an obstacle hit (eq. log_odds_update); not in the paper"
     )
+    occ_miss_logodds: float = Field(
+        0.4,
+        ge=0.0,
+        description="log-odds removed from a cell a ray crossed towards a farther hit (free-space evidence, "
+        "rust_tools GlobalMap.integrate_pixels); ours: the paper keeps free space in traversability only",
+    )
+    occ_free_clamp: float = Field(
+        2.0, gt=0.0, description="free-space log-odds saturate at -occ_free_clamp; ours"
+    )
+    free_margin_rel: float = Field(
+        0.1,
+        ge=0.0,
+        lt=1.0,
+        description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
+    )
+    depth_jump_rel: float = Field(
+        0.06,
+        gt=0.0,
+        description="pixels whose inverse-depth gradient exceeds its 7x7 minimum by this share of the "
+        "inverse depth sit on a depth discontinuity (mixed, flying depths) and are not fused; ours",
+    )
     blind_zone_m: float = Field(
         1.3,
         ge=0.0,

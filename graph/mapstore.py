@@ -75,6 +75,9 @@ def new_map(config: AgentConfig, feature_dim: int = 0) -> rust_tools.GlobalMap:
         obstacle_min_m=m.obstacle_min_m,
         obstacle_max_m=m.obstacle_max_m,
         occ_hit_logodds=m.occ_hit_logodds,
+        occ_miss_logodds=m.occ_miss_logodds,
+        occ_free_clamp=m.occ_free_clamp,
+        free_margin_rel=m.free_margin_rel,
     )
 
 

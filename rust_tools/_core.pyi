@@ -446,6 +446,9 @@ class GlobalMap:
         obstacle_min_m: float = 0.15,
         obstacle_max_m: float = 1.60,
         occ_hit_logodds: float = 0.85,
+        occ_miss_logodds: float = 0.4,
+        occ_free_clamp: float = 2.0,
+        free_margin_rel: float = 0.1,
     ) -> GlobalMap: ...
     @property
     def resolution_m(self) -> float:
@@ -491,6 +494,7 @@ class GlobalMap:
         value_confidence: NDArray[np.float32] | NDArray[np.float64] | None = None,
         floor: NDArray[np.bool_] | None = None,
         floor_disk: tuple[float, float, int, float] | None = None,
+        ray_origin_xz: tuple[float, float] | None = None,
     ) -> dict[str, int]:
         """Selects and fuses one frame given on its pixel grid.
 
@@ -503,7 +507,12 @@ class GlobalMap:
         ``max(confidence, 1e-3)``. ``floor_disk = (center_x_m, center_z_m, radius_cells,
         confidence)`` then adds one floor point at ``floor_y`` on each cell centre ``(a, b)`` cells
         from the centre with ``a^2 + b^2 <= radius_cells^2`` (a along x outer, b along z inner),
-        value 0. Returns the counts of ``integrate``. GIL released.
+        value 0. With ``ray_origin_xz`` (the camera centre's world x, z) every selected band point
+        ends a free-space ray: the cells a 2-D line from the origin's cell crosses before
+        ``(1 - free_margin_rel) * range - 1`` cells, with no obstacle hit this frame, get
+        ``-occ_miss_logodds * min(1, weight)`` in the decayed log-odds update (clamped to
+        ``[-occ_free_clamp, occ_clamp]``), their other layers untouched; the disk casts none.
+        Returns the counts of ``integrate`` and ``cells_freed``. GIL released.
         """
     def mark_blocked_motion(
         self,

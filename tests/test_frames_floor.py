@@ -5,6 +5,7 @@ from __future__ import annotations
 from types import SimpleNamespace
 from typing import Any, cast
 
+import cv2
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -146,3 +147,74 @@ def test_fusion_keeps_far_low_confidence_points_above_the_bound() -> None:
     assert sel[:, -1].all() and conf[0, -1] < np.percentile(conf, 25)  # the far column stays
     depth[0, 10] = np.nan
     assert not fusion_select(depth, valid, conf, tau)[0, 10]
+
+
+def _map_ctx(cfg: AgentConfig) -> Any:
+    from graph.mapstore import new_map
+
+    return SimpleNamespace(config=cfg, world_map=new_map(cfg))
+
+
+def _occupied(ctx: Any, x: float, z: float) -> bool:
+    win = ctx.world_map.local_window((x, z), 8)
+    cell = win.world_to_window(x, z)
+    return bool(win.occupied[cell])
+
+
+def test_a_phantom_obstacle_fades_and_a_real_wall_stays() -> None:
+    """Flying pixels fused once leave a phantom obstacle; later frames that see the far wall
+    through it clear it with their free-space rays, while the wall seen every frame stays."""
+    cfg = AgentConfig()
+    world, select, conf, T = _scene(cfg, 1.0)  # camera at (1, h, -2) facing -z, wall 6 m ahead
+    frame = SimpleNamespace(confidence=conf)
+    phantom = world.copy()
+    rays = _rays()[H // 2 - 20 : H // 2 - 10, W // 2 - 5 : W // 2 + 5]
+    c = np.asarray(T.translation, np.float32)
+    phantom[H // 2 - 20 : H // 2 - 10, W // 2 - 5 : W // 2 + 5] = c + 3.0 * rays.astype(np.float32)
+    px, pz = 1.0, -5.0  # 3 m ahead of the camera
+    wx, wz = 1.2, -8.0  # the wall (x = 1.0 falls between two pixel columns at 6 m)
+    ctx = _map_ctx(cfg)
+    fuse(ctx, FrameProducts(cast(Any, None), frame, T, phantom, select, select, 0.0, True), None, None)
+    assert _occupied(ctx, px, pz)
+    for _ in range(4):
+        out = fuse(
+            ctx, FrameProducts(cast(Any, None), frame, T, world, select, select, 0.0, True), None, None
+        )
+        assert out["cells_freed"] > 0
+    assert not _occupied(ctx, px, pz)
+    assert _occupied(ctx, wx, wz)
+    win = ctx.world_map.local_window((px, pz), 8)
+    assert win.occupancy_logodds[win.world_to_window(px, pz)] < 0.0  # now evidence of free space
+    # without the rays (the map before free-space evidence) the phantom would stay for good
+    m = _map_ctx(cfg).world_map
+    for pts in [phantom] + [world] * 4:
+        m.integrate_pixels(pts, conf, select, 0.0)
+    assert m.local_window((px, pz), 8).occupied[m.local_window((px, pz), 8).world_to_window(px, pz)]
+
+
+def test_depth_jumps_flag_mixed_edges_not_planes() -> None:
+    from graph.nodes.frames import depth_jumps
+
+    jump = AgentConfig().mapping.depth_jump_rel
+    cfg = AgentConfig()
+    h = cfg.camera.height_m
+    down = -_rays()[..., 1]
+    # a floor seen at grazing angles (rows below the horizon) and a far wall: planes only
+    depth = np.minimum(np.where(down > 1e-6, h / np.maximum(down, 1e-6), 6.0), 6.0).astype(np.float32)
+    valid = np.ones((H, W), bool)
+    floor_rows = slice(H // 2 + 25, H - 4)  # floor nearer than the wall
+    assert not depth_jumps(depth, valid, jump)[floor_rows, 4:-4].any()
+    assert not depth_jumps(depth, valid, jump)[10 : H // 2 - 10, 4:-4].any()
+    # a box at 2 m in front of the wall, its edge smoothed as a network's: the mixed band is flagged
+    box = depth.copy()
+    box[40:100, 60:120] = 2.0
+    smooth = cv2.GaussianBlur(box, (0, 0), 1.5)
+    flags = depth_jumps(smooth, valid, jump)
+    mixed = (smooth > 2.4) & (smooth < 5.0)
+    mixed[:, :55] = mixed[:, 125:] = False
+    mixed[:35] = mixed[105:] = False
+    assert flags[mixed].mean() > 0.9
+    assert not flags[50:90, 70:110].any()  # the box's face
+    # next to invalid pixels: flagged
+    valid[0:5] = False
+    assert depth_jumps(depth, valid, jump)[5].all()

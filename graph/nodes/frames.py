@@ -55,13 +55,38 @@ def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_inde
 
 
 def fusion_select(
-    depth: NDArray[np.floating], valid: NDArray[np.bool_], confidence: NDArray[np.floating], tau_geo: float
+    depth: NDArray[np.floating],
+    valid: NDArray[np.bool_],
+    confidence: NDArray[np.floating],
+    tau_geo: float,
+    jump_rel: float | None = None,
 ) -> NDArray[np.bool_]:
     """The pixels fused into the map: valid depth with confidence at least ``tau_geo``, the paper's
     low-confidence filter as an absolute bound. No per-frame quantile: far and floor points, whose
-    confidence is lower, stay and weigh less (the map fuses with the confidence as weight)."""
+    confidence is lower, stay and weigh less (the map fuses with the confidence as weight). With
+    ``jump_rel``, pixels on a depth discontinuity (:func:`depth_jumps`) are left out too."""
     d = np.asarray(depth)
-    out: NDArray[np.bool_] = valid & np.isfinite(d) & (d > 0) & (np.asarray(confidence) >= tau_geo)
+    ok = valid & np.isfinite(d) & (d > 0)
+    out: NDArray[np.bool_] = ok & (np.asarray(confidence) >= tau_geo)
+    if jump_rel is not None and out.any():
+        out &= ~depth_jumps(d, ok, jump_rel)
+    return out
+
+
+def depth_jumps(depth: NDArray[np.floating], valid: NDArray[np.bool_], jump_rel: float) -> NDArray[np.bool_]:
+    """Pixels at a depth discontinuity, where a network's depth mixes foreground and background
+    (flying pixels): the gradient of the inverse depth ``u = 1 / d`` exceeds its smallest value in
+    the 7x7 neighbourhood by more than ``jump_rel * u``. On a plane ``u`` is affine in the pixel
+    coordinates, its gradient constant: floors and walls at grazing angles are not jumps. Pixels
+    next to invalid ones count as jumps (their neighbourhood is unknown)."""
+    v = valid & np.isfinite(depth) & (depth > 0)
+    u = np.where(v, 1.0 / np.maximum(np.nan_to_num(depth, nan=1.0), 1e-6), 0.0).astype(np.float32)
+    gx = cv2.Sobel(u, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+    gy = cv2.Sobel(u, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
+    g = np.sqrt(gx * gx + gy * gy)
+    g_min = cv2.erode(g, np.ones((7, 7), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    near_invalid = cv2.dilate((~v).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    out: NDArray[np.bool_] = v & ((g - g_min > jump_rel * u) | near_invalid)
     return out
 
 
@@ -69,7 +94,9 @@ def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProduct
     cfg = ctx.config
     T = frame.T_cam_to_world
     conf = frame.confidence
-    select = fusion_select(frame.depth, frame.valid, conf, cfg.registration.tau_geo)
+    select = fusion_select(
+        frame.depth, frame.valid, conf, cfg.registration.tau_geo, cfg.mapping.depth_jump_rel
+    )
     pts = frame.points_cam.reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(frame.points_cam.shape).astype(np.float32)
     world[~select] = np.nan
@@ -193,7 +220,8 @@ def blind_zone_disk(ctx: RunContext, fp: FrameProducts) -> tuple[float, float, i
 
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
     """Integrates the frame's selected points (semantic values on its floor points) and the blind
-    zone disk into the global map: one Rust call, which does the selection too. A frame whose
+    zone disk into the global map: one Rust call, which does the selection too; the selected
+    points cast free-space rays from the camera centre (phantom obstacles fade), the disk none. A frame whose
     depth scale could not be checked against the floor (``scale_checked``) is not fused: its
     walls and floor may be off by the drift of a monocular scale (tens of percent)."""
     if not fp.usable or not fp.scale_checked:
@@ -210,6 +238,7 @@ def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32
         value_confidence=value_conf if with_values else None,
         floor=fp.floor if with_values else None,
         floor_disk=blind_zone_disk(ctx, fp),
+        ray_origin_xz=(float(fp.T_cam_to_world.translation[0]), float(fp.T_cam_to_world.translation[2])),
     )
     return {"fused": True, **dict(stats)}
 

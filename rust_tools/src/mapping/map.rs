@@ -8,7 +8,10 @@
 //! Layers, per cell:
 //! - `trav`: traversability evidence, the confidence-weighted count of ground-supported points;
 //! - `occ`: occupancy log-odds `l_t = lambda_occ l_{t-1} + l_obs` (eq. log_odds_update), applied
-//!   to every cell observed in a frame, so stale obstacles fade as the cell is re-observed free;
+//!   to every cell observed in a frame; with a ray origin ([`GlobalMap::integrate_flat_rays`]),
+//!   the cells a pixel's ray crosses before its hit take negative `l_obs` (free-space evidence),
+//!   so phantom obstacles from flying pixels fade when seen through (ours: the paper keeps free
+//!   space in `trav` only, and its obstacles never clear);
 //! - `explored`: 1 once any point fell in the cell; `count`: frames that observed the cell;
 //! - `value`, `value_conf`: confidence-weighted mean semantic value and its accumulated weight;
 //! - `feature` (D per cell), `feature_conf`: confidence-weighted mean feature, re-normalised to
@@ -93,8 +96,17 @@ pub struct MapParams {
     pub lambda_occ: f32,
     /// Log-odds added by one confident obstacle observation of a cell.
     pub occ_hit_logodds: f32,
-    /// Log-odds are clamped to `[-occ_clamp, occ_clamp]`.
+    /// Log-odds are clamped to `[-occ_free_clamp, occ_clamp]`.
     pub occ_clamp: f32,
+    /// Log-odds removed from a cell that a ray crossed towards a farther hit, times the ray's
+    /// weight `min(1, w)` (free-space evidence, see [`GlobalMap::integrate_flat_rays`]).
+    pub occ_miss_logodds: f32,
+    /// Lower clamp magnitude of the log-odds: free space saturates there, so a newly seen obstacle
+    /// needs a bounded number of hits.
+    pub occ_free_clamp: f32,
+    /// A ray clears the cells nearer than `(1 - free_margin_rel) * range - 1 cell`: the last
+    /// stretch before its hit is left alone, it lies within the depth's own error.
+    pub free_margin_rel: f32,
     pub bands: HeightBands,
 }
 
@@ -107,6 +119,9 @@ impl Default for MapParams {
             lambda_occ: 0.98,
             occ_hit_logodds: 0.85,
             occ_clamp: 10.0,
+            occ_miss_logodds: 0.4,
+            occ_free_clamp: 2.0,
+            free_margin_rel: 0.1,
             bands: HeightBands::default(),
         }
     }
@@ -125,6 +140,19 @@ impl MapParams {
         pos("resolution_m", self.resolution_m)?;
         pos("occ_hit_logodds", self.occ_hit_logodds)?;
         pos("occ_clamp", self.occ_clamp)?;
+        pos("occ_free_clamp", self.occ_free_clamp)?;
+        if !(self.occ_miss_logodds.is_finite() && self.occ_miss_logodds >= 0.0) {
+            return Err(ToolError::value(format!(
+                "occ_miss_logodds must be finite and >= 0, got {}",
+                self.occ_miss_logodds
+            )));
+        }
+        if !(0.0..1.0).contains(&self.free_margin_rel) {
+            return Err(ToolError::value(format!(
+                "free_margin_rel must be in [0, 1), got {}",
+                self.free_margin_rel
+            )));
+        }
         if !(self.lambda_occ > 0.0 && self.lambda_occ <= 1.0) {
             return Err(ToolError::value(format!("lambda_occ must be in (0, 1], got {}", self.lambda_occ)));
         }
@@ -190,7 +218,30 @@ struct CellAcc {
     feature_w: f32,
     /// start of this cell's feature sum in the frame's feature buffer
     feature_at: u32,
+    /// weight of this frame's ray-casting points ending in the cell
+    ray_w: f32,
     any: bool,
+}
+
+/// One frame's free-space evidence: the largest ray weight per crossed cell on a dense grid
+/// (`origin` is the global cell of grid index 0) and the crossed cells in order.
+#[derive(Debug, Default)]
+struct FreeGrid {
+    origin: (i64, i64),
+    width: usize,
+    height: usize,
+    grid: Vec<f32>,
+    touched: Vec<((i64, i64), f32)>,
+}
+
+impl FreeGrid {
+    fn get(&self, cell: (i64, i64)) -> f32 {
+        let (r, c) = (cell.0 - self.origin.0, cell.1 - self.origin.1);
+        if r < 0 || c < 0 || r as usize >= self.height || c as usize >= self.width {
+            return 0.0;
+        }
+        self.grid[r as usize * self.width + c as usize]
+    }
 }
 
 /// What one frame did to the map.
@@ -202,7 +253,20 @@ pub struct IntegrateStats {
     /// Points in a height band whose cell lies beyond [`MAX_CELL_INDEX`]: dropped, never placed.
     pub points_out_of_range: usize,
     pub cells_updated: usize,
+    /// Cells given free-space evidence by this frame's rays (no obstacle hit in them this frame).
+    pub cells_freed: usize,
 }
+
+/// Where a frame's rays start: the camera centre's world `(x, z)`; points `0..count` of the frame
+/// cast rays (later points, e.g. a prior floor disk the camera cannot see, do not).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RaySource {
+    pub origin_xz: [f32; 2],
+    pub count: usize,
+}
+
+/// Longest ray, in cells (20 m at 5 cm): farther hits clear only up to this distance.
+pub const MAX_RAY_CELLS: i64 = 400;
 
 /// Largest `|row|` or `|col|` of a map cell (2^30: 53 687 km at 5 cm). Tile keys stay far inside
 /// `i32` and cell arithmetic inside `i64`; a world point beyond it has no cell (it is dropped and
@@ -252,6 +316,9 @@ pub struct PixelFrame<'a> {
     /// `(N,)` the pixels to fuse.
     pub select: &'a [bool],
     pub floor_values: Option<FloorValues<'a>>,
+    /// The camera centre's world `(x, z)`: with it, the selected pixels cast free-space rays
+    /// ([`GlobalMap::integrate_flat_rays`]); the floor disk never does.
+    pub origin_xz: Option<[f32; 2]>,
 }
 
 /// A prior disk of floor points, one at each cell centre within `radius_cells` of a centre cell
@@ -387,6 +454,32 @@ impl GlobalMap {
         floor_y: f32,
         sem: Semantics<'_>,
     ) -> ToolResult<IntegrateStats> {
+        self.integrate_flat_rays(points_xyz, confidence, floor_y, sem, None)
+    }
+
+    /// [`GlobalMap::integrate_flat`] with free-space evidence along rays: every band point `i <
+    /// rays.count` ends a ray from the camera at `rays.origin_xz`. Per frame, each ray's end cell
+    /// gets weight `w = min(1, sum of its ray points' confidences)`; a 2-D Bresenham line from the
+    /// origin's cell to the end cell gives the cells it crosses, and those nearer than
+    /// `(1 - free_margin_rel) * range - 1` cells (`range` the end cell's distance, capped at
+    /// [`MAX_RAY_CELLS`]) get the largest `w` of the rays crossing them. A crossed cell with no
+    /// obstacle hit this frame then takes `l_obs = -occ_miss_logodds * w` in the decayed update of
+    /// eq. log_odds_update (clamped to `[-occ_free_clamp, occ_clamp]`); its other layers are
+    /// untouched (a ray passes above the floor, it is not traversability evidence). Cells with an
+    /// obstacle hit this frame take only the hit: a frame never clears what it sees.
+    pub fn integrate_flat_rays(
+        &mut self,
+        points_xyz: &[f32],
+        confidence: &[f32],
+        floor_y: f32,
+        sem: Semantics<'_>,
+        rays: Option<RaySource>,
+    ) -> ToolResult<IntegrateStats> {
+        if let Some(r) = rays {
+            if !r.origin_xz.iter().all(|v| v.is_finite()) {
+                return Err(ToolError::value("ray origin must be finite"));
+            }
+        }
         if points_xyz.len() % 3 != 0 {
             return Err(ToolError::shape(format!(
                 "points must have shape (N, 3), got {} numbers",
@@ -463,6 +556,9 @@ impl GlobalMap {
             let acc = &mut cells[slot as usize].1;
             let w = confidence[i];
             acc.any = true;
+            if rays.is_some_and(|r| i < r.count) {
+                acc.ray_w += w;
+            }
             if ground {
                 acc.ground_w += w;
                 stats.points_ground += 1;
@@ -487,9 +583,16 @@ impl GlobalMap {
             }
         }
 
-        // 2. fuse into the tiles
+        // 2. free space along the rays, on a dense grid over the rays' bounding box
+        let free = match rays {
+            Some(r) => self.trace_rays(r, &cells),
+            None => FreeGrid::default(),
+        };
+
+        // 3. fuse into the tiles
         let (lambda, hit, clamp) =
             (self.params.lambda_occ, self.params.occ_hit_logodds, self.params.occ_clamp);
+        let (miss, free_clamp) = (self.params.occ_miss_logodds, self.params.occ_free_clamp);
         for (cell, acc) in &cells {
             if !acc.any {
                 continue;
@@ -497,8 +600,16 @@ impl GlobalMap {
             let (key, k) = self.split(cell.0, cell.1);
             let tile = self.tile_mut(key);
             tile.trav[k] += acc.ground_w;
-            let l_obs = hit * acc.obstacle_w.min(1.0);
-            tile.occ[k] = (lambda * tile.occ[k] + l_obs).clamp(-clamp, clamp);
+            let l_obs = if acc.obstacle_w > 0.0 {
+                hit * acc.obstacle_w.min(1.0)
+            } else {
+                let w = free.get(*cell);
+                if w > 0.0 {
+                    stats.cells_freed += 1;
+                }
+                -miss * w
+            };
+            tile.occ[k] = (lambda * tile.occ[k] + l_obs).clamp(-free_clamp, clamp);
             tile.explored[k] = 1;
             tile.count[k] = tile.count[k].saturating_add(1);
             if acc.value_w > 0.0 {
@@ -523,7 +634,98 @@ impl GlobalMap {
             }
             stats.cells_updated += 1;
         }
+        // crossed cells where no point fell: occupancy only
+        for &(cell, w) in &free.touched {
+            if index.contains_key(&cell) {
+                continue;
+            }
+            let (key, k) = self.split(cell.0, cell.1);
+            let tile = self.tile_mut(key);
+            tile.occ[k] = (lambda * tile.occ[k] - miss * w).clamp(-free_clamp, clamp);
+            stats.cells_freed += 1;
+        }
         Ok(stats)
+    }
+
+    /// The cells this frame's rays cross and their largest ray weight (see
+    /// [`GlobalMap::integrate_flat_rays`]).
+    fn trace_rays(&self, rays: RaySource, cells: &[((i64, i64), CellAcc)]) -> FreeGrid {
+        let inv_r = 1.0 / self.params.resolution_m as f64;
+        let (Some(o_row), Some(o_col)) =
+            (cell_index(rays.origin_xz[1] as f64 * inv_r), cell_index(rays.origin_xz[0] as f64 * inv_r))
+        else {
+            return FreeGrid::default();
+        };
+        let keep = 1.0 - self.params.free_margin_rel as f64;
+        // the clipped end of every ray (relative to the origin cell) and its weight
+        let mut ends: Vec<(i64, i64, i64, f32)> = Vec::new();
+        let (mut lo_r, mut hi_r, mut lo_c, mut hi_c) = (0i64, 0i64, 0i64, 0i64);
+        for (cell, acc) in cells {
+            if acc.ray_w <= 0.0 {
+                continue;
+            }
+            let (dr, dc) = (cell.0 - o_row, cell.1 - o_col);
+            let range = ((dr * dr + dc * dc) as f64).sqrt();
+            let limit = (keep * range.min(MAX_RAY_CELLS as f64) - 1.0).floor() as i64;
+            if limit <= 0 {
+                continue;
+            }
+            let (er, ec) = if range > MAX_RAY_CELLS as f64 {
+                let f = MAX_RAY_CELLS as f64 / range;
+                ((dr as f64 * f).round() as i64, (dc as f64 * f).round() as i64)
+            } else {
+                (dr, dc)
+            };
+            lo_r = lo_r.min(er);
+            hi_r = hi_r.max(er);
+            lo_c = lo_c.min(ec);
+            hi_c = hi_c.max(ec);
+            ends.push((er, ec, limit * limit, acc.ray_w.min(1.0)));
+        }
+        if ends.is_empty() {
+            return FreeGrid::default();
+        }
+        let (h, w) = ((hi_r - lo_r + 1) as usize, (hi_c - lo_c + 1) as usize);
+        let mut grid = vec![0.0f32; h * w];
+        let mut order: Vec<u32> = Vec::new();
+        for &(er, ec, limit2, wt) in &ends {
+            // Bresenham from (0, 0) to (er, ec), stopping at the clearing limit
+            let (adr, adc) = (er.abs(), ec.abs());
+            let (sr, sc) = (er.signum(), ec.signum());
+            let (mut r, mut c) = (0i64, 0i64);
+            let mut err = adc - adr;
+            loop {
+                if r * r + c * c >= limit2 || (r == er && c == ec) {
+                    break;
+                }
+                let at = (r - lo_r) as usize * w + (c - lo_c) as usize;
+                if grid[at] == 0.0 {
+                    order.push(at as u32);
+                }
+                if wt > grid[at] {
+                    grid[at] = wt;
+                }
+                let e2 = 2 * err;
+                if e2 > -adr {
+                    err -= adr;
+                    c += sc;
+                }
+                if e2 < adc {
+                    err += adc;
+                    r += sr;
+                }
+            }
+        }
+        let touched = order
+            .iter()
+            .map(|&at| {
+                let at = at as usize;
+                let (r, c) = ((at / w) as i64 + lo_r + o_row, (at % w) as i64 + lo_c + o_col);
+                ((r, c), grid[at])
+            })
+            .filter(|&(_, wt)| wt > 0.0)
+            .collect();
+        FreeGrid { origin: (o_row + lo_r, o_col + lo_c), width: w, height: h, grid, touched }
     }
 
     /// Selects and fuses one frame given on its pixel grid, then a prior floor disk: the points
@@ -531,7 +733,8 @@ impl GlobalMap {
     /// floor pixels carry their value and weigh `max(confidence * value_confidence,`
     /// [`MIN_VALUE_WEIGHT`]`)`, other selected pixels carry value 0 (no semantic value there)
     /// and weigh `max(confidence, MIN_VALUE_WEIGHT)`; then the `disk` points at height
-    /// `floor_y` with value 0. Exactly [`GlobalMap::integrate_flat`] of those points.
+    /// `floor_y` with value 0. Exactly [`GlobalMap::integrate_flat_rays`] of those points, the
+    /// selected pixels casting rays from `frame.origin_xz` when given (the disk never does).
     pub fn integrate_pixels(
         &mut self,
         frame: PixelFrame<'_>,
@@ -605,7 +808,8 @@ impl GlobalMap {
             }
         }
         let sem = Semantics { values: vals.as_deref(), features: None };
-        self.integrate_flat(&pts, &conf, floor_y, sem)
+        let rays = frame.origin_xz.map(|origin_xz| RaySource { origin_xz, count: k });
+        self.integrate_flat_rays(&pts, &conf, floor_y, sem, rays)
     }
 
     /// Motion-consistency mark (paper §Global BEV map): a forward command from `start_xz` with
@@ -1035,6 +1239,141 @@ mod tests {
         assert!((l2 - 0.98 * 0.85).abs() < 1e-6);
     }
 
+    /// Log-odds of the cell holding world `(x, z)` (0 when never touched).
+    fn occ_at(m: &GlobalMap, x: f64, z: f64) -> f32 {
+        let (r, c) = m.world_to_cell(x, z).unwrap();
+        let (key, k) = m.split(r, c);
+        m.tile(key).map_or(0.0, |t| t.occ[k])
+    }
+
+    fn rays_from(x: f32, z: f32, count: usize) -> Option<RaySource> {
+        Some(RaySource { origin_xz: [x, z], count })
+    }
+
+    /// A wall of obstacle points at x = `wall_x` (z in [-0.5, 0.5]), 1 m above the floor.
+    fn wall(wall_x: f32) -> Vec<f32> {
+        (0..21).flat_map(|i| [wall_x, 1.0, -0.5 + 0.05 * i as f32]).collect()
+    }
+
+    #[test]
+    fn a_phantom_is_cleared_by_rays_through_it_and_a_real_wall_stays() {
+        let mut m = map(0);
+        // a flying pixel once leaves a phantom obstacle 2 m ahead
+        m.integrate(&[[2.0, 0.8, 0.0]], &[1.0], 0.0, Semantics::default()).unwrap();
+        assert!(occ_at(&m, 2.0, 0.0) > 0.0);
+        // later frames see the wall at 4 m through it
+        let pts = wall(4.0);
+        let conf = vec![1.0; pts.len() / 3];
+        for frame in 0..4 {
+            let s = m
+                .integrate_flat_rays(&pts, &conf, 0.0, Semantics::default(), rays_from(0.0, 0.0, conf.len()))
+                .unwrap();
+            assert!(s.cells_freed > 0);
+            if frame == 3 {
+                assert!(occ_at(&m, 2.0, 0.0) < 0.0, "the phantom fades: {}", occ_at(&m, 2.0, 0.0));
+            }
+        }
+        // the wall, seen every frame, is occupied; free space before it, nothing behind it
+        assert!(occ_at(&m, 4.0, 0.0) > 2.0);
+        assert!(occ_at(&m, 1.0, 0.0) < 0.0 && occ_at(&m, 0.0, 0.0) < 0.0);
+        assert_eq!(occ_at(&m, 5.0, 0.0), 0.0);
+        // the last stretch before the hit lies within the depth's error: untouched
+        assert_eq!(occ_at(&m, 3.85, 0.0), 0.0);
+        // free space only touches occupancy
+        let (r, c) = m.world_to_cell(1.0, 0.0).unwrap();
+        let (key, k) = m.split(r, c);
+        let t = m.tile(key).unwrap();
+        assert_eq!((t.trav[k], t.explored[k], t.count[k]), (0.0, 0, 0));
+    }
+
+    #[test]
+    fn free_space_saturates_and_a_hit_in_the_frame_is_never_cleared() {
+        let mut m = map(0);
+        let mut pts = wall(4.0);
+        pts.extend_from_slice(&[2.0, 0.5, 0.0]); // a chair in front of the wall, seen this frame
+        let conf = vec![1.0; pts.len() / 3];
+        for _ in 0..50 {
+            m.integrate_flat_rays(&pts, &conf, 0.0, Semantics::default(), rays_from(0.0, 0.0, conf.len()))
+                .unwrap();
+        }
+        assert!(occ_at(&m, 2.0, 0.0) > 0.0, "seen in every frame, never cleared");
+        let free = occ_at(&m, 1.0, 0.0);
+        assert!((free + m.params().occ_free_clamp).abs() < 1e-6, "clamped at -occ_free_clamp: {free}");
+        // low-confidence rays clear less
+        let mut a = map(0);
+        let mut b = map(0);
+        let p = wall(4.0);
+        let n = p.len() / 3;
+        a.integrate_flat_rays(&p, &vec![1.0; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, n)).unwrap();
+        b.integrate_flat_rays(&p, &vec![0.01; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, n)).unwrap();
+        assert!(occ_at(&a, 1.0, 0.0) < occ_at(&b, 1.0, 0.0) && occ_at(&b, 1.0, 0.0) < 0.0);
+        // points after `count` (a prior floor disk) cast no ray
+        let mut c = map(0);
+        let s = c
+            .integrate_flat_rays(&p, &vec![1.0; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, 0))
+            .unwrap();
+        assert_eq!(s.cells_freed, 0);
+        assert_eq!(occ_at(&c, 1.0, 0.0), 0.0);
+    }
+
+    #[test]
+    fn far_rays_are_capped_and_bad_origins_refused() {
+        let mut m = map(0);
+        let far = [1000.0f32, 1.0, 0.0];
+        let s =
+            m.integrate_flat_rays(&far, &[1.0], 0.0, Semantics::default(), rays_from(0.0, 0.0, 1)).unwrap();
+        let r = m.params().resolution_m as f64;
+        assert!(s.cells_freed as i64 <= MAX_RAY_CELLS);
+        assert!(occ_at(&m, 0.5 * MAX_RAY_CELLS as f64 * r, 0.0) < 0.0);
+        assert_eq!(occ_at(&m, 1.1 * MAX_RAY_CELLS as f64 * r, 0.0), 0.0);
+        let bad = m.integrate_flat_rays(&far, &[1.0], 0.0, Semantics::default(), rays_from(f32::NAN, 0.0, 1));
+        assert!(bad.is_err());
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// Every cell a frame's rays free lies on a ray, nearer the origin than the ray's hit by
+        /// the margin, holds no hit of the frame; the hits themselves only gain.
+        #[test]
+        fn rays_free_only_cells_before_their_hits(
+            ox in -3.0f32..3.0, oz in -3.0f32..3.0,
+            ends in proptest::collection::vec((-6.0f32..6.0, -6.0f32..6.0, 0.2f32..1.5), 1..12),
+        ) {
+            let mut m = map(0);
+            let pts: Vec<f32> = ends.iter().flat_map(|&(x, z, y)| [x, y, z]).collect();
+            let n = ends.len();
+            let conf = vec![1.0; n];
+            m.integrate_flat_rays(&pts, &conf, 0.0, Semantics::default(), rays_from(ox, oz, n)).unwrap();
+            let o = m.world_to_cell(ox as f64, oz as f64).unwrap();
+            let hits: Vec<(i64, i64)> =
+                ends.iter().map(|&(x, z, _)| m.world_to_cell(x as f64, z as f64).unwrap()).collect();
+            for key in m.tile_keys() {
+                let t = m.tile(key).unwrap();
+                let ts = m.params().tile_size as i64;
+                for (k, &l) in t.occ.iter().enumerate() {
+                    let cell = (key.0 as i64 * ts + (k as i64) / ts, key.1 as i64 * ts + (k as i64) % ts);
+                    let obstacle = ends.iter().zip(&hits).any(|(e, h)| *h == cell && e.2 >= 0.15);
+                    if obstacle {
+                        prop_assert!(l > 0.0);
+                    }
+                    if l < 0.0 {
+                        prop_assert!(!obstacle);
+                        // on some ray, before its hit by the margin
+                        let d = (((cell.0 - o.0).pow(2) + (cell.1 - o.1).pow(2)) as f64).sqrt();
+                        let near_a_ray = hits.iter().any(|h| {
+                            let range = (((h.0 - o.0).pow(2) + (h.1 - o.1).pow(2)) as f64).sqrt();
+                            let (vr, vc) = ((h.0 - o.0) as f64, (h.1 - o.1) as f64);
+                            let (wr, wc) = ((cell.0 - o.0) as f64, (cell.1 - o.1) as f64);
+                            let off = (vr * wc - vc * wr).abs() / range.max(1e-9);
+                            d < 0.9 * range - 1.0 + 1e-9 && off <= 1.0
+                        });
+                        prop_assert!(near_a_ray, "cell {:?} freed off every ray", cell);
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn semantics_fuse_by_confidence_and_features_are_unit() {
         let mut m = map(2);
@@ -1224,12 +1563,22 @@ mod tests {
     fn integrate_pixels_checks_its_inputs() {
         let mut m = map(0);
         let pts = [0.0f32; 6];
-        let frame =
-            PixelFrame { points_xyz: &pts, confidence: &[1.0], select: &[true, true], floor_values: None };
+        let frame = PixelFrame {
+            points_xyz: &pts,
+            confidence: &[1.0],
+            select: &[true, true],
+            floor_values: None,
+            origin_xz: None,
+        };
         assert!(matches!(m.integrate_pixels(frame, 0.0, None), Err(ToolError::Shape(_))));
         let sel = [true, false];
-        let frame =
-            PixelFrame { points_xyz: &pts, confidence: &[1.0, 1.0], select: &sel, floor_values: None };
+        let frame = PixelFrame {
+            points_xyz: &pts,
+            confidence: &[1.0, 1.0],
+            select: &sel,
+            floor_values: None,
+            origin_xz: None,
+        };
         let nan_disk = FloorDisk { center_xz: [f32::NAN, 0.0], radius_cells: 1, confidence: 0.1 };
         assert!(matches!(m.integrate_pixels(frame, 0.0, Some(nan_disk)), Err(ToolError::Value(_))));
         let fv = FloorValues { values: &[0.5], confidence: &[1.0, 1.0], floor: &sel };
@@ -1275,6 +1624,7 @@ mod tests {
             let frame = PixelFrame {
                 points_xyz: &pts, confidence: &conf, select: &select,
                 floor_values: with_values.then_some(fv),
+                origin_xz: None,
             };
             let mut a = map(0);
             let sa = a.integrate_pixels(frame, floor_y, Some(disk)).unwrap();

@@ -4,5 +4,5 @@ pub mod map;
 
 pub use map::{
     FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
-    Semantics, TileKey, MAX_CELL_INDEX, MAX_MARK_CELLS, MIN_VALUE_WEIGHT,
+    RaySource, Semantics, TileKey, MAX_CELL_INDEX, MAX_MARK_CELLS, MAX_RAY_CELLS, MIN_VALUE_WEIGHT,
 };

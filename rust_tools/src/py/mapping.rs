@@ -81,6 +81,7 @@ fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py
     d.set_item("points_ignored", stats.points_ignored)?;
     d.set_item("points_out_of_range", stats.points_out_of_range)?;
     d.set_item("cells_updated", stats.cells_updated)?;
+    d.set_item("cells_freed", stats.cells_freed)?;
     Ok(d)
 }
 
@@ -210,7 +211,8 @@ impl PyGlobalMap {
     #[new]
     #[pyo3(signature = (resolution_m = 0.05, tile_size = 64, feature_dim = 0, lambda_occ = 0.98,
                         ground_tolerance_m = 0.10, obstacle_min_m = 0.15, obstacle_max_m = 1.60,
-                        occ_hit_logodds = 0.85))]
+                        occ_hit_logodds = 0.85, occ_miss_logodds = 0.4, occ_free_clamp = 2.0,
+                        free_margin_rel = 0.1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         resolution_m: f32,
@@ -221,6 +223,9 @@ impl PyGlobalMap {
         obstacle_min_m: f32,
         obstacle_max_m: f32,
         occ_hit_logodds: f32,
+        occ_miss_logodds: f32,
+        occ_free_clamp: f32,
+        free_margin_rel: f32,
     ) -> PyResult<Self> {
         let params = MapParams {
             resolution_m,
@@ -228,6 +233,9 @@ impl PyGlobalMap {
             feature_dim,
             lambda_occ,
             occ_hit_logodds,
+            occ_miss_logodds,
+            occ_free_clamp,
+            free_margin_rel,
             bands: HeightBands { ground_tolerance_m, obstacle_min_m, obstacle_max_m },
             ..Default::default()
         };
@@ -318,9 +326,11 @@ impl PyGlobalMap {
     /// other selected pixels value 0 with weight `max(confidence, 1e-3)`. `floor_disk =
     /// (center_x_m, center_z_m, radius_cells, confidence)` then adds a floor point at height
     /// `floor_y` on every cell centre within `radius_cells` cells of the centre (value 0).
+    /// `ray_origin_xz`, the camera centre's world (x, z): the selected pixels then cast
+    /// free-space rays (`GlobalMap::integrate_flat_rays`), the disk does not.
     /// Returns the counts of `integrate`. GIL released.
     #[pyo3(signature = (points_world, confidence, select, floor_y, values = None, value_confidence = None,
-                        floor = None, floor_disk = None))]
+                        floor = None, floor_disk = None, ray_origin_xz = None))]
     #[allow(clippy::too_many_arguments)]
     fn integrate_pixels<'py>(
         &mut self,
@@ -333,6 +343,7 @@ impl PyGlobalMap {
         value_confidence: Option<&Bound<'py, PyAny>>,
         floor: Option<&Bound<'py, PyAny>>,
         floor_disk: Option<(f64, f64, u32, f32)>,
+        ray_origin_xz: Option<(f32, f32)>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (sel, grid_shape) = bools("select", select)?;
         let (pts, ps) = floats("points_world", points_world, grid_shape.len() + 1)?;
@@ -380,7 +391,13 @@ impl PyGlobalMap {
         let stats = super::detach(py, || {
             let floor_values =
                 sem.as_ref().map(|(v, vc, f)| FloorValues { values: v, confidence: vc, floor: f });
-            let frame = PixelFrame { points_xyz: &pts, confidence: &conf, select: &sel, floor_values };
+            let frame = PixelFrame {
+                points_xyz: &pts,
+                confidence: &conf,
+                select: &sel,
+                floor_values,
+                origin_xz: ray_origin_xz.map(|(x, z)| [x, z]),
+            };
             map.integrate_pixels(frame, floor_y, disk)
         })?;
         stats_dict(py, stats)
