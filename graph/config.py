@@ -334,6 +334,12 @@ class MappingConfig(_Section):
         lt=1.0,
         description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
     )
+    free_max_height_m: float = Field(
+        0.6,
+        ge=0.0,
+        description="a ray clears a cell only where it runs at most this high above the floor (below a "
+        "solid object's top it would have hit it; a ray over a bed proves nothing); ours",
+    )
     depth_jump_rel: float = Field(
         0.06,
         gt=0.0,

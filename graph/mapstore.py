@@ -78,6 +78,7 @@ def new_map(config: AgentConfig, feature_dim: int = 0) -> rust_tools.GlobalMap:
         occ_miss_logodds=m.occ_miss_logodds,
         occ_free_clamp=m.occ_free_clamp,
         free_margin_rel=m.free_margin_rel,
+        free_max_height_m=m.free_max_height_m,
     )
 
 

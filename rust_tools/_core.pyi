@@ -449,6 +449,7 @@ class GlobalMap:
         occ_miss_logodds: float = 0.4,
         occ_free_clamp: float = 2.0,
         free_margin_rel: float = 0.1,
+        free_max_height_m: float = 0.6,
     ) -> GlobalMap: ...
     @property
     def resolution_m(self) -> float:
@@ -494,7 +495,7 @@ class GlobalMap:
         value_confidence: NDArray[np.float32] | NDArray[np.float64] | None = None,
         floor: NDArray[np.bool_] | None = None,
         floor_disk: tuple[float, float, int, float] | None = None,
-        ray_origin_xz: tuple[float, float] | None = None,
+        ray_origin: tuple[float, float, float] | None = None,
     ) -> dict[str, int]:
         """Selects and fuses one frame given on its pixel grid.
 
@@ -507,9 +508,11 @@ class GlobalMap:
         ``max(confidence, 1e-3)``. ``floor_disk = (center_x_m, center_z_m, radius_cells,
         confidence)`` then adds one floor point at ``floor_y`` on each cell centre ``(a, b)`` cells
         from the centre with ``a^2 + b^2 <= radius_cells^2`` (a along x outer, b along z inner),
-        value 0. With ``ray_origin_xz`` (the camera centre's world x, z) every selected band point
+        value 0. With ``ray_origin`` (the camera centre's world x, y, z) every selected band point
         ends a free-space ray: the cells a 2-D line from the origin's cell crosses before
-        ``(1 - free_margin_rel) * range - 1`` cells, with no obstacle hit this frame, get
+        ``(1 - free_margin_rel) * range - 1`` cells where the ray (falling linearly from the
+        camera's height to its lowest hit in the end cell) runs at most ``free_max_height_m``
+        above ``floor_y``, with no obstacle hit this frame, get
         ``-occ_miss_logodds * min(1, weight)`` in the decayed log-odds update (clamped to
         ``[-occ_free_clamp, occ_clamp]``), their other layers untouched; the disk casts none.
         Returns the counts of ``integrate`` and ``cells_freed``. GIL released.

@@ -218,6 +218,11 @@ def blind_zone_disk(ctx: RunContext, fp: FrameProducts) -> tuple[float, float, i
     return cx, cz, radius_cells, BLIND_ZONE_CONFIDENCE
 
 
+def _camera_centre(fp: FrameProducts) -> tuple[float, float, float]:
+    t = fp.T_cam_to_world.translation
+    return float(t[0]), float(t[1]), float(t[2])
+
+
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
     """Integrates the frame's selected points (semantic values on its floor points) and the blind
     zone disk into the global map: one Rust call, which does the selection too; the selected
@@ -238,7 +243,7 @@ def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32
         value_confidence=value_conf if with_values else None,
         floor=fp.floor if with_values else None,
         floor_disk=blind_zone_disk(ctx, fp),
-        ray_origin_xz=(float(fp.T_cam_to_world.translation[0]), float(fp.T_cam_to_world.translation[2])),
+        ray_origin=_camera_centre(fp),
     )
     return {"fused": True, **dict(stats)}
 

@@ -107,6 +107,9 @@ pub struct MapParams {
     /// A ray clears the cells nearer than `(1 - free_margin_rel) * range - 1 cell`: the last
     /// stretch before its hit is left alone, it lies within the depth's own error.
     pub free_margin_rel: f32,
+    /// A ray clears a cell only where it runs at most this high above the floor: below the top of
+    /// a solid object it would have hit it, above it proves nothing (a ray over a bed).
+    pub free_max_height_m: f32,
     pub bands: HeightBands,
 }
 
@@ -122,6 +125,7 @@ impl Default for MapParams {
             occ_miss_logodds: 0.4,
             occ_free_clamp: 2.0,
             free_margin_rel: 0.1,
+            free_max_height_m: 0.6,
             bands: HeightBands::default(),
         }
     }
@@ -141,6 +145,9 @@ impl MapParams {
         pos("occ_hit_logodds", self.occ_hit_logodds)?;
         pos("occ_clamp", self.occ_clamp)?;
         pos("occ_free_clamp", self.occ_free_clamp)?;
+        if !(self.free_max_height_m.is_finite() && self.free_max_height_m >= 0.0) {
+            return Err(ToolError::value("free_max_height_m must be finite and >= 0"));
+        }
         if !(self.occ_miss_logodds.is_finite() && self.occ_miss_logodds >= 0.0) {
             return Err(ToolError::value(format!(
                 "occ_miss_logodds must be finite and >= 0, got {}",
@@ -220,6 +227,8 @@ struct CellAcc {
     feature_at: u32,
     /// weight of this frame's ray-casting points ending in the cell
     ray_w: f32,
+    /// lowest of those points, metres above the floor
+    ray_min_h: f32,
     any: bool,
 }
 
@@ -257,11 +266,11 @@ pub struct IntegrateStats {
     pub cells_freed: usize,
 }
 
-/// Where a frame's rays start: the camera centre's world `(x, z)`; points `0..count` of the frame
-/// cast rays (later points, e.g. a prior floor disk the camera cannot see, do not).
+/// Where a frame's rays start: the camera centre's world `(x, y, z)`; points `0..count` of the
+/// frame cast rays (later points, e.g. a prior floor disk the camera cannot see, do not).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RaySource {
-    pub origin_xz: [f32; 2],
+    pub origin: [f32; 3],
     pub count: usize,
 }
 
@@ -316,9 +325,9 @@ pub struct PixelFrame<'a> {
     /// `(N,)` the pixels to fuse.
     pub select: &'a [bool],
     pub floor_values: Option<FloorValues<'a>>,
-    /// The camera centre's world `(x, z)`: with it, the selected pixels cast free-space rays
+    /// The camera centre's world `(x, y, z)`: with it, the selected pixels cast free-space rays
     /// ([`GlobalMap::integrate_flat_rays`]); the floor disk never does.
-    pub origin_xz: Option<[f32; 2]>,
+    pub origin: Option<[f32; 3]>,
 }
 
 /// A prior disk of floor points, one at each cell centre within `radius_cells` of a centre cell
@@ -458,11 +467,13 @@ impl GlobalMap {
     }
 
     /// [`GlobalMap::integrate_flat`] with free-space evidence along rays: every band point `i <
-    /// rays.count` ends a ray from the camera at `rays.origin_xz`. Per frame, each ray's end cell
-    /// gets weight `w = min(1, sum of its ray points' confidences)`; a 2-D Bresenham line from the
-    /// origin's cell to the end cell gives the cells it crosses, and those nearer than
-    /// `(1 - free_margin_rel) * range - 1` cells (`range` the end cell's distance, capped at
-    /// [`MAX_RAY_CELLS`]) get the largest `w` of the rays crossing them. A crossed cell with no
+    /// rays.count` ends a ray from the camera at `rays.origin`. Per frame, each ray's end cell
+    /// gets weight `w = min(1, sum of its ray points' confidences)` and height `h_hit`, its lowest
+    /// point's above the floor; a 2-D Bresenham line from the origin's cell to the end cell gives
+    /// the cells it crosses, and those nearer than `(1 - free_margin_rel) * range - 1` cells
+    /// (`range` the end cell's distance, capped at [`MAX_RAY_CELLS`]) where the ray, falling
+    /// linearly from the camera's height to `h_hit`, runs at most `free_max_height_m` above the
+    /// floor get the largest `w` of the rays crossing them. A crossed cell with no
     /// obstacle hit this frame then takes `l_obs = -occ_miss_logodds * w` in the decayed update of
     /// eq. log_odds_update (clamped to `[-occ_free_clamp, occ_clamp]`); its other layers are
     /// untouched (a ray passes above the floor, it is not traversability evidence). Cells with an
@@ -476,7 +487,7 @@ impl GlobalMap {
         rays: Option<RaySource>,
     ) -> ToolResult<IntegrateStats> {
         if let Some(r) = rays {
-            if !r.origin_xz.iter().all(|v| v.is_finite()) {
+            if !r.origin.iter().all(|v| v.is_finite()) {
                 return Err(ToolError::value("ray origin must be finite"));
             }
         }
@@ -550,7 +561,10 @@ impl GlobalMap {
             };
             let cell = (row, col);
             let slot = *index.entry(cell).or_insert_with(|| {
-                cells.push((cell, CellAcc { feature_at: u32::MAX, ..Default::default() }));
+                cells.push((
+                    cell,
+                    CellAcc { feature_at: u32::MAX, ray_min_h: f32::INFINITY, ..Default::default() },
+                ));
                 (cells.len() - 1) as u32
             });
             let acc = &mut cells[slot as usize].1;
@@ -558,6 +572,7 @@ impl GlobalMap {
             acc.any = true;
             if rays.is_some_and(|r| i < r.count) {
                 acc.ray_w += w;
+                acc.ray_min_h = acc.ray_min_h.min(h);
             }
             if ground {
                 acc.ground_w += w;
@@ -585,7 +600,7 @@ impl GlobalMap {
 
         // 2. free space along the rays, on a dense grid over the rays' bounding box
         let free = match rays {
-            Some(r) => self.trace_rays(r, &cells),
+            Some(r) => self.trace_rays(r, floor_y, &cells),
             None => FreeGrid::default(),
         };
 
@@ -649,16 +664,19 @@ impl GlobalMap {
 
     /// The cells this frame's rays cross and their largest ray weight (see
     /// [`GlobalMap::integrate_flat_rays`]).
-    fn trace_rays(&self, rays: RaySource, cells: &[((i64, i64), CellAcc)]) -> FreeGrid {
+    fn trace_rays(&self, rays: RaySource, floor_y: f32, cells: &[((i64, i64), CellAcc)]) -> FreeGrid {
         let inv_r = 1.0 / self.params.resolution_m as f64;
         let (Some(o_row), Some(o_col)) =
-            (cell_index(rays.origin_xz[1] as f64 * inv_r), cell_index(rays.origin_xz[0] as f64 * inv_r))
+            (cell_index(rays.origin[2] as f64 * inv_r), cell_index(rays.origin[0] as f64 * inv_r))
         else {
             return FreeGrid::default();
         };
         let keep = 1.0 - self.params.free_margin_rel as f64;
-        // the clipped end of every ray (relative to the origin cell) and its weight
-        let mut ends: Vec<(i64, i64, i64, f32)> = Vec::new();
+        let h_cam = (rays.origin[1] - floor_y) as f64;
+        let h_max = self.params.free_max_height_m as f64;
+        // the clipped end of every ray (relative to the origin cell), the squared distances
+        // between which it clears, and its weight
+        let mut ends: Vec<(i64, i64, i64, i64, f32)> = Vec::new();
         let (mut lo_r, mut hi_r, mut lo_c, mut hi_c) = (0i64, 0i64, 0i64, 0i64);
         for (cell, acc) in cells {
             if acc.ray_w <= 0.0 {
@@ -667,9 +685,20 @@ impl GlobalMap {
             let (dr, dc) = (cell.0 - o_row, cell.1 - o_col);
             let range = ((dr * dr + dc * dc) as f64).sqrt();
             let limit = (keep * range.min(MAX_RAY_CELLS as f64) - 1.0).floor() as i64;
-            if limit <= 0 {
+            // the ray's height falls (or rises) linearly from the camera to its hit; it clears only
+            // where it runs below free_max_height_m
+            let h_hit = acc.ray_min_h as f64;
+            let start = if h_cam <= h_max {
+                0.0
+            } else if h_hit < h_cam {
+                range * (h_cam - h_max) / (h_cam - h_hit)
+            } else {
+                f64::INFINITY
+            };
+            if limit <= 0 || start >= limit as f64 {
                 continue;
             }
+            let start = start.ceil() as i64;
             let (er, ec) = if range > MAX_RAY_CELLS as f64 {
                 let f = MAX_RAY_CELLS as f64 / range;
                 ((dr as f64 * f).round() as i64, (dc as f64 * f).round() as i64)
@@ -680,7 +709,7 @@ impl GlobalMap {
             hi_r = hi_r.max(er);
             lo_c = lo_c.min(ec);
             hi_c = hi_c.max(ec);
-            ends.push((er, ec, limit * limit, acc.ray_w.min(1.0)));
+            ends.push((er, ec, start * start, limit * limit, acc.ray_w.min(1.0)));
         }
         if ends.is_empty() {
             return FreeGrid::default();
@@ -688,7 +717,7 @@ impl GlobalMap {
         let (h, w) = ((hi_r - lo_r + 1) as usize, (hi_c - lo_c + 1) as usize);
         let mut grid = vec![0.0f32; h * w];
         let mut order: Vec<u32> = Vec::new();
-        for &(er, ec, limit2, wt) in &ends {
+        for &(er, ec, start2, limit2, wt) in &ends {
             // Bresenham from (0, 0) to (er, ec), stopping at the clearing limit
             let (adr, adc) = (er.abs(), ec.abs());
             let (sr, sc) = (er.signum(), ec.signum());
@@ -698,12 +727,14 @@ impl GlobalMap {
                 if r * r + c * c >= limit2 || (r == er && c == ec) {
                     break;
                 }
-                let at = (r - lo_r) as usize * w + (c - lo_c) as usize;
-                if grid[at] == 0.0 {
-                    order.push(at as u32);
-                }
-                if wt > grid[at] {
-                    grid[at] = wt;
+                if r * r + c * c >= start2 {
+                    let at = (r - lo_r) as usize * w + (c - lo_c) as usize;
+                    if grid[at] == 0.0 {
+                        order.push(at as u32);
+                    }
+                    if wt > grid[at] {
+                        grid[at] = wt;
+                    }
                 }
                 let e2 = 2 * err;
                 if e2 > -adr {
@@ -734,7 +765,7 @@ impl GlobalMap {
     /// [`MIN_VALUE_WEIGHT`]`)`, other selected pixels carry value 0 (no semantic value there)
     /// and weigh `max(confidence, MIN_VALUE_WEIGHT)`; then the `disk` points at height
     /// `floor_y` with value 0. Exactly [`GlobalMap::integrate_flat_rays`] of those points, the
-    /// selected pixels casting rays from `frame.origin_xz` when given (the disk never does).
+    /// selected pixels casting rays from `frame.origin` when given (the disk never does).
     pub fn integrate_pixels(
         &mut self,
         frame: PixelFrame<'_>,
@@ -808,7 +839,7 @@ impl GlobalMap {
             }
         }
         let sem = Semantics { values: vals.as_deref(), features: None };
-        let rays = frame.origin_xz.map(|origin_xz| RaySource { origin_xz, count: k });
+        let rays = frame.origin.map(|origin| RaySource { origin, count: k });
         self.integrate_flat_rays(&pts, &conf, floor_y, sem, rays)
     }
 
@@ -1246,13 +1277,23 @@ mod tests {
         m.tile(key).map_or(0.0, |t| t.occ[k])
     }
 
+    /// Rays from a camera 1.25 m above the floor at world `(x, z)`.
     fn rays_from(x: f32, z: f32, count: usize) -> Option<RaySource> {
-        Some(RaySource { origin_xz: [x, z], count })
+        Some(RaySource { origin: [x, 1.25, z], count })
     }
 
-    /// A wall of obstacle points at x = `wall_x` (z in [-0.5, 0.5]), 1 m above the floor.
-    fn wall(wall_x: f32) -> Vec<f32> {
-        (0..21).flat_map(|i| [wall_x, 1.0, -0.5 + 0.05 * i as f32]).collect()
+    /// A wall of obstacle points at x = `wall_x` (z in [-0.5, 0.5]) from 0.2 m to 1.4 m high, and
+    /// the floor seen at x = `floor_x` (ground points).
+    fn wall(wall_x: f32, floor_x: f32) -> Vec<f32> {
+        let mut out = Vec::new();
+        for i in 0..21 {
+            let z = -0.5 + 0.05 * i as f32;
+            for k in 0..7 {
+                out.extend_from_slice(&[wall_x, 0.2 + 0.2 * k as f32, z]);
+            }
+            out.extend_from_slice(&[floor_x, 0.0, z]);
+        }
+        out
     }
 
     #[test]
@@ -1261,8 +1302,8 @@ mod tests {
         // a flying pixel once leaves a phantom obstacle 2 m ahead
         m.integrate(&[[2.0, 0.8, 0.0]], &[1.0], 0.0, Semantics::default()).unwrap();
         assert!(occ_at(&m, 2.0, 0.0) > 0.0);
-        // later frames see the wall at 4 m through it
-        let pts = wall(4.0);
+        // later frames see the wall at 4 m and the floor at 2.5 m behind it
+        let pts = wall(4.0, 2.5);
         let conf = vec![1.0; pts.len() / 3];
         for frame in 0..4 {
             let s = m
@@ -1275,55 +1316,73 @@ mod tests {
         }
         // the wall, seen every frame, is occupied; free space before it, nothing behind it
         assert!(occ_at(&m, 4.0, 0.0) > 2.0);
-        assert!(occ_at(&m, 1.0, 0.0) < 0.0 && occ_at(&m, 0.0, 0.0) < 0.0);
+        assert!(occ_at(&m, 3.0, 0.0) < 0.0);
         assert_eq!(occ_at(&m, 5.0, 0.0), 0.0);
-        // the last stretch before the hit lies within the depth's error: untouched
+        // the rays run higher than free_max_height_m near the camera: no evidence there
+        assert_eq!(occ_at(&m, 0.5, 0.0), 0.0);
+        // the last stretch before the hit lies within the depth's own error: untouched
         assert_eq!(occ_at(&m, 3.85, 0.0), 0.0);
         // free space only touches occupancy
-        let (r, c) = m.world_to_cell(1.0, 0.0).unwrap();
+        let (r, c) = m.world_to_cell(3.0, 0.0).unwrap();
         let (key, k) = m.split(r, c);
         let t = m.tile(key).unwrap();
         assert_eq!((t.trav[k], t.explored[k], t.count[k]), (0.0, 0, 0));
     }
 
     #[test]
+    fn a_ray_over_a_low_object_does_not_clear_it() {
+        let mut m = map(0);
+        // a bed top 0.5 m high at 2 m, seen once; then rays to the upper wall pass above it
+        m.integrate(&[[2.0, 0.5, 0.0]], &[1.0], 0.0, Semantics::default()).unwrap();
+        let high: Vec<f32> = (0..21).flat_map(|i| [4.0, 1.0, -0.5 + 0.05 * i as f32]).collect();
+        let n = high.len() / 3;
+        for _ in 0..10 {
+            let s = m
+                .integrate_flat_rays(&high, &vec![1.0; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, n))
+                .unwrap();
+            assert_eq!(s.cells_freed, 0);
+        }
+        assert!(occ_at(&m, 2.0, 0.0) > 0.0);
+    }
+
+    #[test]
     fn free_space_saturates_and_a_hit_in_the_frame_is_never_cleared() {
         let mut m = map(0);
-        let mut pts = wall(4.0);
-        pts.extend_from_slice(&[2.0, 0.5, 0.0]); // a chair in front of the wall, seen this frame
+        let mut pts = wall(4.0, 3.5);
+        pts.extend_from_slice(&[3.0, 0.5, 0.0]); // a chair in front of the wall, seen this frame
         let conf = vec![1.0; pts.len() / 3];
         for _ in 0..50 {
             m.integrate_flat_rays(&pts, &conf, 0.0, Semantics::default(), rays_from(0.0, 0.0, conf.len()))
                 .unwrap();
         }
-        assert!(occ_at(&m, 2.0, 0.0) > 0.0, "seen in every frame, never cleared");
-        let free = occ_at(&m, 1.0, 0.0);
+        assert!(occ_at(&m, 3.0, 0.0) > 0.0, "seen in every frame, never cleared");
+        let free = occ_at(&m, 2.8, 0.0);
         assert!((free + m.params().occ_free_clamp).abs() < 1e-6, "clamped at -occ_free_clamp: {free}");
         // low-confidence rays clear less
         let mut a = map(0);
         let mut b = map(0);
-        let p = wall(4.0);
+        let p = wall(4.0, 3.5);
         let n = p.len() / 3;
         a.integrate_flat_rays(&p, &vec![1.0; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, n)).unwrap();
         b.integrate_flat_rays(&p, &vec![0.01; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, n)).unwrap();
-        assert!(occ_at(&a, 1.0, 0.0) < occ_at(&b, 1.0, 0.0) && occ_at(&b, 1.0, 0.0) < 0.0);
+        assert!(occ_at(&a, 2.8, 0.0) < occ_at(&b, 2.8, 0.0) && occ_at(&b, 2.8, 0.0) < 0.0);
         // points after `count` (a prior floor disk) cast no ray
         let mut c = map(0);
         let s = c
             .integrate_flat_rays(&p, &vec![1.0; n], 0.0, Semantics::default(), rays_from(0.0, 0.0, 0))
             .unwrap();
         assert_eq!(s.cells_freed, 0);
-        assert_eq!(occ_at(&c, 1.0, 0.0), 0.0);
+        assert_eq!(occ_at(&c, 2.8, 0.0), 0.0);
     }
 
     #[test]
     fn far_rays_are_capped_and_bad_origins_refused() {
         let mut m = map(0);
-        let far = [1000.0f32, 1.0, 0.0];
-        let s =
-            m.integrate_flat_rays(&far, &[1.0], 0.0, Semantics::default(), rays_from(0.0, 0.0, 1)).unwrap();
+        let far = [1000.0f32, 0.3, 0.0];
+        let low = Some(RaySource { origin: [0.0, 0.5, 0.0], count: 1 }); // a camera below 0.6 m
+        let s = m.integrate_flat_rays(&far, &[1.0], 0.0, Semantics::default(), low).unwrap();
         let r = m.params().resolution_m as f64;
-        assert!(s.cells_freed as i64 <= MAX_RAY_CELLS);
+        assert!(s.cells_freed as i64 <= MAX_RAY_CELLS && s.cells_freed > 0);
         assert!(occ_at(&m, 0.5 * MAX_RAY_CELLS as f64 * r, 0.0) < 0.0);
         assert_eq!(occ_at(&m, 1.1 * MAX_RAY_CELLS as f64 * r, 0.0), 0.0);
         let bad = m.integrate_flat_rays(&far, &[1.0], 0.0, Semantics::default(), rays_from(f32::NAN, 0.0, 1));
@@ -1568,7 +1627,7 @@ mod tests {
             confidence: &[1.0],
             select: &[true, true],
             floor_values: None,
-            origin_xz: None,
+            origin: None,
         };
         assert!(matches!(m.integrate_pixels(frame, 0.0, None), Err(ToolError::Shape(_))));
         let sel = [true, false];
@@ -1577,7 +1636,7 @@ mod tests {
             confidence: &[1.0, 1.0],
             select: &sel,
             floor_values: None,
-            origin_xz: None,
+            origin: None,
         };
         let nan_disk = FloorDisk { center_xz: [f32::NAN, 0.0], radius_cells: 1, confidence: 0.1 };
         assert!(matches!(m.integrate_pixels(frame, 0.0, Some(nan_disk)), Err(ToolError::Value(_))));
@@ -1624,7 +1683,7 @@ mod tests {
             let frame = PixelFrame {
                 points_xyz: &pts, confidence: &conf, select: &select,
                 floor_values: with_values.then_some(fv),
-                origin_xz: None,
+                origin: None,
             };
             let mut a = map(0);
             let sa = a.integrate_pixels(frame, floor_y, Some(disk)).unwrap();

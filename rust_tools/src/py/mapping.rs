@@ -212,7 +212,7 @@ impl PyGlobalMap {
     #[pyo3(signature = (resolution_m = 0.05, tile_size = 64, feature_dim = 0, lambda_occ = 0.98,
                         ground_tolerance_m = 0.10, obstacle_min_m = 0.15, obstacle_max_m = 1.60,
                         occ_hit_logodds = 0.85, occ_miss_logodds = 0.4, occ_free_clamp = 2.0,
-                        free_margin_rel = 0.1))]
+                        free_margin_rel = 0.1, free_max_height_m = 0.6))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         resolution_m: f32,
@@ -226,6 +226,7 @@ impl PyGlobalMap {
         occ_miss_logodds: f32,
         occ_free_clamp: f32,
         free_margin_rel: f32,
+        free_max_height_m: f32,
     ) -> PyResult<Self> {
         let params = MapParams {
             resolution_m,
@@ -236,6 +237,7 @@ impl PyGlobalMap {
             occ_miss_logodds,
             occ_free_clamp,
             free_margin_rel,
+            free_max_height_m,
             bands: HeightBands { ground_tolerance_m, obstacle_min_m, obstacle_max_m },
             ..Default::default()
         };
@@ -326,11 +328,11 @@ impl PyGlobalMap {
     /// other selected pixels value 0 with weight `max(confidence, 1e-3)`. `floor_disk =
     /// (center_x_m, center_z_m, radius_cells, confidence)` then adds a floor point at height
     /// `floor_y` on every cell centre within `radius_cells` cells of the centre (value 0).
-    /// `ray_origin_xz`, the camera centre's world (x, z): the selected pixels then cast
+    /// `ray_origin`, the camera centre's world (x, y, z): the selected pixels then cast
     /// free-space rays (`GlobalMap::integrate_flat_rays`), the disk does not.
     /// Returns the counts of `integrate`. GIL released.
     #[pyo3(signature = (points_world, confidence, select, floor_y, values = None, value_confidence = None,
-                        floor = None, floor_disk = None, ray_origin_xz = None))]
+                        floor = None, floor_disk = None, ray_origin = None))]
     #[allow(clippy::too_many_arguments)]
     fn integrate_pixels<'py>(
         &mut self,
@@ -343,7 +345,7 @@ impl PyGlobalMap {
         value_confidence: Option<&Bound<'py, PyAny>>,
         floor: Option<&Bound<'py, PyAny>>,
         floor_disk: Option<(f64, f64, u32, f32)>,
-        ray_origin_xz: Option<(f32, f32)>,
+        ray_origin: Option<(f32, f32, f32)>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (sel, grid_shape) = bools("select", select)?;
         let (pts, ps) = floats("points_world", points_world, grid_shape.len() + 1)?;
@@ -396,7 +398,7 @@ impl PyGlobalMap {
                 confidence: &conf,
                 select: &sel,
                 floor_values,
-                origin_xz: ray_origin_xz.map(|(x, z)| [x, z]),
+                origin: ray_origin.map(|(x, y, z)| [x, y, z]),
             };
             map.integrate_pixels(frame, floor_y, disk)
         })?;
