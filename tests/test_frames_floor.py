@@ -215,6 +215,12 @@ def test_depth_jumps_flag_mixed_edges_not_planes() -> None:
     mixed[:35] = mixed[105:] = False
     assert flags[mixed].mean() > 0.9
     assert not flags[50:90, 70:110].any()  # the box's face
+    # the same box with exact (sharp) edges: every pixel is on one side, nothing is mixed, and a
+    # 2 px wide post in front of the wall is kept whole
+    sharp = box.copy()
+    sharp[30:100, 150:152] = 1.5
+    flags = depth_jumps(sharp, valid, jump)
+    assert not flags[10:-10, 10:-10].any()
     # next to invalid pixels: flagged
     valid[0:5] = False
     assert depth_jumps(depth, valid, jump)[5].all()
