@@ -221,6 +221,6 @@ def test_depth_jumps_flag_mixed_edges_not_planes() -> None:
     sharp[30:100, 150:152] = 1.5
     flags = depth_jumps(sharp, valid, jump)
     assert not flags[10:-10, 10:-10].any()
-    # next to invalid pixels: flagged
+    # next to invalid pixels (no depth): not a jump by itself
     valid[0:5] = False
-    assert depth_jumps(depth, valid, jump)[5].all()
+    assert not depth_jumps(depth, valid, jump)[5, 4:-4].any()

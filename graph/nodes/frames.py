@@ -80,21 +80,20 @@ def depth_jumps(depth: NDArray[np.floating], valid: NDArray[np.bool_], jump_rel:
     two sides, more than ``jump_rel`` (relative) above the 5x5 minimum and below the 5x5 maximum.
     On a plane ``u`` is affine in the pixel coordinates, its gradient constant: floors and walls
     at grazing angles are not jumps; at a sharp (exact) edge every pixel belongs to one side, so
-    exact depth keeps its thin objects. Pixels next to invalid ones count as jumps (their
-    neighbourhood is unknown)."""
+    exact depth keeps its thin objects. Invalid neighbours (no depth, e.g. beyond the range) do not
+    make a pixel a jump."""
     v = valid & np.isfinite(depth) & (depth > 0)
     u = np.where(v, 1.0 / np.maximum(np.nan_to_num(depth, nan=1.0), 1e-6), 0.0).astype(np.float32)
     gx = cv2.Sobel(u, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
     gy = cv2.Sobel(u, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REPLICATE) / 8.0
     g = np.sqrt(gx * gx + gy * gy)
     g_min = cv2.erode(g, np.ones((7, 7), np.uint8), borderType=cv2.BORDER_REPLICATE)
-    near_invalid = cv2.dilate((~v).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     d = np.where(v, np.nan_to_num(depth, nan=0.0), 0.0).astype(np.float32)
     k5 = np.ones((5, 5), np.uint8)
     d_max = cv2.dilate(d, k5)
     d_min = cv2.erode(np.where(v, d, np.float32(1e30)).astype(np.float32), k5)
     between = (d > (1.0 + jump_rel) * d_min) & (d * (1.0 + jump_rel) < d_max)
-    out: NDArray[np.bool_] = v & (((g - g_min > jump_rel * u) & between) | near_invalid)
+    out: NDArray[np.bool_] = v & (g - g_min > jump_rel * u) & between
     return out
 
 
