@@ -244,9 +244,18 @@ class EmulatedDepthConfig(_Section):
     )
     noise_sigma: float = Field(0.005, ge=0.0, description="per-pixel multiplicative noise std")
     conf_edge_rel: float = Field(
-        0.02, gt=0.0, description="relative deviation from the 5x5 mean halving confidence"
+        0.03,
+        gt=0.0,
+        description="relative excess of the predicted inverse depth's gradient over its 7x7 minimum halving "
+        "confidence",
     )
-    conf_far_m: float = Field(10.0, gt=0.0, description="range halving confidence, metres")
+    conf_far_rel: float = Field(
+        4.0, gt=0.0, description="range, in medians of the frame's predicted depth, halving confidence"
+    )
+    conf_image_weight: float = Field(0.2, ge=0.0, le=1.0, description="confidence drop on strong image edges")
+    conf_noise_sigma: float = Field(
+        0.25, ge=0.0, description="log-std of the smooth, per-frame miscalibration of the confidence"
+    )
 
 
 class BackendsConfig(_Section):
@@ -365,6 +374,33 @@ class MappingConfig(_Section):
     )
     occ_hit_logodds: float = Field(
         0.85, gt=0.0, description="l_obs of an obstacle hit (eq. log_odds_update); not in the paper"
+    )
+    occ_miss_logodds: float = Field(
+        0.4,
+        ge=0.0,
+        description="log-odds removed from a cell a ray crossed towards a farther hit (free-space evidence, "
+        "rust_tools GlobalMap.integrate_pixels); ours: the paper keeps free space in traversability only",
+    )
+    occ_free_clamp: float = Field(
+        2.0, gt=0.0, description="free-space log-odds saturate at -occ_free_clamp; ours"
+    )
+    free_margin_rel: float = Field(
+        0.1,
+        ge=0.0,
+        lt=1.0,
+        description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
+    )
+    free_max_height_m: float = Field(
+        0.6,
+        ge=0.0,
+        description="a ray clears a cell only where it runs at most this high above the floor (below a "
+        "solid object's top it would have hit it; a ray over a bed proves nothing); ours",
+    )
+    depth_jump_rel: float = Field(
+        0.06,
+        gt=0.0,
+        description="pixels whose inverse-depth gradient exceeds its 7x7 minimum by this share of the "
+        "inverse depth sit on a depth discontinuity (mixed, flying depths) and are not fused; ours",
     )
     blind_zone_m: float = Field(
         1.3,
