@@ -396,11 +396,13 @@ class MappingConfig(_Section):
         description="a ray clears a cell only where it runs at most this high above the floor (below a "
         "solid object's top it would have hit it; a ray over a bed proves nothing); ours",
     )
-    depth_jump_rel: float = Field(
-        0.06,
+    depth_jump_rel: float | None = Field(
+        None,
         gt=0.0,
         description="pixels whose inverse-depth gradient exceeds its 7x7 minimum by this share of the "
-        "inverse depth sit on a depth discontinuity (mixed, flying depths) and are not fused; ours",
+        "inverse depth sit on a depth discontinuity (mixed, flying depths) and are not fused; ours. "
+        "Off (None) by default: at 0.06 it cut oracle SR on 6 val_seen episodes from 5/6 to 4/6 "
+        "(NE 1.96 -> 3.87 m) and its gain for predicted depth is unmeasured",
     )
     blind_zone_m: float = Field(
         1.3,

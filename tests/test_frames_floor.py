@@ -195,7 +195,7 @@ def test_a_phantom_obstacle_fades_and_a_real_wall_stays() -> None:
 def test_depth_jumps_flag_mixed_edges_not_planes() -> None:
     from graph.nodes.frames import depth_jumps
 
-    jump = AgentConfig().mapping.depth_jump_rel
+    jump = 0.06  # the threshold the filter was measured with (off by default, see MappingConfig)
     cfg = AgentConfig()
     h = cfg.camera.height_m
     down = -_rays()[..., 1]
