@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
@@ -81,6 +81,12 @@ def _points(n_max: int = 64) -> st.SearchStrategy[Any]:
 
 @FUZZ
 @given(data=_points(), floor_y=WILD, res=st.sampled_from([0.05, 0.01, 1.0, 1e-6, 1e6]))
+# a point on the last column of the 401-cell window (found by CI: the window's edge is inside it)
+@example(
+    data=(np.array([[2.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32), np.zeros(2, np.float32)),
+    floor_y=0.0,
+    res=0.01,
+)
 def test_integrate_places_every_accepted_point_in_its_own_cell(
     data: tuple[Any, Any], floor_y: float, res: float
 ) -> None:
@@ -114,7 +120,7 @@ def test_integrate_places_every_accepted_point_in_its_own_cell(
     assert stats["points_out_of_range"] == dropped
     assert stats["cells_updated"] == len(cells)
     if cells:
-        win_cells = {c for c in cells if abs(c[0]) < 200 and abs(c[1]) < 200}
+        win_cells = {c for c in cells if abs(c[0]) <= 200 and abs(c[1]) <= 200}  # the 401-cell window
         if win_cells:
             w = m.local_window((0.0, 0.0), size=401)
             count = w.count
