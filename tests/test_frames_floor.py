@@ -8,6 +8,8 @@ from typing import Any, cast
 import cv2
 import numpy as np
 import pytest
+from camera_rays import H, W
+from camera_rays import rays as _rays
 from numpy.typing import NDArray
 
 import rust_tools
@@ -20,15 +22,6 @@ from graph.nodes.frames import (
     fuse,
     fusion_select,
 )
-
-H = W = 224
-F = (W / 2) / np.tan(np.radians(45.0))  # hfov 90 deg
-
-
-def _rays() -> NDArray[np.float64]:
-    """Camera-frame ray directions with unit z-depth (Habitat camera: -z forward, y up)."""
-    v, u = np.mgrid[0:H, 0:W].astype(np.float64) + 0.5
-    return np.stack([(u - W / 2) / F, -(v - H / 2) / F, -np.ones_like(u)], axis=-1)
 
 
 def _scene(

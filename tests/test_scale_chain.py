@@ -9,9 +9,10 @@ import math
 
 import numpy as np
 import pytest
+from camera_rays import H, W
+from camera_rays import rays as _rays
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from numpy.typing import NDArray
 
 import rust_tools
 from graph.config import AgentConfig
@@ -28,14 +29,6 @@ from graph.perception.registration import (
 )
 from graph.perception.scale import MetricScale, below_share
 from graph.perception.types import GeometryResult
-
-H = W = 224
-F = (W / 2) / np.tan(np.radians(45.0))  # hfov 90 deg
-
-
-def _rays() -> NDArray[np.float64]:
-    v, u = np.mgrid[0:H, 0:W].astype(np.float64) + 0.5
-    return np.stack([(u - W / 2) / F, -(v - H / 2) / F, -np.ones_like(u)], axis=-1)
 
 
 def _geometry(
