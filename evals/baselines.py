@@ -28,12 +28,11 @@ from numpy.typing import NDArray
 
 import graph
 import rust_tools
-from evals.datasets.r2r_ce import ACTION_FORWARD, ACTION_STOP, ACTION_TURN_LEFT, ACTION_TURN_RIGHT
 from evals.world.env import HouseEnv
 from evals.world.follower import RandomAgent, ShortestPathFollower
 from graph import tracing
 from graph.context import RunContext
-from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from graph.env import ACTION_CODES, FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from graph.nodes import default_topology
 from graph.nodes.common import pose_xz_yaw
 from graph.state import AgentState
@@ -41,7 +40,6 @@ from graph.topology import Topology, load_topology, node
 
 SimpleAgentName = Literal["random", "forward", "follower"]
 SIMPLE_AGENTS: tuple[SimpleAgentName, ...] = ("random", "forward", "follower")
-_GRAPH_ACTIONS = {"FORWARD": FORWARD, "TURN_LEFT": TURN_LEFT, "TURN_RIGHT": TURN_RIGHT}
 
 
 # ---- agents on the environment -------------------------------------------------------------------
@@ -58,13 +56,13 @@ class ForwardAgent:
 
     def act(self) -> int:
         state = self.env.get_agent_state()
-        if not self._turns and state.collided and state.collided[-1] and state.actions[-1] == ACTION_FORWARD:
+        if not self._turns and state.collided and state.collided[-1] and state.actions[-1] == FORWARD:
             k = int(self.rng.integers(1, self._n_headings // 2 + 1))
-            turn = ACTION_TURN_LEFT if self.rng.random() < 0.5 else ACTION_TURN_RIGHT
+            turn = TURN_LEFT if self.rng.random() < 0.5 else TURN_RIGHT
             self._turns = [turn] * k
         if self._turns:
             return self._turns.pop()
-        return ACTION_FORWARD
+        return FORWARD
 
 
 @dataclass(frozen=True)
@@ -107,7 +105,7 @@ def run_simple_episode(
         if len(state.actions) >= max_actions:
             break
         action = policy.act()
-        if action == ACTION_STOP:
+        if action == STOP:
             outcome = "stop"
         _, _, terminated, truncated, _ = env.step(action)
         done = bool(terminated or truncated)
@@ -233,7 +231,7 @@ def frontier_plan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     if choice.action is None:
         return {"pending_action": STOP, "signal": "stop", "waypoint": None, "short_term_goal": None}
     return {
-        "pending_action": _GRAPH_ACTIONS[choice.action],
+        "pending_action": ACTION_CODES[choice.action],
         "waypoint": None if choice.frontier_xz is None else list(choice.frontier_xz),
         "short_term_goal": None if choice.goal_xz is None else list(choice.goal_xz),
     }

@@ -36,9 +36,10 @@ from numpy.typing import NDArray
 
 import rust_tools
 from evals.perception_eval import depth_metrics, summarize
+from graph.angles import wrap_angle_rad
 from graph.config import AgentConfig
 from graph.env import FORWARD, TURN_LEFT, TURN_RIGHT, Observation
-from graph.perception.registration import wrap_angle, yaw_rad
+from graph.perception.registration import yaw_rad
 
 #: fused frames whose median k is the episode's k at its end (one frame can be a depth spike)
 END_FRAMES = 5
@@ -86,7 +87,7 @@ def frame_drift(
     ok = frame.valid & np.isfinite(gt) & (gt > 0) & np.isfinite(d) & (d > 0)
     sel = ok & (frame.confidence >= tau_geo)
     k = float(T.scale * np.median(d[sel] / gt[sel])) if sel.any() else None
-    yaw_err = wrap_angle(yaw_rad(T.rotation) - yaw_rad(T_true_rel[:3, :3]))
+    yaw_err = wrap_angle_rad(yaw_rad(T.rotation) - yaw_rad(T_true_rel[:3, :3]))
     t = np.asarray(T.translation, dtype=np.float64)
     pos_err = float(np.hypot(t[0] - T_true_rel[0, 3], t[2] - T_true_rel[2, 3]))
     absrel_s0 = absrel_med = None
@@ -139,7 +140,8 @@ class DriftRecorder:
             first = reg is not None and reg.reason == "first frame"  # a new chain starts here
             if reg is not None and reg.ok and not first and self._prev is not None and self._prev[1]:
                 T_rel = np.linalg.inv(T_true) @ self._prev[0]  # true prev -> cur
-                err = math.degrees(wrap_angle(yaw_rad(reg.T_prev_to_cur[:3, :3]) - yaw_rad(T_rel[:3, :3])))
+                d_yaw_rad = yaw_rad(reg.T_prev_to_cur[:3, :3]) - yaw_rad(T_rel[:3, :3])
+                err = math.degrees(wrap_angle_rad(d_yaw_rad))
             self.frames.append(replace(d, command=command, registration_yaw_err_deg=err))
         self._prev = (T_true, bool(out.fusion_ok))
         return out

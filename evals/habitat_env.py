@@ -36,21 +36,18 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from evals.datasets.r2r_ce import (
-    ACTION_FORWARD,
-    ACTION_STOP,
-    ACTION_TURN_LEFT,
-    ACTION_TURN_RIGHT,
     Episode,
     load_episodes,
 )
 from evals.metrics import EpisodeMetrics, evaluate_episode
 from graph.config import AgentConfig
+from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 #: VLN-CE action id -> habitat-sim action name (STOP is handled by the adapter)
 HABITAT_ACTIONS: dict[int, str] = {
-    ACTION_FORWARD: "move_forward",
-    ACTION_TURN_LEFT: "turn_left",
-    ACTION_TURN_RIGHT: "turn_right",
+    FORWARD: "move_forward",
+    TURN_LEFT: "turn_left",
+    TURN_RIGHT: "turn_right",
 }
 #: VLN-CE reward terms (habitat-lab / VLN-CE ``SLACK_REWARD``, ``SUCCESS_REWARD``)
 SLACK_REWARD = -0.01
@@ -321,7 +318,7 @@ class HabitatVLNEnv:
         if self.episode is None or self._done:
             raise RuntimeError("call reset() before step() (the episode has ended)")
         before = self._distance_to_goal()
-        if a == ACTION_STOP:
+        if a == STOP:
             raw = self._sim.get_sensor_observations()
             collided = False
         else:
@@ -330,7 +327,7 @@ class HabitatVLNEnv:
         self._actions.append(a)
         self._collisions.append(collided)
         self._positions.append(self.get_agent_state()["position"])
-        terminated = a == ACTION_STOP
+        terminated = a == STOP
         truncated = not terminated and len(self._actions) >= self.agent_config.actions.max_actions
         self._done = terminated or truncated
         info = self._info()

@@ -33,7 +33,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from evals.datasets.r2r_ce import ACTION_STOP, Episode
+from evals.datasets.r2r_ce import Episode
+from graph.env import STOP
 
 #: geodesic distance in metres between two world points (inf when unreachable)
 GeodesicFn = Callable[[Sequence[float], Sequence[float]], float]
@@ -167,7 +168,7 @@ def evaluate_episode(
     goal = episode.goal_position
     distances = [float(geodesic(tuple(p), goal)) for p in pts]
     final = distances[-1]
-    called_stop = len(actions) > 0 and actions[-1] == ACTION_STOP
+    called_stop = len(actions) > 0 and actions[-1] == STOP
     success = float(called_stop and final < radius)
     shortest = episode.info.geodesic_distance
     length = path_length(pts)

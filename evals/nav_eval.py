@@ -67,12 +67,12 @@ from evals.rundir import (
     write_json,
 )
 from evals.stats import rate_intervals, wilson_interval
+from graph.env import ACTION_NAMES
 
 AgentName = Literal["lgvln", "random", "forward", "frontier", "follower"]
 AGENTS: tuple[AgentName, ...] = ("lgvln", "random", "forward", "frontier", "follower")
 GRAPH_AGENTS = ("lgvln", "frontier")
 Executor = Literal["process", "ray"]
-ACTION_NAMES = ("STOP", "FORWARD", "TURN_LEFT", "TURN_RIGHT")
 
 #: the named ablations of the graph agent: configuration overrides and/or a topology
 VARIANTS: dict[str, str] = {

@@ -29,11 +29,11 @@ from numpy.typing import NDArray
 
 import rust_tools
 from evals.datasets.generate import Split, generate_split, quat_xyzw_to_yaw
-from evals.datasets.r2r_ce import ACTION_FORWARD, ACTION_STOP, ACTION_TURN_LEFT, ACTION_TURN_RIGHT, Episode
+from evals.datasets.r2r_ce import Episode
 from evals.world.house import house_from_scene_id
 from evals.world.render import HouseRenderer
 from graph.config import AgentConfig
-from graph.env import Observation
+from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT, Observation
 from graph.perception.camera import backproject
 from graph.perception.descriptor import EmbeddedDescriptor
 from graph.perception.emulated_depth import EmulatedMonoDepth
@@ -98,16 +98,16 @@ def trajectory_poses(
     pos = _vec3(episode.start_position)
     out: list[tuple[Vec3, float, bool, int | None]] = []
     for k in range(config.registration.init_headings):
-        out.append((pos, yaw + k * turn, True, None if k == 0 else ACTION_TURN_LEFT))
-    out.append((pos, yaw, False, ACTION_TURN_LEFT))  # after the last scan turn, back at the start heading
+        out.append((pos, yaw + k * turn, True, None if k == 0 else TURN_LEFT))
+    out.append((pos, yaw, False, TURN_LEFT))  # after the last scan turn, back at the start heading
     for i, a in enumerate(actions):
-        if a == ACTION_STOP:
+        if a == STOP:
             break
-        if a == ACTION_TURN_LEFT:
+        if a == TURN_LEFT:
             yaw += turn
-        elif a == ACTION_TURN_RIGHT:
+        elif a == TURN_RIGHT:
             yaw -= turn
-        elif a == ACTION_FORWARD and i + 1 < len(locations):
+        elif a == FORWARD and i + 1 < len(locations):
             pos = _vec3(locations[i + 1])
         out.append((pos, yaw, False, int(a)))
     return out
@@ -276,9 +276,7 @@ def run_pose(
             pipe.finish_scan()
             scanning = False
             if use_motion_prior:
-                headings = pipe.scan_headings(
-                    scan, [g.rgb for g in episode.frames[: len(scan)]], ACTION_TURN_LEFT
-                )
+                headings = pipe.scan_headings(scan, [g.rgb for g in episode.frames[: len(scan)]], TURN_LEFT)
                 if headings is not None:
                     est[: len(scan)] = [T0 @ yaw_rotation_sim3(h, [0.0, 0.0, 0.0]) for h in headings]
                 pipe.odometry.reset(T0)  # back at the first heading: navigation starts here

@@ -42,6 +42,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from graph.angles import wrap_angle_rad
 from graph.config import PerceptionConfig
 from graph.instructions.schema import (
     LocationConstraint,
@@ -53,7 +54,6 @@ from graph.instructions.schema import (
     locates_turn,
     turn_leads_into,
 )
-from graph.scheduling import wrap_angle_rad
 
 RegionState = Literal["unknown", "inside", "outside"]
 MotionClass = Literal["forward", "backward", "left", "right", "none"]

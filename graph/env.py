@@ -14,9 +14,17 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-#: VLN-CE discrete actions
+#: VLN-CE discrete actions: the one home of their codes and names (the planner, the records and the
+#: environments in ``evals`` all use these)
 STOP, FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
-ACTION_NAMES = {STOP: "STOP", FORWARD: "FORWARD", TURN_LEFT: "TURN_LEFT", TURN_RIGHT: "TURN_RIGHT"}
+ACTION_NAMES: dict[int, str] = {
+    STOP: "STOP",
+    FORWARD: "FORWARD",
+    TURN_LEFT: "TURN_LEFT",
+    TURN_RIGHT: "TURN_RIGHT",
+}
+#: name -> code (the inverse of ``ACTION_NAMES``)
+ACTION_CODES: dict[str, int] = {name: code for code, name in ACTION_NAMES.items()}
 
 
 @dataclass

@@ -12,9 +12,9 @@ import itertools
 import math
 from dataclasses import dataclass
 
+from graph.angles import wrap_angle_rad
 from graph.config import ActionConfig, FailureConfig, MappingConfig
 from graph.env import FORWARD, TURN_LEFT, TURN_RIGHT
-from graph.scheduling import wrap_angle_rad
 
 
 @dataclass(frozen=True)

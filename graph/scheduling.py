@@ -23,11 +23,6 @@ class ScheduleDecision:
     reason: Reason | None
 
 
-def wrap_angle_rad(a: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
 def perception_due(
     cache: dict[str, Any],
     *,

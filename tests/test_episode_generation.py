@@ -24,7 +24,6 @@ from evals.datasets.generate import (
     quat_xyzw_to_yaw,
     resample_reference,
     route_facts,
-    wrap_angle,
     yaw_to_quat_xyzw,
 )
 from evals.datasets.instructions import (
@@ -43,6 +42,7 @@ from evals.metrics import evaluate_episode
 from evals.world import navigation as nav
 from evals.world.house import generate_house
 from evals.world.spec import seed_from_scene_id
+from graph.angles import wrap_angle_rad
 
 REAL = Path(__file__).parent / "data" / "r2r_ce_val_seen_3.json.gz"
 
@@ -164,7 +164,7 @@ def test_turn_directions_follow_habitat_yaw() -> None:
     assert path_turns(np.array([[0, 0, 0], [0, 0, -3], [0.3, 0, -6]], dtype=float)) == []  # ~6 deg
     assert heading_yaw(-1.0, 0.0) == pytest.approx(math.pi / 2)
     for yaw in np.linspace(-3.1, 3.1, 13):
-        assert wrap_angle(quat_xyzw_to_yaw(yaw_to_quat_xyzw(float(yaw))) - yaw) == pytest.approx(
+        assert wrap_angle_rad(quat_xyzw_to_yaw(yaw_to_quat_xyzw(float(yaw))) - yaw) == pytest.approx(
             0.0, abs=1e-9
         )
 

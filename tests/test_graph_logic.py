@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from graph.angles import wrap_angle_rad
 from graph.config import AgentConfig
 from graph.env import FORWARD, TURN_LEFT, TURN_RIGHT
 from graph.monitor import (
@@ -18,8 +19,9 @@ from graph.monitor import (
     no_waypoint_progress,
     spatial_recurrence,
 )
+from graph.perception.registration import wrap_angle
 from graph.perception.relevance import normalise_relevance
-from graph.scheduling import perception_due, wrap_angle_rad
+from graph.scheduling import perception_due
 from graph.value import (
     ValueFrame,
     fuse_evidence,
@@ -61,9 +63,18 @@ def test_perception_schedule_triggers() -> None:
 @given(st.floats(-50, 50))
 def test_wrap_angle_is_in_range_and_equivalent(a: float) -> None:
     w = wrap_angle_rad(a)
-    assert -math.pi - 1e-12 <= w <= math.pi + 1e-12
+    assert -math.pi <= w <= math.pi
     assert math.isclose(math.cos(w), math.cos(a), abs_tol=1e-9)
     assert math.isclose(math.sin(w), math.sin(a), abs_tol=1e-9)
+    assert wrap_angle(a) == w  # the copy left in registration.py agrees bit for bit
+
+
+def test_wrap_angle_interval_is_half_open() -> None:
+    assert wrap_angle_rad(math.pi) == -math.pi
+    assert wrap_angle_rad(-math.pi) == -math.pi
+    assert wrap_angle_rad(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert wrap_angle_rad(-3 * math.pi / 2) == pytest.approx(math.pi / 2)
+    assert wrap_angle_rad(0.25) == pytest.approx(0.25, abs=1e-15)
 
 
 def _straight(n: int, step: float = 0.25) -> list[list[float]]:

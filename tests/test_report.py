@@ -41,9 +41,9 @@ from evals.world.env import HouseEnv
 from evals.world.follower import RandomAgent, ShortestPathFollower, run_episode
 from evals.world.house import house_from_scene_id
 from evals.world.topdown import render_topdown
+from graph.env import ACTION_NAMES
 from graph.store import CheckpointStore
 
-ACTION_NAMES = {0: "STOP", 1: "FORWARD", 2: "TURN_LEFT", 3: "TURN_RIGHT"}
 HOUSES, PER_HOUSE = 1, 2
 LGVLN_ACTIONS = 6
 

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 from skimage.segmentation import slic
 
+from graph.angles import wrap_angle_rad
 from graph.config import MappingConfig
 
 
@@ -234,8 +235,7 @@ def reference_plan(
     if dist is not None and seed is not None:
         goal = _descend(dist / res, seed, cfg.planning_horizon_m / res)
         gx, gz = world(goal)
-        err = math.atan2(-(gx - agent_xz[0]), -(gz - agent_xz[1])) - yaw_rad
-        err = (err + math.pi) % (2 * math.pi) - math.pi
+        err = wrap_angle_rad(math.atan2(-(gx - agent_xz[0]), -(gz - agent_xz[1])) - yaw_rad)
         tol = math.radians(cfg.turn_tolerance_deg)
         action = "FORWARD" if abs(err) <= tol else ("TURN_LEFT" if err > 0 else "TURN_RIGHT")
     stage["goal"] = (time.perf_counter() - t) * 1e3

@@ -1,10 +1,6 @@
 """Episode datasets: the R2R-CE format, generated episodes and their instructions."""
 
 from evals.datasets.r2r_ce import (
-    ACTION_FORWARD,
-    ACTION_STOP,
-    ACTION_TURN_LEFT,
-    ACTION_TURN_RIGHT,
     GOAL_RADIUS_M,
     INSTRUCTION_TOKENS_LENGTH,
     Episode,
@@ -25,10 +21,6 @@ from evals.datasets.r2r_ce import (
 )
 
 __all__ = [
-    "ACTION_FORWARD",
-    "ACTION_STOP",
-    "ACTION_TURN_LEFT",
-    "ACTION_TURN_RIGHT",
     "GOAL_RADIUS_M",
     "INSTRUCTION_TOKENS_LENGTH",
     "Episode",

@@ -39,10 +39,6 @@ from numpy.typing import NDArray
 
 from evals.datasets.instructions import RouteFacts, WrittenInstruction, densify, describe_route, world_vocab
 from evals.datasets.r2r_ce import (
-    ACTION_FORWARD,
-    ACTION_STOP,
-    ACTION_TURN_LEFT,
-    ACTION_TURN_RIGHT,
     GOAL_RADIUS_M,
     Episode,
     GroundTruth,
@@ -52,7 +48,9 @@ from evals.world import navigation as nav
 from evals.world.agent import forward_vector, slide_move
 from evals.world.house import generate_house
 from evals.world.spec import FurnitureObject, HouseSpec
+from graph.angles import wrap_angle_rad
 from graph.config import AgentConfig
+from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 Split = Literal["train", "val_seen", "val_unseen", "test"]
 SPLITS: tuple[Split, ...] = ("train", "val_seen", "val_unseen", "test")
@@ -118,10 +116,6 @@ def quat_xyzw_to_yaw(q: Sequence[float]) -> float:
 def heading_yaw(dx: float, dz: float) -> float:
     """Yaw whose forward vector ``(-sin, -cos)`` points along ``(dx, dz)``."""
     return math.atan2(-dx, -dz)
-
-
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 # ---- visibility ----------------------------------------------------------------------------
@@ -371,7 +365,7 @@ def follow_path(
     max_steps = int(4 * float(arcs[-1]) / step_m + 4 * math.pi / turn_rad + 20)
     for _ in range(max_steps):
         if float(np.linalg.norm(goal - pos)) < FOLLOWER_STOP_M:
-            actions.append(ACTION_STOP)
+            actions.append(STOP)
             return GroundTruth.from_actions(locations, actions)
         window = dense[proj : proj + 200]
         proj += int(np.argmin(np.linalg.norm(window - pos, axis=1)))
@@ -380,7 +374,7 @@ def follow_path(
         while j > proj + 1 and not nav.line_of_sight(plan_grid, xz, (float(dense[j][0]), float(dense[j][2]))):
             j -= 1
         target = dense[j]
-        err = wrap_angle(heading_yaw(float(target[0] - pos[0]), float(target[2] - pos[2])) - yaw)
+        err = wrap_angle_rad(heading_yaw(float(target[0] - pos[0]), float(target[2] - pos[2])) - yaw)
         left_needed = turn_rad / 2.0 + (hysteresis if last_turn < 0 else 0.0) + 1e-9
         right_needed = turn_rad / 2.0 + (hysteresis if last_turn > 0 else 0.0) + 1e-9
         fx, fz = forward_vector(yaw)
@@ -389,18 +383,18 @@ def follow_path(
         if err > left_needed or (blocked and err > 0.0):
             heading_steps += 1
             yaw = start_yaw_rad + heading_steps * turn_rad
-            actions.append(ACTION_TURN_LEFT)
+            actions.append(TURN_LEFT)
             last_turn = 1
         elif err < -right_needed or (blocked and err < 0.0):
             heading_steps -= 1
             yaw = start_yaw_rad + heading_steps * turn_rad
-            actions.append(ACTION_TURN_RIGHT)
+            actions.append(TURN_RIGHT)
             last_turn = -1
         elif blocked:
             raise EpisodeGenerationError(f"the follower would collide at ({xz[0]:.3f}, {xz[1]:.3f})")
         else:
             pos = np.array([move.x, float(pos[1]), move.z])
-            actions.append(ACTION_FORWARD)
+            actions.append(FORWARD)
         locations.append(tuple(float(c) for c in pos))
     raise EpisodeGenerationError(f"the follower did not reach the goal in {max_steps} steps")
 

@@ -39,6 +39,7 @@ from evals.datasets.r2r_ce import InstructionVocab
 from evals.world.house import CATEGORIES, ROOM_KINDS
 from evals.world.navigation import NavigableGrid
 from evals.world.spec import COLOURS, MATERIALS, FurnitureObject, HouseSpec, Room
+from graph.angles import wrap_angle_rad
 
 # ---- phrasings (lower case; slots in braces) ------------------------------------------------
 
@@ -529,10 +530,6 @@ class _Event:
     priority: int = 0
 
 
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def _yaw(dx: float, dz: float) -> float:
     return math.atan2(-dx, -dz)
 
@@ -584,7 +581,7 @@ def path_turns(
     lengths = np.linalg.norm(seg, axis=1)
     headings = [_yaw(float(d[0]), float(d[2])) for d in seg]
     arcs = np.concatenate([[0.0], np.cumsum(lengths)])
-    raw = [(float(arcs[i]), _wrap(headings[i] - headings[i - 1])) for i in range(1, len(headings))]
+    raw = [(float(arcs[i]), wrap_angle_rad(headings[i] - headings[i - 1])) for i in range(1, len(headings))]
     merged: list[list[float]] = []
     for arc, ang in raw:
         if merged and arc - merged[-1][0] < merge_m and np.sign(ang) == np.sign(merged[-1][1]):
@@ -795,7 +792,7 @@ def route_events(facts: RouteFacts, rng: np.random.Generator, style: Style = "pl
     runs = room_runs(rooms, arcs)
     events: list[_Event] = []
     first = path[min(1, len(path) - 1)] - path[0]
-    d0 = _wrap(_yaw(float(first[0]), float(first[2])) - facts.start_yaw_rad)
+    d0 = wrap_angle_rad(_yaw(float(first[0]), float(first[2])) - facts.start_yaw_rad)
     if abs(d0) > math.radians(135):
         events.append(_Event(0.0, "orient", {"turn": "around"}, priority=1))
     elif abs(d0) > math.radians(50):

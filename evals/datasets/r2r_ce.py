@@ -31,12 +31,12 @@ from typing import Annotated, Any, Self
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from graph.env import FORWARD
+
 #: R2R-CE pads ``instruction_tokens`` with PAD_INDEX to this length
 INSTRUCTION_TOKENS_LENGTH = 200
 #: default success radius of an R2R-CE goal (VLN-CE ``SUCCESS_DISTANCE``)
 GOAL_RADIUS_M = 3.0
-#: VLN-CE discrete actions
-ACTION_STOP, ACTION_FORWARD, ACTION_TURN_LEFT, ACTION_TURN_RIGHT = 0, 1, 2, 3
 
 #: the largest inflated size of a gzipped episode file (a guard against decompression bombs; R2R-CE's
 #: val_seen, 778 episodes, inflates to 1.4 MB, so 256 MiB holds ~140 000 such episodes)
@@ -149,7 +149,7 @@ class GroundTruth(BaseModel):
 
     @model_validator(mode="after")
     def _consistent(self) -> Self:
-        forwards = sum(1 for a in self.actions if a == ACTION_FORWARD)
+        forwards = sum(1 for a in self.actions if a == FORWARD)
         if forwards != self.forward_steps:
             raise ValueError(f"forward_steps is {self.forward_steps} but actions hold {forwards} FORWARD")
         return self
@@ -159,7 +159,7 @@ class GroundTruth(BaseModel):
         return cls.model_validate(
             {
                 "locations": [tuple(float(c) for c in p) for p in locations],
-                "forward_steps": sum(1 for a in actions if a == ACTION_FORWARD),
+                "forward_steps": sum(1 for a in actions if a == FORWARD),
                 "actions": [int(a) for a in actions],
             },
             strict=False,

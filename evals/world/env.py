@@ -1,6 +1,6 @@
 """``LGVLN-House-v0``: VLN-CE in the generated houses, as a gymnasium environment.
 
-- Actions, ``Discrete(4)`` in VLN-CE order: 0 STOP, 1 MOVE_FORWARD (``forward_m``, 0.25 m),
+- Actions, ``Discrete(4)`` in VLN-CE order: 0 STOP, 1 FORWARD (``forward_m``, 0.25 m),
   2 TURN_LEFT, 3 TURN_RIGHT (``turn_deg``, 30 deg). STOP ends the episode (``terminated``); running out
   of ``max_steps`` actions truncates it.
 - Observations, a dict: ``rgb`` uint8 (H, W, 3) and ``instruction`` (``spaces.Text``) always;
@@ -42,10 +42,6 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from evals.datasets.r2r_ce import (
-    ACTION_FORWARD,
-    ACTION_STOP,
-    ACTION_TURN_LEFT,
-    ACTION_TURN_RIGHT,
     Episode,
     load_episodes,
 )
@@ -56,10 +52,10 @@ from evals.world.house import house_from_scene_id
 from evals.world.render import Z_FAR_M, HouseRenderer, Instance
 from evals.world.spec import HouseSpec, houses_dir_for, seed_from_scene_id
 from graph.config import AgentConfig
+from graph.env import ACTION_NAMES, FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 ENV_ID = "LGVLN-House-v0"
 
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
 #: characters an instruction observation may hold
 INSTRUCTION_CHARSET = string.ascii_letters + string.digits + string.punctuation + " "
 SUCCESS_REWARD = 2.5
@@ -338,18 +334,18 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         a = self._check_action(action)
         before = self._distance(state.position)
         position, heading, collided = state.position, state.heading_steps, False
-        if a == ACTION_FORWARD:
+        if a == FORWARD:
             dx, dz = forward_vector(state.start_yaw_rad + heading * self._turn_rad)
             step = self.config.forward_m
             moved = slide_move(self.grid, position[0], position[2], dx * step, dz * step)
             position = (moved.x, position[1], moved.z)
             collided = moved.collided
-        elif a == ACTION_TURN_LEFT:
+        elif a == TURN_LEFT:
             heading += 1
-        elif a == ACTION_TURN_RIGHT:
+        elif a == TURN_RIGHT:
             heading -= 1
         actions = (*state.actions, a)
-        terminated = a == ACTION_STOP
+        terminated = a == STOP
         truncated = not terminated and len(actions) >= self.config.max_steps
         yaw = state.start_yaw_rad + heading * self._turn_rad
         self._state = state.model_copy(
@@ -378,7 +374,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         except (TypeError, ValueError):
             ok = False
         if not ok:
-            names = ", ".join(f"{i} {n}" for i, n in enumerate(ACTION_NAMES))
+            names = ", ".join(f"{i} {n}" for i, n in sorted(ACTION_NAMES.items()))
             raise ValueError(f"action {action!r} is outside the action space Discrete(4) ({names})")
         return a
 
@@ -492,7 +488,7 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         distances = [self._distance(p) for p in state.positions[-1:]]
         d_now = distances[-1]
         radius = self.config.success_distance_m
-        stopped = bool(state.actions) and state.actions[-1] == ACTION_STOP
+        stopped = bool(state.actions) and state.actions[-1] == STOP
         success = float(stopped and d_now < radius)
         shortest = self.episode.info.geodesic_distance
         denom = max(length, shortest)

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from evals.datasets.r2r_ce import ACTION_FORWARD, ACTION_STOP, ACTION_TURN_LEFT, ACTION_TURN_RIGHT
 from evals.world.agent import forward_vector, slide_move
 from evals.world.env import HouseEnv
+from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 #: VLN-CE random baseline: P(STOP), P(FORWARD), P(LEFT), P(RIGHT)
 RANDOM_ACTION_PROBS = (0.02, 0.68, 0.15, 0.15)
@@ -45,7 +45,7 @@ class ShortestPathFollower:
         x, _, z = state.position
         here = self._distance(x, z)
         if here <= self.stop_distance_m:
-            return ACTION_STOP
+            return STOP
         turn = math.radians(env.config.turn_deg)
         n_headings = max(1, round(2.0 * math.pi / turn))
         step = env.config.forward_m
@@ -59,10 +59,10 @@ class ShortestPathFollower:
             if d < best_d - 1e-6:
                 best_k, best_d = offset, d
         if best_d > here - self.min_progress_m:
-            return ACTION_STOP
+            return STOP
         if best_k == 0:
-            return ACTION_FORWARD
-        return ACTION_TURN_LEFT if best_k > 0 else ACTION_TURN_RIGHT
+            return FORWARD
+        return TURN_LEFT if best_k > 0 else TURN_RIGHT
 
 
 class RandomAgent:

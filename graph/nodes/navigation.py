@@ -12,6 +12,7 @@ from langgraph.runtime import Runtime
 from langgraph.types import RetryPolicy
 
 from graph import explore, following, tracing
+from graph.angles import wrap_angle_rad
 from graph.constraints import (
     StepEvidence,
     ambiguous,
@@ -52,7 +53,7 @@ from graph.nodes.common import (
 )
 from graph.nodes.frames import FrameProducts, fuse, perceive, reconstruct
 from graph.nodes.pipeline_state import export_geometry_state
-from graph.scheduling import perception_due, wrap_angle_rad
+from graph.scheduling import perception_due
 from graph.state import AgentState, bounded
 from graph.topology import node
 
