@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from evals.world import navigation as nav
-from evals.world.house import CATEGORIES, ROOM_KINDS, generate_house, house_from_scene_id, load_verified
+from evals.world.furniture import CATEGORIES
+from evals.world.house import ROOM_KINDS, generate_house, house_from_scene_id, load_verified
 from evals.world.layouts import family_for_seed
 from evals.world.spec import (
     DOOR_CLEARANCE_M,

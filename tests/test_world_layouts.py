@@ -16,7 +16,8 @@ from evals.datasets.instructions import world_vocab
 from evals.world import navigation as nav
 from evals.world.env import HouseEnv
 from evals.world.follower import ShortestPathFollower, run_episode
-from evals.world.house import DEFINING_PIECES, generate_house
+from evals.world.furniture import DEFINING_PIECES
+from evals.world.house import generate_house
 from evals.world.layouts import (
     LAYOUT_FAMILIES,
     MIN_DOOR_SPAN_M,

@@ -36,7 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evals.datasets.r2r_ce import InstructionVocab
-from evals.world.house import CATEGORIES, ROOM_KINDS
+from evals.world.furniture import CATEGORIES
+from evals.world.house import ROOM_KINDS
 from evals.world.navigation import NavigableGrid
 from evals.world.spec import COLOURS, MATERIALS, FurnitureObject, HouseSpec, Room
 from graph.angles import wrap_angle_rad

@@ -15,9 +15,9 @@ Layout: a floor plan of one of the layout families of :mod:`evals.world.layouts`
 corridor, an L/T-shaped hallway, an open plan without hallway, rooms reached through rooms, a
 central foyer): axis-aligned room boxes, doors, double doors and wide archways between rooms that
 share a wall, windows and the front door in outside walls. Furniture is placed by room-kind
-templates (against walls, beds with nightstands, chairs around tables, lamps on nightstands,
-paintings on walls) and never inside a door's clearance zone; the generator checks with the
-navigable grid that every room and every door stays reachable.
+templates (:mod:`evals.world.furniture`: against walls, beds with nightstands, chairs around
+tables, lamps on nightstands, paintings on walls) and never inside a door's clearance zone; the
+generator checks with the navigable grid that every room and every door stays reachable.
 
 Scenes are assets: an episode file's houses are the spec files beside it
 (``houses/house_NNNNNN.json``, see :func:`house_from_scene_id`); ``generate_house`` only creates
@@ -35,6 +35,7 @@ from typing import Literal
 
 import numpy as np
 
+from evals.world.furniture import DEFINING_PIECES, TEMPLATES, Template
 from evals.world.layouts import (
     LAYOUT_FAMILIES as LAYOUT_FAMILIES,
 )
@@ -377,266 +378,7 @@ def _box_kw(
     return {"min": lo, "max": hi}
 
 
-# ---- furniture ------------------------------------------------------------------------------
-
-Placement = Literal["wall", "center", "corner", "beside", "around", "on", "hang"]
-
-
-@dataclass(frozen=True)
-class _Template:
-    category: str
-    size: tuple[tuple[float, float], tuple[float, float], tuple[float, float]]  # (w, h, d) ranges
-    placement: Placement
-    materials: tuple[str, ...]
-    colours: tuple[str, ...]
-    count: tuple[int, int] = (1, 1)
-    parent: str | None = None  # category this one goes beside / around / on
-    probability: float = 1.0
-    lift: float = 0.0  # bottom height for hanging objects (centre height for "hang")
-
-
-_WOODS = ("brown", "dark brown", "beige", "white", "black")
-_SOFT = (
-    "grey",
-    "blue",
-    "beige",
-    "green",
-    "red",
-    "navy",
-    "teal",
-    "brown",
-    "cream",
-    "purple",
-    "yellow",
-    "orange",
-)
-_APPL = ("white", "silver", "black", "grey")
-_ART = ("red", "blue", "yellow", "green", "orange", "purple", "teal", "pink")
-
-_T = _Template
-_TEMPLATES: dict[RoomKind, tuple[_Template, ...]] = {
-    "living room": (
-        _T("sofa", ((1.8, 2.4), (0.8, 0.9), (0.85, 0.95)), "wall", ("fabric", "leather"), _SOFT),
-        _T("tv stand", ((1.2, 1.8), (0.45, 0.55), (0.4, 0.5)), "wall", ("wood",), _WOODS),
-        _T("tv", ((1.0, 1.4), (0.6, 0.8), (0.06, 0.08)), "on", ("plastic",), ("black",), parent="tv stand"),
-        _T("armchair", ((0.8, 0.95), (0.8, 0.95), (0.8, 0.9)), "wall", ("fabric", "leather"), _SOFT, (1, 2)),
-        _T("coffee table", ((0.9, 1.2), (0.4, 0.45), (0.5, 0.7)), "center", ("wood", "glass"), _WOODS),
-        _T("rug", ((2.0, 2.8), (0.01, 0.01), (1.5, 2.0)), "center", ("carpet",), _SOFT),
-        _T("bookshelf", ((0.8, 1.2), (1.8, 2.0), (0.3, 0.38)), "wall", ("wood",), _WOODS, probability=0.8),
-        _T("plant", ((0.4, 0.55), (0.9, 1.4), (0.4, 0.55)), "corner", ("ceramic",), ("green",), (1, 2)),
-        _T("floor lamp", ((0.35, 0.45), (1.5, 1.7), (0.35, 0.45)), "corner", ("metal",), ("black", "silver")),
-        _T(
-            "piano",
-            ((1.4, 1.55), (1.2, 1.3), (0.55, 0.62)),
-            "wall",
-            ("wood",),
-            ("black", "dark brown", "white"),
-            probability=0.35,
-        ),
-        _T("painting", ((0.6, 1.2), (0.5, 0.9), (0.03, 0.04)), "hang", ("wood",), _ART, (1, 2), lift=1.6),
-    ),
-    "bedroom": (
-        _T("bed", ((1.4, 1.8), (0.95, 1.1), (2.0, 2.1)), "wall", ("wood", "fabric"), _SOFT),
-        _T("nightstand", ((0.45, 0.55), (0.5, 0.6), (0.4, 0.45)), "beside", ("wood",), _WOODS, (2, 2), "bed"),
-        _T(
-            "table lamp",
-            ((0.25, 0.3), (0.45, 0.55), (0.25, 0.3)),
-            "on",
-            ("ceramic", "metal"),
-            _SOFT,
-            parent="nightstand",
-        ),
-        _T("wardrobe", ((1.0, 1.6), (1.9, 2.1), (0.55, 0.62)), "wall", ("wood",), _WOODS),
-        _T("dresser", ((0.9, 1.3), (0.8, 0.95), (0.45, 0.5)), "wall", ("wood",), _WOODS, probability=0.7),
-        _T(
-            "mirror",
-            ((0.5, 0.7), (0.8, 1.1), (0.03, 0.04)),
-            "hang",
-            ("glass",),
-            ("silver",),
-            probability=0.5,
-            lift=1.45,
-        ),
-        _T("rug", ((1.6, 2.2), (0.01, 0.01), (1.2, 1.6)), "center", ("carpet",), _SOFT, probability=0.6),
-        _T("painting", ((0.5, 1.0), (0.4, 0.8), (0.03, 0.04)), "hang", ("wood",), _ART, lift=1.6),
-        _T(
-            "plant",
-            ((0.35, 0.45), (0.6, 1.0), (0.35, 0.45)),
-            "corner",
-            ("ceramic",),
-            ("green",),
-            probability=0.5,
-        ),
-    ),
-    "kitchen": (
-        _T(
-            "counter",
-            ((1.6, 2.4), (0.9, 0.92), (0.6, 0.62)),
-            "wall",
-            ("marble", "wood", "stone"),
-            _APPL + _WOODS,
-        ),
-        _T("sink", ((0.8, 1.0), (0.9, 0.92), (0.6, 0.62)), "wall", ("metal",), ("silver", "white")),
-        _T("stove", ((0.6, 0.76), (0.9, 0.92), (0.6, 0.62)), "wall", ("metal",), _APPL),
-        _T("fridge", ((0.7, 0.9), (1.75, 1.9), (0.65, 0.72)), "wall", ("metal",), _APPL),
-        _T(
-            "cabinet",
-            ((0.8, 1.2), (0.7, 0.8), (0.35, 0.4)),
-            "hang",
-            ("wood",),
-            (*_WOODS, "white"),
-            lift=1.85,
-        ),
-        _T("table", ((1.0, 1.3), (0.74, 0.76), (0.7, 0.85)), "center", ("wood",), _WOODS, probability=0.6),
-        _T("chair", ((0.42, 0.48), (0.85, 0.95), (0.45, 0.5)), "around", ("wood",), _WOODS, (2, 4), "table"),
-        _T(
-            "plant",
-            ((0.25, 0.35), (0.4, 0.6), (0.25, 0.35)),
-            "corner",
-            ("ceramic",),
-            ("green",),
-            probability=0.4,
-        ),
-    ),
-    "dining room": (
-        _T(
-            "dining table",
-            ((1.5, 2.0), (0.74, 0.76), (0.9, 1.0)),
-            "center",
-            ("wood", "glass", "marble"),
-            _WOODS,
-        ),
-        _T(
-            "chair",
-            ((0.42, 0.48), (0.85, 0.95), (0.45, 0.5)),
-            "around",
-            ("wood", "fabric"),
-            _WOODS + _SOFT,
-            (4, 6),
-            "dining table",
-        ),
-        _T("cabinet", ((1.2, 1.8), (0.8, 0.9), (0.45, 0.5)), "wall", ("wood",), _WOODS),
-        _T("painting", ((0.8, 1.4), (0.6, 0.9), (0.03, 0.04)), "hang", ("wood",), _ART, lift=1.6),
-        _T("plant", ((0.4, 0.55), (0.9, 1.4), (0.4, 0.55)), "corner", ("ceramic", "wicker"), ("green",)),
-        _T("rug", ((2.2, 3.0), (0.01, 0.01), (1.8, 2.2)), "center", ("carpet",), _SOFT, probability=0.4),
-    ),
-    "office": (
-        _T("desk", ((1.2, 1.6), (0.74, 0.76), (0.6, 0.75)), "wall", ("wood", "metal"), _WOODS),
-        _T(
-            "office chair",
-            ((0.55, 0.65), (0.95, 1.1), (0.55, 0.65)),
-            "around",
-            ("fabric", "leather"),
-            ("black", "grey", "blue"),
-            parent="desk",
-        ),
-        _T("bookshelf", ((0.8, 1.2), (1.8, 2.0), (0.3, 0.38)), "wall", ("wood",), _WOODS, (1, 2)),
-        _T(
-            "table lamp",
-            ((0.2, 0.28), (0.4, 0.5), (0.2, 0.28)),
-            "on",
-            ("metal",),
-            ("black", "silver", "green"),
-            parent="desk",
-        ),
-        _T(
-            "armchair",
-            ((0.8, 0.9), (0.8, 0.9), (0.8, 0.9)),
-            "corner",
-            ("leather", "fabric"),
-            _SOFT,
-            probability=0.5,
-        ),
-        _T("plant", ((0.35, 0.45), (0.7, 1.1), (0.35, 0.45)), "corner", ("ceramic",), ("green",)),
-        _T("painting", ((0.5, 0.9), (0.4, 0.7), (0.03, 0.04)), "hang", ("wood",), _ART, lift=1.6),
-    ),
-    "bathroom": (
-        _T("toilet", ((0.38, 0.42), (0.75, 0.8), (0.65, 0.72)), "wall", ("ceramic",), ("white",)),
-        _T("sink", ((0.6, 0.8), (0.85, 0.9), (0.45, 0.5)), "wall", ("ceramic", "marble"), ("white", "cream")),
-        _T(
-            "mirror",
-            ((0.5, 0.7), (0.6, 0.8), (0.03, 0.04)),
-            "hang",
-            ("glass",),
-            ("silver",),
-            lift=1.55,
-            parent="sink",
-        ),
-        _T(
-            "bathtub",
-            ((1.5, 1.7), (0.55, 0.6), (0.7, 0.8)),
-            "wall",
-            ("ceramic",),
-            ("white",),
-            probability=0.6,
-        ),
-        _T("shower", ((0.85, 0.95), (2.0, 2.0), (0.85, 0.95)), "corner", ("glass",), ("light blue",)),
-        _T(
-            "towel rack",
-            ((0.5, 0.6), (0.9, 1.0), (0.15, 0.2)),
-            "wall",
-            ("metal",),
-            ("silver",),
-            probability=0.6,
-        ),
-    ),
-    "laundry room": (
-        _T(
-            "washing machine",
-            ((0.6, 0.62), (0.85, 0.88), (0.6, 0.62)),
-            "wall",
-            ("metal",),
-            ("white", "silver"),
-        ),
-        _T(
-            "dryer",
-            ((0.6, 0.62), (0.85, 0.88), (0.6, 0.62)),
-            "wall",
-            ("metal",),
-            ("white", "silver"),
-            probability=0.7,
-        ),
-        _T("cabinet", ((0.8, 1.2), (1.8, 2.0), (0.4, 0.5)), "wall", ("wood",), (*_WOODS, "white")),
-        _T(
-            "laundry basket",
-            ((0.4, 0.5), (0.5, 0.6), (0.35, 0.45)),
-            "corner",
-            ("wicker", "plastic"),
-            ("beige", "white", "blue"),
-        ),
-        _T("sink", ((0.5, 0.6), (0.85, 0.9), (0.45, 0.5)), "wall", ("ceramic",), ("white",), probability=0.5),
-    ),
-    "entryway": (
-        _T("bench", ((1.0, 1.3), (0.45, 0.5), (0.38, 0.45)), "wall", ("wood",), _WOODS),
-        _T("shoe rack", ((0.7, 0.9), (0.5, 0.8), (0.3, 0.35)), "wall", ("wood", "metal"), _WOODS),
-        _T("coat rack", ((0.4, 0.5), (1.7, 1.8), (0.4, 0.5)), "corner", ("wood", "metal"), _WOODS),
-        _T("mirror", ((0.5, 0.7), (0.9, 1.2), (0.03, 0.04)), "hang", ("glass",), ("silver",), lift=1.5),
-        _T(
-            "plant",
-            ((0.35, 0.45), (0.7, 1.1), (0.35, 0.45)),
-            "corner",
-            ("ceramic",),
-            ("green",),
-            probability=0.7,
-        ),
-        _T("rug", ((1.0, 1.4), (0.01, 0.01), (0.7, 1.0)), "center", ("carpet",), _SOFT),
-    ),
-    "hallway": (
-        _T("painting", ((0.6, 1.0), (0.5, 0.8), (0.03, 0.04)), "hang", ("wood",), _ART, (1, 3), lift=1.6),
-        _T(
-            "plant",
-            ((0.35, 0.45), (0.7, 1.1), (0.35, 0.45)),
-            "corner",
-            ("ceramic",),
-            ("green",),
-            probability=0.7,
-        ),
-        _T("cabinet", ((0.8, 1.1), (0.8, 0.9), (0.3, 0.35)), "wall", ("wood",), _WOODS, probability=0.5),
-    ),
-}
-
-#: every furniture category the generator can place
-CATEGORIES: tuple[str, ...] = tuple(sorted({t.category for ts in _TEMPLATES.values() for t in ts}))
+# ---- furniture placement (the catalogue is evals.world.furniture) ----------------------------
 
 _YAW: dict[Edge, float] = {"north": 0.0, "south": math.pi, "west": math.pi / 2.0, "east": 3.0 * math.pi / 2.0}
 
@@ -709,7 +451,7 @@ class _Placer:
 
     def make(
         self,
-        t: _Template,
+        t: Template,
         size: tuple[float, float, float],
         xz: tuple[float, float],
         yaw: float,
@@ -748,7 +490,7 @@ class _Placer:
         return (ix0, ix1) if edge in ("north", "south") else (iz0, iz1)
 
     def try_wall(
-        self, t: _Template, size: tuple[float, float, float], tries: int = 24
+        self, t: Template, size: tuple[float, float, float], tries: int = 24
     ) -> FurnitureObject | None:
         edges: list[Edge] = ["north", "south", "west", "east"]
         hang = t.placement == "hang"
@@ -774,7 +516,7 @@ class _Placer:
                 return obj
         return None
 
-    def try_corner(self, t: _Template, size: tuple[float, float, float]) -> FurnitureObject | None:
+    def try_corner(self, t: Template, size: tuple[float, float, float]) -> FurnitureObject | None:
         ix0, iz0, ix1, iz1 = self.room.interior
         corners = [(ix0, iz0, "north"), (ix1, iz0, "north"), (ix0, iz1, "south"), (ix1, iz1, "south")]
         start = self.rng.integers(0, 3)
@@ -789,7 +531,7 @@ class _Placer:
                 return obj
         return None
 
-    def try_center(self, t: _Template, size: tuple[float, float, float]) -> FurnitureObject | None:
+    def try_center(self, t: Template, size: tuple[float, float, float]) -> FurnitureObject | None:
         cx, cz = self.room.center_xz
         ix0, iz0, ix1, iz1 = self.room.interior
         long_x = (ix1 - ix0) >= (iz1 - iz0)
@@ -803,7 +545,7 @@ class _Placer:
         return None
 
     def try_beside(
-        self, t: _Template, size: tuple[float, float, float], parent: FurnitureObject, side: int
+        self, t: Template, size: tuple[float, float, float], parent: FurnitureObject, side: int
     ) -> FurnitureObject | None:
         # along the parent's wall, to its left (side=-1) or right (+1)
         if parent.against is None:
@@ -821,7 +563,7 @@ class _Placer:
         return None
 
     def try_around(
-        self, t: _Template, size: tuple[float, float, float], parent: FurnitureObject, slot: int
+        self, t: Template, size: tuple[float, float, float], parent: FurnitureObject, slot: int
     ) -> FurnitureObject | None:
         fp = parent.footprint()
         cx, cz = (fp[0] + fp[2]) / 2.0, (fp[1] + fp[3]) / 2.0
@@ -870,7 +612,7 @@ class _Placer:
         return None
 
     def try_on(
-        self, t: _Template, size: tuple[float, float, float], parent: FurnitureObject
+        self, t: Template, size: tuple[float, float, float], parent: FurnitureObject
     ) -> FurnitureObject:
         px, py, pz = parent.position
         top = py + parent.size[1] / 2.0
@@ -882,7 +624,7 @@ class _Placer:
         return self.make(t, size, (px + ox, pz + oz), yaw, top, parent.against)
 
     def hang_over(
-        self, t: _Template, size: tuple[float, float, float], parent: FurnitureObject
+        self, t: Template, size: tuple[float, float, float], parent: FurnitureObject
     ) -> FurnitureObject:
         px, _, pz = parent.position
         edge = parent.against or "north"
@@ -896,7 +638,7 @@ class _Placer:
         return self.reachable([*self.placed, obj])
 
     def place(self) -> None:
-        for t in _TEMPLATES[self.room.kind]:
+        for t in TEMPLATES[self.room.kind]:
             if t.probability < 1.0 and not self.rng.chance(t.probability):
                 continue
             count = self.rng.integers(*t.count)
@@ -913,13 +655,13 @@ class _Placer:
                     self.placed.append(obj)
 
     def _one(
-        self, t: _Template, size: tuple[float, float, float], parents: list[FurnitureObject], k: int
+        self, t: Template, size: tuple[float, float, float], parents: list[FurnitureObject], k: int
     ) -> FurnitureObject | None:
         if t.parent is not None and not parents:
             return None
         if t.placement in ("wall", "hang") and t.parent is None:
             # the room's defining piece (the first template: bed, sofa, toilet, ...) gets more tries
-            first = t is _TEMPLATES[self.room.kind][0]
+            first = t is TEMPLATES[self.room.kind][0]
             return self.try_wall(t, size, tries=80 if first else 24)
         if t.placement == "hang":
             return self.hang_over(t, size, parents[0])
@@ -968,15 +710,6 @@ def _furnish(
     return placed
 
 
-#: the piece that makes a room what it is; a plan where one does not fit is drawn again
-DEFINING_PIECES: dict[RoomKind, str] = {
-    "bedroom": "bed",
-    "bathroom": "toilet",
-    "living room": "sofa",
-    "kitchen": "counter",
-    "dining room": "dining table",
-    "office": "desk",
-}
 #: plans drawn at most per house (the last one is kept even when a defining piece is missing)
 _HOUSE_DRAWS = 8
 
