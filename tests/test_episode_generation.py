@@ -19,7 +19,6 @@ from evals.datasets import load_dataset, load_ground_truth, tokenize
 from evals.datasets.generate import (
     HouseEpisodeSampler,
     generate_split,
-    heading_yaw,
     house_seeds,
     quat_xyzw_to_yaw,
     resample_reference,
@@ -33,14 +32,14 @@ from evals.datasets.instructions import (
     describe_route,
     fgr2r_record,
     lar2r_record,
-    path_turns,
-    room_runs,
     route_events,
     world_vocab,
 )
 from evals.metrics import evaluate_episode
 from evals.world import navigation as nav
+from evals.world.agent import heading_yaw
 from evals.world.house import generate_house
+from evals.world.paths import path_turns, room_runs
 from evals.world.spec import seed_from_scene_id
 from graph.angles import wrap_angle_rad
 

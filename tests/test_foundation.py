@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import subprocess
 import sys
+from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -33,6 +36,138 @@ def test_packages_import_in_one_process() -> None:
 def test_graph_does_not_import_evals() -> None:
     code = "import sys, graph, graph.config; assert not any(m.startswith('evals') for m in sys.modules)"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+REPO = Path(__file__).resolve().parents[1]
+#: circles known and left to their owners; each entry says where it is and how it goes away
+KNOWN_CIRCLES: dict[frozenset[str], str] = {
+    frozenset(
+        {
+            "graph.perception.models",
+            "graph.perception.models.blip2",
+            "graph.perception.models.cleandift",
+            "graph.perception.models.common",
+            "graph.perception.models.grounded_sam2",
+            "graph.perception.models.vggt",
+            "graph.perception.profiles",
+        }
+    ): "profiles.py imports models lazily, models/common.py imports profiles' error classes",
+}
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def import_graph(root: Path = REPO) -> dict[str, set[str]]:
+    """Module -> the modules of ``graph`` and ``evals`` it imports, read from the source: imports
+    inside functions count (they run), imports under ``if TYPE_CHECKING:`` do not (they never run).
+    ``from a.b import c`` is an edge to ``a.b.c`` when that is a module, else to ``a.b``."""
+    mods: dict[str, Path] = {}
+    for pkg in ("graph", "evals"):
+        for p in (root / pkg).rglob("*.py"):
+            parts = list(p.relative_to(root).with_suffix("").parts)
+            mods[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+
+    def owner(name: str) -> str | None:
+        while name and name not in mods:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    edges: dict[str, set[str]] = defaultdict(set)
+    for mod, path in mods.items():
+        stack: list[ast.AST] = [ast.parse(path.read_text())]
+        while stack:
+            node = stack.pop()
+            if isinstance(node, ast.If) and _is_type_checking(node.test):
+                stack.extend(node.orelse)
+                continue
+            names: list[str] = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names = [
+                    f"{node.module}.{a.name}" if f"{node.module}.{a.name}" in mods else node.module
+                    for a in node.names
+                ]
+            for name in names:
+                target = owner(name)
+                if target is not None and target != mod:
+                    edges[mod].add(target)
+            stack.extend(ast.iter_child_nodes(node))
+    return {m: edges[m] for m in mods}
+
+
+def circles(edges: dict[str, set[str]]) -> list[frozenset[str]]:
+    """The strongly connected components of more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    on_stack: set[str] = set()
+    stack: list[str] = []
+    out: list[frozenset[str]] = []
+    for root in edges:
+        if root in index:
+            continue
+        work = [(root, iter(sorted(edges[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is not None:
+                if w not in index:
+                    index[w] = low[w] = len(index)
+                    stack.append(w)
+                    on_stack.add(w)
+                    work.append((w, iter(sorted(edges.get(w, ())))))
+                elif w in on_stack:
+                    low[v] = min(low[v], index[w])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = set()
+                while True:
+                    x = stack.pop()
+                    on_stack.discard(x)
+                    comp.add(x)
+                    if x == v:
+                        break
+                if len(comp) > 1:
+                    out.append(frozenset(comp))
+    return out
+
+
+def test_circle_finder_finds_a_circle() -> None:
+    edges = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": set()}
+    assert circles(edges) == [frozenset({"a", "b", "c"})]
+    assert circles({"a": {"b"}, "b": set()}) == []
+
+
+def test_import_graph_has_no_circles() -> None:
+    found = circles(import_graph())
+    assert found, "the known circle is gone: remove it from KNOWN_CIRCLES"
+    assert [sorted(c) for c in found if c not in KNOWN_CIRCLES] == []
+
+
+def test_world_reads_only_the_episode_format_of_datasets() -> None:
+    """The world <-> datasets circle stays gone: episode generation and instructions build on the
+    world (houses, grids, paths); the world knows only the R2R-CE episode format, which knows no
+    world."""
+    edges = import_graph()
+    up = sorted(
+        (a, b)
+        for a, bs in edges.items()
+        for b in bs
+        if a.startswith("evals.world") and b.startswith("evals.datasets") and b != "evals.datasets.r2r_ce"
+    )
+    assert up == []
+    assert not any(b.startswith("evals.world") for b in edges["evals.datasets.r2r_ce"])
+    assert "evals.world.house" in edges["evals.datasets.generate"]  # the graph is read at all
 
 
 def test_exception_tree() -> None:

@@ -198,9 +198,13 @@ def _print_flat(result: dict[str, Any], as_json: bool) -> None:
 
 
 def _cmd_world(args: argparse.Namespace) -> int:
+    from evals.datasets.generate import generate_split
     from evals.world.bench import run_world_bench
 
-    _print_flat(run_world_bench(houses=args.houses, steps=args.steps, seed=args.seed), args.json)
+    if args.houses <= 0:
+        raise ValueError(f"houses must be positive, got {args.houses}")
+    episodes = generate_split("val_unseen", args.houses, 2, seed=args.seed).episodes
+    _print_flat(run_world_bench(episodes, steps=args.steps, seed=args.seed), args.json)
     return 0
 
 

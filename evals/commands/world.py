@@ -10,6 +10,7 @@ from typing import Any
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
+    from evals.datasets.generate import sample_reference_path
     from evals.datasets.r2r_ce import EpisodeFormatError, load_episodes
     from evals.world.spec import houses_dir_for
     from evals.world.views import render_house_views
@@ -26,7 +27,14 @@ def _cmd_render(args: argparse.Namespace) -> int:
             return 2
     out = Path(args.out) if args.out else Path("runs") / "world" / f"house_{args.house:06d}"
     houses_dir = houses_dir_for(args.episodes) if args.episodes is not None else None
-    result = render_house_views(args.house, out, views=args.views, episodes=episodes, houses_dir=houses_dir)
+    result = render_house_views(
+        args.house,
+        out,
+        views=args.views,
+        episodes=episodes,
+        houses_dir=houses_dir,
+        sample_path=sample_reference_path,
+    )
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -122,13 +130,16 @@ def _file_inputs(path: Path) -> tuple[list[Any], list[Any], list[tuple[str, int 
 
 
 def _cmd_maps(args: argparse.Namespace) -> int:
-    from evals.world.maps import family_map_grid
+    from evals.datasets.generate import house_seeds
+    from evals.world.maps import SEARCH_SEEDS, family_map_grid
 
     if args.per_family <= 0:
         print("error: --per-family must be positive", file=sys.stderr)
         return 2
     out = Path(args.out)
-    result = family_map_grid(args.split, args.per_family, out, pixels_per_m=args.pixels_per_m)
+    seeds = house_seeds(args.split, SEARCH_SEEDS)
+    grid = family_map_grid(seeds, args.per_family, out, pixels_per_m=args.pixels_per_m)
+    result = {"out": grid["out"], "split": args.split, **grid}
     if args.json:
         print(json.dumps(result, indent=2))
     else:
@@ -141,13 +152,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     import gymnasium
 
     import evals.world  # noqa: F401  (registers the env)
+    from evals.datasets.generate import generate_split
     from evals.metrics import aggregate
     from evals.world.env import ENV_ID, HouseEnv
     from evals.world.follower import RandomAgent, ShortestPathFollower, run_episode
 
-    kwargs: dict[str, Any] = {"split": args.split, "houses": args.houses, "per_house": args.per_house}
-    if args.episodes is not None:
-        kwargs = {"episodes_path": args.episodes}
+    kwargs: dict[str, Any] = {"episodes_path": args.episodes}
+    if args.episodes is None:
+        kwargs = {"episodes": generate_split(args.split, args.houses, args.per_house, seed=0).episodes}
     env = gymnasium.make(ENV_ID, **kwargs)
     inner = env.unwrapped
     assert isinstance(inner, HouseEnv)

@@ -37,7 +37,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.datasets.instructions import RouteFacts, WrittenInstruction, densify, describe_route, world_vocab
+from evals.datasets.instructions import RouteFacts, WrittenInstruction, describe_route, world_vocab
 from evals.datasets.r2r_ce import (
     GOAL_RADIUS_M,
     Episode,
@@ -45,8 +45,9 @@ from evals.datasets.r2r_ce import (
     InstructionVocab,
 )
 from evals.world import navigation as nav
-from evals.world.agent import forward_vector, slide_move
+from evals.world.agent import forward_vector, heading_yaw, slide_move
 from evals.world.house import generate_house
+from evals.world.paths import densify
 from evals.world.spec import FurnitureObject, HouseSpec
 from graph.angles import wrap_angle_rad
 from graph.config import AgentConfig
@@ -111,11 +112,6 @@ def quat_xyzw_to_yaw(q: Sequence[float]) -> float:
     fx = -2.0 * (x * z + w * y)
     fz = -(1.0 - 2.0 * (x * x + y * y))
     return math.atan2(-fx, -fz)
-
-
-def heading_yaw(dx: float, dz: float) -> float:
-    """Yaw whose forward vector ``(-sin, -cos)`` points along ``(dx, dz)``."""
-    return math.atan2(-dx, -dz)
 
 
 # ---- visibility ----------------------------------------------------------------------------
@@ -432,6 +428,16 @@ def _episode(draft: EpisodeDraft, episode_id: int, text: str, vocab: Instruction
         },
         strict=False,
     )
+
+
+def sample_reference_path(house: HouseSpec, seed: int) -> NDArray[np.float64] | None:
+    """The reference path of one episode drawn in ``house`` with ``seed`` (``lgvln world render``
+    draws it on the map), or None when no episode can be drawn there."""
+    try:
+        draft = HouseEpisodeSampler(house).draw(np.random.default_rng(seed))
+    except EpisodeGenerationError:
+        return None
+    return np.array(draft.reference_path)
 
 
 def route_facts(sampler: HouseEpisodeSampler, draft: EpisodeDraft) -> RouteFacts:

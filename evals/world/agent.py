@@ -48,3 +48,9 @@ def slide_move(grid: NavigableGrid, x: float, z: float, dx: float, dz: float) ->
 def forward_vector(yaw_rad: float) -> tuple[float, float]:
     """World ``(dx, dz)`` of the agent's forward direction (``-z`` at yaw 0, Habitat)."""
     return (-math.sin(yaw_rad), -math.cos(yaw_rad))
+
+
+def heading_yaw(dx: float, dz: float) -> float:
+    """Yaw whose forward vector ``(-sin, -cos)`` points along ``(dx, dz)`` (the inverse of
+    :func:`forward_vector`)."""
+    return math.atan2(-dx, -dz)

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import statistics
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from evals.datasets.r2r_ce import Episode
 from evals.world.env import HouseEnv, WorldConfig
 from evals.world.render import HouseRenderer, gl_backend
 
@@ -55,11 +57,14 @@ def _reference_ms(renderer: HouseRenderer, poses: list[tuple[np.ndarray[Any, Any
     return _median_ms(times)
 
 
-def run_world_bench(houses: int = 2, steps: int = 300, seed: int = 0) -> dict[str, Any]:
-    """Runs the measurements above; see the module docstring for the keys."""
-    if houses <= 0 or steps <= 0:
-        raise ValueError(f"houses and steps must be positive, got {houses} and {steps}")
-    env = HouseEnv(config=WorldConfig(depth=True), houses=houses, per_house=2, episode_seed=seed)
+def run_world_bench(episodes: Sequence[Episode], steps: int = 300, seed: int = 0) -> dict[str, Any]:
+    """Runs the measurements above on ``episodes`` (``lgvln bench world``: two generated val_unseen
+    episodes per house); ``seed`` draws the random actions. See the module docstring for the keys."""
+    if not episodes or steps <= 0:
+        raise ValueError(
+            f"need episodes and a positive step count, got {len(episodes)} episodes, {steps} steps"
+        )
+    env = HouseEnv(episodes=episodes, config=WorldConfig(depth=True))
     rng = np.random.default_rng(seed)
     try:
         # resets: alternate between houses, then stay in one
@@ -103,7 +108,7 @@ def run_world_bench(houses: int = 2, steps: int = 300, seed: int = 0) -> dict[st
     return {
         "backend": gl_backend(),
         "resolution": [env.config.width_px, env.config.height_px],
-        "houses": houses,
+        "houses": len({ep.scene_id for ep in episodes}),
         "steps": len(step_times),
         "steps_per_second": len(step_times) / sum(step_times),
         "step_ms_median": _median_ms(step_times),

@@ -18,13 +18,13 @@
   the episode's progress (a JSON-able :class:`AgentState`); rendering is deterministic, so the same
   state gives the same observation.
 
-Episodes come from ``episodes`` (a list of :class:`evals.datasets.r2r_ce.Episode`), ``episodes_path``
-(an R2R-CE ``{split}.json.gz``), or are generated (``split``, ``houses``, ``per_house``). Their
-scenes are the house specs in ``houses_dir`` (by default ``houses/`` beside ``episodes_path``,
-where ``lgvln episodes generate`` writes them); a scene without a spec file there is generated
-from its seed. ``reset()``
-takes the next episode in order; ``reset(seed=s)`` picks one from the seeded generator;
-``options={"episode_id": i}`` picks that one.
+Episodes come from the caller: ``episodes`` (a list of :class:`evals.datasets.r2r_ce.Episode`, e.g.
+``evals.datasets.generate.generate_split(...).episodes``) or ``episodes_path`` (an R2R-CE
+``{split}.json.gz``); the world never generates episodes itself (the datasets layer builds on the
+world, not the other way round). Their scenes are the house specs in ``houses_dir`` (by default
+``houses/`` beside ``episodes_path``, where ``lgvln episodes generate`` writes them); a scene
+without a spec file there is generated from its seed. ``reset()`` takes the next episode in order;
+``reset(seed=s)`` picks one from the seeded generator; ``options={"episode_id": i}`` picks that one.
 """
 
 from __future__ import annotations
@@ -134,13 +134,6 @@ def quat_from_yaw(yaw: float) -> tuple[float, float, float, float]:
 _quat_from_yaw = quat_from_yaw
 
 
-def _generated_episodes(split: str, houses: int, per_house: int, seed: int) -> list[Episode]:
-    from evals.datasets.generate import generate_split
-
-    out = generate_split(split, houses, per_house, seed=seed)  # type: ignore[arg-type]
-    return list(out.episodes)
-
-
 class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
     """VLN-CE episodes in generated houses; see the module docstring."""
 
@@ -151,10 +144,6 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
         episodes: Sequence[Episode] | None = None,
         episodes_path: str | Path | None = None,
         config: WorldConfig | None = None,
-        split: str = "val_unseen",
-        houses: int = 1,
-        per_house: int = 4,
-        episode_seed: int = 0,
         render_mode: str | None = None,
         houses_dir: str | Path | None = None,
     ) -> None:
@@ -162,14 +151,13 @@ class HouseEnv(gymnasium.Env[dict[str, Any], np.int64]):
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array' or None")
         self.render_mode = render_mode
         self.config = config or WorldConfig()
-        if episodes is not None and episodes_path is not None:
-            raise ValueError("give episodes or episodes_path, not both")
-        if episodes is None:
-            episodes = (
-                load_episodes(episodes_path)
-                if episodes_path is not None
-                else _generated_episodes(split, houses, per_house, episode_seed)
+        if (episodes is None) == (episodes_path is None):
+            raise ValueError(
+                "give episodes or episodes_path (one of them; generated episodes come from "
+                "evals.datasets.generate.generate_split)"
             )
+        if episodes_path is not None:
+            episodes = load_episodes(episodes_path)
         if not episodes:
             raise ValueError("no episodes")
         if houses_dir is None and episodes_path is not None:

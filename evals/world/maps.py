@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -9,13 +10,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.datasets.generate import Split, house_seeds
 from evals.world.house import generate_house
 from evals.world.layouts import LAYOUT_FAMILIES, family_for_seed
 from evals.world.topdown import render_topdown
 
-#: seeds looked at per family before giving up on filling a row
-_SEARCH = 200
+#: house seeds ``lgvln world maps`` looks at (the first of a split) before giving up on filling a row
+SEARCH_SEEDS = 200
 
 
 def _caption(img: NDArray[np.uint8], text: str) -> NDArray[np.uint8]:
@@ -33,13 +33,15 @@ def _pad(img: NDArray[np.uint8], h: int, w: int) -> NDArray[np.uint8]:
     return out
 
 
-def family_map_grid(split: Split, per_family: int, out: Path, pixels_per_m: float = 20.0) -> dict[str, Any]:
-    """Writes ``out`` (PNG): ``per_family`` houses of each family, the first ones of ``split`` in
-    seed order, each map captioned with its scene id and family; returns what was drawn."""
+def family_map_grid(
+    seeds: Sequence[int], per_family: int, out: Path, pixels_per_m: float = 20.0
+) -> dict[str, Any]:
+    """Writes ``out`` (PNG): ``per_family`` houses of each family, the first ones of ``seeds`` in
+    their order (``lgvln world maps``: a split's first :data:`SEARCH_SEEDS` house seeds), each map
+    captioned with its scene id and family; returns what was drawn."""
     chosen: list[tuple[str, int]] = []
     for fam in LAYOUT_FAMILIES:
-        seeds = [s for s in house_seeds(split, _SEARCH) if family_for_seed(s) == fam][:per_family]
-        chosen.extend((fam, s) for s in seeds)
+        chosen.extend((fam, s) for s in [s for s in seeds if family_for_seed(s) == fam][:per_family])
     tiles = []
     drawn = []
     for family, seed in chosen:
@@ -60,7 +62,6 @@ def family_map_grid(split: Split, per_family: int, out: Path, pixels_per_m: floa
         raise OSError(f"cannot write {out}")
     return {
         "out": str(out),
-        "split": split,
         "houses": drawn,
         "size_px": [int(grid.shape[1]), int(grid.shape[0])],
     }

@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from evals.datasets.instructions import densify, path_turns, room_runs
 from evals.world import navigation as nav
 from evals.world.layouts import LAYOUT_FAMILIES
+from evals.world.paths import densify, path_turns, room_runs
 from evals.world.spec import HouseSpec
 
 #: a hallway box spanning this share of the house makes a two-row corridor plan

@@ -9,7 +9,7 @@ sampled points. Files are written to a temporary name and renamed, so none is ev
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +26,8 @@ from evals.world.topdown import render_topdown
 
 #: depth colour map range, metres
 DEPTH_RANGE_M = 8.0
+#: ``(house, seed) -> (N, 3) path or None``: the path of an episode drawn in the house
+PathSampler = Callable[[HouseSpec, int], NDArray[np.float64] | None]
 
 
 def colourise_depth(depth_m: NDArray[np.float32], max_m: float = DEPTH_RANGE_M) -> NDArray[np.uint8]:
@@ -80,20 +82,15 @@ def viewpoints(house: HouseSpec, grid: nav.NavigableGrid, count: int, seed: int)
     return out
 
 
-def _episode_path(house: HouseSpec, episodes: Sequence[Episode] | None, seed: int) -> tuple[Any, str]:
+def _episode_path(
+    house: HouseSpec, episodes: Sequence[Episode] | None, seed: int, sample_path: PathSampler | None
+) -> tuple[Any, str]:
     for ep in episodes or ():
         if ep.scene_id == house.scene_id:
             return np.array(ep.reference_path), f"reference path of episode {ep.episode_id}"
-    try:
-        from evals.datasets.generate import EpisodeGenerationError, HouseEpisodeSampler
-
-        try:
-            draft = HouseEpisodeSampler(house).draw(np.random.default_rng(seed))
-            return np.array(draft.reference_path), "reference path of a generated episode"
-        except EpisodeGenerationError:
-            pass
-    except ImportError:
-        pass
+    sampled = None if sample_path is None else sample_path(house, seed)
+    if sampled is not None:
+        return sampled, "reference path of a generated episode"
     grid = nav.navigable_grid(house)
     rng = np.random.default_rng(seed)
     a, b = nav.sample_navigable_point(grid, rng), nav.sample_navigable_point(grid, rng)
@@ -108,9 +105,12 @@ def render_house_views(
     width: int = 224,
     height: int = 224,
     houses_dir: Path | None = None,
+    sample_path: PathSampler | None = None,
 ) -> dict[str, Any]:
     """Writes the PNGs and the house JSON into ``out_dir``; returns what was written. The house is
-    its spec file in ``houses_dir`` when there is one, else generated from ``seed``."""
+    its spec file in ``houses_dir`` when there is one, else generated from ``seed``. The map's path
+    is an episode's of ``episodes`` in this house, else ``sample_path(house, seed)`` (``lgvln world
+    render`` passes :func:`evals.datasets.generate.sample_reference_path`), else a shortest path."""
     house = house_from_scene_id(scene_id_for_seed(seed), houses_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     grid = nav.navigable_grid(house)
@@ -133,7 +133,7 @@ def render_house_views(
                 name = f"view{i:02d}_{kind}.png"
                 _write_png(out_dir / name, img)
                 written.append(name)
-    path, path_source = _episode_path(house, episodes, seed)
+    path, path_source = _episode_path(house, episodes, seed, sample_path)
     top = render_topdown(house, path, grid)
     ppm = 48.0
     x0, z0 = house.bounds_xz[0] - 0.5, house.bounds_xz[1] - 0.5
