@@ -50,7 +50,6 @@ class NodeSpec:
     reads: frozenset[str]
     writes: frozenset[str]
     retry: RetryPolicy | None = None
-    may_exit: bool = False
     doc: str = ""
     fresh: frozenset[str] = frozenset()
     requires: frozenset[str] = frozenset()
@@ -71,7 +70,6 @@ class NodeSpec:
             "takes": sorted(self.takes),
             "gives": sorted(self.gives),
             "emits": sorted(self.emits),
-            "may_exit": self.may_exit,
         }
 
 
@@ -89,7 +87,6 @@ def node(
     gives: Iterable[str] = (),
     emits: Iterable[str] = (),
     retry: RetryPolicy | None = None,
-    may_exit: bool = False,
 ) -> Callable[[NodeFn], NodeFn]:
     """Registers a node function ``(state, runtime) -> dict`` under ``name``.
 
@@ -112,7 +109,6 @@ def node(
             reads=frozenset(reads) | frozenset(fresh) | frozenset(requires),
             writes=frozenset(writes) | ({"signal"} if emitted else frozenset()),
             retry=retry,
-            may_exit=may_exit,
             doc=(fn.__doc__ or "").strip().split("\n")[0],
             fresh=frozenset(fresh),
             requires=frozenset(requires),
@@ -617,9 +613,8 @@ def _check_produced(topo: Topology, reg: Mapping[str, NodeSpec], reach: list[str
         chain = topo.subgraphs[sg]
         for i in range(1, len(chain)):
             preds[(sg, i)].append((sg, i - 1))
-        exits = [i for i, n in enumerate(chain) if reg[n].may_exit] + [len(chain) - 1]
-        for nxt in topo.successors(sg):
-            preds[(nxt, 0)].extend((sg, i) for i in exits)
+        for nxt in topo.successors(sg):  # a subgraph run always reaches its last node
+            preds[(nxt, 0)].append((sg, len(chain) - 1))
     initial: set[str] = set()
     out = {n: set(STATE_KEYS) for n in nodes}
     changed = True
