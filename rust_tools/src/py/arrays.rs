@@ -1,12 +1,20 @@
-//! Conversions between numpy arrays and the types of the cores.
+//! The numpy argument readers of every binding (`py::geometry`, `py::mapping`, `py::planning`):
+//! arrays in, views or vectors for the cores out.
 //!
 //! Arrays of the native dtype are borrowed without copying; the other float width is converted
-//! once (float32 depth given as float64, float64 points given as float32). Anything else raises
-//! `ShapeError` naming the argument, the expected dtype and shape, and what was given.
+//! once (float32 depth given as float64, float64 points given as float32) where a reader says so
+//! ([`read_f64`], [`read_f32`], [`floats`]); [`array2`], [`array3`] and [`bools`] take exactly their
+//! dtype. Anything else raises `ShapeError` naming the argument, the expected dtype (and shape),
+//! and what was given ([`describe`]).
+
+use std::borrow::Cow;
 
 use nalgebra::Vector3;
 use numpy::ndarray::{Array, ArrayView, ArrayView2, Dimension};
-use numpy::{PyArray, PyArrayMethods, PyReadonlyArray};
+use numpy::{
+    Element, PyArray, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyReadonlyArray, PyReadonlyArray2,
+    PyReadonlyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::prelude::*;
 
 use crate::error::{ensure_finite, ToolError, ToolResult};
@@ -99,4 +107,112 @@ pub fn vector_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     let v = a.view().to_vec();
     ensure_finite(name, v.iter().copied())?;
     Ok(v)
+}
+
+/// Borrows a 2-D numpy array of element type `T` without copying, or raises `ShapeError`
+/// naming the argument, the expected dtype and what was given.
+pub fn array2<'py, T: Element>(
+    name: &str,
+    dtype: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<PyReadonlyArray2<'py, T>> {
+    match obj.cast::<PyArray2<T>>() {
+        Ok(a) => Ok(a.readonly()),
+        Err(_) => Err(ToolError::shape(format!(
+            "{name} must be a 2-D numpy array of dtype {dtype}, got {}",
+            describe(obj)
+        ))
+        .into()),
+    }
+}
+
+/// Borrows a 3-D numpy array of element type `T` without copying, or raises `ShapeError` as
+/// [`array2`] does.
+pub fn array3<'py, T: Element>(
+    name: &str,
+    dtype: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<PyReadonlyArray3<'py, T>> {
+    match obj.cast::<PyArray3<T>>() {
+        Ok(a) => Ok(a.readonly()),
+        Err(_) => Err(ToolError::shape(format!(
+            "{name} must be a 3-D numpy array of dtype {dtype}, got {}",
+            describe(obj)
+        ))
+        .into()),
+    }
+}
+
+/// Row-major data of a 2-D view: borrowed when C-contiguous, copied otherwise.
+pub fn flat<'a, T: Element + Copy>(a: &'a PyReadonlyArray2<'_, T>) -> Cow<'a, [T]> {
+    match a.as_slice() {
+        Ok(s) => Cow::Borrowed(s),
+        Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
+    }
+}
+
+/// A float argument: a borrowed float32 numpy array, or float64 converted to float32.
+pub enum FloatArg<'py> {
+    View(PyReadonlyArrayDyn<'py, f32>),
+    Owned(Vec<f32>),
+}
+
+impl FloatArg<'_> {
+    /// Row-major data: borrowed for a C-contiguous float32 array, copied otherwise.
+    pub fn data(&self) -> Cow<'_, [f32]> {
+        match self {
+            FloatArg::View(ro) => match ro.as_slice() {
+                Ok(s) => Cow::Borrowed(s),
+                Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
+            },
+            FloatArg::Owned(v) => Cow::Borrowed(v),
+        }
+    }
+}
+
+/// Reads a float32 (no copy) or float64 (converted) array with `ndim` dimensions.
+pub fn floats<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+    ndim: usize,
+) -> PyResult<(FloatArg<'py>, Vec<usize>)> {
+    if let Ok(a) = obj.cast::<PyArrayDyn<f32>>() {
+        if a.ndim() == ndim {
+            return Ok((FloatArg::View(a.readonly()), a.shape().to_vec()));
+        }
+    }
+    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if a.ndim() == ndim {
+            let ro = a.readonly();
+            let v = ro.as_array();
+            return Ok((FloatArg::Owned(v.iter().map(|&x| x as f32).collect()), a.shape().to_vec()));
+        }
+    }
+    Err(ToolError::shape(format!(
+        "{name} must be a {ndim}-D numpy array of dtype float32 or float64, got {}",
+        describe(obj)
+    ))
+    .into())
+}
+
+/// Reads a boolean array: its row-major data (borrowed when C-contiguous) and shape.
+pub fn bools<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<(PyReadonlyArrayDyn<'py, bool>, Vec<usize>)> {
+    match obj.cast::<PyArrayDyn<bool>>() {
+        Ok(a) => Ok((a.readonly(), a.shape().to_vec())),
+        Err(_) => Err(ToolError::shape(format!(
+            "{name} must be a numpy array of dtype bool, got {}",
+            describe(obj)
+        ))
+        .into()),
+    }
+}
+
+pub fn bool_data<'a>(ro: &'a PyReadonlyArrayDyn<'_, bool>) -> Cow<'a, [bool]> {
+    match ro.as_slice() {
+        Ok(s) => Cow::Borrowed(s),
+        Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
+    }
 }

@@ -1,11 +1,7 @@
 //! Bindings of `crate::mapping`: the `GlobalMap` class and its `LocalWindow`.
 
-use std::borrow::Cow;
-
 use numpy::ndarray::{Array2, Array3};
-use numpy::{
-    IntoPyArray, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods,
-};
+use numpy::{IntoPyArray, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
@@ -14,65 +10,8 @@ use crate::mapping::{
     FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
     Semantics, TileKey, MAX_CELL_INDEX,
 };
-
-/// A float argument: a borrowed float32 numpy array, or float64 converted to float32.
-enum FloatArg<'py> {
-    View(PyReadonlyArrayDyn<'py, f32>),
-    Owned(Vec<f32>),
-}
-
-impl FloatArg<'_> {
-    /// Row-major data: borrowed for a C-contiguous float32 array, copied otherwise.
-    fn data(&self) -> Cow<'_, [f32]> {
-        match self {
-            FloatArg::View(ro) => match ro.as_slice() {
-                Ok(s) => Cow::Borrowed(s),
-                Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
-            },
-            FloatArg::Owned(v) => Cow::Borrowed(v),
-        }
-    }
-}
-
-/// Reads a float32 (no copy) or float64 (converted) array with `ndim` dimensions.
-fn floats<'py>(name: &str, obj: &Bound<'py, PyAny>, ndim: usize) -> PyResult<(FloatArg<'py>, Vec<usize>)> {
-    if let Ok(a) = obj.cast::<PyArrayDyn<f32>>() {
-        if a.ndim() == ndim {
-            return Ok((FloatArg::View(a.readonly()), a.shape().to_vec()));
-        }
-    }
-    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
-        if a.ndim() == ndim {
-            let ro = a.readonly();
-            let v = ro.as_array();
-            return Ok((FloatArg::Owned(v.iter().map(|&x| x as f32).collect()), a.shape().to_vec()));
-        }
-    }
-    Err(ToolError::shape(format!(
-        "{name} must be a {ndim}-D numpy array of dtype float32 or float64, got {}",
-        crate::py::planning::describe(obj)
-    ))
-    .into())
-}
-
-/// Reads a boolean array: its row-major data (borrowed when C-contiguous) and shape.
-fn bools<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<(PyReadonlyArrayDyn<'py, bool>, Vec<usize>)> {
-    match obj.cast::<PyArrayDyn<bool>>() {
-        Ok(a) => Ok((a.readonly(), a.shape().to_vec())),
-        Err(_) => Err(ToolError::shape(format!(
-            "{name} must be a numpy array of dtype bool, got {}",
-            crate::py::planning::describe(obj)
-        ))
-        .into()),
-    }
-}
-
-fn bool_data<'a>(ro: &'a PyReadonlyArrayDyn<'_, bool>) -> Cow<'a, [bool]> {
-    match ro.as_slice() {
-        Ok(s) => Cow::Borrowed(s),
-        Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
-    }
-}
+use crate::py::arrays::{bool_data, bools, floats};
+use crate::py::outcomes::plan_to_dict;
 
 fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -562,7 +501,7 @@ impl PyGlobalMap {
                 if map.params().feature_dim > 0 { FeatureSource::Map(map) } else { FeatureSource::None };
             plan_step_with(win, src, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
         })?;
-        crate::py::planning::plan_to_dict(py, out, window_cells, with_grids)
+        plan_to_dict(py, out, window_cells, with_grids)
     }
 
     fn __repr__(&self) -> String {

@@ -6,6 +6,7 @@ mod descriptor;
 mod errors;
 mod geometry;
 mod mapping;
+mod outcomes;
 mod planning;
 
 use pyo3::prelude::*;

@@ -1,42 +1,17 @@
 //! Bindings of `crate::planning`: Fast Marching distance, safe region, SLIC waypoints, local
-//! planner. Also the numpy argument helpers shared with `py::mapping`.
+//! planner.
 
-use numpy::{Element, IntoPyArray, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use pyo3::types::PyDict;
 
 use crate::error::ToolError;
-use crate::planning::local::{PreviousWaypoint, Selection};
+use crate::planning::local::PreviousWaypoint;
 use crate::planning::{self, FmmOptions, PlanParams, SelectParams, SlicParams};
+use crate::py::arrays::{array2, array3, flat};
 use crate::py::mapping::PyLocalWindow;
-
-/// Describes a Python object for an error message: `ndarray(float64, shape=(3, 4))` or its type.
-pub(crate) fn describe(obj: &Bound<'_, PyAny>) -> String {
-    let dtype = obj.getattr("dtype").and_then(|d| d.str().map(|s| s.to_string()));
-    let shape = obj.getattr("shape").and_then(|s| s.str().map(|s| s.to_string()));
-    match (dtype, shape) {
-        (Ok(d), Ok(s)) => format!("array of dtype {d} and shape {s}"),
-        _ => obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "object".into()),
-    }
-}
-
-/// Borrows a 2-D numpy array of element type `T` without copying, or raises `ShapeError`
-/// naming the argument, the expected dtype and what was given.
-pub(crate) fn array2<'py, T: Element>(
-    name: &str,
-    dtype: &str,
-    obj: &Bound<'py, PyAny>,
-) -> PyResult<PyReadonlyArray2<'py, T>> {
-    match obj.cast::<PyArray2<T>>() {
-        Ok(a) => Ok(a.readonly()),
-        Err(_) => Err(ToolError::shape(format!(
-            "{name} must be a 2-D numpy array of dtype {dtype}, got {}",
-            describe(obj)
-        ))
-        .into()),
-    }
-}
+use crate::py::outcomes::{plan_to_dict, selection_dict, to_grid};
 
 /// Geodesic distance in metres from `sources` through `traversible` by the Fast Marching Method.
 ///
@@ -64,14 +39,6 @@ fn fmm_distance<'py>(
     Ok(out.into_pyarray(py))
 }
 
-/// Row-major data of a 2-D view: borrowed when C-contiguous, copied otherwise.
-fn flat<'a, T: Element + Copy>(a: &'a PyReadonlyArray2<'_, T>) -> std::borrow::Cow<'a, [T]> {
-    match a.as_slice() {
-        Ok(s) => std::borrow::Cow::Borrowed(s),
-        Err(_) => std::borrow::Cow::Owned(a.as_array().iter().copied().collect()),
-    }
-}
-
 fn same_shape(names: &str, a: &[usize], b: &[usize]) -> PyResult<()> {
     if a != b {
         return Err(ToolError::shape(format!("{names} differ in shape: {a:?} vs {b:?}")).into());
@@ -80,10 +47,6 @@ fn same_shape(names: &str, a: &[usize], b: &[usize]) -> PyResult<()> {
         return Err(ToolError::shape(format!("{names} are empty ({a:?})")).into());
     }
     Ok(())
-}
-
-fn to_grid<'py, T: Element>(py: Python<'py>, h: usize, w: usize, v: Vec<T>) -> Bound<'py, PyArray2<T>> {
-    numpy::ndarray::Array2::from_shape_vec((h, w), v).expect("h*w").into_pyarray(py)
 }
 
 /// Safe reachable region of eq. feasible_region: navigable, not occupied, farther than
@@ -171,13 +134,7 @@ fn semantic_slic<'py>(
     }
     let (feat, d) = match features {
         Some(f) => {
-            let a = f.cast::<numpy::PyArray3<f32>>().map_err(|_| {
-                PyErr::from(ToolError::shape(format!(
-                    "features must be a 3-D numpy array of dtype float32, got {}",
-                    describe(f)
-                )))
-            })?;
-            let ro = a.readonly();
+            let ro = array3::<f32>("features", "float32", f)?;
             let view = ro.as_array();
             if view.shape()[0] != h || view.shape()[1] != w {
                 return Err(ToolError::shape(format!(
@@ -199,17 +156,6 @@ fn semantic_slic<'py>(
     let res = super::detach(py, || planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
     let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
     Ok((to_grid(py, h, w, res.labels), cands))
-}
-
-fn selection_dict<'py>(py: Python<'py>, s: &Selection) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("xz", s.xz.map(|p| (p[0], p[1])))?;
-    d.set_item("index", s.index)?;
-    d.set_item("score", s.score)?;
-    d.set_item("reason", s.reason.as_str())?;
-    d.set_item("suppressed", s.suppressed)?;
-    d.set_item("previous_reached", s.previous_reached)?;
-    Ok(d)
 }
 
 /// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details).
@@ -351,48 +297,6 @@ fn plan_step<'py>(
         planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
     })?;
     plan_to_dict(py, out, win.size, true)
-}
-
-/// The dict of `plan_step` / `GlobalMap.plan` from a [`PlanOutcome`] on an `s x s` window.
-/// With `grids = false` the (S, S) arrays `region`, `labels` and `distance_m` are None.
-pub(crate) fn plan_to_dict(
-    py: Python<'_>,
-    out: planning::PlanOutcome,
-    s: usize,
-    grids: bool,
-) -> PyResult<Bound<'_, PyDict>> {
-    let d = PyDict::new(py);
-    if grids {
-        d.set_item("region", to_grid(py, s, s, out.region.mask))?;
-        d.set_item("labels", to_grid(py, s, s, out.slic.labels))?;
-    } else {
-        d.set_item("region", py.None())?;
-        d.set_item("labels", py.None())?;
-    }
-    d.set_item("region_area", out.region.area)?;
-    d.set_item("region_seed", out.region.seed)?;
-    let cands: Vec<((f64, f64), f64)> = out.candidates_xz.iter().map(|(p, sc)| ((p[0], p[1]), *sc)).collect();
-    d.set_item("candidates", cands)?;
-    d.set_item("selection", selection_dict(py, &out.selection)?)?;
-    d.set_item("waypoint_cell", out.waypoint_cell)?;
-    d.set_item("waypoint_distance_m", out.waypoint_distance_m)?;
-    if out.distance_m.is_empty() || !grids {
-        d.set_item("distance_m", py.None())?;
-    } else {
-        d.set_item("distance_m", to_grid(py, s, s, out.distance_m))?;
-    }
-    d.set_item("fmm_settled", out.fmm_settled)?;
-    d.set_item("goal_cell", out.goal_cell)?;
-    d.set_item("goal_xz", out.goal_xz.map(|p| (p[0], p[1])))?;
-    d.set_item("path_length_m", out.path_length_m)?;
-    d.set_item("action", out.action.map(|a| a.as_str()))?;
-    d.set_item("heading_error_rad", out.heading_error_rad)?;
-    let st = PyDict::new(py);
-    for (k, v) in ["region", "slic", "select", "fmm", "goal"].iter().zip(out.stage_ms) {
-        st.set_item(*k, v)?;
-    }
-    d.set_item("stage_ms", st)?;
-    Ok(d)
 }
 
 /// Registers the planning functions.
