@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import json
+import re
 import subprocess
 import sys
 from collections import defaultdict
@@ -168,6 +169,21 @@ def test_world_reads_only_the_episode_format_of_datasets() -> None:
     assert up == []
     assert not any(b.startswith("evals.world") for b in edges["evals.datasets.r2r_ce"])
     assert "evals.world.house" in edges["evals.datasets.generate"]  # the graph is read at all
+
+
+def test_rust_bindings_have_no_circles() -> None:
+    """The binding modules of rust_tools/src/py use each other one way: ``arrays`` (every numpy
+    argument reader) and ``outcomes`` (result dicts) at the bottom, ``planning`` may take a
+    ``mapping`` window; read from their ``crate::py::`` paths."""
+    py = REPO / "rust_tools" / "src" / "py"
+    edges = {
+        f.stem: {u for u in re.findall(r"crate::py::(\w+)", f.read_text()) if u != f.stem}
+        for f in py.glob("*.rs")
+        if f.stem != "mod"
+    }
+    assert edges["mapping"] >= {"arrays", "outcomes"}
+    assert circles(edges) == []
+    assert edges["arrays"] == set() and edges["outcomes"] == set()
 
 
 def test_exception_tree() -> None:
