@@ -3,7 +3,7 @@
 //!
 //! Arrays of the native dtype are borrowed without copying; the other float width is converted
 //! once (float32 depth given as float64, float64 points given as float32) where a reader says so
-//! ([`read_f64`], [`read_f32`], [`floats`]); [`array2`], [`array3`] and [`bools`] take exactly their
+//! ([`read_f64`], [`read_f32`], [`floats`]); [`array`] and [`bools`] take exactly their
 //! dtype. Anything else raises `ShapeError` naming the argument, the expected dtype (and shape),
 //! and what was given ([`describe`]).
 
@@ -12,8 +12,8 @@ use std::borrow::Cow;
 use nalgebra::Vector3;
 use numpy::ndarray::{Array, ArrayView, ArrayView2, Dimension};
 use numpy::{
-    Element, PyArray, PyArray2, PyArray3, PyArrayDyn, PyArrayMethods, PyReadonlyArray, PyReadonlyArray2,
-    PyReadonlyArray3, PyReadonlyArrayDyn, PyUntypedArrayMethods,
+    Element, PyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArray, PyReadonlyArray2, PyReadonlyArrayDyn,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 
@@ -109,37 +109,23 @@ pub fn vector_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     Ok(v)
 }
 
-/// Borrows a 2-D numpy array of element type `T` without copying, or raises `ShapeError`
-/// naming the argument, the expected dtype and what was given.
-pub fn array2<'py, T: Element>(
+/// Borrows a numpy array of element type `T` and dimension `D` (`Ix2`, `Ix3`...) without
+/// copying, or raises `ShapeError` naming the argument, the expected dtype and what was given.
+pub fn array<'py, T: Element, D: Dimension>(
     name: &str,
     dtype: &str,
     obj: &Bound<'py, PyAny>,
-) -> PyResult<PyReadonlyArray2<'py, T>> {
-    match obj.cast::<PyArray2<T>>() {
+) -> PyResult<PyReadonlyArray<'py, T, D>> {
+    match obj.cast::<PyArray<T, D>>() {
         Ok(a) => Ok(a.readonly()),
-        Err(_) => Err(ToolError::shape(format!(
-            "{name} must be a 2-D numpy array of dtype {dtype}, got {}",
-            describe(obj)
-        ))
-        .into()),
-    }
-}
-
-/// Borrows a 3-D numpy array of element type `T` without copying, or raises `ShapeError` as
-/// [`array2`] does.
-pub fn array3<'py, T: Element>(
-    name: &str,
-    dtype: &str,
-    obj: &Bound<'py, PyAny>,
-) -> PyResult<PyReadonlyArray3<'py, T>> {
-    match obj.cast::<PyArray3<T>>() {
-        Ok(a) => Ok(a.readonly()),
-        Err(_) => Err(ToolError::shape(format!(
-            "{name} must be a 3-D numpy array of dtype {dtype}, got {}",
-            describe(obj)
-        ))
-        .into()),
+        Err(_) => {
+            let ndim = D::NDIM.map(|n| format!("{n}-D ")).unwrap_or_default();
+            Err(ToolError::shape(format!(
+                "{name} must be a {ndim}numpy array of dtype {dtype}, got {}",
+                describe(obj)
+            ))
+            .into())
+        }
     }
 }
 

@@ -1,7 +1,7 @@
 //! Bindings of `crate::planning`: Fast Marching distance, safe region, SLIC waypoints, local
 //! planner.
 
-use numpy::{IntoPyArray, PyArray2, PyUntypedArrayMethods};
+use numpy::{IntoPyArray, Ix2, Ix3, PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use pyo3::types::PyDict;
@@ -9,7 +9,7 @@ use pyo3::types::PyDict;
 use crate::error::ToolError;
 use crate::planning::local::PreviousWaypoint;
 use crate::planning::{self, FmmOptions, PlanParams, SelectParams, SlicParams};
-use crate::py::arrays::{array2, array3, flat};
+use crate::py::arrays::{array, flat};
 use crate::py::mapping::PyLocalWindow;
 use crate::py::outcomes::{plan_to_dict, selection_dict, to_grid};
 
@@ -31,8 +31,8 @@ fn fmm_distance<'py>(
     stop_at: Option<(usize, usize)>,
     max_distance_m: Option<f32>,
 ) -> PyResult<Bound<'py, PyArray2<f32>>> {
-    let trav = array2::<bool>("traversible", "bool", traversible)?;
-    let src = array2::<bool>("sources", "bool", sources)?;
+    let trav = array::<bool, Ix2>("traversible", "bool", traversible)?;
+    let src = array::<bool, Ix2>("sources", "bool", sources)?;
     let (t, s) = (trav.as_array(), src.as_array());
     let opts = FmmOptions { resolution_m, order, stop_at, max_distance_m };
     let out = super::detach(py, || planning::fmm_distance(&t, &s, &opts))?;
@@ -66,8 +66,8 @@ fn safe_region<'py>(
     resolution_m: f64,
     snap_radius_m: f64,
 ) -> PyResult<(Bound<'py, PyArray2<bool>>, Option<(usize, usize)>)> {
-    let nav = array2::<bool>("navigable", "bool", navigable)?;
-    let occ = array2::<bool>("occupied", "bool", occupied)?;
+    let nav = array::<bool, Ix2>("navigable", "bool", navigable)?;
+    let occ = array::<bool, Ix2>("occupied", "bool", occupied)?;
     same_shape("navigable and occupied", nav.shape(), occ.shape())?;
     if !(resolution_m.is_finite() && resolution_m > 0.0) {
         return Err(ToolError::value("resolution_m must be > 0").into());
@@ -95,8 +95,8 @@ fn frontiers<'py>(
     region: &Bound<'py, PyAny>,
     known: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyArray2<bool>>> {
-    let r = array2::<bool>("region", "bool", region)?;
-    let k = array2::<bool>("known", "bool", known)?;
+    let r = array::<bool, Ix2>("region", "bool", region)?;
+    let k = array::<bool, Ix2>("known", "bool", known)?;
     same_shape("region and known", r.shape(), k.shape())?;
     let (h, w) = (r.shape()[0], r.shape()[1]);
     let out = planning::frontiers(h, w, &flat(&r), &flat(&k))?;
@@ -124,8 +124,8 @@ fn semantic_slic<'py>(
     iterations: usize,
     a_min_cells: usize,
 ) -> PyResult<(Bound<'py, PyArray2<i32>>, Vec<CandidateTuple>)> {
-    let r = array2::<bool>("region", "bool", region)?;
-    let v = array2::<f32>("value", "float32", value)?;
+    let r = array::<bool, Ix2>("region", "bool", region)?;
+    let v = array::<f32, Ix2>("value", "float32", value)?;
     same_shape("region and value", r.shape(), v.shape())?;
     let (h, w) = (r.shape()[0], r.shape()[1]);
     let vals = flat(&v);
@@ -134,7 +134,7 @@ fn semantic_slic<'py>(
     }
     let (feat, d) = match features {
         Some(f) => {
-            let ro = array3::<f32>("features", "float32", f)?;
+            let ro = array::<f32, Ix3>("features", "float32", f)?;
             let view = ro.as_array();
             if view.shape()[0] != h || view.shape()[1] != w {
                 return Err(ToolError::shape(format!(
@@ -200,7 +200,7 @@ fn short_term_goal(
     start_cell: (usize, usize),
     horizon_cells: f32,
 ) -> PyResult<Option<((usize, usize), f32)>> {
-    let d = array2::<f32>("distance", "float32", distance)?;
+    let d = array::<f32, Ix2>("distance", "float32", distance)?;
     let (h, w) = (d.shape()[0], d.shape()[1]);
     if h == 0 || w == 0 {
         return Err(ToolError::shape("distance is empty").into());
