@@ -10,6 +10,7 @@ from typing import Any
 
 from evals.agent import RunSpec, build_runner, trace_file
 from evals.mapview import draw_thread_map
+from graph.perception.profiles import profile_uses_odometry
 from graph.store import CheckpointStore
 
 
@@ -24,7 +25,14 @@ def run_demo(profile: str, episode_id: int, db: str, out_dir: str) -> dict[str, 
             runner.start(thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()})
         )
         picture = Path(
-            draw_thread_map(runner, store, thread, Path(out_dir) / f"{thread}_map.png", episode=ep)["png"]
+            draw_thread_map(
+                runner,
+                store,
+                thread,
+                Path(out_dir) / f"{thread}_map.png",
+                episode=ep,
+                agent_world=profile_uses_odometry(profile),
+            )["png"]
         )
     rec: dict[str, Any] = dict(final.get("record") or {})
     return {

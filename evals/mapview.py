@@ -6,6 +6,13 @@ the state keeps), the waypoints it chose, and the true trajectory the simulator 
 state's environment snapshot. The goal comes from the thread's episode. No environment, renderer or
 perception is built.
 
+Everything is drawn in the frame of the agent's map. With the simulator's pose (oracle, hybrid)
+that is the simulator's world. With our odometry (mono, models) it is the agent's own world: the
+body at the start is the origin and the start heading is yaw 0, looking along -z. The truth (the
+true trajectory and the goal) is then carried into that frame through the true start pose, so a
+wall of the map on the true path's side, or an estimated path beside the true one, shows the error
+the agent made (drift, scale), not a difference of frames.
+
 Colours: obstacles (occupied cells) red; traversable floor green, brighter where the value map is
 higher; unknown dark grey; estimated trajectory orange, true trajectory cyan; waypoints yellow
 diamonds; the goal a magenta star (with the 3 m success circle); start blue, agent white.
@@ -41,10 +48,29 @@ def _floor(value: float) -> tuple[int, int, int]:
     return (int(35 + 45 * v), int(95 + 160 * v), int(40 + 40 * v))
 
 
+def sim_to_agent_xz(
+    p_xz: tuple[float, float], start_xz: tuple[float, float], start_yaw_rad: float
+) -> tuple[float, float]:
+    """A simulator floor point in the agent's own world, whose origin is the start position and
+    whose yaw 0 is the start heading ``start_yaw_rad`` (the inverse of the start pose, about +y)."""
+    dx, dz = p_xz[0] - start_xz[0], p_xz[1] - start_xz[1]
+    c, s = math.cos(start_yaw_rad), math.sin(start_yaw_rad)
+    return (c * dx - s * dz, s * dx + c * dz)
+
+
 def draw_thread_map(
-    runner: Any, store: Any, thread: str, out: Path, step: int | None = None, episode: Any = None
+    runner: Any,
+    store: Any,
+    thread: str,
+    out: Path,
+    step: int | None = None,
+    episode: Any = None,
+    agent_world: bool = False,
 ) -> dict[str, Any]:
-    """Draws the map of ``thread`` after decision step ``step`` (default: its last checkpoint)."""
+    """Draws the map of ``thread`` after decision step ``step`` (default: its last checkpoint).
+
+    ``agent_world``: the thread's pose came from our odometry, so its map is in the agent's own
+    world and the truth is carried into it through the true start pose (the module docs)."""
     from graph.runner import RunError
 
     snaps = [s for s in reversed(list(runner.snapshots(thread))) if s.values]
@@ -68,8 +94,17 @@ def draw_thread_map(
     if hist:  # the bounded pose history is finer (one pose per action, recovery turns included)
         cut = next((i for i, p in enumerate(estimated) if math.dist(p, hist[0]) < 1e-6), len(estimated))
         estimated = [*estimated[:cut], *hist]
-    positions = (v.get("env_state") or {}).get("positions") or []
+    env_state = v.get("env_state") or {}
+    positions = env_state.get("positions") or []
     true_xz = [(float(p[0]), float(p[2])) for p in positions]
+    aligned = agent_world and bool(true_xz)
+    start_xz = true_xz[0] if aligned else (0.0, 0.0)
+    start_yaw = float(env_state.get("start_yaw_rad", 0.0)) if aligned else 0.0
+
+    def truth(p: tuple[float, float]) -> tuple[float, float]:
+        return sim_to_agent_xz(p, start_xz, start_yaw) if aligned else p
+
+    true_xz = [truth(p) for p in true_xz]
     waypoints = {(round(float(w[2]), 3), round(float(w[3]), 3)) for w in v.get("waypoint_history", [])}
     for s in upto:
         wp = s.values.get("waypoint")
@@ -78,7 +113,7 @@ def draw_thread_map(
     goal = None
     if episode is not None:
         g = episode.goals[0].position
-        goal = (float(g[0]), float(g[2]))
+        goal = truth((float(g[0]), float(g[2])))
     pts = [*estimated, *true_xz, *waypoints, *([goal] if goal else [])]
     if not pts:
         pts = [(0.0, 0.0)]
@@ -129,7 +164,8 @@ def draw_thread_map(
         q = px(p) if p is not None else None
         if q is not None:
             d.ellipse([q[0] - 6, q[1] - 6, q[0] + 6, q[1] + 6], fill=colour, outline=(0, 0, 0))
-    _legend(d, size * SCALE + 12, thread, int(v.get("step", 0)), res)
+    frame = "agent (start pose)" if aligned else "simulator"
+    _legend(d, size * SCALE + 12, thread, int(v.get("step", 0)), res, frame)
     out.parent.mkdir(parents=True, exist_ok=True)
     pic.save(out)
     return {
@@ -141,6 +177,7 @@ def draw_thread_map(
         "true_positions": len(true_xz),
         "waypoints": len(waypoints),
         "goal_xz": goal,
+        "frame": frame,
         "window_cells": size,
     }
 
@@ -154,11 +191,12 @@ def _star(d: ImageDraw.ImageDraw, c: tuple[float, float], r: float, colour: tupl
     d.polygon(pts, fill=colour, outline=(0, 0, 0))
 
 
-def _legend(d: ImageDraw.ImageDraw, x: int, thread: str, step: int, res: float) -> None:
+def _legend(d: ImageDraw.ImageDraw, x: int, thread: str, step: int, res: float, frame: str) -> None:
     y = 12
     d.text((x, y), f"thread {thread}"[:36], fill=(0, 0, 0))
     d.text((x, y + 16), f"after step {step}", fill=(0, 0, 0))
-    y += 44
+    d.text((x, y + 32), f"frame: {frame}", fill=(0, 0, 0))
+    y += 60
     entries: list[tuple[str, str, tuple[int, int, int]]] = [
         ("box", "obstacle (occupied)", OBSTACLE),
         ("box", "traversable, low value", _floor(0.0)),

@@ -375,6 +375,7 @@ def _graph_nodes(topo: Any, as_json: bool) -> int:
 def cmd_map(args: argparse.Namespace) -> int:
     from evals.agent import inspect_runner, load_run_episodes, spec_of_thread
     from evals.mapview import draw_thread_map
+    from graph.perception.profiles import profile_uses_odometry
 
     with _open_store(args.db, must_exist=True) as store:
         runner = inspect_runner(store, args.thread)
@@ -384,7 +385,15 @@ def cmd_map(args: argparse.Namespace) -> int:
             args.out
             or f"runs/{''.join(c if c.isalnum() or c in '-_.' else '_' for c in args.thread)}_map.png"
         )
-        info = draw_thread_map(runner, store, args.thread, out, step=args.step, episode=episode)
+        info = draw_thread_map(
+            runner,
+            store,
+            args.thread,
+            out,
+            step=args.step,
+            episode=episode,
+            agent_world=profile_uses_odometry(spec.profile),
+        )
     if args.json:
         print(json.dumps(info))
     else:

@@ -45,6 +45,14 @@ class ProfileUnavailableError(ValueError):
 _GROUNDER: LabelGrounder | None = None
 
 
+def profile_uses_odometry(profile: str) -> bool:
+    """Whether a profile's pose comes from our registration (mono, models). Its world is then the
+    agent's own: the body at the start position is the origin, the start heading is yaw 0
+    (``graph/nodes/initialization.py``), metres as far as its scale is right; the other profiles
+    take the simulator's pose and world."""
+    return profile in ("mono", "models")
+
+
 def shared_grounder() -> LabelGrounder:
     """One label grounder (and sentence embedder) per process: loading the model takes seconds.
 
@@ -80,7 +88,7 @@ class PerceptionStack:
     @property
     def uses_odometry(self) -> bool:
         """The pose comes from our registration (mono, models)."""
-        return self.profile in ("mono", "models")
+        return profile_uses_odometry(self.profile)
 
     def detect(self, obs: Observation, phrases: list[str]) -> list[Instance]:
         return tracing.call(f"detect.{self.detector.name}", self.detector.detect, obs, phrases)
