@@ -218,8 +218,13 @@ class PerceptionConfig(_Section):
 class EmulatedDepthConfig(_Section):
     """Error model of the emulated monocular depth (graph.perception.emulated_depth); not in the paper.
 
-    Calibrated on generated val_seen episodes against the paper's Tables depth_metrics and
-    depth_metrics_decomp (see ``lgvln eval depth``); it is a documented error model, not a learned one.
+    Calibrated against the paper's Tables depth_metrics and depth_metrics_decomp (see ``lgvln eval
+    depth``); it is a documented error model, not a learned one. The scale terms (drift and spikes)
+    were re-fitted on 12 generated train-split episodes (720 frames) after the houses changed
+    (issue 13): with the earlier values (0.25, 0.99, 0.05, 0.8, 0.4) AbsRel_s0 had fallen to median
+    0.140 / mean 0.240 against the paper's 0.264 / 0.587; with these it is 0.266 / 0.558 (std 1.13
+    vs 1.05, quartiles 0.118 / 0.564 vs 0.132 / 0.475). The structure terms were left alone
+    (AbsRel_med median 0.035 vs 0.032).
     """
 
     episode_scale_min: float = Field(
@@ -228,13 +233,13 @@ class EmulatedDepthConfig(_Section):
     episode_scale_max: float = Field(
         2.0, gt=0.0, description="log-uniform range of the unknown episode scale"
     )
-    drift_sigma: float = Field(0.25, ge=0.0, description="stationary std of the per-frame log-scale drift")
+    drift_sigma: float = Field(0.37, ge=0.0, description="stationary std of the per-frame log-scale drift")
     drift_rho: float = Field(
-        0.99, ge=0.0, lt=1.0, description="AR(1) coefficient of the log-scale drift per frame"
+        0.975, ge=0.0, lt=1.0, description="AR(1) coefficient of the log-scale drift per frame"
     )
-    spike_prob: float = Field(0.05, ge=0.0, le=1.0, description="share of frames with a severe scale error")
-    spike_log_mean: float = Field(0.8, description="mean log-scale jump of a severe frame")
-    spike_log_std: float = Field(0.4, ge=0.0, description="std of that jump")
+    spike_prob: float = Field(0.07, ge=0.0, le=1.0, description="share of frames with a severe scale error")
+    spike_log_mean: float = Field(1.2, description="mean log-scale jump of a severe frame")
+    spike_log_std: float = Field(0.6, ge=0.0, description="std of that jump")
     smoothing_px: float = Field(1.5, ge=0.0, description="Gaussian smoothing across depth edges, pixels")
     lowfreq_sigma: float = Field(0.03, ge=0.0, description="std of the smooth log-depth error field")
     lowfreq_cells: int = Field(4, gt=0, description="grid cells per side of that field")
@@ -374,6 +379,13 @@ class MappingConfig(_Section):
     )
     occ_hit_logodds: float = Field(
         0.85, gt=0.0, description="l_obs of an obstacle hit (eq. log_odds_update); not in the paper"
+    )
+    occ_threshold_logodds: float = Field(
+        0.0,
+        ge=0.0,
+        description="a cell is occupied when its log-odds exceed this (the logistic transform of eq. "
+        "log_odds_update above sigmoid of it); 0: any hit makes an obstacle until free-space rays "
+        "clear it; ours",
     )
     occ_miss_logodds: float = Field(
         0.4,

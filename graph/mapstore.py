@@ -79,6 +79,7 @@ def new_map(config: AgentConfig, feature_dim: int = 0) -> rust_tools.GlobalMap:
         occ_free_clamp=m.occ_free_clamp,
         free_margin_rel=m.free_margin_rel,
         free_max_height_m=m.free_max_height_m,
+        occ_threshold_logodds=m.occ_threshold_logodds,
     )
 
 

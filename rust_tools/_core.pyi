@@ -398,7 +398,7 @@ class LocalWindow:
         """float32: occupancy log-odds (eq. log_odds_update)."""
     @property
     def occupied(self) -> NDArray[np.bool_]:
-        """bool: log-odds > 0."""
+        """bool: log-odds above the map's ``occ_threshold_logodds`` (0 by default)."""
     @property
     def navigable(self) -> NDArray[np.bool_]:
         """bool: traversability evidence and not occupied."""
@@ -450,6 +450,7 @@ class GlobalMap:
         occ_free_clamp: float = 2.0,
         free_margin_rel: float = 0.1,
         free_max_height_m: float = 0.6,
+        occ_threshold_logodds: float = 0.0,
     ) -> GlobalMap: ...
     @property
     def resolution_m(self) -> float:

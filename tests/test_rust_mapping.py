@@ -241,3 +241,26 @@ def test_blake3_hex_is_the_tile_hash() -> None:
     (_, tile_hash, data) = m.snapshot_all()[0]
     assert rust_tools.blake3_hex(bytes(data)) == tile_hash
     assert rust_tools.blake3_hex(b"") == "af1349b9f5f9a1a6a0404dea36dcc9499bcb25c9adc112b7cc9a93cae41f3262"
+
+
+def test_the_occupancy_threshold_reaches_the_map_and_its_windows() -> None:
+    """``mapping.occ_threshold_logodds`` (graph.mapstore.new_map) decides what is an obstacle: a
+    weak hit (confidence 0.3, log-odds 0.255) blocks at the default 0, not at 0.3."""
+    from graph.config import AgentConfig
+    from graph.mapstore import new_map
+
+    pts = np.array([[0.0, 0.02, 0.0], [0.0, 0.9, 0.0]], np.float32)
+    conf = np.array([1.0, 0.3], np.float32)
+    seen = []
+    for th in (0.0, 0.3):
+        cfg = AgentConfig()
+        cfg = cfg.model_copy(update={"mapping": cfg.mapping.model_copy(update={"occ_threshold_logodds": th})})
+        m = new_map(cfg)
+        m.integrate(pts, conf, 0.0)
+        w = m.local_window((0.0, 0.0), 20)
+        cell = w.world_to_window(0.0, 0.0) or (0, 0)
+        assert w.occupancy_logodds[cell] == pytest.approx(0.255)
+        seen.append((bool(w.occupied[cell]), bool(w.navigable[cell])))
+    assert seen == [(True, False), (False, True)]
+    with pytest.raises(ValueError, match="occ_threshold_logodds"):
+        rust_tools.GlobalMap(occ_threshold_logodds=-1.0)

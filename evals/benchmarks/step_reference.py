@@ -116,7 +116,7 @@ class DenseMap:
 def _region(
     win: dict[str, Any], agent: tuple[int, int], cfg: MappingConfig
 ) -> tuple[NDArray[np.bool_], tuple[int, int] | None]:
-    occupied = win["occ"] > 0.0
+    occupied = win["occ"] > cfg.occ_threshold_logodds
     navigable = (win["trav"] > 0.0) & ~occupied
     clearance = ndimage.distance_transform_edt(~occupied)
     safe = navigable & (clearance > cfg.d_safe_m / cfg.resolution_m)

@@ -95,7 +95,7 @@ def _perception_options(p: Any) -> None:
         "--split",
         default="val_seen",
         choices=["train", "val_seen", "val_unseen", "test"],
-        help="split of generated episodes (default: %(default)s; calibrated on val_seen)",
+        help="split of generated episodes (default: %(default)s; the scale terms were calibrated on train)",
     )
     p.add_argument("--episodes", type=int, default=8, help="episodes, one per house (default: %(default)s)")
     p.add_argument("--max-frames", type=int, default=60, help="frames per episode incl. the 12-heading scan")

@@ -5,7 +5,8 @@ the failure modes the paper reports (Tables depth_metrics, depth_metrics_decomp 
 §depth_eval): an unknown scale, frame-to-frame scale variation that dominates the error, depth
 that is smoother than the truth across object boundaries, and a confidence that is low at
 depth edges and far away. The parameters (``EmulatedDepthConfig``) were calibrated on generated
-val_seen episodes so that ``lgvln eval depth`` lands near the paper's tables.
+episodes (val_seen first, the scale terms again on train after the houses changed) so that
+``lgvln eval depth`` lands near the paper's tables.
 
 For frame ``t`` of an episode with seed ``e``, with ``d`` the simulator depth in metres:
 

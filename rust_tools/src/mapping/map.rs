@@ -17,7 +17,7 @@
 //! - `feature` (D per cell), `feature_conf`: confidence-weighted mean feature, re-normalised to
 //!   unit length after each fusion.
 //!
-//! A cell is *occupied* when `occ > 0` (probability above 1/2) and *navigable* when it has
+//! A cell is *occupied* when `occ > occ_threshold_logodds` (probability above `sigmoid` of it; 1/2 with the default 0) and *navigable* when it has
 //! traversability evidence and is not occupied: occupancy masks traversability.
 
 use std::collections::{HashMap, HashSet};
@@ -98,6 +98,11 @@ pub struct MapParams {
     pub occ_hit_logodds: f32,
     /// Log-odds are clamped to `[-occ_free_clamp, occ_clamp]`.
     pub occ_clamp: f32,
+    /// A cell is occupied when its log-odds exceed this (>= 0): the logistic transform of
+    /// eq. log_odds_update above `sigmoid(occ_threshold_logodds)`. With 0 a single hit of any
+    /// weight makes a cell an obstacle; above 0 a weak observation (a far, low-confidence pixel)
+    /// must be confirmed before it blocks.
+    pub occ_threshold_logodds: f32,
     /// Log-odds removed from a cell that a ray crossed towards a farther hit, times the ray's
     /// weight `min(1, w)` (free-space evidence, see [`GlobalMap::integrate_flat_rays`]).
     pub occ_miss_logodds: f32,
@@ -122,6 +127,7 @@ impl Default for MapParams {
             lambda_occ: 0.98,
             occ_hit_logodds: 0.85,
             occ_clamp: 10.0,
+            occ_threshold_logodds: 0.0,
             occ_miss_logodds: 0.4,
             occ_free_clamp: 2.0,
             free_margin_rel: 0.1,
@@ -147,6 +153,15 @@ impl MapParams {
         pos("occ_free_clamp", self.occ_free_clamp)?;
         if !(self.free_max_height_m.is_finite() && self.free_max_height_m >= 0.0) {
             return Err(ToolError::value("free_max_height_m must be finite and >= 0"));
+        }
+        if !(self.occ_threshold_logodds.is_finite()
+            && self.occ_threshold_logodds >= 0.0
+            && self.occ_threshold_logodds < self.occ_clamp)
+        {
+            return Err(ToolError::value(format!(
+                "occ_threshold_logodds must be finite, >= 0 and below occ_clamp, got {}",
+                self.occ_threshold_logodds
+            )));
         }
         if !(self.occ_miss_logodds.is_finite() && self.occ_miss_logodds >= 0.0) {
             return Err(ToolError::value(format!(
@@ -1095,6 +1110,7 @@ impl GlobalMap {
         let d = if with_features { self.params.feature_dim } else { 0 };
         out.reset(size, d);
         out.origin = (center.0 - (size / 2) as i64, center.1 - (size / 2) as i64);
+        out.occ_threshold = self.params.occ_threshold_logodds;
         let t = self.params.tile_size as i64;
         let (r0, c0) = out.origin;
         let (r1, c1) = (r0 + size as i64, c0 + size as i64);
@@ -1162,6 +1178,8 @@ pub struct LocalWindow {
     pub feature_dim: usize,
     /// Global cell of window cell (0, 0).
     pub origin: (i64, i64),
+    /// The map's `occ_threshold_logodds`: cells with log-odds above it are occupied.
+    pub occ_threshold: f32,
     pub trav: Vec<f32>,
     pub occ: Vec<f32>,
     pub explored: Vec<u8>,
@@ -1189,14 +1207,16 @@ impl LocalWindow {
         self.feature.resize(n * d, 0.0);
     }
 
-    /// Occupied cells: log-odds above 0.
+    /// Occupied cells: log-odds above the map's `occ_threshold_logodds`.
     pub fn occupied(&self) -> Vec<bool> {
-        self.occ.iter().map(|&l| l > 0.0).collect()
+        let th = self.occ_threshold;
+        self.occ.iter().map(|&l| l > th).collect()
     }
 
     /// Navigable cells: traversability evidence and not occupied.
     pub fn navigable(&self) -> Vec<bool> {
-        self.trav.iter().zip(&self.occ).map(|(&t, &l)| t > 0.0 && l <= 0.0).collect()
+        let th = self.occ_threshold;
+        self.trav.iter().zip(&self.occ).map(|(&t, &l)| t > 0.0 && l <= th).collect()
     }
 
     /// Known cells: observed at least once (else unknown).
@@ -1257,6 +1277,29 @@ mod tests {
         assert_eq!(w.count[g], 1);
         assert_eq!(w.known().iter().filter(|&&k| k).count(), 2);
         assert_eq!(m.tile_count(), 2);
+    }
+
+    #[test]
+    fn a_weak_hit_blocks_only_above_the_threshold() {
+        // one obstacle point of confidence 0.3 on a floor cell: log-odds 0.85 * 0.3 = 0.255
+        let obs = |th: f32| {
+            let p = MapParams { tile_size: 16, occ_threshold_logodds: th, ..Default::default() };
+            let mut m = GlobalMap::new(p).unwrap();
+            m.integrate(&[[0.0, 0.02, 0.0], [0.0, 0.9, 0.0]], &[1.0, 0.3], 0.0, Semantics::default())
+                .unwrap();
+            let mut w = LocalWindow::default();
+            m.fill_window(m.world_to_cell(0.0, 0.0).unwrap(), 20, false, &mut w);
+            let k = 10 * 20 + 10;
+            assert!((w.occ[k] - 0.255).abs() < 1e-6 && w.trav[k] > 0.0);
+            (w.occupied()[k], w.navigable()[k])
+        };
+        assert_eq!(obs(0.0), (true, false), "the default: any hit is an obstacle");
+        assert_eq!(obs(0.25), (true, false));
+        assert_eq!(obs(0.3), (false, true), "below the threshold the floor stays navigable");
+        let bad = MapParams { occ_threshold_logodds: -0.1, ..Default::default() };
+        assert!(GlobalMap::new(bad).is_err());
+        let bad = MapParams { occ_threshold_logodds: 10.0, ..Default::default() };
+        assert!(GlobalMap::new(bad).is_err(), "at occ_clamp nothing could ever be occupied");
     }
 
     #[test]

@@ -197,7 +197,8 @@ pub fn plan_step_with(
     let margin = (d_safe.ceil() + snap.ceil()) as usize + 2;
     let b = bbox(h, w, &navigable, agent, margin);
     let (bh, bw) = (b.1 - b.0, b.3 - b.2);
-    let occ_crop: Vec<bool> = crop(&win.occ, w, b, 1).iter().map(|&l| l > 0.0).collect();
+    let th = win.occ_threshold;
+    let occ_crop: Vec<bool> = crop(&win.occ, w, b, 1).iter().map(|&l| l > th).collect();
     let nav_crop = crop(&navigable, w, b, 1);
     let reg = safe_region(bh, bw, &nav_crop, &occ_crop, (agent.0 - b.0, agent.1 - b.2), d_safe, snap)?;
     let region = SafeRegion {

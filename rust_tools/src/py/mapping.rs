@@ -125,7 +125,7 @@ impl PyLocalWindow {
     fn occupancy_logodds<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
         grid(py, self.inner.size, &self.inner.occ)
     }
-    /// bool: occupied (log-odds > 0).
+    /// bool: occupied (log-odds above the map's `occ_threshold_logodds`).
     #[getter]
     fn occupied<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
         grid(py, self.inner.size, &self.inner.occupied())
@@ -212,7 +212,7 @@ impl PyGlobalMap {
     #[pyo3(signature = (resolution_m = 0.05, tile_size = 64, feature_dim = 0, lambda_occ = 0.98,
                         ground_tolerance_m = 0.10, obstacle_min_m = 0.15, obstacle_max_m = 1.60,
                         occ_hit_logodds = 0.85, occ_miss_logodds = 0.4, occ_free_clamp = 2.0,
-                        free_margin_rel = 0.1, free_max_height_m = 0.6))]
+                        free_margin_rel = 0.1, free_max_height_m = 0.6, occ_threshold_logodds = 0.0))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         resolution_m: f32,
@@ -227,6 +227,7 @@ impl PyGlobalMap {
         occ_free_clamp: f32,
         free_margin_rel: f32,
         free_max_height_m: f32,
+        occ_threshold_logodds: f32,
     ) -> PyResult<Self> {
         let params = MapParams {
             resolution_m,
@@ -238,6 +239,7 @@ impl PyGlobalMap {
             occ_free_clamp,
             free_margin_rel,
             free_max_height_m,
+            occ_threshold_logodds,
             bands: HeightBands { ground_tolerance_m, obstacle_min_m, obstacle_max_m },
             ..Default::default()
         };
