@@ -58,6 +58,49 @@ def sim_to_agent_xz(
     return (c * dx - s * dz, s * dx + c * dz)
 
 
+#: a map obstacle farther than this from every true obstacle is a phantom (the agent's radius
+#: 0.1 m plus its d_safe 0.25 m rounded down: nearer ones only thicken a true obstacle)
+PHANTOM_CLEARANCE_M = 0.3
+
+
+def map_accuracy(
+    win: Any, grid: Any, start_xz: tuple[float, float] | None, start_yaw_rad: float
+) -> dict[str, Any]:
+    """The map of a window against the house's true navigable grid (``evals.world.navigation``).
+
+    Window cells are carried into the simulator's frame (from the agent's own world through the
+    start pose when ``start_xz`` is given). Over the cells inside the house: ``phantom_share``, the
+    share of occupied cells farther than :data:`PHANTOM_CLEARANCE_M` from any true obstacle;
+    ``free_lost_share``, the share of seen cells that far from every true obstacle that the map
+    calls occupied (free space the planner cannot use)."""
+    occ = np.asarray(win.occupied, bool)
+    known = np.asarray(win.known, bool)
+    n = occ.shape[0]
+    x0, z0 = win.window_to_world(0, 0)
+    res = float(win.resolution_m)
+    cols, rows = np.meshgrid(np.arange(n), np.arange(n))
+    ax, az = x0 + cols * res, z0 + rows * res
+    if start_xz is not None:  # the inverse of sim_to_agent_xz
+        c, s = math.cos(start_yaw_rad), math.sin(start_yaw_rad)
+        ax, az = start_xz[0] + c * ax + s * az, start_xz[1] - s * ax + c * az
+    gc = np.floor((ax - grid.origin_xz[0]) / grid.resolution_m).astype(np.int64)
+    gr = np.floor((az - grid.origin_xz[1]) / grid.resolution_m).astype(np.int64)
+    h, w = grid.navigable.shape
+    inside = (gr >= 0) & (gr < h) & (gc >= 0) & (gc < w)
+    gr, gc = np.clip(gr, 0, h - 1), np.clip(gc, 0, w - 1)
+    in_house = inside & (grid.room_index[gr, gc] >= 0)
+    far = in_house & (grid.clearance_m[gr, gc] > PHANTOM_CLEARANCE_M)
+    occupied = occ & in_house
+    seen_free = known & far
+    return {
+        "occupied_cells": int(occupied.sum()),
+        "phantom_share": float((occ & far).sum() / max(1, occupied.sum())),
+        "seen_free_cells": int(seen_free.sum()),
+        "free_lost_share": float((occ & seen_free).sum() / max(1, seen_free.sum())),
+        "clearance_m": PHANTOM_CLEARANCE_M,
+    }
+
+
 def draw_thread_map(
     runner: Any,
     store: Any,
@@ -101,10 +144,10 @@ def draw_thread_map(
     start_xz = true_xz[0] if aligned else (0.0, 0.0)
     start_yaw = float(env_state.get("start_yaw_rad", 0.0)) if aligned else 0.0
 
-    def truth(p: tuple[float, float]) -> tuple[float, float]:
+    def to_map(p: tuple[float, float]) -> tuple[float, float]:
         return sim_to_agent_xz(p, start_xz, start_yaw) if aligned else p
 
-    true_xz = [truth(p) for p in true_xz]
+    true_xz = [to_map(p) for p in true_xz]
     waypoints = {(round(float(w[2]), 3), round(float(w[3]), 3)) for w in v.get("waypoint_history", [])}
     for s in upto:
         wp = s.values.get("waypoint")
@@ -113,7 +156,7 @@ def draw_thread_map(
     goal = None
     if episode is not None:
         g = episode.goals[0].position
-        goal = truth((float(g[0]), float(g[2])))
+        goal = to_map((float(g[0]), float(g[2])))
     pts = [*estimated, *true_xz, *waypoints, *([goal] if goal else [])]
     if not pts:
         pts = [(0.0, 0.0)]
@@ -164,6 +207,7 @@ def draw_thread_map(
         q = px(p) if p is not None else None
         if q is not None:
             d.ellipse([q[0] - 6, q[1] - 6, q[0] + 6, q[1] + 6], fill=colour, outline=(0, 0, 0))
+    truth = _truth_of(win, env_state.get("scene_id"), start_xz if aligned else None, start_yaw)
     frame = "agent (start pose)" if aligned else "simulator"
     _legend(d, size * SCALE + 12, thread, int(v.get("step", 0)), res, frame)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -178,8 +222,25 @@ def draw_thread_map(
         "waypoints": len(waypoints),
         "goal_xz": goal,
         "frame": frame,
+        "truth": truth,
         "window_cells": size,
     }
+
+
+def _truth_of(
+    win: Any, scene_id: str | None, start_xz: tuple[float, float] | None, start_yaw_rad: float
+) -> dict[str, Any] | None:
+    """:func:`map_accuracy` against the generated house ``scene_id`` (None for other scenes)."""
+    from evals.world.house import house_from_scene_id
+    from evals.world.navigation import navigable_grid
+
+    if not scene_id:
+        return None
+    try:
+        house = house_from_scene_id(scene_id)
+    except ValueError:
+        return None  # not a generated house (an R2R-CE scene): no truth to compare with
+    return map_accuracy(win, navigable_grid(house), start_xz, start_yaw_rad)
 
 
 def _star(d: ImageDraw.ImageDraw, c: tuple[float, float], r: float, colour: tuple[int, int, int]) -> None:

@@ -70,3 +70,54 @@ def test_a_mono_map_draws_the_truth_on_the_estimated_path(tmp_path: Path) -> Non
     assert aligned["goal_xz"] == pytest.approx(
         sim_to_agent_xz((g[0], g[2]), (ep.start_position[0], ep.start_position[2]), env["start_yaw_rad"])
     )
+
+
+def _house_map(frame: str) -> tuple[object, object, tuple[float, float], float]:
+    """A map of a generated house's true obstacle cells near a room centre, plus one phantom
+    obstacle cell in open floor; in the simulator's frame or in an agent's world that starts there
+    heading 0.7 rad."""
+    import numpy as np
+
+    import rust_tools
+    from evals.world.house import house_from_scene_id
+    from evals.world.navigation import navigable_grid
+    from evals.world.spec import scene_id_for_seed
+
+    grid = navigable_grid(house_from_scene_id(scene_id_for_seed(3)))
+    open_cells = np.argwhere(grid.clearance_m > 1.0)
+    r0, c0 = (int(v) for v in open_cells[len(open_cells) // 2])
+    centre = grid.cell_to_world(r0, c0)
+    start, yaw = centre, 0.7
+    pts: list[tuple[float, float, float]] = []
+    rows, cols = np.nonzero(grid.clearance_m <= 0.0)
+    for r, c in zip(rows, cols, strict=True):
+        x, z = grid.cell_to_world(int(r), int(c))
+        if math.dist((x, z), centre) < 3.0:
+            pts += [(x, 0.5, z), (x, 0.02, z)]
+    phantom = grid.cell_to_world(r0 + 4, c0)  # 0.2 m from the centre: open floor
+    pts += [(phantom[0], 0.5, phantom[1])]
+    for dx in np.arange(-1.0, 1.0, 0.05):  # floor around the centre, seen and free
+        for dz in np.arange(-1.0, 1.0, 0.05):
+            pts.append((centre[0] + dx, 0.02, centre[1] + dz))
+    if frame == "agent":
+        pts = [(a, y, b) for (x, y, z) in pts for (a, b) in [sim_to_agent_xz((x, z), start, yaw)]]
+    m = rust_tools.GlobalMap()
+    m.integrate(np.asarray(pts, np.float32), np.ones(len(pts), np.float32), 0.0)
+    c = (0.0, 0.0) if frame == "agent" else centre
+    return m.local_window(c, 160), grid, start, yaw
+
+
+@pytest.mark.parametrize("frame", ["simulator", "agent"])
+def test_map_accuracy_counts_the_phantom_and_the_free_space_it_takes(frame: str) -> None:
+    from evals.mapview import map_accuracy
+
+    win, grid, start, yaw = _house_map(frame)
+    acc = map_accuracy(win, grid, start if frame == "agent" else None, yaw)
+    assert acc["occupied_cells"] > 20
+    # one phantom cell among the true obstacle cells (rounding may split it over two cells)
+    assert 0 < acc["phantom_share"] <= 2.5 / acc["occupied_cells"]
+    assert 0 < acc["free_lost_share"] <= 2.5 / acc["seen_free_cells"]
+    # the same map read in the wrong frame is mostly phantoms
+    if frame == "agent":
+        wrong = map_accuracy(win, grid, None, 0.0)
+        assert wrong["phantom_share"] > 10 * acc["phantom_share"]
