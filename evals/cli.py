@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -34,7 +35,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: OpenMP threads sleep when idle instead of spinning (libgomp's default spins for a while after
+#: every parallel region: a fifth of an episode's CPU went there, `lgvln eval nav` under py-spy /
+#: perf; issue 18). Read once when the library loads, so it is set before any command module
+#: imports torch; numerics do not depend on it. An explicit setting in the environment wins.
+OMP_WAIT_POLICY = "PASSIVE"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

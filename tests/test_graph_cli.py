@@ -30,6 +30,21 @@ def _json(capsys: pytest.CaptureFixture[str], argv: list[str], code: int = 0) ->
     return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
+def test_cli_makes_idle_openmp_threads_sleep(monkeypatch: pytest.MonkeyPatch) -> None:
+    """libgomp spins idle threads by default (issue 18: a fifth of an episode's CPU); the CLI sets
+    the passive policy before any command imports torch, and an explicit setting wins."""
+    import os
+
+    monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert os.environ["OMP_WAIT_POLICY"] == "PASSIVE"
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
 def test_run_prints_actions_and_metrics(episode: tuple[Path, dict[str, object]]) -> None:
     _, out = episode
     assert out["thread"] == "t1" and out["episode_id"] == "1"
