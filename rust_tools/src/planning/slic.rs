@@ -176,15 +176,20 @@ pub fn semantic_slic(
     row_runs.push(runs.len());
     let runs_of = |r: usize| &runs[row_runs[r - r0]..row_runs[r - r0 + 1]];
 
-    let mut label = vec![u32::MAX; n];
-    let mut dist = vec![f32::INFINITY; n];
+    // labels, distances and the component search's marks live on the box only (`bw` wide, at
+    // `(r - r0) * bw + (c - c0)`): a few small buffers instead of window-sized ones per call
+    let bw = c1 - c0 + 1;
+    let bn = (r1 - r0 + 1) * bw;
+    let mut label = vec![u32::MAX; bn];
+    let mut dist = vec![f32::INFINITY; bn];
     let use_f = d > 0 && p.lambda2 > 0.0;
     let si = s as isize;
     let mut work = Budget::new();
     for _ in 0..p.iterations {
         for r in r0..=r1 {
             for &(a, b) in runs_of(r) {
-                dist[r * w + a..r * w + b].iter_mut().for_each(|x| *x = f32::INFINITY);
+                let at = (r - r0) * bw - c0;
+                dist[at + a..at + b].iter_mut().for_each(|x| *x = f32::INFINITY);
             }
         }
         for (k, ctr) in centres.iter().enumerate() {
@@ -205,10 +210,11 @@ pub fn semantic_slic(
                     if lo >= hi {
                         continue;
                     }
-                    let at = r * w;
+                    let (at, at_l) = (r * w, (r - r0) * bw - c0);
                     if !use_f {
                         // no early exit: a straight loop of selects the compiler vectorises
-                        let cells = dist[at + lo..at + hi].iter_mut().zip(&mut label[at + lo..at + hi]);
+                        let cells =
+                            dist[at_l + lo..at_l + hi].iter_mut().zip(&mut label[at_l + lo..at_l + hi]);
                         for ((dst, lab), (c, &v)) in cells.zip((lo..hi).zip(&value[at + lo..at + hi])) {
                             let dd =
                                 (dr2 + (c as f32 - ctr.c).powi(2)).sqrt() + p.lambda1 * (v - ctr.v).abs();
@@ -219,19 +225,19 @@ pub fn semantic_slic(
                         continue;
                     }
                     for c in lo..hi {
-                        let i = at + c;
+                        let (i, li) = (at + c, at_l + c);
                         let mut dd =
                             (dr2 + (c as f32 - ctr.c).powi(2)).sqrt() + p.lambda1 * (value[i] - ctr.v).abs();
                         // the feature term is >= 0: skip it when the cell is already closer elsewhere
-                        if dd >= dist[i] {
+                        if dd >= dist[li] {
                             continue;
                         }
                         let dot: f32 =
                             feature[i * d..(i + 1) * d].iter().zip(&ctr.f).map(|(a, b)| a * b).sum();
                         dd += p.lambda2 * (1.0 - dot);
-                        if dd < dist[i] {
-                            dist[i] = dd;
-                            label[i] = k32;
+                        if dd < dist[li] {
+                            dist[li] = dd;
+                            label[li] = k32;
                         }
                     }
                 }
@@ -244,11 +250,11 @@ pub fn semantic_slic(
         for r in r0..=r1 {
             for &(a, b) in runs_of(r) {
                 for c in a..b {
-                    let i = r * w + c;
-                    if label[i] == u32::MAX {
+                    let (i, li) = (r * w + c, (r - r0) * bw + c - c0);
+                    if label[li] == u32::MAX {
                         continue;
                     }
-                    let k = label[i] as usize;
+                    let k = label[li] as usize;
                     let acc_k = &mut acc[k];
                     acc_k.0 += r as u64;
                     acc_k.1 += c as u64;
@@ -283,19 +289,21 @@ pub fn semantic_slic(
 
     // split each cluster into 8-connected components
     let mut out = vec![-1i32; n];
-    let mut seen = vec![false; n];
+    let mut seen = vec![false; bn];
     let mut candidates = Vec::new();
     let mut q: Vec<usize> = Vec::new();
     let mut cells: Vec<usize> = Vec::new();
+    let local = |r: usize, c: usize| (r - r0) * bw + c - c0;
     let starts =
-        (r0..=r1).flat_map(|r| runs_of(r).iter().flat_map(move |&(a, b)| (a..b).map(move |c| r * w + c)));
-    for start in starts {
-        if seen[start] || label[start] == u32::MAX {
+        (r0..=r1).flat_map(|r| runs_of(r).iter().flat_map(move |&(a, b)| (a..b).map(move |c| (r, c))));
+    for (sr0, sc0) in starts {
+        let (start, start_l) = (sr0 * w + sc0, local(sr0, sc0));
+        if seen[start_l] || label[start_l] == u32::MAX {
             continue;
         }
-        let k = label[start];
+        let k = label[start_l];
         cells.clear();
-        seen[start] = true;
+        seen[start_l] = true;
         q.clear();
         q.push(start);
         let mut next = 0;
@@ -307,12 +315,15 @@ pub fn semantic_slic(
             for dr in -1..=1 {
                 for dc in -1..=1 {
                     let (rr, cc) = (r + dr, c + dc);
-                    if (dr == 0 && dc == 0) || rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                    // the region lies inside its box: a neighbour outside the box is not in it
+                    let inside =
+                        rr >= r0 as isize && cc >= c0 as isize && rr <= r1 as isize && cc <= c1 as isize;
+                    if (dr == 0 && dc == 0) || !inside {
                         continue;
                     }
-                    let j = rr as usize * w + cc as usize;
-                    if region[j] && !seen[j] && label[j] == k {
-                        seen[j] = true;
+                    let (j, jl) = (rr as usize * w + cc as usize, local(rr as usize, cc as usize));
+                    if region[j] && !seen[jl] && label[jl] == k {
+                        seen[jl] = true;
                         q.push(j);
                     }
                 }
