@@ -10,6 +10,11 @@ settled); the reference is ``step_reference`` (numpy / scipy / scikit-fmm / scik
 Parameters from ``graph.config.MappingConfig``. Times are medians over ``repeats`` steps, each
 fusing the frame again into both maps; the accuracy keys compare the two safe regions (same
 definition: exact EDT in both) and the chosen actions.
+
+``ours_integrate_rays_ms`` is the same frame fused with free-space rays from the camera centre
+(``GlobalMap.integrate_pixels`` with ``ray_origin``, as the agent fuses), on a third map with the
+same scans, beside ``ours_integrate_pixels_ms``, the same call without rays: their difference is
+what the rays cost. The numpy reference has no rays, so these two have no reference column.
 """
 
 from __future__ import annotations
@@ -22,7 +27,16 @@ import numpy as np
 
 import rust_tools
 from evals.benchmarks.step_reference import DenseMap, reference_plan
-from evals.benchmarks.step_scene import FEATURE_DIM, Frame, initial_scan, render
+from evals.benchmarks.step_scene import (
+    CAMERA_HEIGHT_M,
+    FEATURE_DIM,
+    HEIGHT_PX,
+    WIDTH_PX,
+    Frame,
+    initial_scan,
+    render,
+)
+from evals.benchmarks.timing import median_ms
 from graph.config import AgentConfig, MappingConfig
 from graph.mapstore import new_map
 
@@ -68,6 +82,19 @@ def _ref_step(m: DenseMap, f: Frame, cfg: MappingConfig) -> tuple[dict[str, floa
     return stages, out
 
 
+def _rays_ms(f: Frame, repeats: int) -> dict[str, float]:
+    """Median ms of fusing ``f`` on its pixel grid without and with free-space rays."""
+    m = new_map(AgentConfig(), 0)
+    for s in (frame for xz in SCAN_POSITIONS for frame in initial_scan(xz)):
+        m.integrate(s.points_world, s.confidence, 0.0)
+    pts, conf = f.points_world.reshape(HEIGHT_PX, WIDTH_PX, 3), f.confidence.reshape(HEIGHT_PX, WIDTH_PX)
+    select = np.ones((HEIGHT_PX, WIDTH_PX), dtype=bool)
+    origin = (AGENT_XZ[0], CAMERA_HEIGHT_M, AGENT_XZ[1])
+    plain, _ = median_ms(lambda: m.integrate_pixels(pts, conf, select, 0.0), repeats)
+    rays, _ = median_ms(lambda: m.integrate_pixels(pts, conf, select, 0.0, ray_origin=origin), repeats)
+    return {"ours_integrate_pixels_ms": plain, "ours_integrate_rays_ms": rays}
+
+
 def _medians(runs: list[dict[str, float]]) -> dict[str, float]:
     return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
 
@@ -111,4 +138,5 @@ def run_step_case(seed: int = 0, repeats: int = 7) -> dict[str, float]:
         if k != "total":
             result[f"ours_{k}_ms"] = ours[k]
             result[f"ref_{k}_ms"] = ref[k]
+    result.update(_rays_ms(frame, repeats))
     return result
