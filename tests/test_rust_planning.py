@@ -225,8 +225,8 @@ def test_bench_tools_cases_report_side_by_side() -> None:
     assert results["step.region_iou"] == 1.0 and results["step.region_cells"] > 1000
     assert results["step.fmm_settled"] > 0
     # the frame fused on its pixel grid, without and with free-space rays (the rays add work)
-    assert 0.0 < results["step.ours_integrate_pixels_ms"]
-    assert 0.0 < results["step.ours_integrate_rays_ms"]
+    assert results["step.ours_integrate_pixels_ms"] > 0.0
+    assert results["step.ours_integrate_rays_ms"] > 0.0
 
 
 def test_bench_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
