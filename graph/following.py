@@ -10,7 +10,10 @@ agent here, on top of the same constraint trackers (:mod:`graph.constraints`):
   they end as ``overtaken``. The destination reached (its object approached, or its region entered)
   ends every step before it, but only where the route the instruction describes allows it: the
   agent must be inside the last region the instruction names before the destination (and inside
-  the destination's own "in the kitchen").
+  the destination's own "in the kitchen"). Nothing overtakes a step that asks to leave a region
+  while the agent is still inside it ("leave the master bedroom ... enter the living room": the
+  living room seen through the bedroom's door, or a second bedroom the phrase also grounds to,
+  is not an entry before the bedroom is left).
 - **Bounded effort.** A sub-instruction without progress (a constraint newly met, or a closer
   approach to its localised target) for ``stall_steps`` is re-grounded (its target hypotheses are
   dropped and perception is refreshed); after as many more it is skipped as ``stalled``. The
@@ -99,6 +102,29 @@ def route_ok(
     if entry is not None and any(q.relation == "with" and not q.region for q in entry.qualifiers):
         rec = (trackers.get(k) or {}).get("regions", {}).get(entry.region, {}) if k is not None else {}
         return bool(rec.get("with_seen"))
+    return True
+
+
+def left_behind(
+    subs: list[SubInstruction],
+    start: int,
+    stop: int,
+    trackers: dict[int, dict[str, Any]],
+    region_states: dict[str, dict[str, Any]],
+) -> bool:
+    """Whether the regions the steps ``start`` .. ``stop - 1`` ask to leave are left: each such
+    exit is met in its tracker, or the agent is not inside that region now. A later landmark may
+    overtake those steps only then. ``trackers``: the active and watched steps' trackers by index
+    (the regions of other steps are not asked about, so their state says nothing now)."""
+    for k in range(start, stop):
+        if k not in trackers:
+            continue  # a step neither active nor watched: its regions are not asked about
+        sat = trackers[k]["satisfied"]
+        for idx, c in enumerate(subs[k].constraints):
+            if not isinstance(c, LocationConstraint) or c.mode != "exit" or sat[idx]:
+                continue
+            if region_states.get(c.region, {}).get("state") == "inside":
+                return False
     return True
 
 

@@ -348,3 +348,22 @@ def test_a_traversal_ends_when_the_region_is_left_after_the_entry(parser: RulePa
     _, done = _track(sub, [_ev(), *out, *inside, *left])
     # the outside answers before the entry are where the agent came from, not the traversal's end
     assert not any(done[: len(out) + len(inside)]) and done[-1]
+
+
+def test_a_later_room_does_not_overtake_a_step_that_leaves_the_room_the_agent_is_in(
+    parser: RuleParser,
+) -> None:
+    subs = _subs(parser, "Leave the bedroom. Walk into the living room. Stop next to the red sofa.")
+    assert [type(c).__name__ for s in subs for c in s.constraints][:2] == [
+        "LocationConstraint",
+        "LocationConstraint",
+    ]
+    ctx, st = _ctx(), _state(subs)
+    # at the start both answer "inside": the living room seen through the bedroom's door
+    for _ in range(4):
+        st = _step(ctx, st, _ev(regions={"bedroom": 0.9, "living room": 0.9}))
+    assert st["active_index"] == 0, "still in the bedroom the first step leaves: nothing overtaken"
+    for k in range(PCFG.kappa_out + 1):
+        st = _step(ctx, st, _ev(z=-0.5 * k, regions={"bedroom": 0.1, "living room": 0.9}))
+    assert st["active_index"] == 2, "the bedroom left, in the living room: both steps behind"
+    assert [t.get("outcome") for t in st["constraint_states"][:2]] == ["done", "done"]

@@ -421,6 +421,7 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     dest = following.destination_index(subs)
     nxt: int | None = None  # the sub-instruction that becomes active
     ended: dict[int, following.Outcome] = {}
+    by_index = {i: tracker} | {int(k): t for k, t in watch.items()}
     if done:
         nxt, ended = i + 1, {i: "done"}
     elif (
@@ -428,13 +429,18 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
         and str(dest) in watch
         and following.arrival_met(subs[dest], watch[str(dest)], True)
         and following.verified(subs[dest], watch[str(dest)])
-        and following.route_ok(subs, dest, {i: tracker} | {int(k): t for k, t in watch.items()}, regions)
+        and following.route_ok(subs, dest, by_index, regions)
+        and following.left_behind(subs, i, dest, by_index, regions)
     ):
         nxt = dest + 1
         ended = _ended(i, dest)
     else:
         for j in sorted((int(k) for k in watch), reverse=True):
-            if j != dest and following.arrival_met(subs[j], watch[str(j)], False):
+            if (
+                j != dest
+                and following.arrival_met(subs[j], watch[str(j)], False)
+                and following.left_behind(subs, i, j, by_index, regions)
+            ):
                 nxt = j + 1
                 ended = _ended(i, j)
                 break
