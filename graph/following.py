@@ -13,7 +13,7 @@ agent here, on top of the same constraint trackers (:mod:`graph.constraints`):
   the destination's own "in the kitchen"). Nothing overtakes a step that asks to leave a region
   while the agent is still inside it ("leave the master bedroom ... enter the living room": the
   living room seen through the bedroom's door, or a second bedroom the phrase also grounds to,
-  is not an entry before the bedroom is left).
+  is not an entry before the bedroom is left: such entries are forgotten).
 - **Bounded effort.** A sub-instruction without progress (a constraint newly met, or a closer
   approach to its localised target) for ``stall_steps`` is re-grounded (its target hypotheses are
   dropped and perception is refreshed); after as many more it is skipped as ``stalled``. The
@@ -126,6 +126,16 @@ def left_behind(
             if region_states.get(c.region, {}).get("state") == "inside":
                 return False
     return True
+
+
+def forget_entries(tracker: dict[str, Any]) -> None:
+    """Drops the region entries a watched step saw while a step before it still asks to leave the
+    room the agent is in (:func:`left_behind`): the room seen through the door, or one the phrase
+    also grounds to, is entered only once the route gets there."""
+    for rec in tracker["regions"].values():
+        rec["entered"] = False
+        rec["left_after_entry"] = False
+        rec["inside_obs"] = 0
 
 
 def verified(sub: SubInstruction, tracker: dict[str, Any]) -> bool:

@@ -367,3 +367,15 @@ def test_a_later_room_does_not_overtake_a_step_that_leaves_the_room_the_agent_is
         st = _step(ctx, st, _ev(z=-0.5 * k, regions={"bedroom": 0.1, "living room": 0.9}))
     assert st["active_index"] == 2, "the bedroom left, in the living room: both steps behind"
     assert [t.get("outcome") for t in st["constraint_states"][:2]] == ["done", "done"]
+    # the "living room" was the bedroom itself (a phrase grounding to both): once the bedroom is
+    # left, so is it, and its entry seen from the start is forgotten
+    ctx, st = _ctx(), _state(subs)
+    for _ in range(4):
+        st = _step(ctx, st, _ev(regions={"bedroom": 0.9, "living room": 0.9}))
+    for k in range(PCFG.kappa_out + 1):
+        st = _step(ctx, st, _ev(z=-0.5 * k, regions={"bedroom": 0.1, "living room": 0.1}))
+    assert st["active_index"] == 1, "out of the bedroom, not yet in a living room"
+    for k in range(PCFG.kappa_in + 1):
+        st = _step(ctx, st, _ev(z=-3.0 - 0.5 * k, regions={"bedroom": 0.1, "living room": 0.9}))
+    assert st["active_index"] == 2, "then walked into it"
+
