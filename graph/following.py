@@ -130,10 +130,13 @@ def left_behind(
     return True
 
 
-def forget_entries(tracker: dict[str, Any]) -> None:
+def forget_entries(sub: SubInstruction, tracker: dict[str, Any]) -> None:
     """Drops the region entries a watched step saw while a step before it still asks to leave the
-    room the agent is in (:func:`left_behind`): the room seen through the door, or one the phrase
-    also grounds to, is entered only once the route gets there."""
+    room the agent is in (:func:`left_behind`), and the region constraints they met: the room seen
+    through the door, or one the phrase also grounds to, is entered only once the route gets there."""
+    for idx, c in enumerate(sub.constraints):
+        if isinstance(c, LocationConstraint):
+            tracker["satisfied"][idx] = False
     for rec in tracker["regions"].values():
         rec["entered"] = False
         rec["left_after_entry"] = False

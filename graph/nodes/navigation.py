@@ -424,7 +424,7 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     by_index = {i: tracker} | {int(k): t for k, t in watch.items()}
     for key, t in watch.items():
         if not following.left_behind(subs, i, int(key), by_index, regions):
-            following.forget_entries(t)  # seen from a room the route leaves first: no entry
+            following.forget_entries(subs[int(key)], t)  # seen from a room the route leaves first: no entry
     if done:
         nxt, ended = i + 1, {i: "done"}
     elif (
