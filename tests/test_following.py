@@ -379,7 +379,8 @@ def test_a_later_room_does_not_overtake_a_step_that_leaves_the_room_the_agent_is
         st = _step(ctx, st, _ev(z=-3.0 - 0.5 * k, regions={"bedroom": 0.1, "living room": 0.9}))
     assert st["active_index"] == 2, "then walked into it"
     # the same with a step between: the living room's step is watched, not next
-    subs = _subs(parser, "Leave the bedroom. Turn left. Walk into the living room. Stop next to the red sofa.")
+    text = "Leave the bedroom. Turn left. Walk into the living room. Stop next to the red sofa."
+    subs = _subs(parser, text)
     ctx, st = _ctx(), _state(subs)
     for _ in range(4):
         st = _step(ctx, st, _ev(regions={"bedroom": 0.9, "living room": 0.9}))
