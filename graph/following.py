@@ -18,8 +18,6 @@ agent here, on top of the same constraint trackers (:mod:`graph.constraints`):
   approach to its localised target) for ``stall_steps`` is re-grounded (its target hypotheses are
   dropped and perception is refreshed); after as many more it is skipped as ``stalled``. The
   destination is never skipped: the agent keeps looking rather than stop where it never saw it.
-  A re-grounding keeps the frontier being explored: dropping it every ``stall_steps`` turned the
-  search for an unseen destination into a walk back and forth between frontiers.
 - **No endless turning.** After ``spin_steps`` turns in a row without moving, explicit turns still
   pending are given up (``waived``) and the planner must move.
 

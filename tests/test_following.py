@@ -388,18 +388,3 @@ def test_a_later_room_does_not_overtake_a_step_that_leaves_the_room_the_agent_is
         st = _step(ctx, st, _ev(z=-0.5 * k, regions={"bedroom": 0.1, "living room": 0.1}))
     assert st["active_index"] == 1, "the turn is next; the living room seen from the bedroom is no entry"
 
-
-def test_a_regrounding_keeps_the_frontier_being_explored(parser: RuleParser) -> None:
-    subs = _subs(parser, "Stop next to the red sofa.")
-    ctx, st = _ctx(), _state(subs)
-    explore_c = {"mode": "explore", "xz": [3.0, 0.0], "since": 0, "sub": 0}
-    st["commitment"] = dict(explore_c)
-    for _ in range(CFG.following.stall_steps + 1):
-        st = _step(ctx, st, _ev(perceived=True))
-    assert st["constraint_states"][0]["regrounded"] is not None, "the unseen destination stalled"
-    assert st["commitment"] == explore_c, "where to look next is not a hypothesis to drop"
-    # a walk up to a hypothesis is dropped with it
-    st["commitment"] = {"mode": "approach", "xz": [1.0, 0.0], "since": st["step"], "sub": 0}
-    for _ in range(CFG.following.stall_steps + 1):
-        st = _step(ctx, st, _ev(perceived=True))
-    assert st["commitment"] is None

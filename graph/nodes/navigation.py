@@ -458,10 +458,7 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
             tracker["evidence_step"] = None
             targets.pop(str(i), None)
             update["perception_cache"] = {**state["perception_cache"], "force": True}
-            if (state.get("commitment") or {}).get("mode") != "explore":
-                # the hypotheses are dropped, with a walk up to one of them; where to look next
-                # is not a hypothesis: a frontier being explored stays the goal (graph.following)
-                update["commitment"] = None
+            update["commitment"] = None
     update["targets"] = targets
     if nxt is None:
         return update
@@ -508,7 +505,6 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
         "action_history",
         "pose_history",
         "vocabulary",
-        "commitment",
     },
     takes={"perception"},
     writes={
