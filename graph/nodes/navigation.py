@@ -422,6 +422,10 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     dest = following.destination_index(subs)
     nxt: int | None = None  # the sub-instruction that becomes active
     ended: dict[int, following.Outcome] = {}
+    by_index = {i: tracker} | {int(k): t for k, t in watch.items()}
+    for key, t in watch.items():
+        if not following.left_behind(subs, i, int(key), by_index, regions):
+            following.forget_entries(subs[int(key)], t)  # seen from a room the route leaves first: no entry
     if done:
         nxt, ended = i + 1, {i: "done"}
     elif (
@@ -429,13 +433,18 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
         and str(dest) in watch
         and following.arrival_met(subs[dest], watch[str(dest)], True)
         and following.verified(subs[dest], watch[str(dest)])
-        and following.route_ok(subs, dest, {i: tracker} | {int(k): t for k, t in watch.items()}, regions)
+        and following.route_ok(subs, dest, by_index, regions)
+        and following.left_behind(subs, i, dest, by_index, regions)
     ):
         nxt = dest + 1
         ended = _ended(i, dest)
     else:
         for j in sorted((int(k) for k in watch), reverse=True):
-            if j != dest and following.arrival_met(subs[j], watch[str(j)], False):
+            if (
+                j != dest
+                and following.arrival_met(subs[j], watch[str(j)], False)
+                and following.left_behind(subs, i, j, by_index, regions)
+            ):
                 nxt = j + 1
                 ended = _ended(i, j)
                 break
