@@ -387,7 +387,7 @@ class MappingConfig(_Section):
         "log_odds_update above sigmoid(0.5) = 0.62): one confident hit (0.85) blocks, a weak one or a "
         "hit that free-space rays crossed twice does not; ours. At 0 (any evidence blocks) on 30 "
         "val_seen episodes mono SR was 26.7 % against 36.7 % (+10.0 [-6.7, +26.7]), phantom "
-        "obstacles 15 % of occupied cells against 12 %; oracle 11/15 against 13/15 (no episode lost)",
+        "obstacles 12.1 % of occupied cells against 11.0 %; oracle 17/30 against 18/30 (3 gained, 2 lost)",
     )
     occ_miss_logodds: float = Field(
         0.4,
