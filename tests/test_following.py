@@ -387,4 +387,3 @@ def test_a_later_room_does_not_overtake_a_step_that_leaves_the_room_the_agent_is
     for k in range(PCFG.kappa_out + 1):
         st = _step(ctx, st, _ev(z=-0.5 * k, regions={"bedroom": 0.1, "living room": 0.1}))
     assert st["active_index"] == 1, "the turn is next; the living room seen from the bedroom is no entry"
-
