@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from emulator_levels import with_moderate_scale_drift
 
 import rust_tools
 from graph import tracing
@@ -235,8 +236,11 @@ def test_no_rotation_drift_over_the_scan_and_steps(episode) -> None:  # type: ig
     """The 12-heading scan (30 deg turns in place, several of them on weakly textured views) and the
     first steps of the path: with the commanded actions as motion prior and the scan loop closed,
     no step loses a turn and the heading stays within a few degrees of the truth. (Without them, a
-    failed turn kept the previous pose, 30 deg off, and the scan drifted by ~8 deg.)"""
-    run = _run(episode, True)
+    failed turn kept the previous pose, 30 deg off, and the scan drifted by ~8 deg.) At the
+    moderate scale drift of tests/emulator_levels.py."""
+    from evals.perception_eval import run_pose
+
+    run = run_pose(episode, with_moderate_scale_drift(CFG), True)
     absolute, steps = _heading_errors_deg(run)
     assert episode.scan_frames == CFG.registration.init_headings and len(run.est) == 32
     assert max(steps) < 2.5, steps

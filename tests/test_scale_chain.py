@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from camera_rays import H, W
 from camera_rays import rays as _rays
+from emulator_levels import with_moderate_scale_drift
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -203,7 +204,7 @@ def test_the_recovery_panorama_is_loop_closed(command_sigma_deg: float) -> None:
     from graph.perception.mono import EmulatedMonoGeometry
     from graph.perception.pipeline import GeometryPipeline
 
-    base = AgentConfig()
+    base = with_moderate_scale_drift(AgentConfig())
     reg = base.registration.model_copy(update={"command_rotation_sigma_deg": command_sigma_deg})
     cfg = base.model_copy(update={"registration": reg})
     gen = generate_split("val_seen", houses=1, per_house=1, seed=0, config=cfg)
