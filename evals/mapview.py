@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from PIL import Image, ImageDraw
 
 from graph.config import AgentConfig
@@ -58,6 +59,14 @@ def sim_to_agent_xz(
     return (c * dx - s * dz, s * dx + c * dz)
 
 
+def agent_to_sim_xz(
+    x: NDArray[np.float64], z: NDArray[np.float64], start_xz: tuple[float, float], start_yaw_rad: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The inverse of :func:`sim_to_agent_xz`, over arrays of agent-world floor points."""
+    c, s = math.cos(start_yaw_rad), math.sin(start_yaw_rad)
+    return start_xz[0] + c * x + s * z, start_xz[1] - s * x + c * z
+
+
 #: a map obstacle farther than this from every true obstacle is a phantom (the agent's radius
 #: 0.1 m plus its d_safe 0.25 m rounded down: nearer ones only thicken a true obstacle)
 PHANTOM_CLEARANCE_M = 0.3
@@ -80,9 +89,8 @@ def map_accuracy(
     res = float(win.resolution_m)
     cols, rows = np.meshgrid(np.arange(n), np.arange(n))
     ax, az = x0 + cols * res, z0 + rows * res
-    if start_xz is not None:  # the inverse of sim_to_agent_xz
-        c, s = math.cos(start_yaw_rad), math.sin(start_yaw_rad)
-        ax, az = start_xz[0] + c * ax + s * az, start_xz[1] - s * ax + c * az
+    if start_xz is not None:
+        ax, az = agent_to_sim_xz(ax, az, start_xz, start_yaw_rad)
     gc = np.floor((ax - grid.origin_xz[0]) / grid.resolution_m).astype(np.int64)
     gr = np.floor((az - grid.origin_xz[1]) / grid.resolution_m).astype(np.int64)
     h, w = grid.navigable.shape
