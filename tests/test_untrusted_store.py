@@ -347,33 +347,73 @@ def test_a_resume_replaces_the_spans_of_the_attempt_it_continues(
         _assert_traced_once(db, finished)
 
 
+#: ``lgvln resume`` whose lease, once taken, is held until a file appears: the first of two
+#: resumes is paused inside its lease (after the resume has started running the thread), so the
+#: second starts while the first certainly runs, however loaded the machine is
+_PAUSED_RESUME = """
+import sys, time
+from contextlib import contextmanager
+from pathlib import Path
+
+import graph.store
+from evals.cli import main
+
+held, go = Path(sys.argv[1]), Path(sys.argv[2])
+take = graph.store.CheckpointStoreBase.lease
+
+@contextmanager
+def paused_lease(self, thread):
+    with take(self, thread):
+        held.touch()
+        while not go.exists():
+            time.sleep(0.01)
+        yield
+
+graph.store.CheckpointStoreBase.lease = paused_lease
+sys.exit(main(sys.argv[3:]))
+"""
+
+
 def test_two_resumes_at_once_do_not_fork_the_thread(finished: Path, tmp_path: Path) -> None:
-    """The issue's case: two ``lgvln resume`` of one interrupted thread started together. One
+    """The issue's case: two ``lgvln resume`` of one interrupted thread running together. One
     runs it to the end, the other is refused naming the first; no checkpoint gets two children and
     every span is traced once."""
     db = tmp_path / "two.db"
     _cut(finished, db, 3)
-    argv = [sys.executable, "-m", "evals.cli", "resume", THREAD, "--db", str(db), "--json"]
-    procs = [
-        subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
-    ]
+    held, go = tmp_path / "held", tmp_path / "go"
+    resume = ["resume", THREAD, "--db", str(db), "--json"]
+    first = subprocess.Popen(
+        [sys.executable, "-c", _PAUSED_RESUME, str(held), str(go), *resume],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
-        outs = [p.communicate(timeout=900) for p in procs]
+        deadline = time.monotonic() + 600
+        while not held.exists():
+            assert first.poll() is None, first.communicate()
+            assert time.monotonic() < deadline, "the first resume never took the lease"
+            time.sleep(0.05)
+        second = subprocess.run(
+            [sys.executable, "-m", "evals.cli", *resume], capture_output=True, text=True, timeout=600
+        )
+        go.touch()
+        out, err = first.communicate(timeout=600)
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-                p.wait()
-    codes = [p.returncode for p in procs]
-    assert sorted(codes) == [0, 2], outs
-    winner, loser = (0, 1) if codes[0] == 0 else (1, 0)
-    assert f"is being run by pid {procs[winner].pid}" in _error_line(outs[loser][1])
+        if first.poll() is None:
+            first.kill()
+            first.wait()
+    assert first.returncode == 0, err
+    assert json.loads(out.strip().splitlines()[-1])["thread"] == THREAD
+    assert second.returncode == 2, (second.stdout, second.stderr)
+    assert f"is being run by pid {first.pid}" in _error_line(second.stderr)
     with sqlite3.connect(db) as conn:
         forks = conn.execute(
             "SELECT parent_checkpoint_id, COUNT(*) FROM checkpoints "
             "WHERE thread_id = ? AND checkpoint_ns = '' GROUP BY parent_checkpoint_id HAVING COUNT(*) > 1",
             (THREAD,),
         ).fetchall()
+        assert conn.execute("SELECT COUNT(*) FROM lgvln_leases").fetchone() == (0,), "released after the run"
     assert forks == [], "a checkpoint with two children: the thread forked"
     _assert_traced_once(db, finished)
 
