@@ -55,11 +55,26 @@ def _describe(source: dict[str, Any]) -> str:
 
 
 def check_same_episodes(a: RunData, b: RunData) -> list[str]:
-    """Raises :class:`CompareError` when the two runs are over different episode files; returns
-    notes on what could not be checked."""
+    """Raises :class:`CompareError` when the two runs are over different worlds (the episodes or
+    their houses' specs differ, :func:`evals.nav_eval.load_world`; for runs without that digest,
+    different episode files or splits); returns notes on what could not be checked."""
     notes = []
     ia, ib = a.identity(), b.identity()
-    if ia is not None and ib is not None:
+    if ia is not None and ib is not None and ia.get("world") and ib.get("world"):
+        wa, wb = ia["world"], ib["world"]
+        differ = [k for k in sorted(set(wa) | set(wb)) if wa.get(k) != wb.get(k)]
+        if differ:
+            what = " and ".join("the episodes" if k == "episodes_blake3" else "the houses" for k in differ)
+            raise CompareError(
+                f"the runs are over different worlds: {what} of {a.path} ({_describe(episode_source(ia))}) "
+                f"and {b.path} ({_describe(episode_source(ib))}) differ; compare runs of one world"
+            )
+    elif ia is not None and ib is not None:
+        old = ", ".join(str(r.path) for r, i in ((a, ia), (b, ib)) if not i.get("world"))
+        notes.append(
+            f"no world digest in the run.json of {old} (an older run): "
+            "the episodes were checked by their source only"
+        )
         sa, sb = episode_source(ia), episode_source(ib)
         same = (
             _same_file(sa["episodes"], sb["episodes"]) if "episodes" in sa and "episodes" in sb else sa == sb

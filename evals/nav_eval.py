@@ -16,8 +16,10 @@ Output (the contract ``lgvln report`` reads), in ``--out DIR``, one (agent, prof
   ``ci95``: per rate (``sr``, ``osr``, ``spl``, ``ndtw``, ``sdtw``, ``ne_m``) the estimate, its 95 %
   interval (``low``, ``high``), the episode count and the method (Wilson for SR / OSR, seeded
   bootstrap of the mean for the others; :mod:`evals.stats`).
-- ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget);
-  rerunning into a DIR of another run is an error.
+- ``run.json``: everything that identifies the run (agent, profile, variant, episodes, budget) and
+  its ``world`` (:func:`load_world`: digests of the episodes as loaded and of their houses' specs);
+  rerunning into a DIR of another run, or of the same command over another world (an edited
+  episode file, another generator version), is an error.
 - graph agents (``lgvln`` and its variants, ``frontier``): checkpoints in ``--db`` (default
   ``DIR/checkpoints.sqlite``), one thread per episode named ``<agent>/<variant>/<digest>/<episode_id>``
   where the digest covers everything that defines the run (:func:`thread_identity`: agent, profile,
@@ -262,19 +264,49 @@ def topology_for_run(run: NavRun) -> Any:
     return default_topology()
 
 
-def select_episodes(run: NavRun, limit: int | None = None) -> list[Episode]:
-    """The run's episodes in file / generation order, the first ``limit`` of them."""
-    from evals.agent import RunSpec, load_run_episodes
+def load_world(run: NavRun) -> tuple[list[Episode], dict[str, str | None]]:
+    """The run's episodes in file / generation order, and what fixes its world: the digest of the
+    episodes as loaded (``episodes_blake3``) and of the house specs of their scenes
+    (``houses_blake3``; None when the scenes are no generated houses, e.g. a Habitat dataset). Two
+    runs with the same world ran over the same episodes in the same houses, however the episodes
+    were named (a path, a split) and whatever the generator's version was."""
+    from evals.datasets.generate import generate_split
+    from evals.datasets.r2r_ce import load_episodes
+    from evals.world.house import house_from_scene_id
+    from evals.world.spec import houses_dir_for
+    from graph.store import blob_hash, json_bytes
 
-    spec = RunSpec(
-        episode_id=0,
-        episodes=run.episodes,
-        split=run.split,
-        houses=run.houses,
-        per_house=run.per_house,
-        episode_seed=run.episode_seed,
-    )
-    episodes = load_run_episodes(spec)
+    specs: list[Any] | None
+    if run.episodes:
+        episodes = list(load_episodes(run.episodes))
+        scenes = sorted({e.scene_id for e in episodes})
+        specs = None
+        if all(_is_generated_house(s) for s in scenes):
+            specs = [house_from_scene_id(s, houses_dir_for(run.episodes)) for s in scenes]
+    else:
+        split = generate_split(run.split, run.houses, run.per_house, seed=run.episode_seed)  # type: ignore[arg-type]
+        episodes, specs = list(split.episodes), list(split.houses)
+    world: dict[str, str | None] = {
+        "episodes_blake3": blob_hash(json_bytes([e.model_dump(mode="json") for e in episodes])),
+        "houses_blake3": None
+        if specs is None
+        else blob_hash(json_bytes([s.model_dump(mode="json") for s in specs])),
+    }
+    return episodes, world
+
+
+def _is_generated_house(scene_id: str) -> bool:
+    from evals.world.spec import seed_from_scene_id
+
+    try:
+        seed_from_scene_id(scene_id)
+    except ValueError:
+        return False
+    return True
+
+
+def first_episodes(episodes: list[Episode], limit: int | None) -> list[Episode]:
+    """The first ``limit`` of a run's episodes (all when ``limit`` is None)."""
     if limit is not None:
         if limit <= 0:
             raise NavEvalError(f"--limit must be positive, got {limit}")
@@ -282,6 +314,11 @@ def select_episodes(run: NavRun, limit: int | None = None) -> list[Episode]:
     if not episodes:
         raise NavEvalError("no episodes to evaluate")
     return episodes
+
+
+def select_episodes(run: NavRun, limit: int | None = None) -> list[Episode]:
+    """The run's episodes in file / generation order, the first ``limit`` of them."""
+    return first_episodes(load_world(run)[0], limit)
 
 
 def open_checkpoint_store(url_or_path: str) -> Any:
@@ -692,9 +729,10 @@ def evaluate(
     if workers <= 0:
         raise NavEvalError(f"--workers must be positive, got {workers}")
     out_dir = Path(out)
-    claim_run_dir(out_dir, run.identity())
+    all_episodes, world = load_world(run)
+    claim_run_dir(out_dir, {**run.identity(), "world": world})
     db_path = db or str(out_dir / DEFAULT_DB_FILE)
-    episodes = select_episodes(run, limit)
+    episodes = first_episodes(all_episodes, limit)
     wanted = {e.episode_id for e in episodes}
     jsonl = out_dir / EPISODES_FILE
     finished = latest_records(read_records(jsonl, repair=True))

@@ -16,6 +16,7 @@ from scipy.stats import binomtest
 
 from evals.cli import main
 from evals.compare import CompareError, compare_runs, load_run_dir, render_text
+from evals.datasets.r2r_ce import save_episodes
 from evals.nav_eval import NavRun, evaluate
 from evals.rundir import EPISODES_FILE, RUN_FILE, SUMMARY_FILE, read_records
 
@@ -27,7 +28,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("compare")
     out = {}
     for agent in ("follower", "random", "forward"):
-        run = NavRun(agent, houses=HOUSES, per_house=PER_HOUSE, max_actions=MAX_ACTIONS)  # type: ignore[arg-type]
+        run = NavRun(agent, houses=HOUSES, per_house=PER_HOUSE, max_actions=MAX_ACTIONS)
         evaluate(run, root / agent, progress=False)
         out[agent] = root / agent
     return out
@@ -126,7 +127,7 @@ def test_runs_over_other_episodes_are_refused(runs: dict[str, Path], tmp_path: P
     # other generated episodes (3 per house): run.json says so
     other = NavRun("follower", houses=HOUSES, per_house=PER_HOUSE + 1, max_actions=MAX_ACTIONS)
     evaluate(other, tmp_path / "other", progress=False)
-    with pytest.raises(CompareError, match="different episodes"):
+    with pytest.raises(CompareError, match="different worlds: the episodes of"):
         compare_runs(load_run_dir(runs["random"]), load_run_dir(tmp_path / "other"))
     # without run.json, an episode with the same id and scene but another instruction is another episode
     copy = tmp_path / "copy"
@@ -143,3 +144,37 @@ def test_runs_over_other_episodes_are_refused(runs: dict[str, Path], tmp_path: P
     result = compare_runs(load_run_dir(runs["random"]), load_run_dir(copy))
     assert result["episodes"] == len(lines) - 1 and len(result["only_a"]) == 1
     assert any("no run.json" in n for n in result["notes"])
+
+
+def test_runs_are_paired_by_their_world_not_by_how_the_episodes_were_named(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    """A run over an episode file holding the generated episodes is over the same world as the run
+    of the generated split; the same file edited in place (same path) is another world, both for
+    ``compare`` and for a rerun into the first run's directory."""
+    from evals.datasets.generate import generate_split
+    from evals.rundir import RunDirError
+
+    split = generate_split("val_unseen", HOUSES, PER_HOUSE)
+    path = tmp_path / "episodes.json"
+    save_episodes(path, split.episodes, split.vocab)
+    evaluate(
+        NavRun("forward", episodes=str(path), max_actions=MAX_ACTIONS), tmp_path / "file", progress=False
+    )
+    result = compare_runs(load_run_dir(runs["follower"]), load_run_dir(tmp_path / "file"))
+    assert result["episodes"] == HOUSES * PER_HOUSE and result["notes"] == []
+    # the file edited where it is: one start moved by 1 cm
+    first = split.episodes[0]
+    moved = first.model_copy(
+        update={"start_position": (first.start_position[0] + 0.01, *first.start_position[1:])}
+    )
+    save_episodes(path, (moved, *split.episodes[1:]), split.vocab)
+    with pytest.raises(RunDirError, match="world"):
+        evaluate(
+            NavRun("forward", episodes=str(path), max_actions=MAX_ACTIONS), tmp_path / "file", progress=False
+        )
+    evaluate(
+        NavRun("forward", episodes=str(path), max_actions=MAX_ACTIONS), tmp_path / "edited", progress=False
+    )
+    with pytest.raises(CompareError, match="different worlds: the episodes of"):
+        compare_runs(load_run_dir(tmp_path / "file"), load_run_dir(tmp_path / "edited"))
