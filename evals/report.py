@@ -195,8 +195,14 @@ def build_table(
             table.notes.append(
                 f"{e.label}: no run of agent {e.agent!r} profile {e.profile} variant {e.variant!r}"
             )
-        else:
-            found.append((e, r))
+            continue
+        found.append((e, r))
+        twins = [x for x in runs if x.key == r.key and x is not r]
+        if twins:
+            dirs = ", ".join(str(x.path) for x in [r, *twins])
+            table.notes.append(
+                f"{e.label}: {len(twins) + 1} runs of {r.name} ({dirs}); the row reads {r.path}"
+            )
     if not found:
         return table
     common = set.intersection(*(r.episode_keys for _, r in found))
@@ -287,14 +293,21 @@ def failure_detail(rec: EpisodeRecord) -> str:
     return f"{kind} ({near}{subs})"
 
 
+def run_labels(runs: Sequence[RunData]) -> list[str]:
+    """A label per run, in order: its name (:attr:`RunData.name`), followed by its directory when
+    another run has the same name (two runs of one agent, profile and variant stay two rows)."""
+    names = Counter(r.name for r in runs)
+    return [r.name if names[r.name] == 1 else f"{r.name} ({r.path})" for r in runs]
+
+
 def failure_causes(runs: Sequence[RunData]) -> dict[str, dict[str, Any]]:
-    """Per run: how its episodes ended (success, STOP far from the goal, budget, unrecoverable,
-    error) and the failed episodes' detailed causes (:func:`failure_detail`)."""
+    """Per run (keyed by :func:`run_labels`): how its episodes ended (success, STOP far from the
+    goal, budget, unrecoverable, error) and the failed episodes' detailed causes (:func:`failure_detail`)."""
     out: dict[str, dict[str, Any]] = {}
-    for r in runs:
+    for label, r in zip(run_labels(runs), runs, strict=True):
         kinds = Counter(outcome_kind(rec) for rec in r.records)
         details = Counter(failure_detail(rec) for rec in r.records if outcome_kind(rec) != "success")
-        out[r.name] = {"episodes": len(r.records), **dict(kinds), "details": dict(details.most_common())}
+        out[label] = {"episodes": len(r.records), **dict(kinds), "details": dict(details.most_common())}
     return out
 
 

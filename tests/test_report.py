@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,7 @@ from evals.report import (
     build_report,
     build_table,
     ensure_runs,
+    failure_causes,
     find_runs,
     missing_entries,
     run_dir_name,
@@ -157,6 +159,23 @@ def test_table_is_the_mean_of_the_records(root: Path) -> None:
     follower = next(r for r in table.rows if r["agent"] == "follower")
     assert follower["sr"] == 1.0  # the privileged follower reaches every goal of its own generator
     assert "privileged" in follower["senses"]
+
+
+def test_two_runs_of_one_name_stay_two(root: Path, tmp_path: Path) -> None:
+    """Two directories of one agent, profile and variant: two rows of failure causes (not one), and
+    a table that reads one of them says which and names the other."""
+    copy = tmp_path / "runs"
+    shutil.copytree(root, copy)
+    again = copy / "again" / run_dir_name("random", None, "default")
+    again.mkdir(parents=True)
+    lines = (copy / run_dir_name("random", None, "default") / "episodes.jsonl").read_text().splitlines()
+    (again / "episodes.jsonl").write_text(lines[0] + "\n")
+    runs = find_runs(copy)
+    causes = failure_causes(runs)
+    randoms = {k: v["episodes"] for k, v in causes.items() if k.startswith("random-none-default")}
+    assert sorted(randoms.values()) == [1, len(lines)] and len(causes) == len(runs) == 4
+    table = build_table("t", [e for e in MAIN_ENTRIES if e.agent == "random"], runs)
+    assert any(n.startswith("random: 2 runs of random-none-default") and str(again) in n for n in table.notes)
 
 
 def test_mismatched_episode_sets_are_flagged_and_the_common_set_is_used(root: Path) -> None:
