@@ -142,11 +142,19 @@ class RefusedValueError(StoreError):
 
 #: the (module, name) headed extension codes of LangGraph's msgpack encoding (jsonplus.py, 0-5)
 _NAMED_EXTENSIONS = range(6)
+#: LangGraph's extension code of a numpy array (jsonplus.py EXT_NUMPY_ARRAY)
+_NUMPY_EXTENSION = 6
 
 
 def _describe_extension(code: int, data: bytes) -> str:
     """What a msgpack extension asks for, read without running anything."""
     what = f"a msgpack extension (code {code})"
+    if code == _NUMPY_EXTENSION:
+        try:
+            dtype, shape = ormsgpack.unpackb(data)[:2]
+            return f"{what}: a numpy array of dtype {str(dtype)[:16]} and shape {tuple(shape)}"
+        except (ValueError, TypeError):
+            return f"{what}: a numpy array"
     if code in _NAMED_EXTENSIONS:
         try:
             inner = ormsgpack.unpackb(data, ext_hook=lambda _c, _d: None)
@@ -155,6 +163,12 @@ def _describe_extension(code: int, data: bytes) -> str:
         if isinstance(inner, list | tuple) and len(inner) >= 2 and all(isinstance(x, str) for x in inner[:2]):
             return f"{what} naming {inner[0][:60]}.{inner[1][:60]}"
     return what
+
+
+class UnstorableValueError(StoreError):
+    """A value written to a checkpoint that this store would refuse to read back (a msgpack
+    extension: a numpy array, an object by module and name); raised when it is written, by the node
+    that wrote it, not when a later resume reads it."""
 
 
 class StrictSerializer(JsonPlusSerializer):
@@ -175,11 +189,31 @@ class StrictSerializer(JsonPlusSerializer):
 
     def dumps_typed(self, obj: Any) -> tuple[str, bytes]:
         tag, data = super().dumps_typed(obj)
+        if tag == "msgpack":
+            self._check_plain(data)
         if tag == "msgpack" and len(data) >= COMPRESS_MIN_BYTES:
             packed = zstandard.compress(data, ZSTD_LEVEL)
             if len(packed) < len(data):
                 return self.ZTAG, packed
         return tag, data
+
+    @staticmethod
+    def _check_plain(data: bytes) -> None:
+        """Refuses to write what :meth:`loads_typed` would refuse to read: a msgpack extension."""
+        found: list[str] = []
+
+        def refuse(code: int, raw: bytes) -> Any:
+            found.append(_describe_extension(code, raw))
+            raise ValueError("refused")
+
+        try:
+            ormsgpack.unpackb(data, ext_hook=refuse, option=ormsgpack.OPT_NON_STR_KEYS)
+        except ValueError:
+            raise UnstorableValueError(
+                f"a checkpoint value holds {found[0] if found else 'undecodable msgpack'}; checkpoints hold "
+                "JSON-like values only (dict, list, str, number, bool, None, bytes): keep arrays and objects "
+                "out of the state (graph/README.md section 4)"
+            ) from None
 
     def loads_typed(self, data: tuple[str, bytes]) -> Any:
         type_, stored = data

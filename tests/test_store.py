@@ -5,6 +5,7 @@ from __future__ import annotations
 import sqlite3
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any, TypedDict
 
 import numpy as np
 import pytest
@@ -264,3 +265,31 @@ def test_store_bench_episode_forks_exactly_from_delta_tiles() -> None:
     assert out["ours_blob_bytes"] < out["ref_blob_bytes"]
     assert out["ratio"] > 1.0
     assert out["fork_same_actions"] == 1.0 and out["fork_same_outcome"] == 1.0
+
+
+def test_a_value_the_store_would_not_read_back_is_refused_when_written(tmp_path: Path) -> None:
+    """A node that puts a numpy array into the state fails at that step, naming the array, instead
+    of writing a checkpoint that every later resume refuses; what was checkpointed before reads."""
+    from langgraph.graph import END, START, StateGraph
+
+    from graph.store import UnstorableValueError, checkpoint_serde
+
+    with pytest.raises(UnstorableValueError, match="numpy"):
+        checkpoint_serde().dumps_typed({"depth_m": np.zeros((2, 2), np.float32)})
+
+    class State(TypedDict):
+        step: int
+        pose: Any
+
+    graph = StateGraph(State)
+    graph.add_node("fine", lambda s: {"step": s["step"] + 1, "pose": [0.0, 1.0]})
+    graph.add_node("array", lambda s: {"step": s["step"] + 1, "pose": np.zeros(3)})
+    graph.add_edge(START, "fine")
+    graph.add_edge("fine", "array")
+    graph.add_edge("array", END)
+    thread = {"configurable": {"thread_id": "t"}}
+    with CheckpointStore(tmp_path / "s.db") as store:
+        app = graph.compile(checkpointer=store.saver)
+        with pytest.raises(UnstorableValueError, match=r"numpy\.ndarray|numpy"):
+            app.invoke({"step": 0, "pose": None}, thread)
+        assert app.get_state(thread).values == {"step": 1, "pose": [0.0, 1.0]}
