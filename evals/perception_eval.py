@@ -19,6 +19,7 @@ filtering of the correspondences; the share of frames whose registration failed.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -237,6 +238,29 @@ def evaluate_depth(episodes: Sequence[RenderedEpisode], config: AgentConfig) -> 
     out["frames"] = frames
     out["episodes"] = len(episodes)
     out["episodes_without_scale"] = no_scale
+    out["paper_band"] = list(PAPER_DEPTH_BAND)
+    out["outside_paper_range"] = outside_paper_range(out)
+    return out
+
+
+#: the band (ours / paper) the emulated depth is calibrated to stay in on the paper's depth figures
+#: (graph/README.md section 5): outside it, mono numbers measured with it do not stand for the
+#: paper's model
+PAPER_DEPTH_BAND = (1 / 1.5, 1.5)
+#: the figures checked against the band: the relative error magnitudes (errors in metres, RMSE and
+#: MAE, scale with the houses' depth range, not with the model; Pearson is bounded near 1)
+CHECKED_DEPTH = ("absrel_s0", "absrel_med", "silog")
+
+
+def outside_paper_range(result: dict[str, Any]) -> list[str]:
+    """The checked depth figures (mean and median) outside :data:`PAPER_DEPTH_BAND` of the paper's."""
+    lo, hi = PAPER_DEPTH_BAND
+    out = []
+    for key in CHECKED_DEPTH:
+        for stat in ("mean", "median"):
+            ours, ref = float(result[key][stat]), PAPER_DEPTH[key][stat]
+            if not (math.isfinite(ours) and lo <= ours / ref <= hi):
+                out.append(f"{key} {stat} {ours:.4f} is {ours / ref:.2f}x the paper's {ref:.4f}")
     return out
 
 
@@ -382,6 +406,21 @@ def print_depth_tables(result: dict[str, Any]) -> None:
             f"  {key:16s} mean {result[key]['mean']:.4f} / {ref['mean']:.4f}   "
             f"median {result[key]['median']:.4f} / {ref['median']:.4f}"
         )
+    for line in depth_range_warnings(result):
+        print(line, file=sys.stderr)
+
+
+def depth_range_warnings(result: dict[str, Any]) -> list[str]:
+    """Warning lines when the emulated depth left the paper's range (:func:`outside_paper_range`)."""
+    outside = result.get("outside_paper_range") or []
+    if not outside:
+        return []
+    lo, hi = result.get("paper_band", PAPER_DEPTH_BAND)
+    return [
+        f"warning: the emulated depth is outside {lo:.2f}-{hi:.2f}x of the paper's figures, so mono "
+        "results measured with it do not stand for the paper's depth model:",
+        *(f"  {o}" for o in outside),
+    ]
 
 
 def print_pose_table(result: dict[str, Any]) -> None:

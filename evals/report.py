@@ -704,6 +704,11 @@ def _depth_section(p: dict[str, Any]) -> list[str]:
         f"- {k}: {_num(d[k]['mean'], 4)} / {ref['mean']:.4f}, {_num(d[k]['median'], 4)} / {ref['median']:.4f}"
         for k, ref in p["paper_depth"].items()
     ]
+    from evals.perception_eval import depth_range_warnings
+
+    warnings = depth_range_warnings(d)
+    if warnings:
+        lines += ["", f"**{warnings[0]}**", "", *(f"- {w.strip()}" for w in warnings[1:])]
     return [*lines, ""]
 
 

@@ -340,3 +340,22 @@ def test_odometry_rescale_makes_the_world_metric_about_the_start(
     centre = start.translation
     np.testing.assert_allclose(after, centre + k * (before - centre), atol=1e-8)
     np.testing.assert_allclose(odo._T_origin.matrix(), start.matrix(), atol=1e-12)
+
+
+def test_depth_outside_the_papers_range_is_flagged() -> None:
+    """``lgvln eval depth`` warns on the relative error figures outside 0.67-1.5x of the paper's."""
+    from evals.perception_eval import PAPER_DEPTH, depth_range_warnings, outside_paper_range
+
+    at_paper = {k: dict(v) for k, v in PAPER_DEPTH.items()}
+    assert outside_paper_range(at_paper) == [] and depth_range_warnings({"outside_paper_range": []}) == []
+    milder = {k: dict(v) for k, v in PAPER_DEPTH.items()}
+    milder["absrel_s0"]["median"] = 0.14  # the too-mild emulator an earlier stop found
+    milder["silog"]["mean"] = float("nan")
+    milder["rmse_m"]["mean"] = 5.0  # metres follow the houses, not the model: not checked
+    outside = outside_paper_range(milder)
+    assert outside == [
+        "absrel_s0 median 0.1400 is 0.53x the paper's 0.2643",
+        "silog mean nan is nanx the paper's 0.1486",
+    ]
+    lines = depth_range_warnings({"outside_paper_range": outside, "paper_band": [2 / 3, 1.5]})
+    assert lines[0].startswith("warning: the emulated depth is outside 0.67-1.50x") and len(lines) == 3
