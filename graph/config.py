@@ -7,12 +7,16 @@ Nodes read this object from the runtime context; they hold no magic numbers.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Iterable
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+if TYPE_CHECKING:
+    from rust_tools import PlanParams
 
 
 class _Section(BaseModel):
@@ -447,25 +451,33 @@ class MappingConfig(_Section):
         15.0, gt=0.0, description="controller heading tolerance for FORWARD (half a turn); not in the paper"
     )
 
-    def plan_settings(self) -> dict[str, Any]:
-        """Every setting of ``rust_tools.GlobalMap.plan`` this section holds (one mapping for the
-        agent and the benchmarks, so a setting cannot be forgotten at one call site)."""
-        return {
-            "window_cells": self.local_window_cells,
-            "d_safe_m": self.d_safe_m,
-            "snap_radius_m": self.snap_radius_m,
-            "slic_step_cells": self.slic_step_cells,
-            "slic_lambda1": self.slic_lambda1,
-            "slic_lambda2": self.slic_lambda2,
-            "slic_iterations": self.slic_iterations,
-            "a_min_cells": self.a_min_cells,
-            "d_wp_m": self.d_wp_m,
-            "d_cyc_pos_m": self.d_cyc_pos_m,
-            "d_cyc_wp_m": self.d_cyc_wp_m,
-            "hysteresis_margin": self.hysteresis_margin,
-            "horizon_m": self.planning_horizon_m,
-            "turn_tolerance_deg": self.turn_tolerance_deg,
-        }
+    def plan_params(self) -> PlanParams:
+        """This section's ``rust_tools.PlanParams``, the one parameter object of ``plan_step`` and
+        ``GlobalMap.plan`` (the agent and the benchmarks alike, so a setting cannot be forgotten at
+        one call site); built once per configuration."""
+        return _plan_params(self)
+
+
+@functools.lru_cache(maxsize=32)
+def _plan_params(m: MappingConfig) -> PlanParams:
+    import rust_tools  # here, so that importing the configuration loads no extension
+
+    return rust_tools.PlanParams(
+        window_cells=m.local_window_cells,
+        d_safe_m=m.d_safe_m,
+        snap_radius_m=m.snap_radius_m,
+        slic_step_cells=m.slic_step_cells,
+        slic_lambda1=m.slic_lambda1,
+        slic_lambda2=m.slic_lambda2,
+        slic_iterations=m.slic_iterations,
+        a_min_cells=m.a_min_cells,
+        d_wp_m=m.d_wp_m,
+        d_cyc_pos_m=m.d_cyc_pos_m,
+        d_cyc_wp_m=m.d_cyc_wp_m,
+        hysteresis_margin=m.hysteresis_margin,
+        horizon_m=m.planning_horizon_m,
+        turn_tolerance_deg=m.turn_tolerance_deg,
+    )
 
 
 class FailureConfig(_Section):

@@ -15,6 +15,7 @@ __all__ = [
     "InvalidValueError",
     "LocalWindow",
     "PinholeCamera",
+    "PlanParams",
     "Registration",
     "RustToolsError",
     "ShapeError",
@@ -558,31 +559,105 @@ class GlobalMap:
         self,
         agent_xz: tuple[float, float],
         yaw_rad: float,
+        params: PlanParams,
         previous: tuple[tuple[float, float], bool] | None = None,
         history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
         *,
-        window_cells: int = 480,
-        d_safe_m: float = 0.25,
-        snap_radius_m: float = 0.5,
-        slic_step_cells: int = 20,
-        slic_lambda1: float = 20.0,
-        slic_lambda2: float = 10.0,
-        slic_iterations: int = 4,
-        a_min_cells: int = 40,
-        d_wp_m: float = 0.25,
-        d_cyc_pos_m: float = 0.50,
-        d_cyc_wp_m: float = 0.30,
-        hysteresis_margin: float = 0.05,
-        horizon_m: float = 1.0,
-        turn_tolerance_deg: float = 15.0,
         with_grids: bool = False,
     ) -> dict[str, Any]:
-        """``plan_step`` on the ``window_cells`` window around the agent, without copying features.
+        """``plan_step`` on the ``params.window_cells`` window around the agent, without copying
+        features; the cell size is the map's.
 
         SLIC reads the features from the tiles for the region's bounding box only; window
         buffers are reused across calls. Same dict as ``plan_step``, but the (S, S) arrays
         region / labels / distance_m are None unless ``with_grids``. GIL released.
         """
+
+@final
+class PlanParams:
+    """Every setting of one planning step (``plan_step``, ``GlobalMap.plan``) but the cell size,
+    which the window or map owns. Built by ``graph.config.MappingConfig.plan_params()``, where the
+    defaults live; frozen, compared by value; ``replace`` gives a changed copy."""
+
+    def __new__(
+        cls,
+        *,
+        window_cells: int,
+        d_safe_m: float,
+        snap_radius_m: float,
+        slic_step_cells: int,
+        slic_lambda1: float,
+        slic_lambda2: float,
+        slic_iterations: int,
+        a_min_cells: int,
+        d_wp_m: float,
+        d_cyc_pos_m: float,
+        d_cyc_wp_m: float,
+        hysteresis_margin: float,
+        horizon_m: float,
+        turn_tolerance_deg: float,
+    ) -> PlanParams: ...
+    def replace(
+        self,
+        *,
+        window_cells: int | None = None,
+        d_safe_m: float | None = None,
+        snap_radius_m: float | None = None,
+        slic_step_cells: int | None = None,
+        slic_lambda1: float | None = None,
+        slic_lambda2: float | None = None,
+        slic_iterations: int | None = None,
+        a_min_cells: int | None = None,
+        d_wp_m: float | None = None,
+        d_cyc_pos_m: float | None = None,
+        d_cyc_wp_m: float | None = None,
+        hysteresis_margin: float | None = None,
+        horizon_m: float | None = None,
+        turn_tolerance_deg: float | None = None,
+    ) -> PlanParams:
+        """A copy with the given settings changed."""
+    @property
+    def window_cells(self) -> int:
+        """Side in cells of the window ``GlobalMap.plan`` takes around the agent, in [1, 8192]."""
+    @property
+    def d_safe_m(self) -> float:
+        """``d_safe`` of eq. feasible_region, metres."""
+    @property
+    def snap_radius_m(self) -> float:
+        """How far the region seed may move off an unsafe agent cell, metres."""
+    @property
+    def slic_step_cells(self) -> int:
+        """SLIC grid step S, cells."""
+    @property
+    def slic_lambda1(self) -> float:
+        """SLIC weight of the value term."""
+    @property
+    def slic_lambda2(self) -> float:
+        """SLIC weight of the feature term."""
+    @property
+    def slic_iterations(self) -> int:
+        """SLIC assignment / update rounds (<= 100)."""
+    @property
+    def a_min_cells(self) -> int:
+        """Smallest SLIC component kept, cells."""
+    @property
+    def d_wp_m(self) -> float:
+        """A waypoint closer than this is reached, metres."""
+    @property
+    def d_cyc_pos_m(self) -> float:
+        """Loop suppression: same decision state within this distance, metres."""
+    @property
+    def d_cyc_wp_m(self) -> float:
+        """Loop suppression: same waypoint within this distance, metres."""
+    @property
+    def hysteresis_margin(self) -> float:
+        """The previous waypoint is kept while its score is at least the best minus this."""
+    @property
+    def horizon_m(self) -> float:
+        """Length of the descent path to the short-term goal, metres."""
+    @property
+    def turn_tolerance_deg(self) -> float:
+        """Controller heading tolerance for FORWARD, degrees."""
 
 # ---- planning -----------------------------------------------------------------------------
 
@@ -675,24 +750,14 @@ def plan_step(
     window: LocalWindow,
     agent_xz: tuple[float, float],
     yaw_rad: float,
+    params: PlanParams,
     previous: tuple[tuple[float, float], bool] | None = None,
     history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
-    *,
-    d_safe_m: float = 0.25,
-    snap_radius_m: float = 0.5,
-    slic_step_cells: int = 20,
-    slic_lambda1: float = 20.0,
-    slic_lambda2: float = 10.0,
-    slic_iterations: int = 4,
-    a_min_cells: int = 40,
-    d_wp_m: float = 0.25,
-    d_cyc_pos_m: float = 0.50,
-    d_cyc_wp_m: float = 0.30,
-    hysteresis_margin: float = 0.05,
-    horizon_m: float = 1.0,
-    turn_tolerance_deg: float = 15.0,
 ) -> dict[str, Any]:
     """One planning step on a window: region, SLIC, selection, FMM (early exit), goal, action.
+
+    ``params``: every setting but the cell size, which is the window's (``params.window_cells`` is
+    not used: the window has its size).
 
     ``previous``: ``((x, z), failed)``. Keys: region, region_area, region_seed, labels, candidates,
     selection, waypoint_cell, distance_m (float32 (S, S) metres or None), waypoint_distance_m

@@ -173,17 +173,17 @@ def test_world_reads_only_the_episode_format_of_datasets() -> None:
 
 def test_rust_bindings_have_no_circles() -> None:
     """The binding modules of rust_tools/src/py use each other one way: ``arrays`` (every numpy
-    argument reader) and ``outcomes`` (result dicts) at the bottom, ``planning`` may take a
-    ``mapping`` window; read from their ``crate::py::`` paths."""
+    argument reader), ``params`` (``PlanParams``) and ``outcomes`` (result objects) at the
+    bottom, ``planning`` may take a ``mapping`` window; read from their ``crate::py::`` paths."""
     py = REPO / "rust_tools" / "src" / "py"
     edges = {
         f.stem: {u for u in re.findall(r"crate::py::(\w+)", f.read_text()) if u != f.stem}
         for f in py.glob("*.rs")
         if f.stem != "mod"
     }
-    assert edges["mapping"] >= {"arrays", "outcomes"}
+    assert edges["mapping"] >= {"arrays", "outcomes", "params"}
     assert circles(edges) == []
-    assert edges["arrays"] == set() and edges["outcomes"] == set()
+    assert edges["arrays"] == set() and edges["outcomes"] == set() and edges["params"] == set()
 
 
 def test_exception_tree() -> None:

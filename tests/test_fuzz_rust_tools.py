@@ -23,11 +23,13 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import rust_tools
+from graph.config import MappingConfig
 
 #: the errors a call may raise on bad input
 CLEAR_ERRORS = (rust_tools.RustToolsError, TypeError, OverflowError)
 #: the longest a single call may take (the inputs below are at most a few thousand elements)
 CALL_BOUND_S = 2.0
+_PLAN = MappingConfig().plan_params()
 FUZZ = settings(
     max_examples=120,
     deadline=timedelta(seconds=3),
@@ -453,8 +455,9 @@ def test_long_calls_stop_on_ctrl_c(tmp_path: Any) -> None:
         (lambda m: m.mark_blocked_motion((0.0, 0.0), 0.0, far_m=1e6, half_width_m=1e6), "cells"),
         (lambda m: m.world_to_cell(1e30, 1e30), "extent"),
         (lambda m: m.local_window((4.7e17, 0.0)), "extent"),
-        (lambda m: m.plan((1e30, 0.0), 0.0), "extent"),
-        (lambda m: m.plan((0.0, 0.0), 0.0, slic_iterations=10**9), "iterations"),
+        (lambda m: m.plan((1e30, 0.0), 0.0, _PLAN), "extent"),
+        (lambda m: m.plan((0.0, 0.0), 0.0, _PLAN.replace(slic_iterations=10**9)), "iterations"),
+        (lambda m: _PLAN.replace(window_cells=10**9), "window_cells"),
     ],
 )
 def test_unbounded_work_is_refused_at_once(call: Callable[[Any], Any], match: str) -> None:
@@ -491,6 +494,6 @@ def test_the_config_bounds_slic_iterations_where_rust_tools_does() -> None:
         AgentConfig.model_validate({"mapping": {"slic_iterations": cap + 1}})
     m = rust_tools.GlobalMap()
     m.integrate(np.array([[0.0, 0.0, 0.0]], np.float32), np.ones(1, np.float32), 0.0)
-    m.plan((0.0, 0.0), 0.0, slic_iterations=cap)
+    m.plan((0.0, 0.0), 0.0, _PLAN.replace(slic_iterations=cap))
     with pytest.raises(rust_tools.InvalidValueError, match="iterations"):
-        m.plan((0.0, 0.0), 0.0, slic_iterations=cap + 1)
+        m.plan((0.0, 0.0), 0.0, _PLAN.replace(slic_iterations=cap + 1))

@@ -7,6 +7,7 @@ import pytest
 import skfmm
 
 import rust_tools
+from graph.config import MappingConfig
 
 
 def _room_with_pillars(n: int = 96, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -180,16 +181,17 @@ def test_plan_step_on_a_map() -> None:
     vals = np.where(pts[:, 2] < -1.0, 0.9, 0.1).astype(np.float32)
     m.integrate(pts, np.ones(len(pts), np.float32), 0.0, values=vals)
     win = m.local_window((-1.0, 1.5), 200)
-    out = rust_tools.plan_step(win, (-1.0, 1.5), 0.0)
+    params = MappingConfig().plan_params()
+    out = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, params)
     assert out["action"] in {"FORWARD", "TURN_LEFT", "TURN_RIGHT"}
     wp = out["selection"]["xz"]
     assert wp is not None and wp[1] < -1.0
     assert out["distance_m"].dtype == np.float32 and out["fmm_settled"] > 0
     assert set(out["stage_ms"]) == {"region", "slic", "select", "fmm", "goal"}
-    again = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, previous=(wp, False))
+    again = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, params, previous=(wp, False))
     assert again["selection"]["reason"] == "kept_previous"
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.plan_step(win, (50.0, 50.0), 0.0)
+        rust_tools.plan_step(win, (50.0, 50.0), 0.0, params)
 
 
 def test_planner_bad_inputs() -> None:
@@ -237,3 +239,44 @@ def test_bench_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "tools", "--cases", "fmm", "--repeats", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {"fmm.ours_ms", "fmm.ref_ms", "fmm.ratio", "fmm.max_abs_diff_m"} <= set(out)
+
+
+def test_plan_params_carry_every_mapping_setting() -> None:
+    """``MappingConfig.plan_params()`` copies each planning setting of the section (non-default
+    values, so a setting left at a default would show), is cached per configuration, and
+    ``replace`` changes exactly the settings it names."""
+    names = {"horizon_m": "planning_horizon_m", "window_cells": "local_window_cells"}
+    fields = [n for n in dir(rust_tools.PlanParams) if not n.startswith("_") and n != "replace"]
+    assert len(fields) == 14
+    cfg = MappingConfig().model_copy(
+        update={names.get(f, f): getattr(MappingConfig(), names.get(f, f)) + 3 for f in fields}
+    )
+    p = cfg.plan_params()
+    for f in fields:
+        assert getattr(p, f) == getattr(cfg, names.get(f, f)), f
+    assert cfg.plan_params() is p and MappingConfig().plan_params() != p
+    q = p.replace(d_safe_m=0.1)
+    assert q.d_safe_m == 0.1 and q.replace(d_safe_m=p.d_safe_m) == p
+    assert all(getattr(q, f) == getattr(p, f) for f in fields if f != "d_safe_m")
+    with pytest.raises(AttributeError):
+        p.d_safe_m = 1.0  # type: ignore[misc]
+
+
+def test_plan_params_reach_the_planner() -> None:
+    """A wider safety margin shrinks the region: ``plan_step`` and ``GlobalMap.plan`` use the
+    parameters they are given, and agree on the same map."""
+    m = rust_tools.GlobalMap()
+    xs, zs = np.meshgrid(np.arange(-3, 3, 0.04), np.arange(-3, 3, 0.04))
+    wall = (np.abs(zs) < 0.05) & (xs < 1.5)
+    pts = np.stack([xs, np.where(wall, 0.8, 0.0), zs], -1).reshape(-1, 3).astype(np.float32)
+    m.integrate(pts, np.ones(len(pts), np.float32), 0.0)
+    base = MappingConfig().plan_params().replace(window_cells=200)
+    areas = []
+    for d_safe_m in (0.1, 0.5):
+        p = base.replace(d_safe_m=d_safe_m)
+        on_map = m.plan((-1.0, 1.5), 0.0, p)
+        on_window = rust_tools.plan_step(m.local_window((-1.0, 1.5), 200), (-1.0, 1.5), 0.0, p)
+        assert on_map["region_area"] == on_window["region_area"]
+        assert on_map["selection"]["xz"] == on_window["selection"]["xz"]
+        areas.append(on_map["region_area"])
+    assert areas[0] > areas[1] > 0

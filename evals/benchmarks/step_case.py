@@ -51,12 +51,7 @@ def _ours_step(
     t0 = time.perf_counter()
     m.integrate(f.points_world, f.confidence, 0.0, values=f.values, features=f.features)
     t1 = time.perf_counter()
-    out = m.plan(
-        AGENT_XZ,
-        YAW_RAD,
-        **cfg.plan_settings(),
-        with_grids=with_grids,
-    )
+    out = m.plan(AGENT_XZ, YAW_RAD, cfg.plan_params(), with_grids=with_grids)
     t3 = time.perf_counter()
     plan_ms = sum(float(v) for v in out["stage_ms"].values())
     # the window is filled inside ``plan``: it is the part of its time not in a planner stage

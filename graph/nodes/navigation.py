@@ -11,6 +11,7 @@ from typing import Any
 from langgraph.runtime import Runtime
 from langgraph.types import RetryPolicy
 
+import rust_tools
 from graph import explore, following, tracing
 from graph.angles import wrap_angle_rad
 from graph.constraints import (
@@ -569,30 +570,30 @@ def plan(
     wp = goal_override or state.get("waypoint")
     previous = None if wp is None else ((wp[0], wp[1]), False)
     history = [((h[0], h[1]), (h[2], h[3])) for h in state["waypoint_history"]]
-    settings = m.plan_settings()
+    params = m.plan_params()
     if keep:
-        settings["hysteresis_margin"] = KEEP_MARGIN
+        params = params.replace(hysteresis_margin=KEEP_MARGIN)
 
-    def call(d_safe_m: float) -> dict[str, Any]:
+    def call(params: rust_tools.PlanParams) -> dict[str, Any]:
         out: dict[str, Any] = tracing.call(
             "rust_tools.GlobalMap.plan",
             ctx.world_map.plan,
             (x, z),
             yaw,
+            params,
             previous,
             history,
-            **{**settings, "d_safe_m": d_safe_m},
             with_grids=ctx.recorder is not None,
         )
         return out
 
-    out = call(m.d_safe_m)
+    out = call(params)
     tight = min(m.d_safe_m, ctx.config.actions.agent_radius_m)
     if out["selection"]["xz"] is None and int(out["region_area"]) < m.a_min_cells and tight < m.d_safe_m:
         # squeezed between obstacles (a start pose against a wall): the d_safe margin leaves the
         # agent a pocket smaller than one SLIC component; plan once more with the agent's own
         # radius as the margin, which still keeps the agent clear of what is mapped
-        out = call(tight)
+        out = call(params.replace(d_safe_m=tight))
     return out
 
 

@@ -8,7 +8,7 @@
 
 use crate::error::{ToolError, ToolResult};
 
-/// Parameters of [`select_waypoint`] (defaults: graph/config.py MappingConfig).
+/// Parameters of [`select_waypoint`] (values: `graph.config.MappingConfig.plan_params()`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SelectParams {
     /// `d_wp`: a waypoint closer than this to the agent is reached.
@@ -22,6 +22,8 @@ pub struct SelectParams {
     pub hysteresis_margin: f64,
 }
 
+/// The paper's values, for the unit tests only: callers pass `graph.config.MappingConfig`'s.
+#[cfg(test)]
 impl Default for SelectParams {
     fn default() -> Self {
         Self { d_wp_m: 0.25, d_cyc_pos_m: 0.50, d_cyc_wp_m: 0.30, hysteresis_margin: 0.05 }

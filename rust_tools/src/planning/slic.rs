@@ -33,6 +33,8 @@ pub struct SlicParams {
     pub a_min_cells: usize,
 }
 
+/// The paper's values, for the unit tests only: callers pass `graph.config.MappingConfig`'s.
+#[cfg(test)]
 impl Default for SlicParams {
     fn default() -> Self {
         Self { step_cells: 20, lambda1: 20.0, lambda2: 10.0, iterations: 4, a_min_cells: 40 }

@@ -13,7 +13,7 @@ use crate::planning::local::{
 use crate::planning::region::{safe_region, SafeRegion};
 use crate::planning::slic::{semantic_slic, SlicParams, SlicResult};
 
-/// Parameters of [`plan_step`] (defaults: graph/config.py MappingConfig).
+/// Parameters of [`plan_step`] (values: `graph.config.MappingConfig.plan_params()`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanParams {
     pub resolution_m: f64,
@@ -30,6 +30,8 @@ pub struct PlanParams {
     pub fmm_order: u8,
 }
 
+/// The paper's values, for the unit tests only: callers pass `graph.config.MappingConfig`'s.
+#[cfg(test)]
 impl Default for PlanParams {
     fn default() -> Self {
         Self {

@@ -12,6 +12,7 @@ use crate::mapping::{
 };
 use crate::py::arrays::{bool_data, bools, floats};
 use crate::py::outcomes::plan_to_dict;
+use crate::py::params::PyPlanParams;
 
 fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -434,65 +435,29 @@ impl PyGlobalMap {
         Ok(self.inner.restore(&parsed, replace)?)
     }
 
-    /// One planning step straight on the map: the `window_cells` window around the agent
-    /// (without a feature copy; SLIC reads features from the tiles for the region's bounding
-    /// box only, into reused buffers), then the same as `plan_step`. Returns its dict; the
-    /// (S, S) arrays region / labels / distance_m only with `with_grids` (else None).
-    #[pyo3(signature = (agent_xz, yaw_rad, previous = None, history = Vec::new(), *, window_cells = 480,
-                        d_safe_m = 0.25, snap_radius_m = 0.5, slic_step_cells = 20, slic_lambda1 = 20.0,
-                        slic_lambda2 = 10.0, slic_iterations = 4, a_min_cells = 40, d_wp_m = 0.25,
-                        d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05, horizon_m = 1.0,
-                        turn_tolerance_deg = 15.0, with_grids = false))]
+    /// One planning step straight on the map with `params` (`PlanParams`; the cell size is the
+    /// map's): the `params.window_cells` window around the agent (without a feature copy; SLIC
+    /// reads features from the tiles for the region's bounding box only, into reused buffers),
+    /// then the same as `plan_step`. Returns its dict; the (S, S) arrays region / labels /
+    /// distance_m only with `with_grids` (else None).
+    #[pyo3(signature = (agent_xz, yaw_rad, params, previous = None, history = Vec::new(), *, with_grids = false))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
     fn plan<'py>(
         &mut self,
         py: Python<'py>,
         agent_xz: (f64, f64),
         yaw_rad: f64,
+        params: &PyPlanParams,
         previous: Option<((f64, f64), bool)>,
         history: Vec<((f64, f64), (f64, f64))>,
-        window_cells: usize,
-        d_safe_m: f64,
-        snap_radius_m: f64,
-        slic_step_cells: usize,
-        slic_lambda1: f32,
-        slic_lambda2: f32,
-        slic_iterations: usize,
-        a_min_cells: usize,
-        d_wp_m: f64,
-        d_cyc_pos_m: f64,
-        d_cyc_wp_m: f64,
-        hysteresis_margin: f64,
-        horizon_m: f64,
-        turn_tolerance_deg: f64,
         with_grids: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
-        use crate::planning::step::{plan_step_with, FeatureSource, PlanParams};
-        use crate::planning::{SelectParams, SlicParams};
+        use crate::planning::step::{plan_step_with, FeatureSource};
         if !(agent_xz.0.is_finite() && agent_xz.1.is_finite()) {
             return Err(ToolError::value("agent_xz must be finite").into());
         }
-        if window_cells == 0 || window_cells > 8192 {
-            return Err(
-                ToolError::value(format!("window_cells must be in [1, 8192], got {window_cells}")).into()
-            );
-        }
-        let params = PlanParams {
-            resolution_m: self.inner.params().resolution_m as f64,
-            d_safe_m,
-            snap_radius_m,
-            slic: SlicParams {
-                step_cells: slic_step_cells,
-                lambda1: slic_lambda1,
-                lambda2: slic_lambda2,
-                iterations: slic_iterations,
-                a_min_cells,
-            },
-            select: SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin },
-            horizon_m,
-            turn_tolerance_rad: turn_tolerance_deg.to_radians(),
-            fmm_order: 2,
-        };
+        let window_cells = params.window_cells;
+        let params = params.core(self.inner.params().resolution_m as f64);
         let prev = previous.map(|((x, z), failed)| ([x, z], failed));
         let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
         let (map, win) = (&self.inner, &mut self.scratch);

@@ -7,6 +7,7 @@ mod errors;
 mod geometry;
 mod mapping;
 mod outcomes;
+mod params;
 mod planning;
 
 use pyo3::prelude::*;
@@ -35,5 +36,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     descriptor::register(m)?;
     mapping::register(m)?;
     planning::register(m)?;
+    params::register(m)?;
     Ok(())
 }

@@ -8,10 +8,11 @@ use pyo3::types::PyDict;
 
 use crate::error::ToolError;
 use crate::planning::local::PreviousWaypoint;
-use crate::planning::{self, FmmOptions, PlanParams, SelectParams, SlicParams};
+use crate::planning::{self, FmmOptions, SelectParams, SlicParams};
 use crate::py::arrays::{array, flat};
 use crate::py::mapping::PyLocalWindow;
 use crate::py::outcomes::{plan_to_dict, selection_dict, to_grid};
+use crate::py::params::PyPlanParams;
 
 /// Geodesic distance in metres from `sources` through `traversible` by the Fast Marching Method.
 ///
@@ -238,58 +239,28 @@ fn discrete_action(
     Ok((a.as_str(), e))
 }
 
-/// One planning step on a `LocalWindow`: safe region, semantic SLIC, waypoint selection, FMM
-/// from the waypoint stopped once the agent's cell is settled, short-term goal, action.
-/// `previous`: `((x, z), failed)` of the last waypoint or None; `history`: `[((agent x, z),
-/// (waypoint x, z))]`. Returns a dict: `region` bool (S, S), `labels` int32 (S, S),
-/// `candidates` [((x, z), score)], `selection` (as select_waypoint), `waypoint_cell`,
-/// `distance_m` float32 (S, S) or None, `waypoint_distance_m` (agent to waypoint, metres, or
-/// None), `fmm_settled`, `goal_cell`, `goal_xz`,
-/// `path_length_m`, `action` ("FORWARD" | "TURN_LEFT" | "TURN_RIGHT" | None),
+/// One planning step on a `LocalWindow` with `params` (`PlanParams`; the cell size is the
+/// window's): safe region, semantic SLIC, waypoint selection, FMM from the waypoint stopped once
+/// the agent's cell is settled, short-term goal, action. `previous`: `((x, z), failed)` of the
+/// last waypoint or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a dict:
+/// `region` bool (S, S), `labels` int32 (S, S), `candidates` [((x, z), score)], `selection` (as
+/// select_waypoint), `waypoint_cell`, `distance_m` float32 (S, S) or None,
+/// `waypoint_distance_m` (agent to waypoint, metres, or None), `fmm_settled`, `goal_cell`,
+/// `goal_xz`, `path_length_m`, `action` ("FORWARD" | "TURN_LEFT" | "TURN_RIGHT" | None),
 /// `heading_error_rad`, `stage_ms` {region, slic, select, fmm, goal}. GIL released.
 #[pyfunction]
-#[pyo3(signature = (window, agent_xz, yaw_rad, previous = None, history = Vec::new(), *, d_safe_m = 0.25,
-                    snap_radius_m = 0.5, slic_step_cells = 20, slic_lambda1 = 20.0, slic_lambda2 = 10.0,
-                    slic_iterations = 4, a_min_cells = 40, d_wp_m = 0.25, d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30,
-                    hysteresis_margin = 0.05, horizon_m = 1.0, turn_tolerance_deg = 15.0))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[pyo3(signature = (window, agent_xz, yaw_rad, params, previous = None, history = Vec::new()))]
+#[allow(clippy::type_complexity)]
 fn plan_step<'py>(
     py: Python<'py>,
     window: &PyLocalWindow,
     agent_xz: (f64, f64),
     yaw_rad: f64,
+    params: &PyPlanParams,
     previous: Option<((f64, f64), bool)>,
     history: Vec<((f64, f64), (f64, f64))>,
-    d_safe_m: f64,
-    snap_radius_m: f64,
-    slic_step_cells: usize,
-    slic_lambda1: f32,
-    slic_lambda2: f32,
-    slic_iterations: usize,
-    a_min_cells: usize,
-    d_wp_m: f64,
-    d_cyc_pos_m: f64,
-    d_cyc_wp_m: f64,
-    hysteresis_margin: f64,
-    horizon_m: f64,
-    turn_tolerance_deg: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let params = PlanParams {
-        resolution_m: window.resolution_m,
-        d_safe_m,
-        snap_radius_m,
-        slic: SlicParams {
-            step_cells: slic_step_cells,
-            lambda1: slic_lambda1,
-            lambda2: slic_lambda2,
-            iterations: slic_iterations,
-            a_min_cells,
-        },
-        select: SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin },
-        horizon_m,
-        turn_tolerance_rad: turn_tolerance_deg.to_radians(),
-        fmm_order: 2,
-    };
+    let params = params.core(window.resolution_m);
     let prev = previous.map(|((x, z), failed)| ([x, z], failed));
     let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
     let win = &window.inner;
