@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    import rust_tools
     from evals.datasets.r2r_ce import Episode
     from evals.rundir import EpisodeRecord, RunData
     from evals.world.spec import HouseSpec
@@ -176,7 +177,9 @@ class NaviCapture:
         self.trajectory = [(float(p[0]), float(p[1])) for p in start_values.get("pose_history", [])]
 
     # ---- the recorder protocol (graph.recording.RerunRecorder) ---------------------------------
-    def log_step(self, step: int, fp: Any, plan: dict[str, Any] | None, window: Any, height_m: float) -> None:
+    def log_step(
+        self, step: int, fp: Any, plan: rust_tools.PlanOutcome | None, window: Any, height_m: float
+    ) -> None:
         if step == self.step and self.captured is None and window is not None:
             self.captured = self._capture(fp, plan, window, planned=True)
 
@@ -205,7 +208,7 @@ class NaviCapture:
         window = ctx.world_map.local_window((float(t[0]), float(t[2])), ctx.config.mapping.local_window_cells)
         return self._capture(fp, out, window, planned=False)
 
-    def _capture(self, fp: Any, plan: dict[str, Any] | None, window: Any, planned: bool) -> NaviStep:
+    def _capture(self, fp: Any, plan: rust_tools.PlanOutcome | None, window: Any, planned: bool) -> NaviStep:
         from graph.nodes.common import yaw_of
 
         ctx = self.runner.ctx
@@ -216,8 +219,8 @@ class NaviCapture:
         vocabs = values.get("vocabulary", [])
         vocab = vocabs[index] if 0 <= index < len(vocabs) else {}
         p = ctx.step.peek("perception")
-        plan = plan or {}
-        sel = (plan.get("selection") or {}).get("xz")
+        sel = None if plan is None else plan.selection.xz
+        labels = None if plan is None else plan.labels
         t = fp.T_cam_to_world.translation
         return NaviStep(
             step=self.step,
@@ -228,10 +231,10 @@ class NaviCapture:
             valid=np.asarray(fp.select, bool).copy(),
             navigable=np.asarray(window.navigable, bool),
             occupied=np.asarray(window.occupied, bool),
-            labels=None if plan.get("labels") is None else np.asarray(plan["labels"], np.int32),
+            labels=None if labels is None else np.asarray(labels, np.int32),
             origin_cell=(int(window.origin_cell[0]), int(window.origin_cell[1])),
             resolution_m=float(window.resolution_m),
-            candidates=[((float(c[0][0]), float(c[0][1])), float(c[1])) for c in plan.get("candidates", [])],
+            candidates=[] if plan is None else [((c[0][0], c[0][1]), c[1]) for c in plan.candidates],
             waypoint_xz=None if sel is None else (float(sel[0]), float(sel[1])),
             trajectory_xz=[*self.trajectory, (float(t[0]), float(t[2]))],
             agent_xz_yaw=(float(t[0]), float(t[2]), yaw_of(fp.T_cam_to_world)),

@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+import rust_tools
+
 MAX_POINTS = 8000
 
 
@@ -28,7 +30,9 @@ class RerunRecorder:
         self.stream.save(str(self.path))
         self.trajectory: list[list[float]] = []
 
-    def log_step(self, step: int, fp: Any, plan: dict[str, Any] | None, window: Any, height_m: float) -> None:
+    def log_step(
+        self, step: int, fp: Any, plan: rust_tools.PlanOutcome | None, window: Any, height_m: float
+    ) -> None:
         rr, s = self.rr, self.stream
         rr.set_time("step", sequence=step, recording=s)
         obs, frame, T = fp.obs, fp.frame, fp.T_cam_to_world
@@ -54,11 +58,12 @@ class RerunRecorder:
                 recording=s,
             )
         if plan is not None:
-            rr.log("map/slic", rr.SegmentationImage(np.asarray(plan["labels"]) + 1), recording=s)
-            cands = [[c[0][0], 0.05, c[0][1]] for c in plan["candidates"]]
+            if plan.labels is not None:
+                rr.log("map/slic", rr.SegmentationImage(plan.labels + 1), recording=s)
+            cands = [[c[0][0], 0.05, c[0][1]] for c in plan.candidates]
             if cands:
                 rr.log("world/candidates", rr.Points3D(cands, radii=0.08), recording=s)
-            wp = plan["selection"]["xz"]
+            wp = plan.selection.xz
             if wp is not None:
                 rr.log(
                     "world/waypoint",

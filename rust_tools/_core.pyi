@@ -1,7 +1,7 @@
 """Type stubs of the compiled module ``rust_tools._core`` (checked by stubtest)."""
 
 from collections.abc import Sequence
-from typing import Any, final
+from typing import final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,9 +15,11 @@ __all__ = [
     "InvalidValueError",
     "LocalWindow",
     "PinholeCamera",
+    "PlanOutcome",
     "PlanParams",
     "Registration",
     "RustToolsError",
+    "Selection",
     "ShapeError",
     "Sim3",
     "SnapshotError",
@@ -564,13 +566,13 @@ class GlobalMap:
         history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
         *,
         with_grids: bool = False,
-    ) -> dict[str, Any]:
+    ) -> PlanOutcome:
         """``plan_step`` on the ``params.window_cells`` window around the agent, without copying
         features; the cell size is the map's.
 
         SLIC reads the features from the tiles for the region's bounding box only; window
-        buffers are reused across calls. Same dict as ``plan_step``, but the (S, S) arrays
-        region / labels / distance_m are None unless ``with_grids``. GIL released.
+        buffers are reused across calls. The ``PlanOutcome`` of ``plan_step``, but its (S, S)
+        arrays region / labels / distance_m are None unless ``with_grids``. GIL released.
         """
 
 @final
@@ -659,6 +661,87 @@ class PlanParams:
     def turn_tolerance_deg(self) -> float:
         """Controller heading tolerance for FORWARD, degrees."""
 
+@final
+class Selection:
+    """What a waypoint selection chose (``select_waypoint``, ``PlanOutcome.selection``)."""
+
+    @property
+    def xz(self) -> tuple[float, float] | None:
+        """Chosen waypoint, world (x, z) metres, or None."""
+    @property
+    def index(self) -> int | None:
+        """Index of the chosen candidate (None when the previous waypoint was kept, or none)."""
+    @property
+    def score(self) -> float | None:
+        """Score J of the chosen waypoint."""
+    @property
+    def reason(self) -> str:
+        """Why: "kept_previous" | "best" | "fallback" | "no_candidate"."""
+    @property
+    def suppressed(self) -> int:
+        """Candidates removed as loop repeats."""
+    @property
+    def previous_reached(self) -> bool:
+        """Whether the previous waypoint was reached (distance <= d_wp)."""
+
+@final
+class PlanOutcome:
+    """One planning step's result on an (S, S) window (``plan_step``, ``GlobalMap.plan``).
+
+    Window cells are (row, col) of the window the step ran on; the (S, S) arrays are new copies
+    on each access, None when the step was asked for no grids.
+    """
+
+    @property
+    def region(self) -> NDArray[np.bool_] | None:
+        """bool (S, S): the safe reachable region (eq. feasible_region)."""
+    @property
+    def region_area(self) -> int:
+        """Cells in the region."""
+    @property
+    def region_seed(self) -> tuple[int, int] | None:
+        """Window cell the region grew from (the agent's, or the nearest safe one)."""
+    @property
+    def labels(self) -> NDArray[np.int32] | None:
+        """int32 (S, S): SLIC component of each cell, -1 outside every kept one."""
+    @property
+    def candidates(self) -> list[tuple[tuple[float, float], float]]:
+        """``[((x, z), score)]`` world metres, in label order."""
+    @property
+    def selection(self) -> Selection:
+        """The waypoint selection."""
+    @property
+    def waypoint_cell(self) -> tuple[int, int] | None:
+        """Window cell of the chosen waypoint."""
+    @property
+    def waypoint_distance_m(self) -> float | None:
+        """Geodesic distance from the agent to the waypoint, metres (None if not reached)."""
+    @property
+    def distance_m(self) -> NDArray[np.float32] | None:
+        """float32 (S, S) metres to the waypoint, +inf outside the region or past the early exit;
+        None without a waypoint."""
+    @property
+    def fmm_settled(self) -> int:
+        """Cells the Fast Marching front settled."""
+    @property
+    def goal_cell(self) -> tuple[int, int] | None:
+        """Window cell of the short-term goal."""
+    @property
+    def goal_xz(self) -> tuple[float, float] | None:
+        """World (x, z) metres of the short-term goal."""
+    @property
+    def path_length_m(self) -> float:
+        """Length of the descent path to the short-term goal, metres."""
+    @property
+    def action(self) -> str | None:
+        """The command: "FORWARD" | "TURN_LEFT" | "TURN_RIGHT", or None without a short-term goal."""
+    @property
+    def heading_error_rad(self) -> float:
+        """Heading error towards the short-term goal, radians (Habitat yaw, positive = left)."""
+    @property
+    def stage_ms(self) -> dict[str, float]:
+        """Milliseconds per stage: region, slic, select, fmm, goal."""
+
 # ---- planning -----------------------------------------------------------------------------
 
 def fmm_distance(
@@ -727,13 +810,11 @@ def select_waypoint(
     d_cyc_pos_m: float = 0.50,
     d_cyc_wp_m: float = 0.30,
     hysteresis_margin: float = 0.05,
-) -> dict[str, Any]:
+) -> Selection:
     """Waypoint selection with hysteresis and loop suppression (world (x, z) metres).
 
     ``previous``: ``((x, z), updated score or None, reachable, failed)``; ``history``:
-    ``[(agent xz, waypoint xz)]``. Returns ``xz``, ``index``, ``score``, ``reason``
-    ("kept_previous" | "best" | "fallback" | "no_candidate"), ``suppressed``,
-    ``previous_reached``.
+    ``[(agent xz, waypoint xz)]``.
     """
 
 def short_term_goal(
@@ -753,14 +834,10 @@ def plan_step(
     params: PlanParams,
     previous: tuple[tuple[float, float], bool] | None = None,
     history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
-) -> dict[str, Any]:
+) -> PlanOutcome:
     """One planning step on a window: region, SLIC, selection, FMM (early exit), goal, action.
 
     ``params``: every setting but the cell size, which is the window's (``params.window_cells`` is
-    not used: the window has its size).
-
-    ``previous``: ``((x, z), failed)``. Keys: region, region_area, region_seed, labels, candidates,
-    selection, waypoint_cell, distance_m (float32 (S, S) metres or None), waypoint_distance_m
-    (float metres from the agent to the waypoint, or None), fmm_settled,
-    goal_cell, goal_xz, path_length_m, action, heading_error_rad, stage_ms. GIL released.
+    not used: the window has its size). ``previous``: ``((x, z), failed)``; ``history``:
+    ``[(agent xz, waypoint xz)]``. GIL released.
     """

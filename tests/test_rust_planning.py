@@ -156,11 +156,11 @@ def test_semantic_slic_components_are_connected_and_inside() -> None:
 def test_select_goal_and_action() -> None:
     cands = [((2.0, 0.0), 0.5), ((0.0, 3.0), 0.9)]
     s = rust_tools.select_waypoint(cands, (0.0, 0.0))
-    assert s["index"] == 1 and s["reason"] == "best"
+    assert s.index == 1 and s.reason == "best"
     kept = rust_tools.select_waypoint(cands, (0.0, 0.0), previous=((2.0, 0.0), 0.88, True, False))
-    assert kept["reason"] == "kept_previous"
+    assert kept.reason == "kept_previous"
     loop = rust_tools.select_waypoint(cands, (0.0, 0.0), history=[((0.1, 0.0), (0.0, 3.1))])
-    assert loop["index"] == 0 and loop["suppressed"] == 1
+    assert loop.index == 0 and loop.suppressed == 1
     # yaw 0 faces -z; positive heading error turns left (towards -x)
     assert rust_tools.discrete_action((0.0, 0.0), 0.0, (0.0, -1.0))[0] == "FORWARD"
     assert rust_tools.discrete_action((0.0, 0.0), 0.0, (-1.0, 0.0))[0] == "TURN_LEFT"
@@ -183,13 +183,16 @@ def test_plan_step_on_a_map() -> None:
     win = m.local_window((-1.0, 1.5), 200)
     params = MappingConfig().plan_params()
     out = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, params)
-    assert out["action"] in {"FORWARD", "TURN_LEFT", "TURN_RIGHT"}
-    wp = out["selection"]["xz"]
+    assert out.action in {"FORWARD", "TURN_LEFT", "TURN_RIGHT"}
+    wp = out.selection.xz
     assert wp is not None and wp[1] < -1.0
-    assert out["distance_m"].dtype == np.float32 and out["fmm_settled"] > 0
-    assert set(out["stage_ms"]) == {"region", "slic", "select", "fmm", "goal"}
+    assert out.distance_m is not None and out.distance_m.dtype == np.float32 and out.fmm_settled > 0
+    assert out.distance_m.shape == (200, 200) and out.labels is not None and out.region is not None
+    assert int(out.region.sum()) == out.region_area and out.region[out.region_seed or (0, 0)]
+    assert set(out.stage_ms) == {"region", "slic", "select", "fmm", "goal"}
+    assert out.selection.xz == wp and len(out.candidates) == int(out.labels.max()) + 1
     again = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, params, previous=(wp, False))
-    assert again["selection"]["reason"] == "kept_previous"
+    assert again.selection.reason == "kept_previous"
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.plan_step(win, (50.0, 50.0), 0.0, params)
 
@@ -276,7 +279,8 @@ def test_plan_params_reach_the_planner() -> None:
         p = base.replace(d_safe_m=d_safe_m)
         on_map = m.plan((-1.0, 1.5), 0.0, p)
         on_window = rust_tools.plan_step(m.local_window((-1.0, 1.5), 200), (-1.0, 1.5), 0.0, p)
-        assert on_map["region_area"] == on_window["region_area"]
-        assert on_map["selection"]["xz"] == on_window["selection"]["xz"]
-        areas.append(on_map["region_area"])
+        assert on_map.region_area == on_window.region_area
+        assert on_map.selection.xz == on_window.selection.xz
+        assert on_map.region is None and on_map.labels is None and on_map.distance_m is None
+        areas.append(on_map.region_area)
     assert areas[0] > areas[1] > 0

@@ -47,18 +47,18 @@ SCAN_POSITIONS = ((-1.5, 1.5), (1.5, 1.5))
 
 def _ours_step(
     m: rust_tools.GlobalMap, f: Frame, cfg: MappingConfig, with_grids: bool = False
-) -> tuple[dict[str, float], dict[str, Any]]:
+) -> tuple[dict[str, float], rust_tools.PlanOutcome]:
     t0 = time.perf_counter()
     m.integrate(f.points_world, f.confidence, 0.0, values=f.values, features=f.features)
     t1 = time.perf_counter()
     out = m.plan(AGENT_XZ, YAW_RAD, cfg.plan_params(), with_grids=with_grids)
     t3 = time.perf_counter()
-    plan_ms = sum(float(v) for v in out["stage_ms"].values())
+    plan_ms = sum(out.stage_ms.values())
     # the window is filled inside ``plan``: it is the part of its time not in a planner stage
     t2 = t1 + ((t3 - t1) - plan_ms / 1e3)
     t3 = time.perf_counter()
     stages = {"integrate": (t1 - t0) * 1e3, "window": (t2 - t1) * 1e3}
-    stages.update({k: float(v) for k, v in out["stage_ms"].items()})
+    stages.update(out.stage_ms)
     stages["total"] = (t3 - t0) * 1e3
     return stages, out
 
@@ -106,17 +106,14 @@ def run_step_case(seed: int = 0, repeats: int = 7) -> dict[str, float]:
     _ours_step(ours_map, frame, cfg)  # warm-up
     _ref_step(ref_map, frame, cfg)
     ours_runs, ref_runs = [], []
-    ours_out: dict[str, Any] = {}
-    ref_out: dict[str, Any] = {}
     for _ in range(repeats):
-        s, ours_out = _ours_step(ours_map, frame, cfg)
-        ours_runs.append(s)
-        s, ref_out = _ref_step(ref_map, frame, cfg)
-        ref_runs.append(s)
+        ours_runs.append(_ours_step(ours_map, frame, cfg)[0])
+        ref_runs.append(_ref_step(ref_map, frame, cfg)[0])
     ours, ref = _medians(ours_runs), _medians(ref_runs)
     _, ours_out = _ours_step(ours_map, frame, cfg, with_grids=True)  # the region, for accuracy
     _, ref_out = _ref_step(ref_map, frame, cfg)
-    a, b = ours_out["region"], ref_out["region"]
+    a, b = ours_out.region, ref_out["region"]
+    assert a is not None  # with_grids
     union = int(np.sum(a | b))
     result: dict[str, float] = {
         "ours_ms": ours["total"],
@@ -124,10 +121,10 @@ def run_step_case(seed: int = 0, repeats: int = 7) -> dict[str, float]:
         "ratio": ref["total"] / ours["total"],
         "region_iou": float(np.sum(a & b)) / union if union else 1.0,
         "region_cells": float(np.sum(a)),
-        "candidates_ours": float(len(ours_out["candidates"])),
+        "candidates_ours": float(len(ours_out.candidates)),
         "candidates_ref": float(len(ref_out["candidates"])),
-        "same_action": float(ours_out["action"] == ref_out["action"]),
-        "fmm_settled": float(ours_out["fmm_settled"]),
+        "same_action": float(ours_out.action == ref_out["action"]),
+        "fmm_settled": float(ours_out.fmm_settled),
     }
     for k in ours:
         if k != "total":

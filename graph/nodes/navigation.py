@@ -560,7 +560,7 @@ KEEP_MARGIN = 1e9
 
 def plan(
     ctx: RunContext, state: AgentState, goal_override: list[float] | None = None, keep: bool = False
-) -> dict[str, Any]:
+) -> rust_tools.PlanOutcome:
     """Safe region, semantic SLIC, waypoint selection, FMM and the discrete action, straight on the
     map (``GlobalMap.plan``: no copy of the local window; its grids only when recording).
     ``goal_override`` is the previous waypoint the selection weighs; with ``keep`` it stays the
@@ -574,8 +574,8 @@ def plan(
     if keep:
         params = params.replace(hysteresis_margin=KEEP_MARGIN)
 
-    def call(params: rust_tools.PlanParams) -> dict[str, Any]:
-        out: dict[str, Any] = tracing.call(
+    def call(params: rust_tools.PlanParams) -> rust_tools.PlanOutcome:
+        out: rust_tools.PlanOutcome = tracing.call(
             "rust_tools.GlobalMap.plan",
             ctx.world_map.plan,
             (x, z),
@@ -589,7 +589,7 @@ def plan(
 
     out = call(params)
     tight = min(m.d_safe_m, ctx.config.actions.agent_radius_m)
-    if out["selection"]["xz"] is None and int(out["region_area"]) < m.a_min_cells and tight < m.d_safe_m:
+    if out.selection.xz is None and out.region_area < m.a_min_cells and tight < m.d_safe_m:
         # squeezed between obstacles (a start pose against a wall): the d_safe margin leaves the
         # agent a pocket smaller than one SLIC component; plan once more with the agent's own
         # radius as the margin, which still keeps the agent clear of what is mapped
@@ -738,9 +738,9 @@ def exploration_goal(
     return [goal[0], goal[1]], {"mode": "explore", "xz": [goal[0], goal[1]], "since": step, "sub": i}
 
 
-def uninformative(out: dict[str, Any], cfg: Any) -> bool:
+def uninformative(out: rust_tools.PlanOutcome, cfg: Any) -> bool:
     """The value map names no waypoint: every candidate's score is below ``explore_value_min``."""
-    scores = [float(s) for _, s in out.get("candidates") or []]
+    scores = [float(s) for _, s in out.candidates]
     return not scores or max(scores) < cfg.following.explore_value_min
 
 
@@ -827,13 +827,12 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
         # an explicit turn of the instruction takes precedence over the semantic waypoint (the
         # plan above only feeds a recording)
         return {"pending_action": turn, "commitment": None}
-    sel = out["selection"]
-    wp = sel["xz"]
+    sel_xz = out.selection.xz
     update: dict[str, Any] = {
-        "short_term_goal": None if out["goal_xz"] is None else list(out["goal_xz"]),
+        "short_term_goal": None if out.goal_xz is None else list(out.goal_xz),
         "commitment": commitment,
     }
-    if wp is None:
+    if sel_xz is None:
         # no reachable candidate yet (nothing mapped around): turn to look for free space, or,
         # after a whole circle of that, try a step forward
         spin = following.spinning(
@@ -844,20 +843,20 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
         )
         update.update({"waypoint": None, "pending_action": FORWARD if spin else TURN_LEFT})
         return update
-    wp = [float(wp[0]), float(wp[1])]
+    wp = [sel_xz[0], sel_xz[1]]
     old = state.get("waypoint")
     changed = old is None or math.hypot(old[0] - wp[0], old[1] - wp[1]) > 1e-6
     progress = [] if changed else list(state["waypoint_progress"])
     # geodesic distance to the waypoint (not the length of the short descent path, which stays at
     # the planning horizon until the waypoint is near)
-    d = out["waypoint_distance_m"]
+    d = out.waypoint_distance_m
     progress = bounded(progress, float(d) if d is not None else math.inf, ctx.config.failure.window_steps * 2)
     update["waypoint"] = wp
     update["waypoint_progress"] = progress
     if changed:
         update["waypoint_history"] = bounded(state["waypoint_history"], [x, z, wp[0], wp[1]])
-    action = out["action"]
-    update["pending_action"] = TURN_LEFT if action is None else ACTIONS[str(action)]
+    action = out.action
+    update["pending_action"] = TURN_LEFT if action is None else ACTIONS[action]
     return update
 
 

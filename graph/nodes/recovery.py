@@ -336,7 +336,7 @@ def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str,
     control = dict(state.get("recovery_control") or {})
     frontier = control.get("frontier")
     out = plan(ctx, state, frontier)
-    ok = out["selection"]["xz"] is not None and out["action"] is not None
+    ok = out.selection.xz is not None and out.action is not None
     if control.get("level") == "R3_redirect":
         ok = ok and frontier is not None
     if not ok:

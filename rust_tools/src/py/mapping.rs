@@ -11,7 +11,7 @@ use crate::mapping::{
     Semantics, TileKey, MAX_CELL_INDEX,
 };
 use crate::py::arrays::{bool_data, bools, floats};
-use crate::py::outcomes::plan_to_dict;
+use crate::py::outcomes::PyPlanOutcome;
 use crate::py::params::PyPlanParams;
 
 fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py, PyDict>> {
@@ -438,20 +438,20 @@ impl PyGlobalMap {
     /// One planning step straight on the map with `params` (`PlanParams`; the cell size is the
     /// map's): the `params.window_cells` window around the agent (without a feature copy; SLIC
     /// reads features from the tiles for the region's bounding box only, into reused buffers),
-    /// then the same as `plan_step`. Returns its dict; the (S, S) arrays region / labels /
-    /// distance_m only with `with_grids` (else None).
+    /// then the same as `plan_step`. Returns its `PlanOutcome`; the (S, S) arrays region /
+    /// labels / distance_m only with `with_grids` (else None).
     #[pyo3(signature = (agent_xz, yaw_rad, params, previous = None, history = Vec::new(), *, with_grids = false))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-    fn plan<'py>(
+    fn plan(
         &mut self,
-        py: Python<'py>,
+        py: Python<'_>,
         agent_xz: (f64, f64),
         yaw_rad: f64,
         params: &PyPlanParams,
         previous: Option<((f64, f64), bool)>,
         history: Vec<((f64, f64), (f64, f64))>,
         with_grids: bool,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<PyPlanOutcome> {
         use crate::planning::step::{plan_step_with, FeatureSource};
         if !(agent_xz.0.is_finite() && agent_xz.1.is_finite()) {
             return Err(ToolError::value("agent_xz must be finite").into());
@@ -468,7 +468,7 @@ impl PyGlobalMap {
                 if map.params().feature_dim > 0 { FeatureSource::Map(map) } else { FeatureSource::None };
             plan_step_with(win, src, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
         })?;
-        plan_to_dict(py, out, window_cells, with_grids)
+        Ok(PyPlanOutcome::new(out, window_cells, with_grids))
     }
 
     fn __repr__(&self) -> String {

@@ -37,5 +37,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     mapping::register(m)?;
     planning::register(m)?;
     params::register(m)?;
+    outcomes::register(m)?;
     Ok(())
 }

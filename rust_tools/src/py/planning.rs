@@ -4,14 +4,12 @@
 use numpy::{IntoPyArray, Ix2, Ix3, PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use pyo3::types::PyDict;
-
 use crate::error::ToolError;
 use crate::planning::local::PreviousWaypoint;
 use crate::planning::{self, FmmOptions, SelectParams, SlicParams};
 use crate::py::arrays::{array, flat};
 use crate::py::mapping::PyLocalWindow;
-use crate::py::outcomes::{plan_to_dict, selection_dict, to_grid};
+use crate::py::outcomes::{to_grid, PyPlanOutcome, PySelection};
 use crate::py::params::PyPlanParams;
 
 /// Geodesic distance in metres from `sources` through `traversible` by the Fast Marching Method.
@@ -161,15 +159,14 @@ fn semantic_slic<'py>(
 
 /// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details).
 /// `candidates`: `[((x, z), score)]` world metres; `previous`: `((x, z), score or None,
-/// reachable, failed)` or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a dict
-/// with `xz`, `index`, `score`, `reason` ("kept_previous" | "best" | "fallback" |
+/// reachable, failed)` or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a
+/// `Selection`: `xz`, `index`, `score`, `reason` ("kept_previous" | "best" | "fallback" |
 /// "no_candidate"), `suppressed`, `previous_reached`.
 #[pyfunction]
 #[pyo3(signature = (candidates, agent_xz, previous = None, history = Vec::new(), *, d_wp_m = 0.25,
                     d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05))]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-fn select_waypoint<'py>(
-    py: Python<'py>,
+fn select_waypoint(
     candidates: Vec<((f64, f64), f64)>,
     agent_xz: (f64, f64),
     previous: Option<((f64, f64), Option<f64>, bool, bool)>,
@@ -178,7 +175,7 @@ fn select_waypoint<'py>(
     d_cyc_pos_m: f64,
     d_cyc_wp_m: f64,
     hysteresis_margin: f64,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PySelection> {
     let c: Vec<([f64; 2], f64)> = candidates.iter().map(|((x, z), s)| ([*x, *z], *s)).collect();
     let h: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
     let prev = previous.map(|((x, z), score, reachable, failed)| PreviousWaypoint {
@@ -188,8 +185,7 @@ fn select_waypoint<'py>(
         failed,
     });
     let p = SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin };
-    let s = planning::select_waypoint(&c, prev, [agent_xz.0, agent_xz.1], &h, &p)?;
-    selection_dict(py, &s)
+    Ok(PySelection::new(planning::select_waypoint(&c, prev, [agent_xz.0, agent_xz.1], &h, &p)?))
 }
 
 /// Short-term goal: steepest descent of `distance` (float32 (H, W), +inf outside the region)
@@ -242,24 +238,20 @@ fn discrete_action(
 /// One planning step on a `LocalWindow` with `params` (`PlanParams`; the cell size is the
 /// window's): safe region, semantic SLIC, waypoint selection, FMM from the waypoint stopped once
 /// the agent's cell is settled, short-term goal, action. `previous`: `((x, z), failed)` of the
-/// last waypoint or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a dict:
-/// `region` bool (S, S), `labels` int32 (S, S), `candidates` [((x, z), score)], `selection` (as
-/// select_waypoint), `waypoint_cell`, `distance_m` float32 (S, S) or None,
-/// `waypoint_distance_m` (agent to waypoint, metres, or None), `fmm_settled`, `goal_cell`,
-/// `goal_xz`, `path_length_m`, `action` ("FORWARD" | "TURN_LEFT" | "TURN_RIGHT" | None),
-/// `heading_error_rad`, `stage_ms` {region, slic, select, fmm, goal}. GIL released.
+/// last waypoint or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a
+/// `PlanOutcome` with its (S, S) grids. GIL released.
 #[pyfunction]
 #[pyo3(signature = (window, agent_xz, yaw_rad, params, previous = None, history = Vec::new()))]
 #[allow(clippy::type_complexity)]
-fn plan_step<'py>(
-    py: Python<'py>,
+fn plan_step(
+    py: Python<'_>,
     window: &PyLocalWindow,
     agent_xz: (f64, f64),
     yaw_rad: f64,
     params: &PyPlanParams,
     previous: Option<((f64, f64), bool)>,
     history: Vec<((f64, f64), (f64, f64))>,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PyPlanOutcome> {
     let params = params.core(window.resolution_m);
     let prev = previous.map(|((x, z), failed)| ([x, z], failed));
     let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
@@ -267,7 +259,7 @@ fn plan_step<'py>(
     let out = super::detach(py, || {
         planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
     })?;
-    plan_to_dict(py, out, win.size, true)
+    Ok(PyPlanOutcome::new(out, win.size, true))
 }
 
 /// Registers the planning functions.
