@@ -148,8 +148,7 @@ class NaviStep:
     navigable: NDArray[np.bool_]  # local window (row from z, column from x)
     occupied: NDArray[np.bool_]
     labels: NDArray[np.int32] | None
-    origin_cell: tuple[int, int]
-    resolution_m: float
+    window: rust_tools.LocalWindow  # the map window navigable, occupied and labels are cells of
     candidates: list[tuple[tuple[float, float], float]]
     waypoint_xz: tuple[float, float] | None
     trajectory_xz: list[tuple[float, float]]
@@ -232,8 +231,7 @@ class NaviCapture:
             navigable=np.asarray(window.navigable, bool),
             occupied=np.asarray(window.occupied, bool),
             labels=None if labels is None else np.asarray(labels, np.int32),
-            origin_cell=(int(window.origin_cell[0]), int(window.origin_cell[1])),
-            resolution_m=float(window.resolution_m),
+            window=window,
             candidates=[] if plan is None else [((c[0][0], c[0][1]), c[1]) for c in plan.candidates],
             waypoint_xz=None if sel is None else (float(sel[0]), float(sel[1])),
             trajectory_xz=[*self.trajectory, (float(t[0]), float(t[2]))],
@@ -322,11 +320,11 @@ def topdown_state(s: NaviStep, size_px: int = PANEL_PX, view_m: float = 10.0) ->
         edge[:, 1:] |= (lab[:, 1:] != lab[:, :-1]) & inside[:, 1:] & inside[:, :-1]
         edge[1:, :] |= (lab[1:, :] != lab[:-1, :]) & inside[1:, :] & inside[:-1, :]
         img[edge] = (255, 255, 255)
-    r0, c0 = s.origin_cell
-    res = s.resolution_m
+    win = s.window
     x, z, yaw = s.agent_xz_yaw
-    half = round(view_m / res / 2)
-    ci, cj = round(z / res) - r0, round(x / res) - c0
+    half = round(view_m / win.resolution_m / 2)
+    ar, ac = win.world_to_window_float(x, z)
+    ci, cj = round(ar), round(ac)
     pad = np.full((nav.shape[0] + 2 * half, nav.shape[1] + 2 * half, 3), 25, np.uint8)
     pad[half : half + nav.shape[0], half : half + nav.shape[1]] = img
     crop = pad[ci : ci + 2 * half, cj : cj + 2 * half]
@@ -334,7 +332,8 @@ def topdown_state(s: NaviStep, size_px: int = PANEL_PX, view_m: float = 10.0) ->
     out = np.asarray(cv2.resize(crop, (size_px, size_px), interpolation=cv2.INTER_NEAREST), np.uint8)
 
     def px(wx: float, wz: float) -> tuple[int, int]:
-        return (round((wx / res - c0 - cj + half) * scale), round((wz / res - r0 - ci + half) * scale))
+        r, c = win.world_to_window_float(wx, wz)
+        return (round((c - cj + half) * scale), round((r - ci + half) * scale))
 
     traj = [px(a, b) for a, b in s.trajectory_xz]
     for k in range(1, len(traj)):

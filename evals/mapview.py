@@ -85,10 +85,8 @@ def map_accuracy(
     occ = np.asarray(win.occupied, bool)
     known = np.asarray(win.known, bool)
     n = occ.shape[0]
-    x0, z0 = win.window_to_world(0, 0)
-    res = float(win.resolution_m)
-    cols, rows = np.meshgrid(np.arange(n), np.arange(n))
-    ax, az = x0 + cols * res, z0 + rows * res
+    xz = win.window_to_world_array(np.indices((n, n)).reshape(2, -1).T).reshape(n, n, 2)
+    ax, az = xz[..., 0], xz[..., 1]
     if start_xz is not None:
         ax, az = agent_to_sim_xz(ax, az, start_xz, start_yaw_rad)
     gc = np.floor((ax - grid.origin_xz[0]) / grid.resolution_m).astype(np.int64)

@@ -64,17 +64,10 @@ def nearest_reachable(region: SafeRegion, target_xz: tuple[float, float]) -> tup
     cells = np.argwhere(region.mask)
     if len(cells) == 0:
         return None
-    r, c = _window_rc(region, target_xz)
+    r, c = region.window.world_to_window_float(*target_xz)
     k = int(np.argmin((cells[:, 0] - r) ** 2 + (cells[:, 1] - c) ** 2))
     wx, wz = region.window.window_to_world(int(cells[k, 0]), int(cells[k, 1]))
     return float(wx), float(wz)
-
-
-def _window_rc(region: SafeRegion, xz: tuple[float, float]) -> tuple[float, float]:
-    """Fractional window (row, col) of world ``xz`` (it may lie outside the window)."""
-    res = float(region.window.resolution_m)
-    r0, c0 = region.window.origin_cell
-    return xz[1] / res - r0, xz[0] / res - c0
 
 
 def heading_vector(yaw_rad: float) -> tuple[float, float]:
@@ -106,10 +99,8 @@ def frontier_target(
     if not ok.any():
         return None
     cells, d = cells[ok], d[ok]
-    res = cfg.mapping.resolution_m
-    r0, c0 = win.origin_cell
-    wx = (c0 + cells[:, 1]) * res
-    wz = (r0 + cells[:, 0]) * res
+    xz = win.window_to_world_array(cells)
+    wx, wz = xz[:, 0], xz[:, 1]
     hx, hz = heading_vector(preferred_yaw_rad)
     dx, dz = wx - agent_xz[0], wz - agent_xz[1]
     norm = np.maximum(np.hypot(dx, dz), 1e-6)

@@ -424,6 +424,12 @@ class LocalWindow:
         """Window cell of world (x, z) metres, or None outside the window."""
     def window_to_world(self, row: int, col: int) -> tuple[float, float]:
         """World (x, z) metres of a window cell centre (eq. gtm_unproject_app)."""
+    def world_to_window_float(self, x: float, z: float) -> tuple[float, float]:
+        """Fractional window (row, col) of world (x, z) metres (cell centres are whole numbers);
+        not bounded to the window."""
+    def window_to_world_array(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+        """float64 (N, 2) world (x, z) metres of the centres of int64 (N, 2) window cells (row,
+        col), as ``np.argwhere`` gives them; not bounded to the window."""
 
 def blake3_hex(data: bytes) -> str:
     """Hex BLAKE3-256 of ``data`` (64 lowercase hex digits): the content address of map tiles and

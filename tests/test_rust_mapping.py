@@ -264,3 +264,32 @@ def test_the_occupancy_threshold_reaches_the_map_and_its_windows() -> None:
     assert seen == [(True, False), (False, True)]
     with pytest.raises(ValueError, match="occ_threshold_logodds"):
         rust_tools.GlobalMap(occ_threshold_logodds=-1.0)
+
+
+def test_window_owns_its_cell_conversions() -> None:
+    """``window_to_world_array`` is ``window_to_world`` on many cells (inside the window or not),
+    ``world_to_window_float`` is ``world_to_window`` before rounding and inverts both, all on the
+    window's own cell size (the map's f32 resolution, not the config's 0.05)."""
+    m = rust_tools.GlobalMap(resolution_m=0.1)
+    w = m.local_window((1.23, -4.56), 21)
+    rng = np.random.default_rng(0)
+    cells = rng.integers(-30, 50, size=(40, 2)).astype(np.int64)
+    cells[:4] = [[0, 0], [20, 20], [0, 20], [10, 10]]
+    xz = w.window_to_world_array(cells)
+    assert xz.shape == (40, 2) and xz.dtype == np.float64
+    for (r, c), (x, z) in zip(cells[:4], xz[:4], strict=True):
+        assert (x, z) == w.window_to_world(int(r), int(c))
+    for (r, c), (x, z) in zip(cells, xz, strict=True):
+        rf, cf = w.world_to_window_float(float(x), float(z))
+        assert (rf, cf) == pytest.approx((r, c), abs=1e-6)
+    for x, z in rng.uniform(-2.0, 4.0, size=(50, 2)) + np.array([1.23 - 1.0, -4.56 - 1.0]):
+        rf, cf = w.world_to_window_float(float(x), float(z))
+        inside = 0 <= round(rf) < 21 and 0 <= round(cf) < 21
+        assert w.world_to_window(float(x), float(z)) == ((round(rf), round(cf)) if inside else None)
+    res = w.resolution_m
+    assert res == float(np.float32(0.1)) and res != 0.1
+    _, c0 = w.origin_cell
+    assert w.window_to_world_array(np.array([[3, 5]], np.int64))[0, 0] == (c0 + 5) * res
+    for bad in (np.zeros((3, 3), np.int64), np.zeros((3, 2), np.float64)):
+        with pytest.raises(rust_tools.ShapeError):
+            w.window_to_world_array(bad)

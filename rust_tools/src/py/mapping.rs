@@ -1,7 +1,7 @@
 //! Bindings of `crate::mapping`: the `GlobalMap` class and its `LocalWindow`.
 
 use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyArray2, PyArray3};
+use numpy::{IntoPyArray, Ix2, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
@@ -10,7 +10,7 @@ use crate::mapping::{
     FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
     Semantics, TileKey, MAX_CELL_INDEX,
 };
-use crate::py::arrays::{bool_data, bools, floats};
+use crate::py::arrays::{array, bool_data, bools, floats};
 use crate::py::outcomes::PyPlanOutcome;
 use crate::py::params::PyPlanParams;
 
@@ -111,6 +111,31 @@ impl PyLocalWindow {
     fn window_to_world(&self, row: usize, col: usize) -> (f64, f64) {
         let p = crate::planning::step::cell_xz(&self.inner, self.resolution_m, (row, col));
         (p[0], p[1])
+    }
+    /// Fractional window `(row, col)` of world `(x, z)` metres, `(z / r - origin_row, x / r -
+    /// origin_col)`: cell centres are whole numbers; not bounded to the window.
+    fn world_to_window_float(&self, x: f64, z: f64) -> (f64, f64) {
+        let (r, o) = (self.resolution_m, self.inner.origin);
+        (z / r - o.0 as f64, x / r - o.1 as f64)
+    }
+    /// World `(x, z)` metres of the centres of window cells `cells` (int64 (N, 2) of (row, col),
+    /// as `np.argwhere` gives them; not bounded to the window): float64 (N, 2).
+    fn window_to_world_array<'py>(
+        &self,
+        py: Python<'py>,
+        cells: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let c = array::<i64, Ix2>("cells", "int64", cells)?;
+        let v = c.as_array();
+        if v.ncols() != 2 {
+            return Err(ToolError::shape(format!("cells must have shape (N, 2), got {:?}", v.shape())).into());
+        }
+        let (r, o) = (self.resolution_m, self.inner.origin);
+        let xz = Array2::from_shape_fn((v.nrows(), 2), |(i, k)| {
+            let (origin, cell) = if k == 0 { (o.1, v[[i, 1]]) } else { (o.0, v[[i, 0]]) };
+            origin.saturating_add(cell) as f64 * r
+        });
+        Ok(xz.into_pyarray(py))
     }
 }
 
