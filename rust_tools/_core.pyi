@@ -789,35 +789,29 @@ def frontiers(region: NDArray[np.bool_], known: NDArray[np.bool_]) -> NDArray[np
 def semantic_slic(
     region: NDArray[np.bool_],
     value: NDArray[np.float32],
+    params: PlanParams,
     features: NDArray[np.float32] | None = None,
-    *,
-    step_cells: int = 20,
-    lambda1: float = 20.0,
-    lambda2: float = 10.0,
-    iterations: int = 4,
-    a_min_cells: int = 40,
 ) -> tuple[NDArray[np.int32], list[tuple[tuple[int, int], float, int]]]:
     """Semantic SLIC candidates (eq. semantic_slic_app): ``(labels, [(cell, J, area)])``.
 
-    d = spatial (cells) + lambda1 |dV| + lambda2 (1 - cos F); clusters intersected with the
-    region, split into 8-connected components, those under ``a_min_cells`` dropped; labels int32
-    (H, W) index the kept components (-1 elsewhere); the cell is the component cell nearest its
-    centroid; J is the mean value (eq. new_waypoint_best). ``features``: (H, W, D) unit vectors.
-    ``iterations`` <= 100 and ``step_cells`` <= 65536; Ctrl-C interrupts (KeyboardInterrupt).
+    With ``params.slic_step_cells`` S, ``slic_lambda1``, ``slic_lambda2``, ``slic_iterations``
+    and ``a_min_cells``: d = spatial (cells) + lambda1 |dV| + lambda2 (1 - cos F); clusters
+    intersected with the region, split into 8-connected components, those under ``a_min_cells``
+    dropped; labels int32 (H, W) index the kept components (-1 elsewhere); the cell is the
+    component cell nearest its centroid; J is the mean value (eq. new_waypoint_best).
+    ``features``: (H, W, D) unit vectors. ``slic_iterations`` <= 100 and ``slic_step_cells`` <=
+    65536; Ctrl-C interrupts (KeyboardInterrupt).
     """
 
 def select_waypoint(
     candidates: Sequence[tuple[tuple[float, float], float]],
     agent_xz: tuple[float, float],
+    params: PlanParams,
     previous: tuple[tuple[float, float], float | None, bool, bool] | None = None,
     history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
-    *,
-    d_wp_m: float = 0.25,
-    d_cyc_pos_m: float = 0.50,
-    d_cyc_wp_m: float = 0.30,
-    hysteresis_margin: float = 0.05,
 ) -> Selection:
-    """Waypoint selection with hysteresis and loop suppression (world (x, z) metres).
+    """Waypoint selection with hysteresis and loop suppression (world (x, z) metres), with
+    ``params.d_wp_m``, ``d_cyc_pos_m``, ``d_cyc_wp_m`` and ``hysteresis_margin``.
 
     ``previous``: ``((x, z), updated score or None, reachable, failed)``; ``history``:
     ``[(agent xz, waypoint xz)]``.

@@ -310,15 +310,19 @@ def test_semantic_slic(
         else st.none()
     )
     _call(
-        rust_tools.semantic_slic,
+        lambda *a: rust_tools.semantic_slic(
+            *a,
+            _PLAN.replace(
+                slic_step_cells=step,
+                slic_lambda1=lambdas[0],
+                slic_lambda2=lambdas[1],
+                slic_iterations=iterations,
+                a_min_cells=a_min,
+            ),
+            feats,
+        ),
         region,
         value,
-        feats,
-        step_cells=step,
-        lambda1=lambdas[0],
-        lambda2=lambdas[1],
-        iterations=iterations,
-        a_min_cells=a_min,
     )
 
 
@@ -428,7 +432,11 @@ def test_long_calls_stop_on_ctrl_c(tmp_path: Any) -> None:
         "print('start', flush=True)\n"
         "t = time.perf_counter()\n"
         "try:\n"
-        "    rust_tools.semantic_slic(region, value, iterations=100)\n"
+        "    plan = rust_tools.PlanParams(window_cells=1, d_safe_m=0.25, snap_radius_m=0.5,\n"
+        "        slic_step_cells=20, slic_lambda1=20.0, slic_lambda2=10.0, slic_iterations=100,\n"
+        "        a_min_cells=40, d_wp_m=0.25, d_cyc_pos_m=0.5, d_cyc_wp_m=0.3, hysteresis_margin=0.05,\n"
+        "        horizon_m=1.0, turn_tolerance_deg=15.0)\n"
+        "    rust_tools.semantic_slic(region, value, plan)\n"
         "    print('finished', time.perf_counter() - t)\n"
         "except KeyboardInterrupt:\n"
         "    print('interrupted', time.perf_counter() - t)\n"

@@ -9,6 +9,8 @@ import skfmm
 import rust_tools
 from graph.config import MappingConfig
 
+PLAN = MappingConfig().plan_params()
+
 
 def _room_with_pillars(n: int = 96, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
@@ -140,7 +142,8 @@ def test_semantic_slic_components_are_connected_and_inside() -> None:
     value[50:, :] = 0.9
     feats = np.zeros((80, 80, 2), np.float32)
     feats[..., 0] = 1.0
-    labels, cands = rust_tools.semantic_slic(region, value, feats, step_cells=12, a_min_cells=20)
+    params = PLAN.replace(slic_step_cells=12, a_min_cells=20)
+    labels, cands = rust_tools.semantic_slic(region, value, params, feats)
     assert labels.dtype == np.int32 and cands
     for i, (cell, score, area) in enumerate(cands):
         comp = labels == i
@@ -155,11 +158,11 @@ def test_semantic_slic_components_are_connected_and_inside() -> None:
 
 def test_select_goal_and_action() -> None:
     cands = [((2.0, 0.0), 0.5), ((0.0, 3.0), 0.9)]
-    s = rust_tools.select_waypoint(cands, (0.0, 0.0))
+    s = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN)
     assert s.index == 1 and s.reason == "best"
-    kept = rust_tools.select_waypoint(cands, (0.0, 0.0), previous=((2.0, 0.0), 0.88, True, False))
+    kept = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN, previous=((2.0, 0.0), 0.88, True, False))
     assert kept.reason == "kept_previous"
-    loop = rust_tools.select_waypoint(cands, (0.0, 0.0), history=[((0.1, 0.0), (0.0, 3.1))])
+    loop = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN, history=[((0.1, 0.0), (0.0, 3.1))])
     assert loop.index == 0 and loop.suppressed == 1
     # yaw 0 faces -z; positive heading error turns left (towards -x)
     assert rust_tools.discrete_action((0.0, 0.0), 0.0, (0.0, -1.0))[0] == "FORWARD"
@@ -206,13 +209,13 @@ def test_planner_bad_inputs() -> None:
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.safe_region(nav, occ, (100, 1))
     with pytest.raises(rust_tools.ShapeError):
-        rust_tools.semantic_slic(nav, np.zeros((80, 80), np.float64))
+        rust_tools.semantic_slic(nav, np.zeros((80, 80), np.float64), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.semantic_slic(nav, np.full((80, 80), np.nan, np.float32))
+        rust_tools.semantic_slic(nav, np.full((80, 80), np.nan, np.float32), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.discrete_action((0.0, float("nan")), 0.0, (1.0, 1.0))
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0))
+        rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.short_term_goal(np.zeros((4, 4), np.float32), (9, 9), 3.0)
 

@@ -1,6 +1,6 @@
 //! The parameter object of a planning step, `rust_tools.PlanParams`: built once from
-//! `graph.config.MappingConfig.plan_params()` (its only defaults) and passed to `plan_step` and
-//! `GlobalMap.plan`. Used by `py::planning` and `py::mapping`, which therefore do not depend on
+//! `graph.config.MappingConfig.plan_params()` (its only defaults) and passed to `plan_step`,
+//! `GlobalMap.plan`, `semantic_slic` and `select_waypoint`. Used by `py::planning` and `py::mapping`, which therefore do not depend on
 //! each other for it.
 
 use pyo3::prelude::*;
@@ -38,22 +38,32 @@ impl PyPlanParams {
             resolution_m,
             d_safe_m: self.d_safe_m,
             snap_radius_m: self.snap_radius_m,
-            slic: SlicParams {
-                step_cells: self.slic_step_cells,
-                lambda1: self.slic_lambda1,
-                lambda2: self.slic_lambda2,
-                iterations: self.slic_iterations,
-                a_min_cells: self.a_min_cells,
-            },
-            select: SelectParams {
-                d_wp_m: self.d_wp_m,
-                d_cyc_pos_m: self.d_cyc_pos_m,
-                d_cyc_wp_m: self.d_cyc_wp_m,
-                hysteresis_margin: self.hysteresis_margin,
-            },
+            slic: self.slic(),
+            select: self.select(),
             horizon_m: self.horizon_m,
             turn_tolerance_rad: self.turn_tolerance_deg.to_radians(),
             fmm_order: 2,
+        }
+    }
+
+    /// The SLIC settings (`semantic_slic`).
+    pub fn slic(&self) -> SlicParams {
+        SlicParams {
+            step_cells: self.slic_step_cells,
+            lambda1: self.slic_lambda1,
+            lambda2: self.slic_lambda2,
+            iterations: self.slic_iterations,
+            a_min_cells: self.a_min_cells,
+        }
+    }
+
+    /// The waypoint selection settings (`select_waypoint`).
+    pub fn select(&self) -> SelectParams {
+        SelectParams {
+            d_wp_m: self.d_wp_m,
+            d_cyc_pos_m: self.d_cyc_pos_m,
+            d_cyc_wp_m: self.d_cyc_wp_m,
+            hysteresis_margin: self.hysteresis_margin,
         }
     }
 

@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 
 use crate::error::ToolError;
 use crate::planning::local::PreviousWaypoint;
-use crate::planning::{self, FmmOptions, SelectParams, SlicParams};
+use crate::planning::{self, FmmOptions};
 use crate::py::arrays::{array, flat};
 use crate::py::mapping::PyLocalWindow;
 use crate::py::outcomes::{to_grid, PyPlanOutcome, PySelection};
@@ -104,24 +104,19 @@ fn frontiers<'py>(
 
 type CandidateTuple = ((usize, usize), f32, usize);
 
-/// Semantic SLIC candidates (eq. semantic_slic_app). `region`: bool (H, W); `value`: float32
-/// (H, W); `features`: float32 (H, W, D) unit vectors or None. Returns `(labels int32 (H, W),
+/// Semantic SLIC candidates (eq. semantic_slic_app) with the `slic_*` and `a_min_cells` settings
+/// of `params`. `region`: bool (H, W); `value`: float32 (H, W); `features`: float32 (H, W, D)
+/// unit vectors or None. Returns `(labels int32 (H, W),
 /// [(cell (row, col), score J, area cells)])`: label = index of the kept 8-connected component,
 /// -1 elsewhere; the cell is the component's cell nearest its centroid. GIL released.
 #[pyfunction]
-#[pyo3(signature = (region, value, features = None, *, step_cells = 20, lambda1 = 20.0, lambda2 = 10.0,
-                    iterations = 4, a_min_cells = 40))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (region, value, params, features = None))]
 fn semantic_slic<'py>(
     py: Python<'py>,
     region: &Bound<'py, PyAny>,
     value: &Bound<'py, PyAny>,
+    params: &PyPlanParams,
     features: Option<&Bound<'py, PyAny>>,
-    step_cells: usize,
-    lambda1: f32,
-    lambda2: f32,
-    iterations: usize,
-    a_min_cells: usize,
 ) -> PyResult<(Bound<'py, PyArray2<i32>>, Vec<CandidateTuple>)> {
     let r = array::<bool, Ix2>("region", "bool", region)?;
     let v = array::<f32, Ix2>("value", "float32", value)?;
@@ -151,30 +146,26 @@ fn semantic_slic<'py>(
         None => (Vec::new(), 0),
     };
     let reg = flat(&r);
-    let params = SlicParams { step_cells, lambda1, lambda2, iterations, a_min_cells };
+    let params = params.slic();
     let res = super::detach(py, || planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
     let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
     Ok((to_grid(py, h, w, res.labels), cands))
 }
 
-/// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details).
-/// `candidates`: `[((x, z), score)]` world metres; `previous`: `((x, z), score or None,
+/// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details) with
+/// the `d_wp_m`, `d_cyc_*` and `hysteresis_margin` settings of `params`. `candidates`: `[((x, z), score)]` world metres; `previous`: `((x, z), score or None,
 /// reachable, failed)` or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a
 /// `Selection`: `xz`, `index`, `score`, `reason` ("kept_previous" | "best" | "fallback" |
 /// "no_candidate"), `suppressed`, `previous_reached`.
 #[pyfunction]
-#[pyo3(signature = (candidates, agent_xz, previous = None, history = Vec::new(), *, d_wp_m = 0.25,
-                    d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
+#[pyo3(signature = (candidates, agent_xz, params, previous = None, history = Vec::new()))]
+#[allow(clippy::type_complexity)]
 fn select_waypoint(
     candidates: Vec<((f64, f64), f64)>,
     agent_xz: (f64, f64),
+    params: &PyPlanParams,
     previous: Option<((f64, f64), Option<f64>, bool, bool)>,
     history: Vec<((f64, f64), (f64, f64))>,
-    d_wp_m: f64,
-    d_cyc_pos_m: f64,
-    d_cyc_wp_m: f64,
-    hysteresis_margin: f64,
 ) -> PyResult<PySelection> {
     let c: Vec<([f64; 2], f64)> = candidates.iter().map(|((x, z), s)| ([*x, *z], *s)).collect();
     let h: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
@@ -184,7 +175,7 @@ fn select_waypoint(
         reachable,
         failed,
     });
-    let p = SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin };
+    let p = params.select();
     Ok(PySelection::new(planning::select_waypoint(&c, prev, [agent_xz.0, agent_xz.1], &h, &p)?))
 }
 
