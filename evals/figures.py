@@ -31,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
+    import rust_tools
     from evals.datasets.r2r_ce import Episode
     from evals.rundir import EpisodeRecord, RunData
     from evals.world.spec import HouseSpec
@@ -147,8 +148,7 @@ class NaviStep:
     navigable: NDArray[np.bool_]  # local window (row from z, column from x)
     occupied: NDArray[np.bool_]
     labels: NDArray[np.int32] | None
-    origin_cell: tuple[int, int]
-    resolution_m: float
+    window: rust_tools.LocalWindow  # the map window navigable, occupied and labels are cells of
     candidates: list[tuple[tuple[float, float], float]]
     waypoint_xz: tuple[float, float] | None
     trajectory_xz: list[tuple[float, float]]
@@ -176,7 +176,9 @@ class NaviCapture:
         self.trajectory = [(float(p[0]), float(p[1])) for p in start_values.get("pose_history", [])]
 
     # ---- the recorder protocol (graph.recording.RerunRecorder) ---------------------------------
-    def log_step(self, step: int, fp: Any, plan: dict[str, Any] | None, window: Any, height_m: float) -> None:
+    def log_step(
+        self, step: int, fp: Any, plan: rust_tools.PlanOutcome | None, window: Any, height_m: float
+    ) -> None:
         if step == self.step and self.captured is None and window is not None:
             self.captured = self._capture(fp, plan, window, planned=True)
 
@@ -205,7 +207,7 @@ class NaviCapture:
         window = ctx.world_map.local_window((float(t[0]), float(t[2])), ctx.config.mapping.local_window_cells)
         return self._capture(fp, out, window, planned=False)
 
-    def _capture(self, fp: Any, plan: dict[str, Any] | None, window: Any, planned: bool) -> NaviStep:
+    def _capture(self, fp: Any, plan: rust_tools.PlanOutcome | None, window: Any, planned: bool) -> NaviStep:
         from graph.nodes.common import yaw_of
 
         ctx = self.runner.ctx
@@ -216,8 +218,8 @@ class NaviCapture:
         vocabs = values.get("vocabulary", [])
         vocab = vocabs[index] if 0 <= index < len(vocabs) else {}
         p = ctx.step.peek("perception")
-        plan = plan or {}
-        sel = (plan.get("selection") or {}).get("xz")
+        sel = None if plan is None else plan.selection.xz
+        labels = None if plan is None else plan.labels
         t = fp.T_cam_to_world.translation
         return NaviStep(
             step=self.step,
@@ -228,10 +230,9 @@ class NaviCapture:
             valid=np.asarray(fp.select, bool).copy(),
             navigable=np.asarray(window.navigable, bool),
             occupied=np.asarray(window.occupied, bool),
-            labels=None if plan.get("labels") is None else np.asarray(plan["labels"], np.int32),
-            origin_cell=(int(window.origin_cell[0]), int(window.origin_cell[1])),
-            resolution_m=float(window.resolution_m),
-            candidates=[((float(c[0][0]), float(c[0][1])), float(c[1])) for c in plan.get("candidates", [])],
+            labels=None if labels is None else np.asarray(labels, np.int32),
+            window=window,
+            candidates=[] if plan is None else [((c[0][0], c[0][1]), c[1]) for c in plan.candidates],
             waypoint_xz=None if sel is None else (float(sel[0]), float(sel[1])),
             trajectory_xz=[*self.trajectory, (float(t[0]), float(t[2]))],
             agent_xz_yaw=(float(t[0]), float(t[2]), yaw_of(fp.T_cam_to_world)),
@@ -319,11 +320,11 @@ def topdown_state(s: NaviStep, size_px: int = PANEL_PX, view_m: float = 10.0) ->
         edge[:, 1:] |= (lab[:, 1:] != lab[:, :-1]) & inside[:, 1:] & inside[:, :-1]
         edge[1:, :] |= (lab[1:, :] != lab[:-1, :]) & inside[1:, :] & inside[:-1, :]
         img[edge] = (255, 255, 255)
-    r0, c0 = s.origin_cell
-    res = s.resolution_m
+    win = s.window
     x, z, yaw = s.agent_xz_yaw
-    half = round(view_m / res / 2)
-    ci, cj = round(z / res) - r0, round(x / res) - c0
+    half = round(view_m / win.resolution_m / 2)
+    ar, ac = win.world_to_window_float(x, z)
+    ci, cj = round(ar), round(ac)
     pad = np.full((nav.shape[0] + 2 * half, nav.shape[1] + 2 * half, 3), 25, np.uint8)
     pad[half : half + nav.shape[0], half : half + nav.shape[1]] = img
     crop = pad[ci : ci + 2 * half, cj : cj + 2 * half]
@@ -331,7 +332,8 @@ def topdown_state(s: NaviStep, size_px: int = PANEL_PX, view_m: float = 10.0) ->
     out = np.asarray(cv2.resize(crop, (size_px, size_px), interpolation=cv2.INTER_NEAREST), np.uint8)
 
     def px(wx: float, wz: float) -> tuple[int, int]:
-        return (round((wx / res - c0 - cj + half) * scale), round((wz / res - r0 - ci + half) * scale))
+        r, c = win.world_to_window_float(wx, wz)
+        return (round((c - cj + half) * scale), round((r - ci + half) * scale))
 
     traj = [px(a, b) for a, b in s.trajectory_xz]
     for k in range(1, len(traj)):

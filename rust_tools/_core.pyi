@@ -1,7 +1,7 @@
 """Type stubs of the compiled module ``rust_tools._core`` (checked by stubtest)."""
 
 from collections.abc import Sequence
-from typing import Any, final
+from typing import final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,8 +15,11 @@ __all__ = [
     "InvalidValueError",
     "LocalWindow",
     "PinholeCamera",
+    "PlanOutcome",
+    "PlanParams",
     "Registration",
     "RustToolsError",
+    "Selection",
     "ShapeError",
     "Sim3",
     "SnapshotError",
@@ -421,6 +424,12 @@ class LocalWindow:
         """Window cell of world (x, z) metres, or None outside the window."""
     def window_to_world(self, row: int, col: int) -> tuple[float, float]:
         """World (x, z) metres of a window cell centre (eq. gtm_unproject_app)."""
+    def world_to_window_float(self, x: float, z: float) -> tuple[float, float]:
+        """Fractional window (row, col) of world (x, z) metres (cell centres are whole numbers);
+        not bounded to the window."""
+    def window_to_world_array(self, cells: NDArray[np.int64]) -> NDArray[np.float64]:
+        """float64 (N, 2) world (x, z) metres of the centres of int64 (N, 2) window cells (row,
+        col), as ``np.argwhere`` gives them; not bounded to the window."""
 
 def blake3_hex(data: bytes) -> str:
     """Hex BLAKE3-256 of ``data`` (64 lowercase hex digits): the content address of map tiles and
@@ -558,31 +567,186 @@ class GlobalMap:
         self,
         agent_xz: tuple[float, float],
         yaw_rad: float,
+        params: PlanParams,
         previous: tuple[tuple[float, float], bool] | None = None,
         history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
         *,
-        window_cells: int = 480,
-        d_safe_m: float = 0.25,
-        snap_radius_m: float = 0.5,
-        slic_step_cells: int = 20,
-        slic_lambda1: float = 20.0,
-        slic_lambda2: float = 10.0,
-        slic_iterations: int = 4,
-        a_min_cells: int = 40,
-        d_wp_m: float = 0.25,
-        d_cyc_pos_m: float = 0.50,
-        d_cyc_wp_m: float = 0.30,
-        hysteresis_margin: float = 0.05,
-        horizon_m: float = 1.0,
-        turn_tolerance_deg: float = 15.0,
         with_grids: bool = False,
-    ) -> dict[str, Any]:
-        """``plan_step`` on the ``window_cells`` window around the agent, without copying features.
+    ) -> PlanOutcome:
+        """``plan_step`` on the ``params.window_cells`` window around the agent, without copying
+        features; the cell size is the map's.
 
         SLIC reads the features from the tiles for the region's bounding box only; window
-        buffers are reused across calls. Same dict as ``plan_step``, but the (S, S) arrays
-        region / labels / distance_m are None unless ``with_grids``. GIL released.
+        buffers are reused across calls. The ``PlanOutcome`` of ``plan_step``, but its (S, S)
+        arrays region / labels / distance_m are None unless ``with_grids``. GIL released.
         """
+
+@final
+class PlanParams:
+    """Every setting of one planning step (``plan_step``, ``GlobalMap.plan``) but the cell size,
+    which the window or map owns. Built by ``graph.config.MappingConfig.plan_params()``, where the
+    defaults live; frozen, compared by value; ``replace`` gives a changed copy."""
+
+    def __new__(
+        cls,
+        *,
+        window_cells: int,
+        d_safe_m: float,
+        snap_radius_m: float,
+        slic_step_cells: int,
+        slic_lambda1: float,
+        slic_lambda2: float,
+        slic_iterations: int,
+        a_min_cells: int,
+        d_wp_m: float,
+        d_cyc_pos_m: float,
+        d_cyc_wp_m: float,
+        hysteresis_margin: float,
+        horizon_m: float,
+        turn_tolerance_deg: float,
+    ) -> PlanParams: ...
+    def replace(
+        self,
+        *,
+        window_cells: int | None = None,
+        d_safe_m: float | None = None,
+        snap_radius_m: float | None = None,
+        slic_step_cells: int | None = None,
+        slic_lambda1: float | None = None,
+        slic_lambda2: float | None = None,
+        slic_iterations: int | None = None,
+        a_min_cells: int | None = None,
+        d_wp_m: float | None = None,
+        d_cyc_pos_m: float | None = None,
+        d_cyc_wp_m: float | None = None,
+        hysteresis_margin: float | None = None,
+        horizon_m: float | None = None,
+        turn_tolerance_deg: float | None = None,
+    ) -> PlanParams:
+        """A copy with the given settings changed."""
+    @property
+    def window_cells(self) -> int:
+        """Side in cells of the window ``GlobalMap.plan`` takes around the agent, in [1, 8192]."""
+    @property
+    def d_safe_m(self) -> float:
+        """``d_safe`` of eq. feasible_region, metres."""
+    @property
+    def snap_radius_m(self) -> float:
+        """How far the region seed may move off an unsafe agent cell, metres."""
+    @property
+    def slic_step_cells(self) -> int:
+        """SLIC grid step S, cells."""
+    @property
+    def slic_lambda1(self) -> float:
+        """SLIC weight of the value term."""
+    @property
+    def slic_lambda2(self) -> float:
+        """SLIC weight of the feature term."""
+    @property
+    def slic_iterations(self) -> int:
+        """SLIC assignment / update rounds (<= 100)."""
+    @property
+    def a_min_cells(self) -> int:
+        """Smallest SLIC component kept, cells."""
+    @property
+    def d_wp_m(self) -> float:
+        """A waypoint closer than this is reached, metres."""
+    @property
+    def d_cyc_pos_m(self) -> float:
+        """Loop suppression: same decision state within this distance, metres."""
+    @property
+    def d_cyc_wp_m(self) -> float:
+        """Loop suppression: same waypoint within this distance, metres."""
+    @property
+    def hysteresis_margin(self) -> float:
+        """The previous waypoint is kept while its score is at least the best minus this."""
+    @property
+    def horizon_m(self) -> float:
+        """Length of the descent path to the short-term goal, metres."""
+    @property
+    def turn_tolerance_deg(self) -> float:
+        """Controller heading tolerance for FORWARD, degrees."""
+
+@final
+class Selection:
+    """What a waypoint selection chose (``select_waypoint``, ``PlanOutcome.selection``)."""
+
+    @property
+    def xz(self) -> tuple[float, float] | None:
+        """Chosen waypoint, world (x, z) metres, or None."""
+    @property
+    def index(self) -> int | None:
+        """Index of the chosen candidate (None when the previous waypoint was kept, or none)."""
+    @property
+    def score(self) -> float | None:
+        """Score J of the chosen waypoint."""
+    @property
+    def reason(self) -> str:
+        """Why: "kept_previous" | "best" | "fallback" | "no_candidate"."""
+    @property
+    def suppressed(self) -> int:
+        """Candidates removed as loop repeats."""
+    @property
+    def previous_reached(self) -> bool:
+        """Whether the previous waypoint was reached (distance <= d_wp)."""
+
+@final
+class PlanOutcome:
+    """One planning step's result on an (S, S) window (``plan_step``, ``GlobalMap.plan``).
+
+    Window cells are (row, col) of the window the step ran on; the (S, S) arrays are new copies
+    on each access, None when the step was asked for no grids.
+    """
+
+    @property
+    def region(self) -> NDArray[np.bool_] | None:
+        """bool (S, S): the safe reachable region (eq. feasible_region)."""
+    @property
+    def region_area(self) -> int:
+        """Cells in the region."""
+    @property
+    def region_seed(self) -> tuple[int, int] | None:
+        """Window cell the region grew from (the agent's, or the nearest safe one)."""
+    @property
+    def labels(self) -> NDArray[np.int32] | None:
+        """int32 (S, S): SLIC component of each cell, -1 outside every kept one."""
+    @property
+    def candidates(self) -> list[tuple[tuple[float, float], float]]:
+        """``[((x, z), score)]`` world metres, in label order."""
+    @property
+    def selection(self) -> Selection:
+        """The waypoint selection."""
+    @property
+    def waypoint_cell(self) -> tuple[int, int] | None:
+        """Window cell of the chosen waypoint."""
+    @property
+    def waypoint_distance_m(self) -> float | None:
+        """Geodesic distance from the agent to the waypoint, metres (None if not reached)."""
+    @property
+    def distance_m(self) -> NDArray[np.float32] | None:
+        """float32 (S, S) metres to the waypoint, +inf outside the region or past the early exit;
+        None without a waypoint."""
+    @property
+    def fmm_settled(self) -> int:
+        """Cells the Fast Marching front settled."""
+    @property
+    def goal_cell(self) -> tuple[int, int] | None:
+        """Window cell of the short-term goal."""
+    @property
+    def goal_xz(self) -> tuple[float, float] | None:
+        """World (x, z) metres of the short-term goal."""
+    @property
+    def path_length_m(self) -> float:
+        """Length of the descent path to the short-term goal, metres."""
+    @property
+    def action(self) -> str | None:
+        """The command: "FORWARD" | "TURN_LEFT" | "TURN_RIGHT", or None without a short-term goal."""
+    @property
+    def heading_error_rad(self) -> float:
+        """Heading error towards the short-term goal, radians (Habitat yaw, positive = left)."""
+    @property
+    def stage_ms(self) -> dict[str, float]:
+        """Milliseconds per stage: region, slic, select, fmm, goal."""
 
 # ---- planning -----------------------------------------------------------------------------
 
@@ -625,40 +789,32 @@ def frontiers(region: NDArray[np.bool_], known: NDArray[np.bool_]) -> NDArray[np
 def semantic_slic(
     region: NDArray[np.bool_],
     value: NDArray[np.float32],
+    params: PlanParams,
     features: NDArray[np.float32] | None = None,
-    *,
-    step_cells: int = 20,
-    lambda1: float = 20.0,
-    lambda2: float = 10.0,
-    iterations: int = 4,
-    a_min_cells: int = 40,
 ) -> tuple[NDArray[np.int32], list[tuple[tuple[int, int], float, int]]]:
     """Semantic SLIC candidates (eq. semantic_slic_app): ``(labels, [(cell, J, area)])``.
 
-    d = spatial (cells) + lambda1 |dV| + lambda2 (1 - cos F); clusters intersected with the
-    region, split into 8-connected components, those under ``a_min_cells`` dropped; labels int32
-    (H, W) index the kept components (-1 elsewhere); the cell is the component cell nearest its
-    centroid; J is the mean value (eq. new_waypoint_best). ``features``: (H, W, D) unit vectors.
-    ``iterations`` <= 100 and ``step_cells`` <= 65536; Ctrl-C interrupts (KeyboardInterrupt).
+    With ``params.slic_step_cells`` S, ``slic_lambda1``, ``slic_lambda2``, ``slic_iterations``
+    and ``a_min_cells``: d = spatial (cells) + lambda1 |dV| + lambda2 (1 - cos F); clusters
+    intersected with the region, split into 8-connected components, those under ``a_min_cells``
+    dropped; labels int32 (H, W) index the kept components (-1 elsewhere); the cell is the
+    component cell nearest its centroid; J is the mean value (eq. new_waypoint_best).
+    ``features``: (H, W, D) unit vectors. ``slic_iterations`` <= 100 and ``slic_step_cells`` <=
+    65536; Ctrl-C interrupts (KeyboardInterrupt).
     """
 
 def select_waypoint(
     candidates: Sequence[tuple[tuple[float, float], float]],
     agent_xz: tuple[float, float],
+    params: PlanParams,
     previous: tuple[tuple[float, float], float | None, bool, bool] | None = None,
     history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
-    *,
-    d_wp_m: float = 0.25,
-    d_cyc_pos_m: float = 0.50,
-    d_cyc_wp_m: float = 0.30,
-    hysteresis_margin: float = 0.05,
-) -> dict[str, Any]:
-    """Waypoint selection with hysteresis and loop suppression (world (x, z) metres).
+) -> Selection:
+    """Waypoint selection with hysteresis and loop suppression (world (x, z) metres), with
+    ``params.d_wp_m``, ``d_cyc_pos_m``, ``d_cyc_wp_m`` and ``hysteresis_margin``.
 
     ``previous``: ``((x, z), updated score or None, reachable, failed)``; ``history``:
-    ``[(agent xz, waypoint xz)]``. Returns ``xz``, ``index``, ``score``, ``reason``
-    ("kept_previous" | "best" | "fallback" | "no_candidate"), ``suppressed``,
-    ``previous_reached``.
+    ``[(agent xz, waypoint xz)]``.
     """
 
 def short_term_goal(
@@ -675,27 +831,13 @@ def plan_step(
     window: LocalWindow,
     agent_xz: tuple[float, float],
     yaw_rad: float,
+    params: PlanParams,
     previous: tuple[tuple[float, float], bool] | None = None,
     history: Sequence[tuple[tuple[float, float], tuple[float, float]]] = ...,
-    *,
-    d_safe_m: float = 0.25,
-    snap_radius_m: float = 0.5,
-    slic_step_cells: int = 20,
-    slic_lambda1: float = 20.0,
-    slic_lambda2: float = 10.0,
-    slic_iterations: int = 4,
-    a_min_cells: int = 40,
-    d_wp_m: float = 0.25,
-    d_cyc_pos_m: float = 0.50,
-    d_cyc_wp_m: float = 0.30,
-    hysteresis_margin: float = 0.05,
-    horizon_m: float = 1.0,
-    turn_tolerance_deg: float = 15.0,
-) -> dict[str, Any]:
+) -> PlanOutcome:
     """One planning step on a window: region, SLIC, selection, FMM (early exit), goal, action.
 
-    ``previous``: ``((x, z), failed)``. Keys: region, region_area, region_seed, labels, candidates,
-    selection, waypoint_cell, distance_m (float32 (S, S) metres or None), waypoint_distance_m
-    (float metres from the agent to the waypoint, or None), fmm_settled,
-    goal_cell, goal_xz, path_length_m, action, heading_error_rad, stage_ms. GIL released.
+    ``params``: every setting but the cell size, which is the window's (``params.window_cells`` is
+    not used: the window has its size). ``previous``: ``((x, z), failed)``; ``history``:
+    ``[(agent xz, waypoint xz)]``. GIL released.
     """

@@ -7,6 +7,9 @@ import pytest
 import skfmm
 
 import rust_tools
+from graph.config import MappingConfig
+
+PLAN = MappingConfig().plan_params()
 
 
 def _room_with_pillars(n: int = 96, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +142,8 @@ def test_semantic_slic_components_are_connected_and_inside() -> None:
     value[50:, :] = 0.9
     feats = np.zeros((80, 80, 2), np.float32)
     feats[..., 0] = 1.0
-    labels, cands = rust_tools.semantic_slic(region, value, feats, step_cells=12, a_min_cells=20)
+    params = PLAN.replace(slic_step_cells=12, a_min_cells=20)
+    labels, cands = rust_tools.semantic_slic(region, value, params, feats)
     assert labels.dtype == np.int32 and cands
     for i, (cell, score, area) in enumerate(cands):
         comp = labels == i
@@ -154,12 +158,12 @@ def test_semantic_slic_components_are_connected_and_inside() -> None:
 
 def test_select_goal_and_action() -> None:
     cands = [((2.0, 0.0), 0.5), ((0.0, 3.0), 0.9)]
-    s = rust_tools.select_waypoint(cands, (0.0, 0.0))
-    assert s["index"] == 1 and s["reason"] == "best"
-    kept = rust_tools.select_waypoint(cands, (0.0, 0.0), previous=((2.0, 0.0), 0.88, True, False))
-    assert kept["reason"] == "kept_previous"
-    loop = rust_tools.select_waypoint(cands, (0.0, 0.0), history=[((0.1, 0.0), (0.0, 3.1))])
-    assert loop["index"] == 0 and loop["suppressed"] == 1
+    s = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN)
+    assert s.index == 1 and s.reason == "best"
+    kept = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN, previous=((2.0, 0.0), 0.88, True, False))
+    assert kept.reason == "kept_previous"
+    loop = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN, history=[((0.1, 0.0), (0.0, 3.1))])
+    assert loop.index == 0 and loop.suppressed == 1
     # yaw 0 faces -z; positive heading error turns left (towards -x)
     assert rust_tools.discrete_action((0.0, 0.0), 0.0, (0.0, -1.0))[0] == "FORWARD"
     assert rust_tools.discrete_action((0.0, 0.0), 0.0, (-1.0, 0.0))[0] == "TURN_LEFT"
@@ -180,16 +184,20 @@ def test_plan_step_on_a_map() -> None:
     vals = np.where(pts[:, 2] < -1.0, 0.9, 0.1).astype(np.float32)
     m.integrate(pts, np.ones(len(pts), np.float32), 0.0, values=vals)
     win = m.local_window((-1.0, 1.5), 200)
-    out = rust_tools.plan_step(win, (-1.0, 1.5), 0.0)
-    assert out["action"] in {"FORWARD", "TURN_LEFT", "TURN_RIGHT"}
-    wp = out["selection"]["xz"]
+    params = MappingConfig().plan_params()
+    out = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, params)
+    assert out.action in {"FORWARD", "TURN_LEFT", "TURN_RIGHT"}
+    wp = out.selection.xz
     assert wp is not None and wp[1] < -1.0
-    assert out["distance_m"].dtype == np.float32 and out["fmm_settled"] > 0
-    assert set(out["stage_ms"]) == {"region", "slic", "select", "fmm", "goal"}
-    again = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, previous=(wp, False))
-    assert again["selection"]["reason"] == "kept_previous"
+    assert out.distance_m is not None and out.distance_m.dtype == np.float32 and out.fmm_settled > 0
+    assert out.distance_m.shape == (200, 200) and out.labels is not None and out.region is not None
+    assert int(out.region.sum()) == out.region_area and out.region[out.region_seed or (0, 0)]
+    assert set(out.stage_ms) == {"region", "slic", "select", "fmm", "goal"}
+    assert out.selection.xz == wp and len(out.candidates) == int(out.labels.max()) + 1
+    again = rust_tools.plan_step(win, (-1.0, 1.5), 0.0, params, previous=(wp, False))
+    assert again.selection.reason == "kept_previous"
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.plan_step(win, (50.0, 50.0), 0.0)
+        rust_tools.plan_step(win, (50.0, 50.0), 0.0, params)
 
 
 def test_planner_bad_inputs() -> None:
@@ -201,13 +209,13 @@ def test_planner_bad_inputs() -> None:
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.safe_region(nav, occ, (100, 1))
     with pytest.raises(rust_tools.ShapeError):
-        rust_tools.semantic_slic(nav, np.zeros((80, 80), np.float64))
+        rust_tools.semantic_slic(nav, np.zeros((80, 80), np.float64), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.semantic_slic(nav, np.full((80, 80), np.nan, np.float32))
+        rust_tools.semantic_slic(nav, np.full((80, 80), np.nan, np.float32), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.discrete_action((0.0, float("nan")), 0.0, (1.0, 1.0))
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0))
+        rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.short_term_goal(np.zeros((4, 4), np.float32), (9, 9), 3.0)
 
@@ -237,3 +245,45 @@ def test_bench_cli_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bench", "tools", "--cases", "fmm", "--repeats", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {"fmm.ours_ms", "fmm.ref_ms", "fmm.ratio", "fmm.max_abs_diff_m"} <= set(out)
+
+
+def test_plan_params_carry_every_mapping_setting() -> None:
+    """``MappingConfig.plan_params()`` copies each planning setting of the section (non-default
+    values, so a setting left at a default would show), is cached per configuration, and
+    ``replace`` changes exactly the settings it names."""
+    names = {"horizon_m": "planning_horizon_m", "window_cells": "local_window_cells"}
+    fields = [n for n in dir(rust_tools.PlanParams) if not n.startswith("_") and n != "replace"]
+    assert len(fields) == 14
+    cfg = MappingConfig().model_copy(
+        update={names.get(f, f): getattr(MappingConfig(), names.get(f, f)) + 3 for f in fields}
+    )
+    p = cfg.plan_params()
+    for f in fields:
+        assert getattr(p, f) == getattr(cfg, names.get(f, f)), f
+    assert cfg.plan_params() is p and MappingConfig().plan_params() != p
+    q = p.replace(d_safe_m=0.1)
+    assert q.d_safe_m == 0.1 and q.replace(d_safe_m=p.d_safe_m) == p
+    assert all(getattr(q, f) == getattr(p, f) for f in fields if f != "d_safe_m")
+    with pytest.raises(AttributeError):
+        p.d_safe_m = 1.0  # type: ignore[misc]
+
+
+def test_plan_params_reach_the_planner() -> None:
+    """A wider safety margin shrinks the region: ``plan_step`` and ``GlobalMap.plan`` use the
+    parameters they are given, and agree on the same map."""
+    m = rust_tools.GlobalMap()
+    xs, zs = np.meshgrid(np.arange(-3, 3, 0.04), np.arange(-3, 3, 0.04))
+    wall = (np.abs(zs) < 0.05) & (xs < 1.5)
+    pts = np.stack([xs, np.where(wall, 0.8, 0.0), zs], -1).reshape(-1, 3).astype(np.float32)
+    m.integrate(pts, np.ones(len(pts), np.float32), 0.0)
+    base = MappingConfig().plan_params().replace(window_cells=200)
+    areas = []
+    for d_safe_m in (0.1, 0.5):
+        p = base.replace(d_safe_m=d_safe_m)
+        on_map = m.plan((-1.0, 1.5), 0.0, p)
+        on_window = rust_tools.plan_step(m.local_window((-1.0, 1.5), 200), (-1.0, 1.5), 0.0, p)
+        assert on_map.region_area == on_window.region_area
+        assert on_map.selection.xz == on_window.selection.xz
+        assert on_map.region is None and on_map.labels is None and on_map.distance_m is None
+        areas.append(on_map.region_area)
+    assert areas[0] > areas[1] > 0

@@ -1,7 +1,7 @@
 //! Bindings of `crate::mapping`: the `GlobalMap` class and its `LocalWindow`.
 
 use numpy::ndarray::{Array2, Array3};
-use numpy::{IntoPyArray, PyArray2, PyArray3};
+use numpy::{IntoPyArray, Ix2, PyArray2, PyArray3};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
@@ -10,8 +10,9 @@ use crate::mapping::{
     FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
     Semantics, TileKey, MAX_CELL_INDEX,
 };
-use crate::py::arrays::{bool_data, bools, floats};
-use crate::py::outcomes::plan_to_dict;
+use crate::py::arrays::{array, bool_data, bools, floats};
+use crate::py::outcomes::PyPlanOutcome;
+use crate::py::params::PyPlanParams;
 
 fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
@@ -110,6 +111,31 @@ impl PyLocalWindow {
     fn window_to_world(&self, row: usize, col: usize) -> (f64, f64) {
         let p = crate::planning::step::cell_xz(&self.inner, self.resolution_m, (row, col));
         (p[0], p[1])
+    }
+    /// Fractional window `(row, col)` of world `(x, z)` metres, `(z / r - origin_row, x / r -
+    /// origin_col)`: cell centres are whole numbers; not bounded to the window.
+    fn world_to_window_float(&self, x: f64, z: f64) -> (f64, f64) {
+        let (r, o) = (self.resolution_m, self.inner.origin);
+        (z / r - o.0 as f64, x / r - o.1 as f64)
+    }
+    /// World `(x, z)` metres of the centres of window cells `cells` (int64 (N, 2) of (row, col),
+    /// as `np.argwhere` gives them; not bounded to the window): float64 (N, 2).
+    fn window_to_world_array<'py>(
+        &self,
+        py: Python<'py>,
+        cells: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let c = array::<i64, Ix2>("cells", "int64", cells)?;
+        let v = c.as_array();
+        if v.ncols() != 2 {
+            return Err(ToolError::shape(format!("cells must have shape (N, 2), got {:?}", v.shape())).into());
+        }
+        let (r, o) = (self.resolution_m, self.inner.origin);
+        let xz = Array2::from_shape_fn((v.nrows(), 2), |(i, k)| {
+            let (origin, cell) = if k == 0 { (o.1, v[[i, 1]]) } else { (o.0, v[[i, 0]]) };
+            origin.saturating_add(cell) as f64 * r
+        });
+        Ok(xz.into_pyarray(py))
     }
 }
 
@@ -434,65 +460,29 @@ impl PyGlobalMap {
         Ok(self.inner.restore(&parsed, replace)?)
     }
 
-    /// One planning step straight on the map: the `window_cells` window around the agent
-    /// (without a feature copy; SLIC reads features from the tiles for the region's bounding
-    /// box only, into reused buffers), then the same as `plan_step`. Returns its dict; the
-    /// (S, S) arrays region / labels / distance_m only with `with_grids` (else None).
-    #[pyo3(signature = (agent_xz, yaw_rad, previous = None, history = Vec::new(), *, window_cells = 480,
-                        d_safe_m = 0.25, snap_radius_m = 0.5, slic_step_cells = 20, slic_lambda1 = 20.0,
-                        slic_lambda2 = 10.0, slic_iterations = 4, a_min_cells = 40, d_wp_m = 0.25,
-                        d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05, horizon_m = 1.0,
-                        turn_tolerance_deg = 15.0, with_grids = false))]
+    /// One planning step straight on the map with `params` (`PlanParams`; the cell size is the
+    /// map's): the `params.window_cells` window around the agent (without a feature copy; SLIC
+    /// reads features from the tiles for the region's bounding box only, into reused buffers),
+    /// then the same as `plan_step`. Returns its `PlanOutcome`; the (S, S) arrays region /
+    /// labels / distance_m only with `with_grids` (else None).
+    #[pyo3(signature = (agent_xz, yaw_rad, params, previous = None, history = Vec::new(), *, with_grids = false))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
-    fn plan<'py>(
+    fn plan(
         &mut self,
-        py: Python<'py>,
+        py: Python<'_>,
         agent_xz: (f64, f64),
         yaw_rad: f64,
+        params: &PyPlanParams,
         previous: Option<((f64, f64), bool)>,
         history: Vec<((f64, f64), (f64, f64))>,
-        window_cells: usize,
-        d_safe_m: f64,
-        snap_radius_m: f64,
-        slic_step_cells: usize,
-        slic_lambda1: f32,
-        slic_lambda2: f32,
-        slic_iterations: usize,
-        a_min_cells: usize,
-        d_wp_m: f64,
-        d_cyc_pos_m: f64,
-        d_cyc_wp_m: f64,
-        hysteresis_margin: f64,
-        horizon_m: f64,
-        turn_tolerance_deg: f64,
         with_grids: bool,
-    ) -> PyResult<Bound<'py, PyDict>> {
-        use crate::planning::step::{plan_step_with, FeatureSource, PlanParams};
-        use crate::planning::{SelectParams, SlicParams};
+    ) -> PyResult<PyPlanOutcome> {
+        use crate::planning::step::{plan_step_with, FeatureSource};
         if !(agent_xz.0.is_finite() && agent_xz.1.is_finite()) {
             return Err(ToolError::value("agent_xz must be finite").into());
         }
-        if window_cells == 0 || window_cells > 8192 {
-            return Err(
-                ToolError::value(format!("window_cells must be in [1, 8192], got {window_cells}")).into()
-            );
-        }
-        let params = PlanParams {
-            resolution_m: self.inner.params().resolution_m as f64,
-            d_safe_m,
-            snap_radius_m,
-            slic: SlicParams {
-                step_cells: slic_step_cells,
-                lambda1: slic_lambda1,
-                lambda2: slic_lambda2,
-                iterations: slic_iterations,
-                a_min_cells,
-            },
-            select: SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin },
-            horizon_m,
-            turn_tolerance_rad: turn_tolerance_deg.to_radians(),
-            fmm_order: 2,
-        };
+        let window_cells = params.window_cells;
+        let params = params.core(self.inner.params().resolution_m as f64);
         let prev = previous.map(|((x, z), failed)| ([x, z], failed));
         let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
         let (map, win) = (&self.inner, &mut self.scratch);
@@ -503,7 +493,7 @@ impl PyGlobalMap {
                 if map.params().feature_dim > 0 { FeatureSource::Map(map) } else { FeatureSource::None };
             plan_step_with(win, src, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
         })?;
-        plan_to_dict(py, out, window_cells, with_grids)
+        Ok(PyPlanOutcome::new(out, window_cells, with_grids))
     }
 
     fn __repr__(&self) -> String {

@@ -4,14 +4,13 @@
 use numpy::{IntoPyArray, Ix2, Ix3, PyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use pyo3::types::PyDict;
-
 use crate::error::ToolError;
 use crate::planning::local::PreviousWaypoint;
-use crate::planning::{self, FmmOptions, PlanParams, SelectParams, SlicParams};
+use crate::planning::{self, FmmOptions};
 use crate::py::arrays::{array, flat};
 use crate::py::mapping::PyLocalWindow;
-use crate::py::outcomes::{plan_to_dict, selection_dict, to_grid};
+use crate::py::outcomes::{to_grid, PyPlanOutcome, PySelection};
+use crate::py::params::PyPlanParams;
 
 /// Geodesic distance in metres from `sources` through `traversible` by the Fast Marching Method.
 ///
@@ -105,24 +104,19 @@ fn frontiers<'py>(
 
 type CandidateTuple = ((usize, usize), f32, usize);
 
-/// Semantic SLIC candidates (eq. semantic_slic_app). `region`: bool (H, W); `value`: float32
-/// (H, W); `features`: float32 (H, W, D) unit vectors or None. Returns `(labels int32 (H, W),
+/// Semantic SLIC candidates (eq. semantic_slic_app) with the `slic_*` and `a_min_cells` settings
+/// of `params`. `region`: bool (H, W); `value`: float32 (H, W); `features`: float32 (H, W, D)
+/// unit vectors or None. Returns `(labels int32 (H, W),
 /// [(cell (row, col), score J, area cells)])`: label = index of the kept 8-connected component,
 /// -1 elsewhere; the cell is the component's cell nearest its centroid. GIL released.
 #[pyfunction]
-#[pyo3(signature = (region, value, features = None, *, step_cells = 20, lambda1 = 20.0, lambda2 = 10.0,
-                    iterations = 4, a_min_cells = 40))]
-#[allow(clippy::too_many_arguments)]
+#[pyo3(signature = (region, value, params, features = None))]
 fn semantic_slic<'py>(
     py: Python<'py>,
     region: &Bound<'py, PyAny>,
     value: &Bound<'py, PyAny>,
+    params: &PyPlanParams,
     features: Option<&Bound<'py, PyAny>>,
-    step_cells: usize,
-    lambda1: f32,
-    lambda2: f32,
-    iterations: usize,
-    a_min_cells: usize,
 ) -> PyResult<(Bound<'py, PyArray2<i32>>, Vec<CandidateTuple>)> {
     let r = array::<bool, Ix2>("region", "bool", region)?;
     let v = array::<f32, Ix2>("value", "float32", value)?;
@@ -152,32 +146,27 @@ fn semantic_slic<'py>(
         None => (Vec::new(), 0),
     };
     let reg = flat(&r);
-    let params = SlicParams { step_cells, lambda1, lambda2, iterations, a_min_cells };
+    let params = params.slic();
     let res = super::detach(py, || planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
     let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
     Ok((to_grid(py, h, w, res.labels), cands))
 }
 
-/// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details).
-/// `candidates`: `[((x, z), score)]` world metres; `previous`: `((x, z), score or None,
-/// reachable, failed)` or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a dict
-/// with `xz`, `index`, `score`, `reason` ("kept_previous" | "best" | "fallback" |
+/// Waypoint selection with hysteresis and loop suppression (Appendix map_planning_details) with
+/// the `d_wp_m`, `d_cyc_*` and `hysteresis_margin` settings of `params`. `candidates`: `[((x, z), score)]` world metres; `previous`: `((x, z), score or None,
+/// reachable, failed)` or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a
+/// `Selection`: `xz`, `index`, `score`, `reason` ("kept_previous" | "best" | "fallback" |
 /// "no_candidate"), `suppressed`, `previous_reached`.
 #[pyfunction]
-#[pyo3(signature = (candidates, agent_xz, previous = None, history = Vec::new(), *, d_wp_m = 0.25,
-                    d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30, hysteresis_margin = 0.05))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
-fn select_waypoint<'py>(
-    py: Python<'py>,
+#[pyo3(signature = (candidates, agent_xz, params, previous = None, history = Vec::new()))]
+#[allow(clippy::type_complexity)]
+fn select_waypoint(
     candidates: Vec<((f64, f64), f64)>,
     agent_xz: (f64, f64),
+    params: &PyPlanParams,
     previous: Option<((f64, f64), Option<f64>, bool, bool)>,
     history: Vec<((f64, f64), (f64, f64))>,
-    d_wp_m: f64,
-    d_cyc_pos_m: f64,
-    d_cyc_wp_m: f64,
-    hysteresis_margin: f64,
-) -> PyResult<Bound<'py, PyDict>> {
+) -> PyResult<PySelection> {
     let c: Vec<([f64; 2], f64)> = candidates.iter().map(|((x, z), s)| ([*x, *z], *s)).collect();
     let h: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
     let prev = previous.map(|((x, z), score, reachable, failed)| PreviousWaypoint {
@@ -186,9 +175,8 @@ fn select_waypoint<'py>(
         reachable,
         failed,
     });
-    let p = SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin };
-    let s = planning::select_waypoint(&c, prev, [agent_xz.0, agent_xz.1], &h, &p)?;
-    selection_dict(py, &s)
+    let p = params.select();
+    Ok(PySelection::new(planning::select_waypoint(&c, prev, [agent_xz.0, agent_xz.1], &h, &p)?))
 }
 
 /// Short-term goal: steepest descent of `distance` (float32 (H, W), +inf outside the region)
@@ -238,65 +226,31 @@ fn discrete_action(
     Ok((a.as_str(), e))
 }
 
-/// One planning step on a `LocalWindow`: safe region, semantic SLIC, waypoint selection, FMM
-/// from the waypoint stopped once the agent's cell is settled, short-term goal, action.
-/// `previous`: `((x, z), failed)` of the last waypoint or None; `history`: `[((agent x, z),
-/// (waypoint x, z))]`. Returns a dict: `region` bool (S, S), `labels` int32 (S, S),
-/// `candidates` [((x, z), score)], `selection` (as select_waypoint), `waypoint_cell`,
-/// `distance_m` float32 (S, S) or None, `waypoint_distance_m` (agent to waypoint, metres, or
-/// None), `fmm_settled`, `goal_cell`, `goal_xz`,
-/// `path_length_m`, `action` ("FORWARD" | "TURN_LEFT" | "TURN_RIGHT" | None),
-/// `heading_error_rad`, `stage_ms` {region, slic, select, fmm, goal}. GIL released.
+/// One planning step on a `LocalWindow` with `params` (`PlanParams`; the cell size is the
+/// window's): safe region, semantic SLIC, waypoint selection, FMM from the waypoint stopped once
+/// the agent's cell is settled, short-term goal, action. `previous`: `((x, z), failed)` of the
+/// last waypoint or None; `history`: `[((agent x, z), (waypoint x, z))]`. Returns a
+/// `PlanOutcome` with its (S, S) grids. GIL released.
 #[pyfunction]
-#[pyo3(signature = (window, agent_xz, yaw_rad, previous = None, history = Vec::new(), *, d_safe_m = 0.25,
-                    snap_radius_m = 0.5, slic_step_cells = 20, slic_lambda1 = 20.0, slic_lambda2 = 10.0,
-                    slic_iterations = 4, a_min_cells = 40, d_wp_m = 0.25, d_cyc_pos_m = 0.50, d_cyc_wp_m = 0.30,
-                    hysteresis_margin = 0.05, horizon_m = 1.0, turn_tolerance_deg = 15.0))]
-#[allow(clippy::too_many_arguments, clippy::type_complexity)]
-fn plan_step<'py>(
-    py: Python<'py>,
+#[pyo3(signature = (window, agent_xz, yaw_rad, params, previous = None, history = Vec::new()))]
+#[allow(clippy::type_complexity)]
+fn plan_step(
+    py: Python<'_>,
     window: &PyLocalWindow,
     agent_xz: (f64, f64),
     yaw_rad: f64,
+    params: &PyPlanParams,
     previous: Option<((f64, f64), bool)>,
     history: Vec<((f64, f64), (f64, f64))>,
-    d_safe_m: f64,
-    snap_radius_m: f64,
-    slic_step_cells: usize,
-    slic_lambda1: f32,
-    slic_lambda2: f32,
-    slic_iterations: usize,
-    a_min_cells: usize,
-    d_wp_m: f64,
-    d_cyc_pos_m: f64,
-    d_cyc_wp_m: f64,
-    hysteresis_margin: f64,
-    horizon_m: f64,
-    turn_tolerance_deg: f64,
-) -> PyResult<Bound<'py, PyDict>> {
-    let params = PlanParams {
-        resolution_m: window.resolution_m,
-        d_safe_m,
-        snap_radius_m,
-        slic: SlicParams {
-            step_cells: slic_step_cells,
-            lambda1: slic_lambda1,
-            lambda2: slic_lambda2,
-            iterations: slic_iterations,
-            a_min_cells,
-        },
-        select: SelectParams { d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin },
-        horizon_m,
-        turn_tolerance_rad: turn_tolerance_deg.to_radians(),
-        fmm_order: 2,
-    };
+) -> PyResult<PyPlanOutcome> {
+    let params = params.core(window.resolution_m);
     let prev = previous.map(|((x, z), failed)| ([x, z], failed));
     let hist: Vec<([f64; 2], [f64; 2])> = history.iter().map(|(a, b)| ([a.0, a.1], [b.0, b.1])).collect();
     let win = &window.inner;
     let out = super::detach(py, || {
         planning::plan_step(win, [agent_xz.0, agent_xz.1], yaw_rad, prev, &hist, &params)
     })?;
-    plan_to_dict(py, out, win.size, true)
+    Ok(PyPlanOutcome::new(out, win.size, true))
 }
 
 /// Registers the planning functions.
