@@ -37,7 +37,7 @@ from langgraph.runtime import Runtime
 from langgraph.types import Command
 
 from graph import tracing
-from graph.context import RunContext
+from graph.context import RunCaches, RunContext
 from graph.state import STATE_KEYS, AgentState
 from graph.topology import REGISTRY, ROUTERS, NodeSpec, Topology, TopologyError, check_topology
 
@@ -76,6 +76,11 @@ class _StateView(dict):  # type: ignore[type-arg]
             self.__missing__(key)
         return super().get(key, default)
 
+    def __contains__(self, key: object) -> bool:
+        if key not in self._spec.reads:
+            self.__missing__(str(key))
+        return super().__contains__(key)
+
 
 def state_digest(thread: str | None, values: Mapping[str, Any]) -> str:
     """What identifies a state a context can be at: the thread and a digest of the state's values."""
@@ -90,7 +95,7 @@ def prepare_context(ctx: RunContext, values: Mapping[str, Any] | None) -> None:
     from graph.nodes.pipeline_state import restore_geometry_state
 
     ctx.step.clear()
-    ctx.caches.clear()
+    ctx.caches = RunCaches()
     ctx.synced = None
     manifest = values.get("map_manifest") if values else None
     restore_map(ctx, ctx.store, manifest)

@@ -1,5 +1,7 @@
 """The runtime context handed to every node (LangGraph ``context_schema``): configuration, the
-environment, perception, the Rust map, the checkpoint store and the tracer.
+environment, perception, the Rust map, the checkpoint store, the tracer, the step values the nodes
+of one subgraph run hand each other (:class:`StepData`) and what the nodes keep between steps
+(:class:`RunCaches`).
 
 Nothing here is checkpointed. Whatever a node needs from the context after a resume is either
 rebuilt deterministically (the map from the state's manifest, images by re-rendering the
@@ -9,7 +11,7 @@ environment at the agent state kept in the graph state) or recomputed.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -18,7 +20,12 @@ from graph.env import NavEnvironment, Observation
 from graph.tracing import Tracer
 
 if TYPE_CHECKING:
-    from graph.nodes.frames import FrameProducts, Perception
+    import rust_tools
+    from graph.instructions.schema import ParsedInstruction
+    from graph.mapstore import _Version as MapVersion
+    from graph.nodes.frames import FrameProducts, Perception, ValueCache
+    from graph.perception.profiles import PerceptionStack
+    from graph.perception.registration import FrameRecord
     from graph.store import BlobStore
 
 
@@ -119,20 +126,69 @@ class StepData:
         self._set("perception", value)
 
 
+class InstructionParser(Protocol):
+    """What ``parse_instruction`` needs of a parser (graph.instructions: rules, LLM, hybrid)."""
+
+    def parse(self, instruction: str) -> ParsedInstruction: ...
+
+
+class StepRecorder(Protocol):
+    """What receives every navigation step when recording (graph.recording.RerunRecorder, the
+    figure capture of evals.figures): the frame, the plan and its local window."""
+
+    def log_step(
+        self,
+        step: int,
+        fp: FrameProducts,
+        plan: dict[str, Any] | None,
+        window: rust_tools.LocalWindow,
+        height_m: float,
+    ) -> None: ...
+
+    def close(self) -> None: ...
+
+
+@dataclass
+class RunCaches:
+    """What nodes keep in memory between steps, never checkpointed: each field is either restored
+    from the state by :func:`graph.builder.prepare_context` (which starts from a fresh one) or
+    recomputed when missing, so a resume behaves like the uninterrupted run."""
+
+    #: the observation the last action returned (``act``, recovery, ``verify_stop``), taken by the
+    #: next step's ``observe`` instead of rendering again
+    next_obs: Observation | None = None
+    #: failed semantic perception calls per (episode, step), for the node's retry budget
+    perceive_attempts: dict[tuple[str, int], int] = field(default_factory=dict)
+    #: the initial scan's relevance score and registered heading per scan heading, for
+    #: ``initial_orientation`` (the same subgraph run)
+    scan_scores: list[float] = field(default_factory=list)
+    scan_headings_rad: list[float] | None = None
+    #: the last stored value cache (its blob hash and decoded content), which the next perception
+    #: event reprojects
+    value_prev: tuple[str, ValueCache] | None = None
+    #: the half-resolution camera the value cache is reprojected with
+    half_camera: rust_tools.PinholeCamera | None = None
+    #: the odometry reference frame the last exported geometry state refers to
+    odometry_ref: FrameRecord | None = None
+    #: the map manifest of the last commit and the stored version of each tile (graph.mapstore)
+    map_manifest: dict[str, str] = field(default_factory=dict)
+    map_versions: dict[str, MapVersion] = field(default_factory=dict)
+
+
 @dataclass
 class RunContext:
     """Everything a node may use besides the state."""
 
     config: AgentConfig
     env: NavEnvironment
-    perception: Any  # graph.perception.profiles.PerceptionStack (Any keeps this module light)
-    world_map: Any  # rust_tools.GlobalMap
+    perception: PerceptionStack
+    world_map: rust_tools.GlobalMap
     tracer: Tracer
     store: BlobStore | None = None  # where map tiles and value caches go (content-addressed)
-    parser: Any = None  # graph.instructions parser with .parse(text) -> ParsedInstruction
-    recorder: Any = None  # graph.recording.RerunRecorder when --rerun is given
+    parser: InstructionParser | None = None  # needed by parse_instruction only
+    recorder: StepRecorder | None = None  # when recording (--rerun, figures)
     step: StepData = field(default_factory=StepData)
-    caches: dict[str, Any] = field(default_factory=dict)
+    caches: RunCaches = field(default_factory=RunCaches)
     #: the thread and state digest this context was left at by the last finished subgraph run
     #: (None while a run is in flight); another value at a run's start makes the builder restore
     #: the map, environment and registration pipeline to the state first (graph.runner.prepare)

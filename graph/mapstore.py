@@ -89,8 +89,8 @@ def commit_map(ctx: RunContext) -> str | None:
     store = ctx.store
     if store is None:
         return None
-    manifest: dict[str, str] = ctx.caches.setdefault("map_manifest", {})
-    versions: dict[str, _Version] = ctx.caches.setdefault("map_versions", {})
+    manifest = ctx.caches.map_manifest
+    versions = ctx.caches.map_versions
     items: list[tuple[str, bytes]] = []
     bases: dict[str, tuple[str, bytes]] = {}
     for (tr, tc), tile_hash, data in ctx.world_map.snapshot_changed():
@@ -110,13 +110,13 @@ def restore_map(ctx: RunContext, store: BlobStore | None, manifest_hash: str | N
     restored tiles are the bases of the next deltas; their chain depth is not known here, so
     each one's next version is stored whole."""
     ctx.world_map, manifest = load_map(ctx.config, store, manifest_hash)
-    ctx.caches["map_manifest"] = manifest
+    ctx.caches.map_manifest = manifest
     versions: dict[str, _Version] = {}
     if store is not None and manifest_hash is not None:
         versions[_MANIFEST_KEY] = _Version(manifest_hash, store.get_blob(manifest_hash), DELTA_CHAIN)
         for (tr, tc), tile_hash, data in ctx.world_map.snapshot_all():
             versions[f"{tr},{tc}"] = _Version(tile_hash, data, DELTA_CHAIN)
-    ctx.caches["map_versions"] = versions
+    ctx.caches.map_versions = versions
 
 
 def load_map(

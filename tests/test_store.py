@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import zstandard
 
+from graph.context import RunCaches
 from graph.store import CheckpointStore, StoreError, blob_hash
 
 
@@ -115,7 +116,9 @@ def test_commit_map_writes_changed_tiles_and_the_manifest_once(tmp_path: Path) -
 
     with CheckpointStore(tmp_path / "m.db") as store:
         # a context holder with the three things commit_map uses (store, caches, world map)
-        ctx = SimpleNamespace(store=store, caches={}, world_map=new_map(AgentConfig()), config=AgentConfig())
+        ctx = SimpleNamespace(
+            store=store, caches=RunCaches(), world_map=new_map(AgentConfig()), config=AgentConfig()
+        )
         rng = np.random.default_rng(1)
         pts = rng.uniform(-4, 4, (3000, 3)).astype(np.float32)
         pts[:, 1] = 0.0
@@ -191,7 +194,9 @@ def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: P
 
     rng = np.random.default_rng(5)
     with CheckpointStore(tmp_path / "m.db") as store:
-        ctx = SimpleNamespace(store=store, caches={}, world_map=new_map(AgentConfig()), config=AgentConfig())
+        ctx = SimpleNamespace(
+            store=store, caches=RunCaches(), world_map=new_map(AgentConfig()), config=AgentConfig()
+        )
         steps: list[tuple[str, list[str]]] = []
         for i in range(DELTA_CHAIN + 6):  # past one chain, so a tile is stored whole again
             pts = rng.uniform(-1.5, 1.5, (400, 3)).astype(np.float32)

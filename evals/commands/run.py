@@ -143,8 +143,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         text = ep.instruction.instruction_text
         try:
-            if spec.parser == "rules":  # an empty or garbage instruction fails here, before any checkpoint
-                runner.ctx.parser.parse(text)
+            parser = runner.ctx.parser
+            if spec.parser == "rules" and parser is not None:
+                # an empty or garbage instruction fails here, before any checkpoint
+                parser.parse(text)
             out = runner.start(
                 args.thread, str(ep.episode_id), text, int(ep.episode_id), {"spec": spec.to_json()}
             )

@@ -29,6 +29,8 @@ from graph.state import AgentState
 from graph.value import ValueFrame, fuse_evidence, observation_confidence, temporal_update
 
 F32 = NDArray[np.float32]
+#: a stored value cache decoded: (value frame, depth, T_cam_to_world)
+ValueCache = tuple[ValueFrame, F32, rust_tools.Sim3]
 
 
 @dataclass
@@ -306,13 +308,13 @@ def _previous_value(ctx: RunContext, state: AgentState) -> tuple[ValueFrame, F32
     digest = state["perception_cache"].get("value_blob")
     if not digest or state["perception_cache"].get("active_index") != state["active_index"]:
         return None
-    cached = ctx.caches.get("value_prev")
+    cached = ctx.caches.value_prev
     if cached is not None and cached[0] == digest:
-        return cached[1]  # type: ignore[no-any-return]
+        return cached[1]
     if ctx.store is None:
         return None
     out = decode_value_cache(ctx.store.get_blob(digest))
-    ctx.caches["value_prev"] = (digest, out)
+    ctx.caches.value_prev = (digest, out)
     return out
 
 
@@ -470,7 +472,7 @@ def _store_value(ctx: RunContext, value: ValueFrame, fp: FrameProducts) -> str |
         return None
     data = _encode_value_cache(value, fp.frame.depth, fp.T_cam_to_world)
     digest = ctx.store.put_blob(data)
-    ctx.caches["value_prev"] = (digest, decode_value_cache(data))
+    ctx.caches.value_prev = (digest, decode_value_cache(data))
     return digest
 
 
@@ -488,10 +490,10 @@ def _temporal(
     pv, pdepth, pT = prev
     s = VALUE_CACHE_SCALE
     h, w = current.value.shape
-    cam = ctx.caches.get("half_camera")
+    cam = ctx.caches.half_camera
     if cam is None:
         cam = rust_tools.PinholeCamera(ctx.config.camera.hfov_deg, w // s, h // s)
-        ctx.caches["half_camera"] = cam
+        ctx.caches.half_camera = cam
     T_rel = rust_tools.relative_camera_pose(pT, fp.T_cam_to_world)
     cur_depth = np.where(fp.frame.valid, fp.frame.depth, np.nan)[::s, ::s].astype(np.float32)
     src_depth = np.where(pdepth > 0, pdepth, np.nan).astype(np.float32)

@@ -54,6 +54,8 @@ MAX_EXTRA_HEADINGS = 12
 def parse_instruction(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Decomposes the instruction into sub-instructions with constraints (§Instruction Decomposition)."""
     ctx = runtime.context
+    if ctx.parser is None:
+        raise RuntimeError("parse_instruction needs an instruction parser in the run context")
     try:
         parsed = tracing.call("instructions.parse", ctx.parser.parse, state["instruction"])
     except InstructionError as exc:
@@ -173,14 +175,14 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
     vocab = state["vocabulary"][0] if state["vocabulary"] else {}
     scores: list[float] = []
     headings = _scan_headings(ctx, frames[:n])
-    ctx.caches["scan_headings_rad"] = headings
+    ctx.caches.scan_headings_rad = headings
     for i, f in enumerate(frames[:n]):
         _metric_scan_frame(ctx, f, float(s0), None if headings is None else headings[i])
         fuse(ctx, f, None, None)
         if vocab:
             p, _ = perceive_or_none(ctx, state, f, vocab)
             scores.append(0.0 if p is None else p.relevance_score)
-    ctx.caches["scan_scores"] = scores
+    ctx.caches.scan_scores = scores
     # back to the start heading (n turns make a full circle)
     for _ in range((n - turns % n) % n):
         tracing.call("env.act", ctx.env.act, TURN_RIGHT, scan=True)
@@ -223,7 +225,7 @@ def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict
     if state["signal"] is not None:  # the scan already ended this run
         return {}
     first = active_sub(state)
-    scores: list[float] = list(ctx.caches.get("scan_scores", []))
+    scores: list[float] = list(ctx.caches.scan_scores)
     wants_turn = first is not None and any(isinstance(c, TurnConstraint) for c in first.constraints)
     k = 0
     if scores and not wants_turn and max(scores) > 0:
@@ -235,7 +237,7 @@ def initial_orientation(state: AgentState, runtime: Runtime[RunContext]) -> dict
     # the first frame of navigation becomes the registration reference in metres
     pipe = ctx.perception.geometry
     yaw = -turns * math.radians(ctx.config.actions.turn_deg)
-    headings = ctx.caches.get("scan_headings_rad")
+    headings = ctx.caches.scan_headings_rad
     if headings and k < len(headings):
         yaw = float(headings[k])  # the registered heading the scan map was fused with
     T0 = yaw_rotation_sim3(yaw, [0.0, ctx.config.camera.height_m, 0.0])

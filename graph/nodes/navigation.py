@@ -64,7 +64,8 @@ ACTIONS = {"FORWARD": FORWARD, "TURN_LEFT": TURN_LEFT, "TURN_RIGHT": TURN_RIGHT}
 def observe(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """The observation at the current agent state (the one the last action returned, or re-rendered)."""
     ctx = runtime.context
-    obs = ctx.caches.pop("next_obs", None)
+    obs = ctx.caches.next_obs
+    ctx.caches.next_obs = None
     ctx.step.obs = obs if obs is not None else tracing.call("env.observe", ctx.env.observe)
     return {}
 
@@ -86,7 +87,7 @@ def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, 
 
 @node(
     "geometry",
-    reads={"frame_index", "pose_history", "T_body_to_world", "geometry_state", "env_state"},
+    reads={"frame_index", "pose_history", "geometry_state", "env_state"},
     writes={"T_body_to_world", "frame_index", "pose_history", "geometry_state"},
     takes={"obs"},
     gives={"frame"},
@@ -250,7 +251,7 @@ def perceive_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     except Exception as exc:
         # a failing semantic backend: retried by the node's RetryPolicy, then a clean failure
         # (this step goes on without semantic evidence; the cache stays due, so the next step tries again)
-        attempts = ctx.caches.setdefault("perceive_attempts", {})
+        attempts = ctx.caches.perceive_attempts
         key = (state["episode_id"], state["step"])
         attempts[key] = attempts.get(key, 0) + 1
         if attempts[key] < BACKEND_ATTEMPTS:
@@ -505,7 +506,6 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
         "step",
         "action_history",
         "pose_history",
-        "vocabulary",
     },
     takes={"perception"},
     writes={
@@ -760,7 +760,6 @@ def uninformative(out: dict[str, Any], cfg: Any) -> bool:
         "action_history",
         "pose_history",
         "watch",
-        "vocabulary",
     },
     writes={
         "waypoint",
@@ -873,7 +872,7 @@ def act(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     if action is None or action == STOP:
         return {}
     obs = execute(ctx, int(action))
-    ctx.caches["next_obs"] = obs
+    ctx.caches.next_obs = obs
     return {
         # the commanded motion awaiting the next frame's registration survives a resume
         "geometry_state": {**state["geometry_state"], "pending_actions": pending_commands(ctx)},

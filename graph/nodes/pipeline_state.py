@@ -34,9 +34,9 @@ def export_geometry_state(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         "ref_env_state": prev.get("ref_env_state"),
         "ref_frame_index": prev.get("ref_frame_index"),
     }
-    if ref is not None and ref is not ctx.caches.get("odometry_ref"):
+    if ref is not None and ref is not ctx.caches.odometry_ref:
         # this frame became the reference: it was observed at the current agent state
-        ctx.caches["odometry_ref"] = ref
+        ctx.caches.odometry_ref = ref
         out["ref_env_state"] = state["env_state"] or ctx.env.get_agent_state()
         out["ref_frame_index"] = state["frame_index"]
     return out
@@ -72,4 +72,4 @@ def restore_geometry_state(ctx: RunContext, state: AgentState) -> None:
         return
     desc = pipe.descriptor.describe(obs.rgb) if pipe.descriptor is not None else None
     odo._ref = FrameRecord(obs.rgb, geo, desc, float(g["working_scale"]))
-    ctx.caches["odometry_ref"] = odo._ref
+    ctx.caches.odometry_ref = odo._ref

@@ -163,7 +163,7 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         st.update(_close_loop(ctx, st, [fp for fp, _ in seen], T_before))
     for fp, p in seen:
         fuse(ctx, fp, None if p is None else p.value.value, None if p is None else p.value.confidence)
-    ctx.caches["next_obs"] = ctx.step.peek("obs")
+    ctx.caches.next_obs = ctx.step.peek("obs")
     return st
 
 

@@ -21,7 +21,7 @@ from graph.topology import node
 
 @node(
     "refine_target",
-    reads={"targets", "sub_instructions", "T_body_to_world", "outcome", "active_index", "step", "came_from"},
+    reads={"sub_instructions", "outcome", "active_index", "step", "came_from"},
     writes={"outcome"},
 )
 def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -44,7 +44,6 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
     reads={
         "outcome",
         "step",
-        "action_history",
         "T_body_to_world",
         "sub_instructions",
         "targets",

@@ -58,7 +58,7 @@ def verify_stop(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, An
     if ctx.perception.detect(obs, phrases[-1:]):
         return {"signal": "confirmed"}
     seen = execute(ctx, TURN_LEFT)
-    ctx.caches["next_obs"] = seen
+    ctx.caches.next_obs = seen
     last = str(len(state["sub_instructions"]) - 1)
     return {
         "signal": "rejected",
