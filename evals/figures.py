@@ -196,7 +196,7 @@ class NaviCapture:
     # ---- capture -------------------------------------------------------------------------------
     def _capture_unplanned(self, fp: Any) -> NaviStep:
         from graph.nodes.common import body_from_camera, sim3_to_state
-        from graph.nodes.navigation import plan
+        from graph.nodes.decision import plan
 
         ctx = self.runner.ctx
         pose = sim3_to_state(body_from_camera(fp.T_cam_to_world, ctx.config.camera.height_m))

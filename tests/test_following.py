@@ -32,7 +32,8 @@ from graph.instructions import (
     SubInstruction,
 )
 from graph.mapstore import new_map
-from graph.nodes.navigation import advance_constraints, final_decision
+from graph.nodes.decision import advance_constraints
+from graph.nodes.navigation import final_decision
 from graph.state import initial_state
 
 CFG = AgentConfig()

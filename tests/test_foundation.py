@@ -171,6 +171,17 @@ def test_world_reads_only_the_episode_format_of_datasets() -> None:
     assert "evals.world.house" in edges["evals.datasets.generate"]  # the graph is read at all
 
 
+def test_subgraphs_share_the_step_stages_through_decision() -> None:
+    """The recovery panorama and the initial scan use the decision step's stages from
+    graph.nodes.decision, not from the navigation subgraph's module; the stages know no subgraph."""
+    edges = import_graph()
+    assert "graph.nodes.decision" in edges["graph.nodes.recovery"]
+    assert "graph.nodes.decision" in edges["graph.nodes.navigation"]
+    subgraphs = {"graph.nodes.navigation", "graph.nodes.recovery"}
+    for mod in ("graph.nodes.recovery", "graph.nodes.initialization", "graph.nodes.decision"):
+        assert edges[mod] & (subgraphs - {mod}) == set()
+
+
 def test_rust_bindings_have_no_circles() -> None:
     """The binding modules of rust_tools/src/py use each other one way: ``arrays`` (every numpy
     argument reader) and ``outcomes`` (result dicts) at the bottom, ``planning`` may take a

@@ -23,7 +23,6 @@ from graph import tracing
 from graph.context import RunContext
 from graph.env import TURN_LEFT
 from graph.nodes.common import (
-    active_sub,
     body_from_camera,
     commit,
     execute,
@@ -31,14 +30,8 @@ from graph.nodes.common import (
     pose_xz_yaw,
     sim3_to_state,
 )
-from graph.nodes.frames import FrameProducts, fuse, perceive_or_none
-from graph.nodes.navigation import (
-    advance_constraints,
-    geometry_update,
-    perception_vocabulary,
-    plan,
-    step_evidence,
-)
+from graph.nodes.decision import plan, process_frame
+from graph.nodes.frames import FrameProducts, fuse
 from graph.nodes.pipeline_state import export_geometry_state
 from graph.state import AgentState, bounded
 from graph.topology import node
@@ -134,30 +127,9 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         st["env_state"] = ctx.env.get_agent_state()
         st["step"] += 1
         st["action_history"] = bounded(st["action_history"], TURN_LEFT)
-        fp, upd = geometry_update(ctx, st)  # type: ignore[arg-type]
-        st.update(upd)
-        p = None
-        sub = active_sub(cast(AgentState, st))
-        if fp.usable and sub is not None:
-            tracker = st["constraint_states"][-1] if st["constraint_states"] else None
-            vocab = perception_vocabulary(cast(AgentState, st), sub, tracker)
-            p, digest = perceive_or_none(ctx, cast(AgentState, st), fp, vocab)
-        if p is not None:
-            x, z, yaw = pose_xz_yaw(st["T_body_to_world"])
-            st["perception_cache"] = {
-                "active_index": st["active_index"],
-                "x": x,
-                "z": z,
-                "yaw_rad": yaw,
-                "acc_turn_rad": 0.0,
-                "reason": "recovery",
-                "step": st["step"],
-                "value_blob": digest,
-            }
-        if sub is not None:
-            # a look-around: its turns are not the instruction's (graph.constraints)
-            ev = step_evidence(ctx, cast(AgentState, st), p, scanning=True)
-            st.update(advance_constraints(ctx, cast(AgentState, st), ev))
+        done = process_frame(ctx, cast(AgentState, st), reason="recovery", scanning=True)
+        st.update(done.update)
+        fp, p = done.frame, done.perception
         seen.append((fp, p))
     if ctx.perception.uses_odometry:
         st.update(_close_loop(ctx, st, [fp for fp, _ in seen], T_before))

@@ -67,6 +67,21 @@ class FrameGeometry:
         )
 
 
+@dataclass(frozen=True)
+class PipelineResume:
+    """The pipeline's resumable state (:meth:`GeometryPipeline.resume_state`); the variances are
+    None in states written before they were kept."""
+
+    s0: float | None
+    working_scale: float | None
+    scan_done: bool
+    T_cam_to_world: rust_tools.Sim3
+    T_ref_to_world: rust_tools.Sim3
+    failures: int
+    log_scale_var: float | None
+    ref_log_scale_var: float | None
+
+
 class GeometryPipeline:
     """Geometry backend + (for scale-free backends) ground-plane scale and Sim(3) odometry."""
 
@@ -289,6 +304,54 @@ class GeometryPipeline:
         C = T_new @ T_old.inverse()
         odo.T_cam_to_world = C @ odo.T_cam_to_world
         odo._T_ref_to_world = C @ odo._T_ref_to_world
+
+    # ---- exact resume (graph/nodes/pipeline_state.py keeps this in the graph state) ----
+
+    def resume_state(self) -> PipelineResume:
+        """What a resumed run needs to continue exactly where this pipeline is (the reference
+        frame aside: an image, re-rendered by the caller, see :meth:`restore_reference`)."""
+        odo = self.odometry
+        return PipelineResume(
+            s0=self.s0,
+            working_scale=self._working_scale,
+            scan_done=bool(self.scan_done),
+            T_cam_to_world=odo.T_cam_to_world,
+            T_ref_to_world=odo._T_ref_to_world,
+            failures=int(odo._failures),
+            log_scale_var=float(odo.log_scale_var),
+            ref_log_scale_var=float(odo._ref_log_scale_var),
+        )
+
+    def restore(self, r: PipelineResume, pending_actions: list[tuple[int, bool]]) -> None:
+        """Puts the pipeline where :meth:`resume_state` was taken, without a reference frame."""
+        self.s0 = r.s0
+        self._working_scale = r.working_scale
+        self.scan_done = r.scan_done
+        odo = self.odometry
+        odo.T_cam_to_world = r.T_cam_to_world
+        odo._T_ref_to_world = r.T_ref_to_world
+        odo._failures = r.failures
+        if r.log_scale_var is not None and r.ref_log_scale_var is not None:
+            odo.log_scale_var = r.log_scale_var
+            odo._ref_log_scale_var = r.ref_log_scale_var
+        odo._ref = None
+        self.pending_actions = list(pending_actions)
+
+    @property
+    def reference(self) -> FrameRecord | None:
+        """The odometry's reference frame (the last one that registered)."""
+        return self.odometry._ref
+
+    def restore_reference(self, obs: Observation, frame_index: int) -> FrameRecord | None:
+        """Rebuilds the reference frame from its re-rendered observation (rendering and the
+        emulated depth are deterministic); None for a metric frame, which is no reference."""
+        geo = self.geometry.reconstruct(obs, frame_index)
+        if geo.metric:
+            return None
+        desc = self.descriptor.describe(obs.rgb) if self.descriptor is not None else None
+        assert self._working_scale is not None, "a scale-free reference frame has a working scale"
+        self.odometry._ref = FrameRecord(obs.rgb, geo, desc, float(self._working_scale))
+        return self.odometry._ref
 
     def _metric(self, geo: GeometryResult, frame_index: int) -> FrameGeometry:
         if geo.T_cam_to_world is None:

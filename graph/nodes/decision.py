@@ -1,0 +1,431 @@
+"""The stages of one decision step, shared by the navigation nodes, the initial scan and the
+recovery panorama (graph/README.md §3): the frame's geometry with the pose and histories it
+updates, what one perception event is asked, the evidence of a step and the constraint trackers'
+advance, and the plan on the map. :func:`process_frame` runs one frame through the geometry,
+perception and tracking stages (the recovery panorama's loop); the navigation subgraph runs the
+same stages as nodes of their own (``geometry``, ``perceive``, ``track_constraints``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, cast
+
+from graph import following, tracing
+from graph.constraints import (
+    StepEvidence,
+    detector_phrase,
+    is_landmark,
+    object_targets,
+    qualifier_phrase,
+    qualifier_targets,
+    reset_objects,
+    start_sub_instruction,
+    sub_complete,
+    target_position,
+    update_regions,
+    update_sub_instruction,
+    waive_turns,
+)
+from graph.context import RunContext
+from graph.instructions.schema import LocationConstraint, ObjectConstraint, SubInstruction
+from graph.nodes.common import active_sub, body_from_camera, pose_xz_yaw, sim3_to_state
+from graph.nodes.frames import FrameProducts, Perception, perceive_or_none, reconstruct
+from graph.nodes.pipeline_state import export_geometry_state
+from graph.state import AgentState, bounded
+
+
+def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, dict[str, Any]]:
+    """Reconstructs the step's frame and returns it with the pose/histories update."""
+    fp = reconstruct(ctx, state, ctx.step.obs, state["frame_index"])
+    ctx.step.frame = fp
+    T_body = body_from_camera(fp.T_cam_to_world, ctx.config.camera.height_m)
+    pose = sim3_to_state(T_body)
+    x, z, yaw = pose_xz_yaw(pose)
+    return fp, {
+        "T_body_to_world": pose,
+        "frame_index": state["frame_index"] + 1,
+        "pose_history": bounded(state["pose_history"], [x, z, yaw]),
+        "geometry_state": export_geometry_state(ctx, state),
+    }
+
+
+def _evidence_base(state: AgentState) -> tuple[float, float, float]:
+    return pose_xz_yaw(state["T_body_to_world"])
+
+
+def _next_query(state: AgentState, i: int) -> dict[str, Any] | None:
+    """The value query of the first sub-instruction after ``i`` that names a landmark."""
+    for j in range(i + 1, len(state["vocabulary"])):
+        sub = SubInstruction.model_validate(state["sub_instructions"][j])
+        if any(is_landmark(c) for c in sub.constraints):
+            return dict(state["vocabulary"][j])
+    return None
+
+
+def value_vocabulary(
+    state: AgentState, sub: SubInstruction, tracker: dict[str, Any] | None
+) -> dict[str, Any]:
+    """The active sub-instruction's vocabulary, with the value query of the next one that names a
+    landmark when this one names none ("walk to the right") or once only passages remain that are
+    under way: traversals whose region was entered and objects to pass that were approached. A
+    traversal is completed by leaving the region, a pass by moving on, and the way on that matters
+    is the one towards what comes next."""
+    i = state["active_index"]
+    vocab: dict[str, Any] = state["vocabulary"][i]
+    nxt = _next_query(state, i)
+    if nxt is None:
+        return vocab
+    if not any(is_landmark(c) for c in sub.constraints):
+        return {**vocab, "query": nxt["query"], "invert": nxt.get("invert", False)}
+    if tracker is None:
+        return vocab
+    open_constraints = [
+        c for c, ok in zip(sub.constraints, tracker["satisfied"], strict=False) if not ok and is_landmark(c)
+    ]
+    if not open_constraints:
+        return vocab
+    regions, objects = tracker["regions"], tracker["objects"]
+    for c in open_constraints:
+        if isinstance(c, LocationConstraint) and c.mode == "traverse":
+            if not regions.get(c.region, {}).get("entered"):
+                return vocab
+        elif isinstance(c, ObjectConstraint) and c.relation in ("pass", "approach_then_move_away"):
+            if not objects.get(c.phrase.text, {}).get("approached"):
+                return vocab
+        else:
+            return vocab
+    return {**vocab, "query": nxt["query"], "invert": nxt.get("invert", False)}
+
+
+def _entities(sub: SubInstruction) -> tuple[list[str], list[str], list[str]]:
+    """The object prompts, region names and qualifier region names perception is asked about."""
+    objects: list[str] = []
+    regions: list[str] = []
+    qual_regions: list[str] = []
+    for c in sub.constraints:
+        if isinstance(c, ObjectConstraint):
+            objects.append(detector_phrase(c))
+        elif isinstance(c, LocationConstraint):
+            regions.append(c.region)
+        else:
+            continue
+        for q in c.qualifiers:
+            if q.region:
+                regions.append(q.head)
+                qual_regions.append(q.head)
+            else:
+                objects.append(qualifier_phrase(q))
+    return objects, regions, qual_regions
+
+
+def perception_vocabulary(
+    state: AgentState, sub: SubInstruction, tracker: dict[str, Any] | None
+) -> dict[str, Any]:
+    """What one perception event is asked: the value query of :func:`value_vocabulary`; the objects
+    and regions of the active sub-instruction, of the ones watched ahead (graph.following) and of
+    their qualifiers; and the regions whose share of each detected instance is measured
+    (``in_region``: "the plant in the kitchen")."""
+    vocab = dict(value_vocabulary(state, sub, tracker))
+    subs = [sub] + [SubInstruction.model_validate(state["sub_instructions"][int(j)]) for j in state["watch"]]
+    objects: list[str] = []
+    regions: list[str] = []
+    qual: list[str] = []
+    for s_ in subs:
+        o, r, q = _entities(s_)
+        objects += o
+        regions += r
+        qual += q
+    vocab["objects"] = list(dict.fromkeys(objects))
+    vocab["regions"] = list(dict.fromkeys(regions))
+    vocab["qualifier_regions"] = list(dict.fromkeys(qual))
+    return vocab
+
+
+def _subs(state: AgentState) -> list[SubInstruction]:
+    return [SubInstruction.model_validate(raw) for raw in state["sub_instructions"]]
+
+
+def step_evidence(ctx: RunContext, state: AgentState, p: Any, *, scanning: bool = False) -> StepEvidence:
+    """The step's evidence for the trackers: the pose, this event's sightings and region answers (if
+    perception ran), what earlier events localised, and the view cone a miss is judged in."""
+    x, z, yaw = _evidence_base(state)
+    known: dict[str, tuple[float, float]] = {}
+    subs = state["sub_instructions"]
+    trackers = [(state["active_index"], state["constraint_states"][-1])] if state["constraint_states"] else []
+    trackers += [(int(j), t) for j, t in state["watch"].items()]
+    for i, t in trackers:
+        if not 0 <= i < len(subs):
+            continue
+        sub = SubInstruction.model_validate(subs[i])
+        for k, tgt in object_targets(sub, t, ctx.config.perception):
+            c = sub.constraints[k]
+            assert isinstance(c, ObjectConstraint)
+            known.setdefault(detector_phrase(c), tgt)
+        for phrase, tgt in qualifier_targets(t, ctx.config.perception).items():
+            known.setdefault(phrase, tgt)
+    return StepEvidence(
+        x,
+        z,
+        yaw,
+        perceived=p is not None,
+        objects={} if p is None else p.objects,
+        regions={} if p is None else p.regions,
+        known=known,
+        view_half_angle_rad=math.radians(ctx.config.camera.hfov_deg) / 2.0,
+        view_range_m=ctx.config.perception.value_max_range_m,
+        scanning=scanning,
+        query_evidence=0.0 if p is None else float(p.query_evidence),
+        region_seen={} if p is None or p.region_seen is None else dict(p.region_seen),
+    )
+
+
+def _activate(
+    sub: SubInstruction, ev: StepEvidence, regions: dict[str, dict[str, Any]], watched: dict[str, Any] | None
+) -> dict[str, Any]:
+    """A fresh tracker for a sub-instruction becoming active; what was seen of its landmarks while
+    it was watched (object support and estimates, region entries) carries over."""
+    tracker = start_sub_instruction(sub, ev, regions)
+    if watched is not None:
+        tracker["objects"] = {k: dict(v) for k, v in watched["objects"].items()}
+        for k, v in watched["regions"].items():
+            if k in tracker["regions"]:
+                tracker["regions"][k] = {
+                    **tracker["regions"][k],
+                    **{
+                        key: bool(tracker["regions"][k].get(key)) or bool(v.get(key))
+                        for key in ("entered", "exited", "left_after_entry", "with_seen")
+                    },
+                }
+                if v.get("seen_xz") is not None:
+                    tracker["regions"][k]["seen_xz"] = v["seen_xz"]
+    return tracker
+
+
+def _target_distance(
+    sub: SubInstruction, tracker: dict[str, Any], ev: StepEvidence, ctx: RunContext
+) -> float | None:
+    targets = object_targets(sub, tracker, ctx.config.perception)
+    open_ = [t for i, t in targets if not tracker["satisfied"][i]]
+    if not open_:
+        return None
+    tx, tz = open_[0]
+    return math.hypot(ev.x - tx, ev.z - tz)
+
+
+def _ended(active: int, reached: int) -> dict[int, following.Outcome]:
+    """The sub-instructions from ``active`` up to a later ``reached`` one: all overtaken but it."""
+    out: dict[int, following.Outcome] = {k: "overtaken" for k in range(active, reached)}
+    out[reached] = "done"
+    return out
+
+
+def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) -> dict[str, Any]:
+    """Folds evidence into the active tracker and the watched ones; ends the active sub-instruction
+    when it is complete, overtaken by a later landmark or the destination, or stalled
+    (graph.following); re-grounds it when it stalls for the first time."""
+    sub = active_sub(state)
+    if sub is None:
+        return {}
+    cfg, fcfg = ctx.config.perception, ctx.config.following
+    turn_deg = ctx.config.actions.turn_deg
+    subs = _subs(state)
+    n, i, step = len(subs), state["active_index"], state["step"]
+    trackers = [dict(t) for t in state["constraint_states"]]
+    regions = {k: dict(v) for k, v in state["region_states"].items()}
+    watch = {k: dict(v) for k, v in state["watch"].items()}
+    tracker = trackers[-1]
+    transitions = update_regions(regions, ev, cfg)
+    done = update_sub_instruction(sub, tracker, regions, ev, cfg, turn_deg, transitions)
+    for key, t in watch.items():
+        update_sub_instruction(subs[int(key)], t, regions, ev, cfg, turn_deg, transitions)
+    update: dict[str, Any] = {"constraint_states": trackers, "region_states": regions, "watch": watch}
+    if (
+        not done
+        and following.spinning(
+            list(state["action_history"]),
+            list(state["pose_history"]),
+            fcfg,
+            ctx.config.failure.min_translation_m,
+        )
+        and waive_turns(sub, tracker)
+    ):
+        tracker["turns_waived_step"] = step
+        done = sub_complete(sub, tracker, cfg)
+    if tracker.get("evidence_step") is None and (
+        (ev.perceived and ev.query_evidence >= fcfg.evidence_min)
+        or object_targets(sub, tracker, cfg)
+        or any(r.get("seen_xz") is not None for r in tracker["regions"].values())
+    ):
+        tracker["evidence_step"] = step  # what the value query names has been in view
+    following.note_progress(tracker, step, _target_distance(sub, tracker, ev, ctx), fcfg)
+    tgt = target_position(sub, tracker)
+    targets = dict(state["targets"])
+    if tgt is not None:
+        targets[str(i)] = [tgt[0], tgt[1]]
+    dest = following.destination_index(subs)
+    nxt: int | None = None  # the sub-instruction that becomes active
+    ended: dict[int, following.Outcome] = {}
+    by_index = {i: tracker} | {int(k): t for k, t in watch.items()}
+    for key, t in watch.items():
+        if not following.left_behind(subs, i, int(key), by_index, regions):
+            following.forget_entries(subs[int(key)], t)  # seen from a room the route leaves first: no entry
+    if done:
+        nxt, ended = i + 1, {i: "done"}
+    elif (
+        dest is not None
+        and str(dest) in watch
+        and following.arrival_met(subs[dest], watch[str(dest)], True)
+        and following.verified(subs[dest], watch[str(dest)])
+        and following.route_ok(subs, dest, by_index, regions)
+        and following.left_behind(subs, i, dest, by_index, regions)
+    ):
+        nxt = dest + 1
+        ended = _ended(i, dest)
+    else:
+        for j in sorted((int(k) for k in watch), reverse=True):
+            if (
+                j != dest
+                and following.arrival_met(subs[j], watch[str(j)], False)
+                and following.left_behind(subs, i, j, by_index, regions)
+            ):
+                nxt = j + 1
+                ended = _ended(i, j)
+                break
+    if nxt is None:
+        action = following.stall_action(tracker, step, i == dest, fcfg)
+        if action == "skip":
+            nxt, ended = i + 1, {i: "stalled"}
+        elif action == "reground":
+            reset_objects(tracker)
+            tracker["regrounded"] = step
+            tracker["progress_step"] = step
+            tracker["evidence_step"] = None
+            targets.pop(str(i), None)
+            update["perception_cache"] = {**state["perception_cache"], "force": True}
+            update["commitment"] = None
+    update["targets"] = targets
+    if nxt is None:
+        return update
+    # the ended sub-instructions, in order: the active one, then the watched ones it skipped
+    following.end_tracker(tracker, ended[i], step)
+    for k in range(i + 1, nxt):
+        t = watch.get(str(k)) or _activate(subs[k], ev, regions, None)
+        following.end_tracker(t, ended.get(k, "overtaken"), step)
+        trackers.append(t)
+        tk = target_position(subs[k], t)
+        if tk is not None:
+            targets[str(k)] = [tk[0], tk[1]]
+    update["active_index"] = nxt
+    update["waypoint"] = None
+    update["waypoint_progress"] = []
+    update["commitment"] = None
+    update["perception_cache"] = {**state["perception_cache"], "force": True}
+    tracing.call(
+        "rust_tools.GlobalMap.attenuate_semantics",
+        ctx.world_map.attenuate_semantics,
+        ctx.config.mapping.semantic_attenuation,
+    )
+    new_watch: dict[str, dict[str, Any]] = {}
+    if nxt < n:
+        trackers.append(_activate(subs[nxt], ev, regions, watch.get(str(nxt))))
+        for j in following.watched_indices(subs, nxt, dest, fcfg.lookahead):
+            new_watch[str(j)] = watch.get(str(j)) or start_sub_instruction(subs[j], ev, regions)
+    update["watch"] = new_watch
+    return update
+
+
+#: hysteresis margin that keeps a committed goal as the waypoint whatever the candidates score
+KEEP_MARGIN = 1e9
+
+
+def plan(
+    ctx: RunContext, state: AgentState, goal_override: list[float] | None = None, keep: bool = False
+) -> dict[str, Any]:
+    """Safe region, semantic SLIC, waypoint selection, FMM and the discrete action, straight on the
+    map (``GlobalMap.plan``: no copy of the local window; its grids only when recording).
+    ``goal_override`` is the previous waypoint the selection weighs; with ``keep`` it stays the
+    waypoint while it is reachable and not reached (a committed goal: graph.explore)."""
+    m = ctx.config.mapping
+    x, z, yaw = _evidence_base(state)
+    wp = goal_override or state.get("waypoint")
+    previous = None if wp is None else ((wp[0], wp[1]), False)
+    history = [((h[0], h[1]), (h[2], h[3])) for h in state["waypoint_history"]]
+    settings = m.plan_settings()
+    if keep:
+        settings["hysteresis_margin"] = KEEP_MARGIN
+
+    def call(d_safe_m: float) -> dict[str, Any]:
+        out: dict[str, Any] = tracing.call(
+            "rust_tools.GlobalMap.plan",
+            ctx.world_map.plan,
+            (x, z),
+            yaw,
+            previous,
+            history,
+            **{**settings, "d_safe_m": d_safe_m},
+            with_grids=ctx.recorder is not None,
+        )
+        return out
+
+    out = call(m.d_safe_m)
+    tight = min(m.d_safe_m, ctx.config.actions.agent_radius_m)
+    if out["selection"]["xz"] is None and int(out["region_area"]) < m.a_min_cells and tight < m.d_safe_m:
+        # squeezed between obstacles (a start pose against a wall): the d_safe margin leaves the
+        # agent a pocket smaller than one SLIC component; plan once more with the agent's own
+        # radius as the margin, which still keeps the agent clear of what is mapped
+        out = call(tight)
+    return out
+
+
+def perception_record(state: AgentState, reason: str | None, digest: str | None) -> dict[str, Any]:
+    """The ``perception_cache`` after a perception event at the state's pose: where and why it
+    ran, and the value cache it stored (the next event reprojects it)."""
+    x, z, yaw = _evidence_base(state)
+    return {
+        "active_index": state["active_index"],
+        "x": x,
+        "z": z,
+        "yaw_rad": yaw,
+        "acc_turn_rad": 0.0,
+        "reason": reason,
+        "step": state["step"],
+        "value_blob": digest,
+    }
+
+
+def track(
+    ctx: RunContext, state: AgentState, p: Perception | None, *, scanning: bool = False
+) -> dict[str, Any]:
+    """The tracking stage: the step's evidence folded into the constraint trackers."""
+    return advance_constraints(ctx, state, step_evidence(ctx, state, p, scanning=scanning))
+
+
+@dataclass
+class FrameStep:
+    """One frame through :func:`process_frame`: its products, its perception event (None when
+    none ran or the backend failed) and the state update of the three stages."""
+
+    frame: FrameProducts
+    perception: Perception | None
+    update: dict[str, Any]
+
+
+def process_frame(ctx: RunContext, state: AgentState, *, reason: str, scanning: bool) -> FrameStep:
+    """The step's observation (``ctx.step.obs``) through the decision step's stages: geometry (the
+    pose and histories), a perception event when the frame is usable and a sub-instruction is
+    active (``reason`` goes into the perception cache), and constraint tracking (``scanning``: a
+    look-around, whose turns are not the instruction's). Map fusion is the caller's: a panorama
+    fuses its frames after closing the loop."""
+    fp, update = geometry_update(ctx, state)
+    st = cast(AgentState, {**state, **update})
+    p: Perception | None = None
+    sub = active_sub(st)
+    if fp.usable and sub is not None:
+        tracker = st["constraint_states"][-1] if st["constraint_states"] else None
+        p, digest = perceive_or_none(ctx, st, fp, perception_vocabulary(st, sub, tracker))
+        if p is not None:
+            update["perception_cache"] = st["perception_cache"] = perception_record(st, reason, digest)
+    if sub is not None:
+        update.update(track(ctx, st, p, scanning=scanning))
+    return FrameStep(fp, p, update)
