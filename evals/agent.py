@@ -17,10 +17,10 @@ from graph.config import AgentConfig
 from graph.context import RunContext
 from graph.instructions import RuleParser
 from graph.mapstore import new_map
-from graph.nodes import default_topology
+from graph.nodes import default_library, default_topology
 from graph.runner import EpisodeRunner, load_thread_meta
 from graph.store import CheckpointStoreBase
-from graph.topology import Topology, TopologyError, TopologySource, load_topology
+from graph.topology import NodeLibrary, Topology, TopologyError, TopologySource, load_topology
 
 if TYPE_CHECKING:  # the world is imported when a runner is built, not to read a thread's history
     from evals.world.env import HouseEnv
@@ -100,6 +100,16 @@ def topology_for(spec: RunSpec, load_plugins: bool = True) -> Topology:
     return base if not spec.topology else load_topology(spec.topology, base)
 
 
+def library_for(topo: Topology, load_plugins: bool = True) -> NodeLibrary:
+    """The nodes and routers a run's topology may name: the paper's (``graph.nodes``), the
+    baselines' (``evals.baselines``) and the modules the topology names as ``plugins`` (not
+    imported when ``load_plugins`` is False: a graph built only to read a thread's history)."""
+    import evals.baselines
+
+    library = default_library().with_modules(evals.baselines)
+    return library.with_plugins(topo.plugins) if load_plugins else library
+
+
 def topology_for_file(path: str) -> Topology:
     """The default topology edited by a topology file (its plugins imported)."""
     return load_topology(path, default_topology())
@@ -136,17 +146,20 @@ def build_runner(
     env: HouseEnv | None = None,
     topology: Topology | None = None,
     parser: Any = None,
+    library: NodeLibrary | None = None,
 ) -> tuple[EpisodeRunner, Episode]:
     """An :class:`EpisodeRunner` for one episode, with its environment already at the start.
 
     ``env``: a :class:`HouseEnv` holding the episode to reuse (its renderer is kept while the house
     stays the same; the evaluation runner passes one per worker process); ``topology``: a topology
     object used instead of ``spec.topology`` (evaluation variants and baselines); ``parser``: an
-    instruction parser or a LangChain chat model (see :func:`make_parser`).
+    instruction parser or a LangChain chat model (see :func:`make_parser`); ``library``: the nodes
+    and routers the topology names (default :func:`library_for` the topology).
     """
     ctx, episode = build_context(spec, store, config, episodes, trace_path, rerun_path, env, parser)
     topo = topology if topology is not None else topology_for(spec)
-    return EpisodeRunner(ctx, store, topo, spec.granularity), episode
+    lib = library if library is not None else library_for(topo)
+    return EpisodeRunner(ctx, store, topo, lib, spec.granularity), episode
 
 
 def build_context(
@@ -199,8 +212,7 @@ def build_context(
     recorders: list[tracing.Recorder] = [tracing.MemoryRecorder()]
     if trace_path is not None:
         recorders.append(tracing.JsonlRecorder(trace_path))
-    tracer = tracing.Tracer(recorders)
-    tracing.set_tracer(tracer)
+    tracer = tracing.Tracer(recorders)  # the run's one tracer, active in its nodes (graph.builder)
     ctx = RunContext(
         config=config,
         env=nav,
@@ -254,13 +266,15 @@ def build_agent(
     topology: Topology | str | None = None,
     parser: Any = None,
     checkpointer: Any = None,
+    library: NodeLibrary | None = None,
 ) -> Agent:
     """The Python API: the agent of one episode on ``store`` (``graph.store.open_store(path_or_url)``).
 
     ``topology``: a :class:`Topology` (e.g. ``default_topology().replace("navigation", "plan",
     "my_plan")``) or a topology file; ``parser``: ``"rules"``, an instruction parser, or any
     LangChain chat model (decomposition as ``llm``); ``checkpointer``: another LangGraph saver on
-    the same database (``graph.store.async_saver`` for ``astream``), default the store's own."""
+    the same database (``graph.store.async_saver`` for ``astream``), default the store's own;
+    ``library``: the nodes and routers the topology names (default :func:`library_for` it)."""
     from graph.builder import build_graph
 
     spec = RunSpec(
@@ -273,7 +287,8 @@ def build_agent(
     )
     ctx, ep = build_context(spec, store, parser=None if parser == "rules" else parser)
     topo = topology if isinstance(topology, Topology) else topology_for(spec)
-    graph = build_graph(topo, checkpointer if checkpointer is not None else store.saver)
+    lib = library if library is not None else library_for(topo)
+    graph = build_graph(topo, lib, checkpointer if checkpointer is not None else store.saver)
     return Agent(graph, ctx, ep, store)
 
 
@@ -308,4 +323,4 @@ def inspect_runner(store: CheckpointStoreBase, thread: str) -> EpisodeRunner:
         topo = topology_for(spec, load_plugins=False)
     except TopologyError as exc:
         raise AgentSetupError(f"the topology recorded for thread {thread!r} cannot be read: {exc}") from None
-    return EpisodeRunner.inspector(store, topo, spec.granularity)
+    return EpisodeRunner.inspector(store, topo, library_for(topo, load_plugins=False), spec.granularity)

@@ -254,7 +254,6 @@ def run_agent_trajectories(run: AgentTrajectories, with_series: bool = False) ->
     from evals.agent import RunSpec, build_runner
     from evals.nav_eval import NavRun, config_for, select_episodes
     from evals.world.env import HouseEnv, WorldConfig
-    from graph import tracing
     from graph.store import CheckpointStore
 
     nav = NavRun(
@@ -293,7 +292,6 @@ def run_agent_trajectories(run: AgentTrajectories, with_series: bool = False) ->
                     int(ep.episode_id),
                     {"spec": spec.to_json()},
                 )
-                tracing.set_tracer(tracing.Tracer([tracing.MemoryRecorder()]))
                 results.append(episode_drift(ep.episode_id, dict(out.get("record") or {}), rec.frames))
         finally:
             store.close()

@@ -370,8 +370,6 @@ class Worker:
             episodes=self.episodes, config=WorldConfig.from_agent_config(self.config), houses_dir=houses
         )
         if self.run.uses_graph:
-            import evals.baselines  # noqa: F401  (registers the frontier nodes in every process)
-
             self.topology = topology_for_run(self.run)
             self.identity = thread_identity(self.run, self.config, self.topology)
             self.digest = identity_digest(self.identity)
@@ -411,7 +409,6 @@ class Worker:
 
     def _graph_episode(self, ep: Episode, t0: float) -> EpisodeRecord:
         from evals.agent import RunSpec, build_runner, trace_file
-        from graph import tracing
         from graph.runner import due_nodes, load_thread_meta, thread_config
 
         run = self.run
@@ -452,8 +449,6 @@ class Worker:
                 close = getattr(rec, "close", None)
                 if close is not None:
                     close()
-            # the closed recorders must not stay the process's tracer
-            tracing.set_tracer(tracing.Tracer([tracing.MemoryRecorder()]))
         record = out.get("record") or {}
         env_state = out.get("env_state") or {}
         if not record or "metrics" not in record:

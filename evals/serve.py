@@ -30,7 +30,7 @@ from typing_extensions import TypedDict
 
 from graph.builder import build_graph
 from graph.context import RunContext
-from graph.nodes import default_topology
+from graph.nodes import default_library, default_topology
 from graph.state import initial_state
 from graph.store import LangGraphBlobStore
 
@@ -124,6 +124,7 @@ def make_graph(config: Any = None) -> Any:
     """The graph factory ``langgraph.json`` names (compiled without a checkpointer: the server's)."""
     return build_graph(
         default_topology(),
+        default_library(),
         None,
         provider=_provider,
         context_schema=ServeSettings,

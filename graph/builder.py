@@ -1,4 +1,5 @@
-"""Compiles a :class:`~graph.topology.Topology` into the LangGraph parent graph.
+"""Compiles a :class:`~graph.topology.Topology` into the LangGraph parent graph, with the nodes and
+routers of an explicit :class:`~graph.topology.NodeLibrary` (``graph.nodes.default_library()``).
 
 Default granularity (``"step"``): the parent graph has one node per subgraph, each a compiled
 subgraph with ``checkpointer=False``, so the checkpointer writes one checkpoint per decision step
@@ -18,8 +19,8 @@ Every node runs inside a wrapper that
   clears the step values and sets ``phase`` / ``signal`` / ``came_from``;
 - holds the node to its declaration: it sees only the state keys it reads, may return only the
   keys it writes and the signals it emits, and reads or gives only its declared step values;
-- opens the trace spans episode -> step -> subgraph -> node around it on the process tracer
-  (``graph.tracing.get_tracer``, where every tool call goes).
+- makes the context's tracer the active one (``graph.tracing.using``: every tool call goes to
+  it) and opens the trace spans episode -> step -> subgraph -> node around the node on it.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from langgraph.types import Command
 from graph import tracing
 from graph.context import RunCaches, RunContext
 from graph.state import STATE_KEYS, AgentState
-from graph.topology import REGISTRY, ROUTERS, NodeSpec, Topology, TopologyError, check_topology
+from graph.topology import NodeLibrary, NodeSpec, Topology, TopologyError, check_topology
 
 Granularity = Literal["step", "node"]
 
@@ -126,8 +127,12 @@ def _wrap(
             ctx = provider(state, runtime)
         else:
             raise TopologyError("this graph needs a RunContext as its context (graph.context.RunContext)")
+        with tracing.using(ctx.tracer):  # the run's one tracer, where every tool call goes
+            return run_node(ctx, state, runtime)
+
+    def run_node(ctx: RunContext, state: AgentState, runtime: Runtime[Any]) -> Any:
         thread = _thread_of(runtime)
-        tracer = tracing.get_tracer()  # the process tracer, as every tool call uses it
+        tracer = ctx.tracer
         entry: dict[str, Any] = {}
         if first:
             if ctx.synced != state_digest(thread, state):
@@ -209,6 +214,7 @@ def _inspection_node(name: str) -> Callable[..., Any]:
 def _add(
     b: StateGraph[Any, Any, Any, Any],
     topo: Topology,
+    library: NodeLibrary,
     sg: str,
     i: int,
     node_name: str,
@@ -219,19 +225,23 @@ def _add(
     if inspect:
         b.add_node(node_name, _inspection_node(n))
         return
-    spec = REGISTRY[n]
+    spec = library.nodes[n]
     fn: Any = _wrap(topo, sg, i, spec, provider)
     b.add_node(node_name, fn, retry_policy=spec.retry)
 
 
 def build_subgraph(
-    topo: Topology, subgraph: str, provider: ContextProvider | None = None, inspect: bool = False
+    topo: Topology,
+    library: NodeLibrary,
+    subgraph: str,
+    provider: ContextProvider | None = None,
+    inspect: bool = False,
 ) -> CompiledStateGraph[Any, Any, Any, Any]:
-    """One subgraph as a chain of its registered nodes, compiled without checkpoints of its own."""
+    """One subgraph as a chain of its library nodes, compiled without checkpoints of its own."""
     chain = topo.subgraphs[subgraph]
     b: StateGraph[AgentState, Any, AgentState, AgentState] = StateGraph(AgentState)
     for i, n in enumerate(chain):
-        _add(b, topo, subgraph, i, n, provider, inspect)
+        _add(b, topo, library, subgraph, i, n, provider, inspect)
     b.add_edge(START, chain[0])
     for a, c in itertools.pairwise(chain):
         b.add_edge(a, c)
@@ -239,14 +249,15 @@ def build_subgraph(
     return b.compile(checkpointer=False, name=subgraph)
 
 
-def validate(topo: Topology) -> None:
-    problems = check_topology(topo)
+def validate(topo: Topology, library: NodeLibrary) -> None:
+    problems = check_topology(topo, library)
     if problems:
         raise TopologyError("invalid topology:\n  " + "\n  ".join(problems))
 
 
 def build_graph(
     topo: Topology,
+    library: NodeLibrary,
     checkpointer: BaseCheckpointSaver[Any] | None = None,
     granularity: Granularity = "step",
     *,
@@ -255,7 +266,7 @@ def build_graph(
     inspect: bool = False,
     start: tuple[str, Callable[..., Any], type[Any]] | None = None,
 ) -> CompiledStateGraph[Any, Any, Any, Any]:
-    """The parent graph of ``topo`` (validated first).
+    """The parent graph of ``topo`` with the nodes and routers of ``library`` (validated first).
 
     ``checkpointer``: LangGraph's saver (None for a graph whose runtime brings its own, such as the
     Agent Server). ``provider``: makes the run context when the graph is not handed a RunContext.
@@ -265,21 +276,21 @@ def build_graph(
     (the served graph's episode request).
     """
     if not inspect:
-        validate(topo)
+        validate(topo, library)
     b: StateGraph[AgentState, Any, Any, AgentState] = StateGraph(
         AgentState, context_schema=context_schema, input_schema=start[2] if start else None
     )
     first: dict[str, str] = {}
     last: dict[str, str] = {}
-    reachable = topo.reachable()
+    reachable = topo.reachable(library)
     for sg in reachable:
         if granularity == "step":
-            b.add_node(sg, build_subgraph(topo, sg, provider, inspect))
+            b.add_node(sg, build_subgraph(topo, library, sg, provider, inspect))
             first[sg] = last[sg] = sg
         else:
             names = [f"{sg}.{n}" for n in topo.subgraphs[sg]]
             for i, qualified in enumerate(names):
-                _add(b, topo, sg, i, qualified, provider, inspect)
+                _add(b, topo, library, sg, i, qualified, provider, inspect)
             for a, c in itertools.pairwise(names):
                 b.add_edge(a, c)
             first[sg], last[sg] = names[0], names[-1]
@@ -294,7 +305,7 @@ def build_graph(
         if route is None:
             b.add_edge(last[sg], END)
             continue
-        router_fn: Any = _inspection_node(route.router) if inspect else ROUTERS[route.router]
+        router_fn: Any = _inspection_node(route.router) if inspect else library.routers[route.router]
         # outcomes that cannot occur may lead to subgraphs that were never built (Topology.reachable)
         path_map: dict[Hashable, str] = {o: first[t] for o, t in route.on.items() if t in first}
         b.add_conditional_edges(last[sg], router_fn, path_map)

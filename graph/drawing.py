@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 from pathlib import Path
 
-from graph.topology import Topology
+from graph.topology import NodeLibrary, Topology
 
 
 def mermaid(topo: Topology) -> str:
@@ -29,10 +29,11 @@ def mermaid(topo: Topology) -> str:
     return "\n".join(lines)
 
 
-def ascii_art(topo: Topology) -> str:
-    """Each subgraph as a chain of boxes, then the parent routes."""
+def ascii_art(topo: Topology, library: NodeLibrary) -> str:
+    """Each subgraph as a chain of boxes (marked when ``library`` says it is never entered), then
+    the parent routes."""
     out = []
-    reach = set(topo.reachable())
+    reach = set(topo.reachable(library))
     for sg, chain in topo.subgraphs.items():
         out.append(f"[{sg}]" + ("" if sg in reach else "  (never entered)"))
         out.append("    " + " -> ".join(f"({n})" for n in chain))
@@ -93,10 +94,10 @@ def png(topo: Topology, path: str | Path) -> Path:
     return out
 
 
-def draw(topo: Topology, fmt: str, out: str | None) -> str | None:
+def draw(topo: Topology, library: NodeLibrary, fmt: str, out: str | None) -> str | None:
     """Text for ``mermaid``/``ascii`` (returned), or writes a PNG and returns its path."""
     if fmt == "mermaid":
         return mermaid(topo)
     if fmt == "ascii":
-        return ascii_art(topo)
+        return ascii_art(topo, library)
     return f"wrote {png(topo, out or 'runs/graph.png')}"

@@ -4,14 +4,14 @@ A router does not decide anything by itself: the nodes of a subgraph run say wha
 setting ``signal`` (declared with ``@node(emits=...)``); the router turns it into one of its
 declared outcomes (its ``default`` when no node set one) and the topology's route table maps the
 outcome to the subgraph that runs next (``graph.nodes.default_topology``). A plugin declares its own
-router with :func:`graph.topology.router`.
+router with :func:`graph.topology.router` as a module-level name (the node library finds it there).
 """
 
 from __future__ import annotations
 
 from typing import Literal
 
-from graph.topology import ROUTERS, RouterSpec, router
+from graph.topology import RouterSpec, router
 
 AfterInstruction = Literal["parsed", "invalid"]
 AfterInitialization = Literal["ready", "failed"]
@@ -19,33 +19,33 @@ AfterNavigation = Literal["continue", "failure", "stop", "budget"]
 AfterRecovery = Literal["recovered", "retry", "unrecoverable", "budget"]
 AfterVerification = Literal["confirmed", "rejected"]
 
-router(
+AFTER_INSTRUCTION = router(
     "after_instruction",
     AfterInstruction,
     "parsed",
     "parsed: the instruction decomposed into sub-instructions; invalid: nothing to follow",
 )
-router(
+AFTER_INITIALIZATION = router(
     "after_initialization",
     AfterInitialization,
     "ready",
     "ready: metric scale and the initial map are valid; failed: no valid scale",
 )
-router(
+AFTER_NAVIGATION = router(
     "after_navigation",
     AfterNavigation,
     "continue",
     "continue: another decision step; failure: the failure monitor fired; stop: STOP at the final "
     "target; budget: the action budget is spent",
 )
-router(
+AFTER_RECOVERY = router(
     "after_recovery",
     AfterRecovery,
     "recovered",
     "recovered: a reachable waypoint again; retry: the next level; unrecoverable: R_max attempts "
     "spent; budget: the action budget is spent",
 )
-router(
+AFTER_VERIFICATION = router(
     "after_verification",
     AfterVerification,
     "confirmed",
@@ -53,7 +53,11 @@ router(
 )
 
 __all__ = [
-    "ROUTERS",
+    "AFTER_INITIALIZATION",
+    "AFTER_INSTRUCTION",
+    "AFTER_NAVIGATION",
+    "AFTER_RECOVERY",
+    "AFTER_VERIFICATION",
     "AfterInitialization",
     "AfterInstruction",
     "AfterNavigation",

@@ -30,7 +30,7 @@ from graph.builder import Granularity, build_graph, prepare_context
 from graph.context import RunContext
 from graph.state import STATE_KEYS, AgentState, initial_state, validate_updates
 from graph.store import CheckpointStoreBase, StoreError
-from graph.topology import GRAPH_KEYS, ROUTERS, Topology
+from graph.topology import GRAPH_KEYS, NodeLibrary, Topology
 
 #: LangGraph's recursion limit must exceed the number of parent steps of the longest episode
 RECURSION_LIMIT = 100_000
@@ -81,26 +81,34 @@ class EpisodeRunner:
         ctx: RunContext,
         store: CheckpointStoreBase,
         topology: Topology,
+        library: NodeLibrary,
         granularity: Granularity = "step",
         inspect: bool = False,
     ) -> None:
         self.ctx = ctx
         self.store = store
         self.topology = topology
+        self.library = library
         self.granularity = granularity
-        self.graph = build_graph(topology, store.saver, granularity, inspect=inspect)
+        self.graph = build_graph(topology, library, store.saver, granularity, inspect=inspect)
 
     @classmethod
     def inspector(
-        cls, store: CheckpointStoreBase, topology: Topology, granularity: Granularity = "step"
+        cls,
+        store: CheckpointStoreBase,
+        topology: Topology,
+        library: NodeLibrary,
+        granularity: Granularity = "step",
     ) -> EpisodeRunner:
-        """A runner for reading threads only (history, state, maps): no context, nodes never run."""
+        """A runner for reading threads only (history, state, maps): no context, nodes never run
+        (``library``: for the routes' outcomes; plugin nodes need not be in it)."""
         self = cls.__new__(cls)
         self.ctx = None  # type: ignore[assignment]
         self.store = store
         self.topology = topology
+        self.library = library
         self.granularity = granularity
-        self.graph = build_graph(topology, store.saver, granularity, inspect=True)
+        self.graph = build_graph(topology, library, store.saver, granularity, inspect=True)
         return self
 
     # ---- thread metadata ------------------------------------------------------------------------
@@ -191,7 +199,8 @@ class EpisodeRunner:
         # everything that can refuse the forked state runs before the new thread is written: the
         # restoration the graph does at its first node (map, environment, registration pipeline)
         try:
-            prepare_context(self.ctx, values)
+            with tracing.using(self.ctx.tracer):
+                prepare_context(self.ctx, values)
         except (ValueError, TypeError, KeyError) as exc:
             raise RunError(
                 f"the forked state cannot be restored ({sorted(updates)}): {_first_line(exc)}"
@@ -238,7 +247,7 @@ class EpisodeRunner:
         route = self.topology.routes.get(str(values.get("phase")))
         if route is None:
             return values.get("signal")
-        spec = ROUTERS.get(route.router)
+        spec = self.library.routers.get(route.router)
         return values.get("signal") or (spec.default if spec else None)
 
     def snapshots(self, thread: str) -> Iterator[StateSnapshot]:
@@ -289,7 +298,7 @@ class EpisodeRunner:
         if not snap.created_at:
             return
         cut = datetime.fromisoformat(snap.created_at).timestamp()
-        recorders = [*tracing.get_tracer().recorders, *self.ctx.tracer.recorders]
+        recorders = self.ctx.tracer.recorders
         done: set[int] = set()
         for rec in recorders:
             if isinstance(rec, tracing.JsonlRecorder) and id(rec) not in done:

@@ -1,6 +1,6 @@
 """Editable topology: the whole graph as data that a researcher can change, check and rerun.
 
-- **Nodes** come from a registry (:func:`node`) with what they declare: the state keys they read
+- **Nodes** are functions marked with :func:`node` with what they declare: the state keys they read
   and write, the state keys among their reads that an earlier node of the same subgraph run must
   have written (``fresh``), the typed step values they take from and give to the other nodes of the
   step (``takes`` / ``gives``, see :class:`graph.context.StepData`) and the signals they may end
@@ -14,10 +14,15 @@
   outcome to the subgraph that runs next. Nodes never name a subgraph; they only say what happened
   (``"failure"``, ``"stop"``...), so removing recovery is one line of data.
 
+- **The node library** (:class:`NodeLibrary`) is what a topology's names resolve to: the nodes and
+  routers of an explicit list of modules (``graph.nodes.default_library()``: the paper's; a
+  caller adds its own with :meth:`NodeLibrary.with_modules`). ``build_graph`` and
+  :func:`check_topology` take it as an argument; nothing registers itself by being imported.
+
 :func:`check_topology` checks all of that before anything is compiled; ``lgvln graph check`` prints
 its problems. A topology file (TOML or YAML) edits the default topology and may name ``plugins``:
 modules (importable from the file's directory or ``sys.path``) whose ``@node`` functions and
-``router`` declarations register themselves when imported.
+``router`` declarations join the library (:meth:`NodeLibrary.with_plugins`).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import typing
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from langgraph.types import RetryPolicy
@@ -73,7 +79,14 @@ class NodeSpec:
         }
 
 
-REGISTRY: dict[str, NodeSpec] = {}
+#: the attribute of a node function that holds its NodeSpec (set by :func:`node`)
+_SPEC_ATTR = "__lgvln_node__"
+
+
+def node_spec(fn: object) -> NodeSpec | None:
+    """The declaration :func:`node` attached to ``fn`` (None for any other object)."""
+    spec = getattr(fn, _SPEC_ATTR, None)
+    return spec if isinstance(spec, NodeSpec) else None
 
 
 def node(
@@ -95,15 +108,12 @@ def node(
     the node cannot use, so some node must write them before it on every path from the start;
     ``takes`` / ``gives``: step values
     (:data:`graph.context.STEP_VALUES`); ``emits``: signals the node may set as ``{"signal": ...}``
-    (its writes then include ``signal``)."""
+    (its writes then include ``signal``). The declaration is attached to the function; a
+    :class:`NodeLibrary` made from its module finds it."""
 
     def deco(fn: NodeFn) -> NodeFn:
-        if name in REGISTRY and REGISTRY[name].fn is not fn:
-            old = REGISTRY[name]
-            if (old.module, old.fn.__qualname__) != (fn.__module__, fn.__qualname__):
-                raise ValueError(f"node {name!r} is registered twice ({old.module} and {fn.__module__})")
         emitted = frozenset(emits)
-        REGISTRY[name] = NodeSpec(
+        spec = NodeSpec(
             name=name,
             fn=fn,
             reads=frozenset(reads) | frozenset(fresh) | frozenset(requires),
@@ -117,6 +127,7 @@ def node(
             emits=emitted,
             module=fn.__module__,
         )
+        setattr(fn, _SPEC_ATTR, spec)
         return fn
 
     return deco
@@ -151,19 +162,55 @@ class RouterSpec:
         return {"name": self.name, "outputs": list(self.outputs), "default": self.default, "doc": self.doc}
 
 
-ROUTERS: dict[str, RouterSpec] = {}
-
-
 def router(name: str, outputs: Any, default: str, doc: str = "") -> RouterSpec:
-    """Registers a router. ``outputs`` is a ``Literal[...]`` type (or a sequence of names)."""
+    """A router declaration (a module-level name of a module in the library makes it known).
+    ``outputs`` is a ``Literal[...]`` type (or a sequence of names)."""
     names = typing.get_args(outputs) if typing.get_origin(outputs) is typing.Literal else tuple(outputs)
     if not names or not all(isinstance(n, str) for n in names):
         raise ValueError(f"router {name!r}: outputs must be a non-empty Literal of names")
     if default not in names:
         raise ValueError(f"router {name!r}: default {default!r} is not one of its outputs {names}")
-    spec = RouterSpec(name, tuple(names), default, doc)
-    ROUTERS[name] = spec
-    return spec
+    return RouterSpec(name, tuple(names), default, doc)
+
+
+# ---- the node library ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class NodeLibrary:
+    """The nodes and routers a topology's names resolve to, collected from an explicit list of
+    modules: every module-level function marked with :func:`node` and every :class:`RouterSpec`."""
+
+    nodes: Mapping[str, NodeSpec] = field(default_factory=dict)
+    routers: Mapping[str, RouterSpec] = field(default_factory=dict)
+    modules: tuple[str, ...] = ()
+
+    def with_modules(self, *modules: ModuleType) -> NodeLibrary:
+        """This library and the nodes and routers of ``modules``; a name declared twice by different
+        functions or routers is an error naming both modules."""
+        nodes, routers = dict(self.nodes), dict(self.routers)
+        for mod in modules:
+            for value in list(vars(mod).values()):
+                spec = node_spec(value)
+                if spec is not None:
+                    old = nodes.get(spec.name)
+                    if old is not None and old.fn is not spec.fn:
+                        raise ValueError(
+                            f"node {spec.name!r} is declared twice ({old.module} and {spec.module})"
+                        )
+                    nodes[spec.name] = spec
+                elif isinstance(value, RouterSpec):
+                    prev = routers.get(value.name)
+                    if prev is not None and prev is not value:
+                        raise ValueError(f"router {value.name!r} is declared twice (in {mod.__name__})")
+                    routers[value.name] = value
+        names = tuple(dict.fromkeys((*self.modules, *(m.__name__ for m in modules))))
+        return NodeLibrary(nodes, routers, names)
+
+    def with_plugins(self, plugins: Iterable[str], search: Iterable[str | Path] = ()) -> NodeLibrary:
+        """This library and the modules named by a topology's ``plugins`` (imported, see
+        :func:`import_plugins`)."""
+        return self.with_modules(*import_plugins(plugins, search))
 
 
 # ---- the topology -------------------------------------------------------------------------------
@@ -243,30 +290,30 @@ class Topology:
         out.routes[source] = Route(source, name, dict(on))
         return out
 
-    def possible_outcomes(self, subgraph: str) -> list[str]:
+    def possible_outcomes(self, subgraph: str, library: NodeLibrary) -> list[str]:
         """The outcomes a run of ``subgraph`` can end with: its router's default and the signals its
-        nodes may emit (all outputs when the router or a node is unknown)."""
+        nodes may emit (all outputs when the router or a node is not in ``library``)."""
         r = self.routes.get(subgraph)
         if r is None:
             return []
-        spec = ROUTERS.get(r.router)
-        nodes = [REGISTRY.get(n) for n in self.subgraphs.get(subgraph, [])]
+        spec = library.routers.get(r.router)
+        nodes = [library.nodes.get(n) for n in self.subgraphs.get(subgraph, [])]
         if spec is None or any(n is None for n in nodes):
             return list(r.on)
         emitted = {spec.default}.union(*(n.emits for n in nodes if n is not None))
         return [o for o in r.on if o in emitted]
 
-    def successors(self, subgraph: str) -> list[str]:
+    def successors(self, subgraph: str, library: NodeLibrary) -> list[str]:
         r = self.routes.get(subgraph)
-        outs = self.possible_outcomes(subgraph)
+        outs = self.possible_outcomes(subgraph, library)
         return [] if r is None else list(dict.fromkeys(r.on[o] for o in outs if r.on[o] in self.subgraphs))
 
-    def reachable(self) -> list[str]:
+    def reachable(self, library: NodeLibrary) -> list[str]:
         """The subgraphs an episode can enter (following only outcomes that can occur), in order."""
         seen = {self.entry}
         todo = [self.entry]
         while todo:
-            for nxt in self.successors(todo.pop()):
+            for nxt in self.successors(todo.pop(), library):
                 if nxt not in seen:
                     seen.add(nxt)
                     todo.append(nxt)
@@ -280,11 +327,11 @@ class Topology:
             "routes": {k: {"router": r.router, "on": dict(r.on)} for k, r in self.routes.items()},
         }
 
-    def describe(self, routers: Mapping[str, RouterSpec] | None = None) -> dict[str, Any]:
+    def describe(self, library: NodeLibrary) -> dict[str, Any]:
         """The topology as data for ``lgvln graph show --format json``: subgraphs with their nodes,
         routes with their routers, possible outputs and targets."""
-        rs = ROUTERS if routers is None else routers
-        reach = set(self.reachable())
+        rs = library.routers
+        reach = set(self.reachable(library))
         return {
             "entry": self.entry,
             "plugins": list(self.plugins),
@@ -323,19 +370,21 @@ def _as_str_list(value: Any, where: str) -> list[str]:
     return list(value)
 
 
-def import_plugins(plugins: Iterable[str], search: Iterable[str | Path] = ()) -> None:
-    """Imports every plugin module (registering its nodes and routers); ``search``: directories
-    tried first (a topology file's own directory). A plugin that cannot be imported is a one-line
-    :class:`TopologyError` naming it."""
+def import_plugins(plugins: Iterable[str], search: Iterable[str | Path] = ()) -> list[ModuleType]:
+    """Imports every plugin module (whose nodes and routers :meth:`NodeLibrary.with_plugins` adds);
+    ``search``: directories tried first (a topology file's own directory). A plugin that cannot be
+    imported is a one-line :class:`TopologyError` naming it."""
     for d in search:
         p = str(Path(d).resolve())
         if Path(p).is_dir() and p not in sys.path:
             sys.path.insert(0, p)
+    out = []
     for name in plugins:
         try:
-            importlib.import_module(name)
+            out.append(importlib.import_module(name))
         except Exception as exc:
             raise TopologyError(f"plugin {name!r} cannot be imported: {type(exc).__name__}: {exc}") from None
+    return out
 
 
 def topology_from_mapping(
@@ -390,7 +439,7 @@ def topology_from_mapping(
             raise TopologyError(f"routes.{source} must be a table")
         old = topo.routes.get(str(source))
         if "targets" in spec:
-            outs = ", ".join(ROUTERS[old.router].outputs) if old and old.router in ROUTERS else "..."
+            outs = ", ".join(old.on) if old else "..."  # the outcomes the base route maps
             raise TopologyError(
                 f"routes.{source}: 'targets' is the old format; a route maps every outcome of its "
                 f"router to a subgraph: on = {{...}} with {outs}"
@@ -472,12 +521,9 @@ def _known(name: str, known: Iterable[str]) -> str:
     return f"(known: {', '.join(names)}){hint}"
 
 
-def check_topology(
-    topo: Topology,
-    registry: Mapping[str, NodeSpec] | None = None,
-    routers: Mapping[str, RouterSpec] | None = None,
-) -> list[str]:
-    """Every problem that would make the topology fail at run time (empty when it is valid).
+def check_topology(topo: Topology, library: NodeLibrary) -> list[str]:
+    """Every problem that would make the topology fail at run time with the nodes and routers of
+    ``library`` (empty when it is valid).
 
     Checked: the entry and every node exist; every route names a known router and maps each of its
     outputs (and nothing else) to a known subgraph; every signal a node may emit is an output of its
@@ -488,8 +534,7 @@ def check_topology(
     from graph.context import STEP_VALUES
     from graph.state import STATE_KEYS
 
-    reg = REGISTRY if registry is None else registry
-    rts = ROUTERS if routers is None else routers
+    reg, rts = library.nodes, library.routers
     problems: list[str] = []
     if topo.entry not in topo.subgraphs:
         problems.append(f"entry subgraph {topo.entry!r} does not exist {_known(topo.entry, topo.subgraphs)}")
@@ -536,14 +581,14 @@ def check_topology(
                     f"return (outputs: {', '.join(spec.outputs)})"
                 )
     # the episode ends: from every reachable subgraph an ending subgraph is reachable
-    reach = topo.reachable() if topo.entry in topo.subgraphs else []
+    reach = topo.reachable(library) if topo.entry in topo.subgraphs else []
     ends = [sg for sg in reach if sg not in topo.routes]
     if reach and not ends:
         problems.append("no subgraph ends the episode (every reachable subgraph has a route)")
     for sg in reach:
         seen, todo = {sg}, [sg]
         while todo:
-            for nxt in topo.successors(todo.pop()):
+            for nxt in topo.successors(todo.pop(), library):
                 if nxt not in seen:
                     seen.add(nxt)
                     todo.append(nxt)
@@ -555,7 +600,7 @@ def check_topology(
     for sg in idle:
         seen, todo = set(), [sg]
         while todo:
-            for nxt in topo.successors(todo.pop()):
+            for nxt in topo.successors(todo.pop(), library):
                 if nxt in idle and nxt not in seen:
                     seen.add(nxt)
                     todo.append(nxt)
@@ -567,7 +612,7 @@ def check_topology(
     for sg in ends:
         if not any("done" in reg[n].writes for n in topo.subgraphs[sg] if n in reg):
             problems.append(f"subgraph {sg!r} ends the episode but none of its nodes writes 'done'")
-    problems += _check_produced(topo, reg, reach)
+    problems += _check_produced(topo, library, reach)
     # declarations, in execution order within each subgraph run
     for sg, chain in topo.subgraphs.items():
         written: set[str] = set()
@@ -600,11 +645,12 @@ def check_topology(
     return problems
 
 
-def _check_produced(topo: Topology, reg: Mapping[str, NodeSpec], reach: list[str]) -> list[str]:
+def _check_produced(topo: Topology, library: NodeLibrary, reach: list[str]) -> list[str]:
     """A node's ``requires`` need a writer before it on every path from the start (a
     must-be-written data flow over the node graph, routes included)."""
     from graph.state import STATE_KEYS
 
+    reg = library.nodes
     if not reach or any(n not in reg for sg in reach for n in topo.subgraphs[sg]):
         return []
     nodes = [(sg, i) for sg in reach for i in range(len(topo.subgraphs[sg]))]
@@ -613,7 +659,7 @@ def _check_produced(topo: Topology, reg: Mapping[str, NodeSpec], reach: list[str
         chain = topo.subgraphs[sg]
         for i in range(1, len(chain)):
             preds[(sg, i)].append((sg, i - 1))
-        for nxt in topo.successors(sg):  # a subgraph run always reaches its last node
+        for nxt in topo.successors(sg, library):  # a subgraph run always reaches its last node
             preds[(nxt, 0)].append((sg, len(chain) - 1))
     initial: set[str] = set()
     out = {n: set(STATE_KEYS) for n in nodes}

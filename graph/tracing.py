@@ -13,6 +13,12 @@ and the error if it raised. Spans go to every recorder of the active :class:`Tra
 in-memory :class:`MemoryRecorder` (bounded, with per-tool statistics) and a :class:`JsonlRecorder`
 writing one JSON object per line.
 
+Which tracer is active: a graph run has one tracer, its context's (``RunContext.tracer``); the
+builder makes it the active one around every node (:func:`using`), so the module functions below
+(:func:`call`, :func:`llm_call`, :func:`traced`, :func:`inner_step`), which code without the
+context uses (perception backends, parsers), reach it. Outside any run they reach the process's
+default tracer (:func:`get_tracer` / :func:`set_tracer`: by default one in-memory recorder).
+
 Usage::
 
     with tracing.scope(episode="ep-1", step=3, subgraph="navigation", node="register"):
@@ -46,6 +52,7 @@ import random
 import threading
 import time
 import warnings
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
@@ -529,7 +536,9 @@ _SCOPE: contextvars.ContextVar[TraceScope] = contextvars.ContextVar(
     "lgvln_trace_scope",
     default=TraceScope(),  # noqa: B039
 )
-_TRACER = Tracer([MemoryRecorder()])
+#: the tracer of calls made outside any run (set_tracer); a run's own tracer is active inside it
+_DEFAULT = Tracer([MemoryRecorder()])
+_ACTIVE: contextvars.ContextVar[Tracer | None] = contextvars.ContextVar("lgvln_tracer", default=None)
 
 
 class TracingConfigError(RuntimeError):
@@ -712,9 +721,9 @@ def configure_otel(provider: Any = None, endpoint: str | None = None) -> OtelRec
     global _OTEL
     previous, _OTEL = _OTEL, OtelRecorder(provider, endpoint)
     if previous is not None:
-        _TRACER.recorders[:] = [r for r in _TRACER.recorders if r is not previous]
+        _detach(previous)
         previous.shutdown()
-    _attach_otel(_TRACER)
+    _attach_otel(get_tracer())
     return _OTEL
 
 
@@ -730,30 +739,54 @@ def disable_otel() -> None:
     global _OTEL
     if _OTEL is None:
         return
-    _TRACER.recorders[:] = [r for r in _TRACER.recorders if r is not _OTEL]
+    _detach(_OTEL)
     _OTEL.shutdown()
     _OTEL = None
+
+
+#: the tracers the OTel recorder was attached to (it leaves them all when export stops)
+_WITH_OTEL: weakref.WeakSet[Tracer] = weakref.WeakSet()
+
+
+def _detach(rec: OtelRecorder) -> None:
+    for t in list(_WITH_OTEL):
+        t.recorders[:] = [r for r in t.recorders if r is not rec]
+    _WITH_OTEL.clear()
 
 
 def _attach_otel(tracer: Tracer) -> None:
     rec = otel_recorder()
     if rec is not None and not any(r is rec for r in tracer.recorders):
         tracer.recorders.append(rec)
+        _WITH_OTEL.add(tracer)
 
 
 def get_tracer() -> Tracer:
-    """The process-wide tracer (by default one in-memory recorder)."""
-    return _TRACER
+    """The active tracer: the running graph's (``RunContext.tracer``, see :func:`using`), else the
+    process's default (by default one in-memory recorder)."""
+    return _ACTIVE.get() or _DEFAULT
 
 
 def set_tracer(tracer: Tracer) -> Tracer:
-    """Installs ``tracer`` process-wide and returns the previous one. When OpenTelemetry export is
-    configured (:func:`configure_otel` or the ``OTEL_EXPORTER_OTLP_*`` environment), the tracer
-    also gets the process's :class:`OtelRecorder`."""
-    global _TRACER
+    """Installs ``tracer`` as the process's default (calls outside any run) and returns the
+    previous one. When OpenTelemetry export is configured (:func:`configure_otel` or the
+    ``OTEL_EXPORTER_OTLP_*`` environment), the tracer also gets the process's :class:`OtelRecorder`."""
+    global _DEFAULT
     _attach_otel(tracer)
-    previous, _TRACER = _TRACER, tracer
+    previous, _DEFAULT = _DEFAULT, tracer
     return previous
+
+
+@contextlib.contextmanager
+def using(tracer: Tracer) -> Iterator[Tracer]:
+    """Makes ``tracer`` (a run's ``RunContext.tracer``) the active one for the calls inside; it
+    gets the OTel recorder when export is configured, as :func:`set_tracer` does."""
+    _attach_otel(tracer)
+    token = _ACTIVE.set(tracer)
+    try:
+        yield tracer
+    finally:
+        _ACTIVE.reset(token)
 
 
 def current_scope() -> TraceScope:
@@ -772,20 +805,20 @@ def scope(**fields: Any) -> Iterator[TraceScope]:
 
 
 def call(tool: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
-    """Runs ``fn`` through the process-wide tracer (see :meth:`Tracer.call`)."""
-    return _TRACER.call(tool, fn, *args, **kwargs)
+    """Runs ``fn`` through the active tracer (see :meth:`Tracer.call`)."""
+    return get_tracer().call(tool, fn, *args, **kwargs)
 
 
 def llm_call(model: str, fn: Callable[P, R], /, *args: P.args, **kwargs: P.kwargs) -> R:
-    """Runs a chat model call through the process-wide tracer (see :meth:`Tracer.llm_call`)."""
-    return _TRACER.llm_call(model, fn, *args, **kwargs)
+    """Runs a chat model call through the active tracer (see :meth:`Tracer.llm_call`)."""
+    return get_tracer().llm_call(model, fn, *args, **kwargs)
 
 
 def inner_step(step: int) -> None:
     """Inside a node whose work holds several decision steps (recovery's panorama): the calls that
     follow belong to step ``step``. Closes the node's previous inner step span and opens this one;
     the node's span closes the last one."""
-    t = _TRACER
+    t = get_tracer()
     t.close_kinds(("step",))  # only inner steps sit above a node span
     sc = dataclasses.replace(_SCOPE.get(), step=step)
     _SCOPE.set(sc)  # the node's scope context is reset when the node returns
@@ -798,7 +831,7 @@ def traced(tool: str) -> Callable[[Callable[P, R]], Callable[P, R]]:
     def wrap(fn: Callable[P, R]) -> Callable[P, R]:
         @functools.wraps(fn)
         def inner(*args: P.args, **kwargs: P.kwargs) -> R:
-            return _TRACER.call(tool, fn, *args, **kwargs)
+            return get_tracer().call(tool, fn, *args, **kwargs)
 
         return inner
 

@@ -39,7 +39,7 @@ def test_crashing_semantic_backend_is_retried_then_skipped(tmp_path: Path) -> No
         spec = RunSpec(episode_id=1, profile="oracle", max_actions=6)
         runner, ep = build_runner(spec, store)
         mem = tracing.MemoryRecorder()
-        tracing.set_tracer(tracing.Tracer([mem]))
+        runner.ctx.tracer = tracing.Tracer([mem])
         bad = CrashingSemantics()
         stack = runner.ctx.perception
         stack.detector = stack.relevance_source = stack.region = bad

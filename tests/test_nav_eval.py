@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import rust_tools
+from evals.agent import library_for
 from evals.baselines import frontier_topology, nearest_frontier, no_recovery_topology
 from evals.cli import main
 from evals.metrics import EpisodeMetrics
@@ -148,10 +149,10 @@ def test_variants_change_what_they_name() -> None:
         "lgvln/beta_a=0/0123456789ab/7"
     )
     for topo in (frontier_topology(), no_recovery_topology()):
-        assert check_topology(topo) == []
+        assert check_topology(topo, library_for(topo)) == []
     # navigation failures go straight to termination: recovery is never entered
     assert no_recovery_topology().routes["navigation"].on["failure"] == "termination"
-    assert "recovery" not in no_recovery_topology().reachable()
+    assert "recovery" not in no_recovery_topology().reachable(library_for(no_recovery_topology()))
 
 
 # ---- the frontier planner -----------------------------------------------------------------------

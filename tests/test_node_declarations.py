@@ -7,6 +7,7 @@ situations make). A node that reads an undeclared state key or step value fails 
 
 from __future__ import annotations
 
+import sys
 from collections import defaultdict
 from collections.abc import Iterator
 from pathlib import Path
@@ -16,8 +17,9 @@ import pytest
 
 from graph import builder
 from graph.context import StepData, StepDataError
+from graph.nodes import default_library
 from graph.state import initial_state
-from graph.topology import REGISTRY, node
+from graph.topology import node
 
 #: declared reads a short oracle episode does not touch: each is read only in a situation it does
 #: not meet (a node that ran but never met it must still declare the read)
@@ -107,9 +109,13 @@ def _run_episode(tmp_path: Path, topology: Any = None, max_actions: int = 14) ->
     from evals.agent import RunSpec, build_runner
     from graph.store import open_store
 
+    library = default_library().with_modules(sys.modules[__name__])  # with the probes below
     with open_store(str(tmp_path / "d.db")) as store:
         runner, ep = build_runner(
-            RunSpec(episode_id=1, profile="oracle", max_actions=max_actions), store, topology=topology
+            RunSpec(episode_id=1, profile="oracle", max_actions=max_actions),
+            store,
+            topology=topology,
+            library=library,
         )
         out: dict[str, Any] = runner.graph.invoke(
             initial_state("1", ep.instruction.instruction_text, 1),
@@ -125,7 +131,7 @@ def test_every_node_touches_what_it_declares(audit: _Log, tmp_path: Path) -> Non
     assert {"parse_instruction", "initial_scan", "observe", "plan", "act", "finalize"} <= audit.ran
     problems = []
     for name in sorted(audit.ran):
-        spec = REGISTRY[name]
+        spec = default_library().nodes[name]
         for key in sorted(audit.reads[name] - spec.reads):
             problems.append(f"{name} reads undeclared state key {key!r}")
         for verb, value in sorted(audit.step[name]):

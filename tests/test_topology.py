@@ -12,23 +12,26 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import evals.baselines  # noqa: F401  (registers the frontier nodes)
+from evals.agent import library_for
 from evals.cli import main
 from graph.nodes import default_topology
-from graph.topology import REGISTRY, Topology, TopologyError, check_topology, load_topology
+from graph.topology import Topology, TopologyError, check_topology, load_topology
+
+#: the paper's nodes and the baselines' (what a run's topology may name without plugins)
+LIBRARY = library_for(default_topology())
 
 
 def _problems(topo: Topology) -> str:
-    return " | ".join(check_topology(topo))
+    return " | ".join(check_topology(topo, LIBRARY))
 
 
 def test_the_shipped_topologies_are_valid() -> None:
     root = Path(__file__).parent.parent / "graph" / "topologies"
     for f in ("no_recovery.toml", "verify_stop.toml"):
         topo = load_topology(root / f, default_topology())
-        assert check_topology(topo) == [], f
+        assert check_topology(topo, LIBRARY) == [], f
     nr = load_topology(root / "no_recovery.toml", default_topology())
-    assert "recovery" not in nr.reachable() and nr.routes["navigation"].on["failure"] == "termination"
+    assert "recovery" not in nr.reachable(LIBRARY) and nr.routes["navigation"].on["failure"] == "termination"
     vs = load_topology(root / "verify_stop.toml", default_topology())
     assert vs.routes["navigation"].on["stop"] == "verification"
 
@@ -80,7 +83,7 @@ def test_reads_are_checked_in_execution_order() -> None:
         default_topology().remove("navigation", "act").remove("recovery", "recovery_execute")
     )
     # removing perception is a valid ablation: its step value is optional
-    assert check_topology(default_topology().remove("navigation", "perceive")) == []
+    assert check_topology(default_topology().remove("navigation", "perceive"), LIBRARY) == []
 
 
 def test_signals_must_be_outputs_of_the_router() -> None:
@@ -148,7 +151,6 @@ def test_plugin_nodes_from_a_topology_file(tmp_path: Path, capsys: pytest.Captur
     assert main(["graph", "check", "--topology", str(missing)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "plugin 'no_such_plugin_module' cannot be imported" in err[0]
-    REGISTRY.pop("count_steps", None)
 
 
 # ---- the property: what passes the check runs -----------------------------------------------------
@@ -160,7 +162,7 @@ SUBGRAPH_NAMES = ("instruction", "initialization", "navigation", "recovery", "te
 def edits(draw: st.DrawFn) -> Topology:
     """A random sequence of the edits a researcher makes: remove, insert, move a node, reroute."""
     topo = default_topology()
-    names = sorted(n for n in REGISTRY if not n.startswith("frontier"))
+    names = sorted(n for n in LIBRARY.nodes if not n.startswith("frontier"))
     for _ in range(draw(st.integers(1, 3))):
         kind = draw(st.sampled_from(["remove", "insert", "swap", "reroute"]))
         sg = draw(st.sampled_from(SUBGRAPH_NAMES))
@@ -200,7 +202,7 @@ def test_edits_that_pass_the_check_run(
     from evals.agent import RunSpec, build_runner
     from graph.store import open_store
 
-    if check_topology(topo):
+    if check_topology(topo, LIBRARY):
         return  # refused before any run: what the check is for
     env, episodes = world
     db = tmp_path_factory.mktemp("prop") / "p.db"

@@ -144,7 +144,9 @@ def test_every_span_of_an_episode_is_exported(exported: InMemorySpanExporter, tm
     with open_store(str(tmp_path / "o.db")) as store:
         runner, ep = build_runner(RunSpec(episode_id=1, profile="oracle", max_actions=4), store)
         runner.start("t", str(ep.episode_id), ep.instruction.instruction_text, ep.episode_id, {})
-    mem = next(r for r in tracing.get_tracer().recorders if isinstance(r, tracing.MemoryRecorder))
+    # the run's one tracer is its context's (active in its nodes, with the OTel recorder attached)
+    mem = next(r for r in runner.ctx.tracer.recorders if isinstance(r, tracing.MemoryRecorder))
+    assert not any(isinstance(r, tracing.MemoryRecorder) and r.spans for r in tracing.get_tracer().recorders)
     spans = mem.spans
     otel = exported.get_finished_spans()
     assert len(spans) > 20 and len(otel) == len(spans)

@@ -30,7 +30,6 @@ from graph import tracing
 from graph.runner import thread_config
 from graph.state import AgentState, initial_state
 from graph.store import CheckpointStore
-from graph.topology import REGISTRY
 
 
 def _union_ms(intervals: list[tuple[float, float]]) -> float:
@@ -56,7 +55,6 @@ def run_graph_case(granularity: str, max_actions: int, episode_id: int = 1) -> d
         runner, ep = build_runner(spec, store)
         mem = tracing.MemoryRecorder(capacity=1_000_000)
         tracer = tracing.Tracer([mem])
-        tracing.set_tracer(tracer)
         runner.ctx.tracer = tracer
         state = initial_state(str(ep.episode_id), ep.instruction.instruction_text, ep.episode_id)
         chain = runner.topology.subgraphs["navigation"]
@@ -103,6 +101,9 @@ def _rewrite_node(keys: frozenset[str]) -> Any:
 
 def _floor_graph(chain: list[str], granularity: str, steps: int, store: CheckpointStore) -> Any:
     """The navigation loop of ``steps`` steps with no-op nodes (see the module docstring)."""
+    from graph.nodes import default_library
+
+    library = default_library()
 
     def last(state: AgentState) -> dict[str, Any]:
         return {"step": state["step"] + 1}
@@ -116,7 +117,7 @@ def _floor_graph(chain: list[str], granularity: str, steps: int, store: Checkpoi
         target = StateGraph(AgentState)
     names = [f"navigation.{n}" for n in chain]
     for n, name in zip(chain, names, strict=True):
-        spec = REGISTRY[n]
+        spec = library.nodes[n]
         target.add_node(name, _rewrite_node(spec.writes), retry_policy=spec.retry)
     target.add_node("navigation.end", last)
     for a, b in itertools.pairwise([*names, "navigation.end"]):

@@ -8,7 +8,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from graph.topology import NodeLibrary
 
 DEFAULT_DB = "runs/lgvln.db"
 
@@ -305,7 +308,6 @@ def _graph_show(args: argparse.Namespace) -> int:
 
 
 def _topology_arg(args: argparse.Namespace) -> Any:
-    import evals.baselines  # noqa: F401  (registers the baselines' nodes)
     from graph.nodes import default_topology
     from graph.topology import load_topology
 
@@ -314,12 +316,15 @@ def _topology_arg(args: argparse.Namespace) -> Any:
 
 
 def cmd_graph(args: argparse.Namespace) -> int:
+    from evals.agent import library_for
     from graph.topology import check_topology
 
     topo = _topology_arg(args)
+    library = library_for(topo)
     if args.graph_command == "check":
-        problems = check_topology(topo)
-        unreachable = [sg for sg in topo.subgraphs if sg not in topo.reachable()]
+        problems = check_topology(topo, library)
+        reach = topo.reachable(library)
+        unreachable = [sg for sg in topo.subgraphs if sg not in reach]
         if args.json:
             print(
                 json.dumps(
@@ -339,26 +344,26 @@ def cmd_graph(args: argparse.Namespace) -> int:
             print(f"topology ok: {len(topo.subgraphs)} subgraphs, {n} nodes{note}")
         return 1 if problems else 0
     if args.graph_command == "nodes":
-        return _graph_nodes(topo, args.json)
+        return _graph_nodes(topo, library, args.json)
     if args.format == "json":
-        print(json.dumps(topo.describe(), indent=2))
+        print(json.dumps(topo.describe(library), indent=2))
         return 0
     from graph.drawing import draw
 
-    text = draw(topo, args.format, args.out)
+    text = draw(topo, library, args.format, args.out)
     if text is not None:
         print(text)
     return 0
 
 
-def _graph_nodes(topo: Any, as_json: bool) -> int:
-    from graph.topology import REGISTRY
-
+def _graph_nodes(topo: Any, library: NodeLibrary, as_json: bool) -> int:
     used: dict[str, list[str]] = {}
     for sg, chain in topo.subgraphs.items():
         for n in chain:
             used.setdefault(n, []).append(sg)
-    rows = [{**spec.as_dict(), "subgraphs": used.get(name, [])} for name, spec in sorted(REGISTRY.items())]
+    rows = [
+        {**spec.as_dict(), "subgraphs": used.get(name, [])} for name, spec in sorted(library.nodes.items())
+    ]
     if as_json:
         print(json.dumps(rows))
         return 0

@@ -1,15 +1,27 @@
-"""The registered nodes and the default topology of the subgraphs.
-
-Importing this package registers every node in :data:`graph.topology.REGISTRY`.
-"""
+"""The paper's nodes and routers (:func:`default_library`) and the default topology of the subgraphs."""
 
 from __future__ import annotations
 
-from graph import routing  # noqa: F401  (registers the parent routers)
+from graph import routing
 from graph.nodes import initialization, navigation, recovery, termination, verification
-from graph.topology import Route, Topology
+from graph.topology import NodeLibrary, Route, Topology
 
-__all__ = ["default_topology", "initialization", "navigation", "recovery", "termination", "verification"]
+__all__ = [
+    "default_library",
+    "default_topology",
+    "initialization",
+    "navigation",
+    "recovery",
+    "termination",
+    "verification",
+]
+
+
+def default_library() -> NodeLibrary:
+    """The nodes of the subgraph modules and the parent routers (``graph.routing``)."""
+    return NodeLibrary().with_modules(
+        initialization, navigation, recovery, termination, verification, routing
+    )
 
 
 def default_topology() -> Topology:
