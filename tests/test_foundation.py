@@ -40,20 +40,6 @@ def test_graph_does_not_import_evals() -> None:
 
 
 REPO = Path(__file__).resolve().parents[1]
-#: circles known and left to their owners; each entry says where it is and how it goes away
-KNOWN_CIRCLES: dict[frozenset[str], str] = {
-    frozenset(
-        {
-            "graph.perception.models",
-            "graph.perception.models.blip2",
-            "graph.perception.models.cleandift",
-            "graph.perception.models.common",
-            "graph.perception.models.grounded_sam2",
-            "graph.perception.models.vggt",
-            "graph.perception.profiles",
-        }
-    ): "profiles.py imports models lazily, models/common.py imports profiles' error classes",
-}
 
 
 def _is_type_checking(test: ast.expr) -> bool:
@@ -150,9 +136,7 @@ def test_circle_finder_finds_a_circle() -> None:
 
 
 def test_import_graph_has_no_circles() -> None:
-    found = circles(import_graph())
-    assert found, "the known circle is gone: remove it from KNOWN_CIRCLES"
-    assert [sorted(c) for c in found if c not in KNOWN_CIRCLES] == []
+    assert [sorted(c) for c in circles(import_graph())] == []
 
 
 def test_world_reads_only_the_episode_format_of_datasets() -> None:

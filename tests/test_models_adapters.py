@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from graph.config import AgentConfig
 from graph.env import Observation
+from graph.perception.errors import MissingWeightsError, ProfileUnavailableError
 from graph.perception.models import common
 from graph.perception.models.blip2 import (
     Blip2Matcher,
@@ -44,7 +45,7 @@ from graph.perception.models.vggt import (
     geometry_from_depth,
     vggt_input_hw,
 )
-from graph.perception.profiles import MissingWeightsError, ProfileUnavailableError, build_stack
+from graph.perception.profiles import build_stack
 
 os.environ["HF_HUB_OFFLINE"] = "1"  # nothing may be fetched; every load also says local_files_only
 os.environ["TRANSFORMERS_OFFLINE"] = "1"

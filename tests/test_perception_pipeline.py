@@ -193,7 +193,8 @@ def test_oracle_geometry_is_metric_with_the_simulator_pose(episode) -> None:  # 
 
 
 def test_profiles_build_and_route_the_pose(episode, grounder: LabelGrounder, tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from graph.perception.profiles import MissingWeightsError, build_stack
+    from graph.perception.errors import MissingWeightsError
+    from graph.perception.profiles import build_stack
 
     f = episode.frames[3]
     obs = Observation(rgb=f.rgb, depth_m=f.depth_m, T_cam_to_world=f.T_cam_to_world)

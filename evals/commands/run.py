@@ -98,7 +98,7 @@ def _guard(fn: Any) -> Any:
         from evals.agent import AgentSetupError
         from evals.datasets.r2r_ce import EpisodeFormatError
         from graph.instructions import InstructionError
-        from graph.perception.profiles import ProfileUnavailableError
+        from graph.perception.errors import ProfileUnavailableError
         from graph.runner import RunError
         from graph.store import StoreError
         from graph.topology import TopologyError

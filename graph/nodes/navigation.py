@@ -24,7 +24,7 @@ from graph.constraints import (
     qualifier_targets,
 )
 from graph.context import RunContext
-from graph.env import FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from graph.env import ACTION_CODES, FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from graph.instructions.schema import (
     LocationConstraint,
     MotionConstraint,
@@ -47,8 +47,6 @@ from graph.nodes.frames import FrameProducts, fuse, perceive
 from graph.scheduling import perception_due
 from graph.state import AgentState, bounded
 from graph.topology import node
-
-ACTIONS = {"FORWARD": FORWARD, "TURN_LEFT": TURN_LEFT, "TURN_RIGHT": TURN_RIGHT}
 
 
 @node("observe", reads=set(), writes=set(), gives={"obs"})
@@ -492,7 +490,7 @@ def plan_node(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]
     if changed:
         update["waypoint_history"] = bounded(state["waypoint_history"], [x, z, wp[0], wp[1]])
     action = out["action"]
-    update["pending_action"] = TURN_LEFT if action is None else ACTIONS[str(action)]
+    update["pending_action"] = TURN_LEFT if action is None else ACTION_CODES[str(action)]
     return update
 
 

@@ -25,22 +25,13 @@ from graph import tracing
 from graph.config import AgentConfig
 from graph.env import Observation
 from graph.perception.descriptor import EmbeddedDescriptor
+from graph.perception.errors import MissingWeightsError
 from graph.perception.grounding import LabelGrounder
 from graph.perception.mono import EmulatedMonoGeometry
 from graph.perception.oracle import OracleGeometry, OracleSemantics
 from graph.perception.pipeline import GeometryPipeline
 from graph.perception.protocols import DescriptorBackend, DetectorBackend, RegionBackend, RelevanceBackend
 from graph.perception.types import Instance, RelevanceMap
-
-
-class MissingWeightsError(FileNotFoundError):
-    """A model profile names a weight directory that does not exist (or none at all)."""
-
-
-class ProfileUnavailableError(ValueError):
-    """A profile this machine cannot run: a package of the ``models`` profile is not installed, or the
-    configured torch device is not available."""
-
 
 _GROUNDER: LabelGrounder | None = None
 

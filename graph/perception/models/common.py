@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from graph.perception.profiles import MissingWeightsError, ProfileUnavailableError
+from graph.perception.errors import MissingWeightsError, ProfileUnavailableError
 
 
 def weight_dir(path: str | Path | None, key: str) -> Path:

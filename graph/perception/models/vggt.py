@@ -4,7 +4,7 @@ depth, a 3D point map, and geometric confidence").
 VGGT is not on PyPI; install it from its upstream repository (facebookresearch/vggt) into the
 project's environment. It is imported only when the first frame is reconstructed, so the rest of
 the models profile builds and runs without it; a missing package is a clear
-:class:`~graph.perception.profiles.ProfileUnavailableError`. The weight directory is what
+:class:`~graph.perception.errors.ProfileUnavailableError`. The weight directory is what
 ``VGGT.from_pretrained`` reads (``config.json`` + ``model.safetensors``) or a ``model.pt`` state dict.
 
 Per frame (each frame its own one-view sequence, so a batch equals the frames one by one):
