@@ -545,7 +545,7 @@ def check_topology(topo: Topology, library: NodeLibrary) -> list[str]:
             problems.append(f"subgraph {sg!r} lists a node twice")
         for n in chain:
             if n not in reg:
-                problems.append(f"{sg}: node {n!r} is not registered {_known(n, reg)}")
+                problems.append(f"{sg}: node {n!r} is not in the node library {_known(n, reg)}")
     # routes: a table for every outcome of the router
     for sg, route in topo.routes.items():
         if sg not in topo.subgraphs:

@@ -716,8 +716,8 @@ def otel_requested() -> bool:
 
 def configure_otel(provider: Any = None, endpoint: str | None = None) -> OtelRecorder:
     """Turns OpenTelemetry export on for this process (see :class:`OtelRecorder`); the current and
-    every later tracer installed with :func:`set_tracer` exports its spans. Replaces (and shuts
-    down) a previous configuration."""
+    every later tracer installed with :func:`set_tracer` or made active with :func:`using` exports
+    its spans. Replaces (and shuts down) a previous configuration."""
     global _OTEL
     previous, _OTEL = _OTEL, OtelRecorder(provider, endpoint)
     if previous is not None:

@@ -340,3 +340,20 @@ def test_odometry_rescale_makes_the_world_metric_about_the_start(
     centre = start.translation
     np.testing.assert_allclose(after, centre + k * (before - centre), atol=1e-8)
     np.testing.assert_allclose(odo._T_origin.matrix(), start.matrix(), atol=1e-12)
+
+
+def test_a_runs_tracer_is_active_inside_it_and_the_default_outside() -> None:
+    """tracing.call reaches the tracer made active with tracing.using (a run's RunContext.tracer,
+    around every node) and, outside it, the process default; the default comes back after."""
+    default_mem, run_mem = tracing.MemoryRecorder(), tracing.MemoryRecorder()
+    run = tracing.Tracer([run_mem])
+    previous = tracing.set_tracer(tracing.Tracer([default_mem]))
+    try:
+        with tracing.using(run):
+            assert tracing.get_tracer() is run
+            tracing.call("inside", sum, [1, 2])
+        tracing.call("outside", sum, [3])
+    finally:
+        tracing.set_tracer(previous)
+    assert [s.tool for s in run_mem.spans] == ["inside"]
+    assert [s.tool for s in default_mem.spans] == ["outside"]

@@ -225,3 +225,37 @@ def test_edits_that_pass_the_check_run(
         except GraphRecursionError:
             return  # the check does not prove that an episode ends (e.g. without the monitor's budget stop)
     assert out["done"] is True
+
+
+def test_the_library_holds_the_nodes_of_its_modules_only(tmp_path: Path) -> None:
+    """Nodes come from the modules a library is made of; importing a module registers nothing, and
+    one name declared by two functions is refused."""
+    import types
+
+    from graph.nodes import default_library
+    from graph.topology import NodeLibrary, node
+
+    mod = types.ModuleType("probe_nodes")
+
+    @node("probe_library_node", reads={"step"})
+    def probe(state: object, runtime: object) -> dict[str, object]:
+        return {}
+
+    mod.probe = probe  # type: ignore[attr-defined]
+    assert "probe_library_node" not in default_library().nodes
+    lib = default_library().with_modules(mod)
+    assert lib.nodes["probe_library_node"].fn is probe and "probe_nodes" in lib.modules
+    assert lib.routers.keys() == default_library().routers.keys() and "plan" in lib.nodes
+    topo = default_topology().insert_after("navigation", "monitor", "probe_library_node")
+    assert check_topology(topo, lib) == []
+    assert "is not in the node library" in " | ".join(check_topology(topo, default_library()))
+    other = types.ModuleType("other_nodes")
+
+    @node("probe_library_node", reads={"step"})
+    def clash(state: object, runtime: object) -> dict[str, object]:
+        return {}
+
+    other.clash = clash  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="declared twice"):
+        lib.with_modules(other)
+    assert NodeLibrary().nodes == {}
