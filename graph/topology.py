@@ -49,7 +49,7 @@ GRAPH_KEYS = frozenset({"phase", "signal", "came_from"})
 
 @dataclass(frozen=True)
 class NodeSpec:
-    """A registered node: the function and what it declares (see the module docstring)."""
+    """A declared node (:func:`node`): the function and what it declares (see the module docstring)."""
 
     name: str
     fn: NodeFn
