@@ -27,6 +27,7 @@ if TYPE_CHECKING:
     from graph.perception.profiles import PerceptionStack
     from graph.perception.registration import FrameRecord
     from graph.store import BlobStore
+    from graph.topology import NodeSpec
 
 
 class StepDataError(RuntimeError):
@@ -66,7 +67,7 @@ class StepData:
 
     def __init__(self) -> None:
         self._values: dict[str, Any] = {}
-        self.node: Any = None  # the NodeSpec running now (set by the builder), None outside nodes
+        self.node: NodeSpec | None = None  # the node running now (set by the builder)
 
     def clear(self) -> None:
         self._values.clear()
