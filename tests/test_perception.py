@@ -359,3 +359,20 @@ def test_depth_outside_the_papers_range_is_flagged() -> None:
     ]
     lines = depth_range_warnings({"outside_paper_range": outside, "paper_band": [2 / 3, 1.5]})
     assert lines[0].startswith("warning: the emulated depth is outside 0.67-1.50x") and len(lines) == 3
+
+
+def test_a_runs_tracer_is_active_inside_it_and_the_default_outside() -> None:
+    """tracing.call reaches the tracer made active with tracing.using (a run's RunContext.tracer,
+    around every node) and, outside it, the process default; the default comes back after."""
+    default_mem, run_mem = tracing.MemoryRecorder(), tracing.MemoryRecorder()
+    run = tracing.Tracer([run_mem])
+    previous = tracing.set_tracer(tracing.Tracer([default_mem]))
+    try:
+        with tracing.using(run):
+            assert tracing.get_tracer() is run
+            tracing.call("inside", sum, [1, 2])
+        tracing.call("outside", sum, [3])
+    finally:
+        tracing.set_tracer(previous)
+    assert [s.tool for s in run_mem.spans] == ["inside"]
+    assert [s.tool for s in default_mem.spans] == ["outside"]
