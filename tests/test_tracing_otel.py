@@ -141,12 +141,15 @@ def test_every_span_of_an_episode_is_exported(exported: InMemorySpanExporter, tm
     from evals.agent import RunSpec, build_runner
     from graph.store import open_store
 
+    default = [r for r in tracing.get_tracer().recorders if isinstance(r, tracing.MemoryRecorder)]
+    before = [len(r.spans) for r in default]
     with open_store(str(tmp_path / "o.db")) as store:
         runner, ep = build_runner(RunSpec(episode_id=1, profile="oracle", max_actions=4), store)
         runner.start("t", str(ep.episode_id), ep.instruction.instruction_text, ep.episode_id, {})
-    # the run's one tracer is its context's (active in its nodes, with the OTel recorder attached)
+    # the run's one tracer is its context's (active in its nodes, with the OTel recorder attached);
+    # the process default received nothing of the run
     mem = next(r for r in runner.ctx.tracer.recorders if isinstance(r, tracing.MemoryRecorder))
-    assert not any(isinstance(r, tracing.MemoryRecorder) and r.spans for r in tracing.get_tracer().recorders)
+    assert [len(r.spans) for r in default] == before
     spans = mem.spans
     otel = exported.get_finished_spans()
     assert len(spans) > 20 and len(otel) == len(spans)
