@@ -27,6 +27,8 @@ How a careful follower reads them (ours, not in the paper):
 - Which instance: an object constraint's qualifiers ("by the window", "in the kitchen", "with the
   purple bed") score every sighting of its phrase (:func:`qualifier_agreement`); the best-agreeing
   one is the constraint's sighting, and one that contradicts a qualifier is no sighting at all.
+  The room the route leaves the agent in ("go left into the kitchen, then stop next to the black
+  chair") counts as such a qualifier of the destination object (:func:`route_fit`).
 - Absence only counts where the target could be seen: a perception event without a detection is
   a miss for a localised target only when the target lies in the camera's view cone and range.
 - A manner is not a goal: once every landmark (object / location) constraint of a sub-instruction
@@ -257,15 +259,27 @@ QUALIFIER_UNKNOWN = 0.6
 QUALIFIER_MISMATCH = 0.2
 
 
-def choose_sighting(c: ObjectConstraint, ev: StepEvidence, cfg: PerceptionConfig) -> ObjectSighting | None:
+def route_fit(s: ObjectSighting, room: str | None) -> float:
+    """How well a sighting fits the room the route leaves the agent in (graph.following.route_room):
+    like an "in R" qualifier, QUALIFIER_MISMATCH + (1 - QUALIFIER_MISMATCH) x its share of R; 1
+    without such a room, or when its share was not measured."""
+    v = None if room is None else s.in_region.get(room)
+    return 1.0 if v is None else QUALIFIER_MISMATCH + (1.0 - QUALIFIER_MISMATCH) * v
+
+
+def choose_sighting(
+    c: ObjectConstraint, ev: StepEvidence, cfg: PerceptionConfig, room: str | None = None
+) -> ObjectSighting | None:
     """The sighting of ``c`` this event: the instance of its phrase whose score times qualifier
-    agreement is highest, with that product as its score (None when nothing was seen)."""
+    agreement (times :func:`route_fit` to ``room``) is highest, with that product as its score
+    (None when nothing was seen)."""
     cands = sightings_of(ev.objects.get(detector_phrase(c), ev.objects.get(c.phrase.text)))
     best: ObjectSighting | None = None
     for s in cands:
         agree = qualifier_agreement(c.qualifiers, s, ev, cfg)
-        if best is None or s.score * agree > best.score:
-            best = ObjectSighting(s.score * agree, s.x, s.z, s.in_region, agree)
+        score = s.score * agree * route_fit(s, room)
+        if best is None or score > best.score:
+            best = ObjectSighting(score, s.x, s.z, s.in_region, agree)
     return best
 
 
@@ -471,13 +485,16 @@ def update_sub_instruction(
     cfg: PerceptionConfig,
     turn_step_deg: float = 30.0,
     transitions: Transitions | None = None,
+    room: str | None = None,
 ) -> bool:
     """Folds one step of evidence into ``tracker`` and ``region_states`` (in place); returns
     whether every constraint of ``sub`` is now satisfied (eq. subinstruction_done). Satisfaction is
     latched: a constraint once met stays met for this sub-instruction.
 
     ``transitions``: the region transitions :func:`update_regions` already made this step (when
-    several trackers see the same evidence); None updates ``region_states`` here."""
+    several trackers see the same evidence); None updates ``region_states`` here. ``room``: the
+    room the route places the objects ``sub`` arrives at in (graph.following.route_room); their
+    instances are chosen by it unless they name their own region."""
     dyaw = wrap_angle_rad(ev.yaw_rad - float(tracker["last_yaw_rad"]))
     if not ev.scanning:
         # rounded so that 2 x 30 deg compares equal to a 60 deg boundary
@@ -496,7 +513,7 @@ def update_sub_instruction(
         # the constraint's own phrase
         _update_object(
             tracker["objects"][c.phrase.text],
-            choose_sighting(c, ev, cfg),
+            choose_sighting(c, ev, cfg, room if _in_route_room(c) else None),
             ev.perceived,
             ev,
             cfg,
@@ -564,6 +581,12 @@ def update_sub_instruction(
         return float(tracker["travel_m"]) >= cfg.free_travel_m
     waive_manner(sub, tracker)
     return sub_complete(sub, tracker, cfg)
+
+
+def _in_route_room(c: ObjectConstraint) -> bool:
+    """An object the agent arrives at whose own phrase names no region it lies in."""
+    own = any(q.relation == "in" and q.region for q in c.qualifiers)
+    return c.relation in ("approach", "stop_at") and not own
 
 
 def sub_complete(sub: SubInstruction, tracker: dict[str, Any], cfg: PerceptionConfig) -> bool:

@@ -14,6 +14,10 @@ agent here, on top of the same constraint trackers (:mod:`graph.constraints`):
   while the agent is still inside it ("leave the master bedroom ... enter the living room": the
   living room seen through the bedroom's door, or a second bedroom the phrase also grounds to,
   is not an entry before the bedroom is left: such entries are forgotten).
+- **The instance the route leads to.** The destination object is looked for in the room the route
+  leaves the agent in (:func:`route_room`): "go left into the kitchen, then stop next to the black
+  chair" is not ended by a black chair in the dining room, even after the kitchen step was skipped
+  as stalled (its entry never registered).
 - **Bounded effort.** A sub-instruction without progress (a constraint newly met, or a closer
   approach to its localised target) for ``stall_steps`` is re-grounded (its target hypotheses are
   dropped and perception is refreshed); after as many more it is skipped as ``stalled``. The
@@ -81,6 +85,19 @@ def route_entry(subs: list[SubInstruction], dest: int) -> tuple[int | None, Loca
             if isinstance(c, LocationConstraint) and c.mode in ("enter", "inside"):
                 found = (k, c)
     return found
+
+
+def route_room(subs: list[SubInstruction], dest: int) -> str | None:
+    """The room the route leaves the agent in when it reaches the destination ("go left into the
+    kitchen. Then stop next to the black chair": the chair in the kitchen): the region of the last
+    location constraint up to the destination, when that one enters it (enter / inside). None when
+    the route then leaves or walks through a region, or names none."""
+    last: LocationConstraint | None = None
+    for sub in subs[: dest + 1]:
+        for c in sub.constraints:
+            if isinstance(c, LocationConstraint):
+                last = c
+    return last.region if last is not None and last.mode in ("enter", "inside") else None
 
 
 def route_ok(

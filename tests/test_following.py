@@ -32,7 +32,7 @@ from graph.instructions import (
     SubInstruction,
 )
 from graph.mapstore import new_map
-from graph.nodes.navigation import advance_constraints, final_decision
+from graph.nodes.navigation import advance_constraints, final_decision, perception_vocabulary
 from graph.state import initial_state
 
 CFG = AgentConfig()
@@ -387,3 +387,28 @@ def test_a_later_room_does_not_overtake_a_step_that_leaves_the_room_the_agent_is
     for k in range(PCFG.kappa_out + 1):
         st = _step(ctx, st, _ev(z=-0.5 * k, regions={"bedroom": 0.1, "living room": 0.1}))
     assert st["active_index"] == 1, "the turn is next; the living room seen from the bedroom is no entry"
+
+
+def test_the_destination_object_is_the_one_in_the_room_the_route_enters(parser: RuleParser) -> None:
+    subs = _subs(parser, "Go left into the kitchen. Then stop next to the black chair.")
+    assert following.route_room(subs, 1) == "kitchen"
+    assert (
+        following.route_room(_subs(parser, "Walk out of the kitchen. Stop next to the black chair."), 1)
+        is None
+    )
+    chair = detector_phrase(subs[1].constraints[0])  # type: ignore[arg-type]
+    in_dining = {chair: [ObjectSighting(0.9, 0.0, -1.0, {"kitchen": 0.0})]}
+    in_kitchen = {chair: [ObjectSighting(0.9, 3.0, -1.0, {"kitchen": 1.0})]}
+    # the kitchen step was skipped as stalled (its entry never registered): the chair is next
+    ctx, st = _ctx(), _state(subs)
+    st["active_index"] = 1
+    st["constraint_states"] = [st["constraint_states"][0], start_sub_instruction(subs[1], _ev(), {})]
+    st["watch"] = {}
+    st["vocabulary"] = [{"query": "kitchen"}, {"query": chair}]
+    assert "kitchen" in perception_vocabulary(st, subs[1], st["constraint_states"][-1])["qualifier_regions"]  # type: ignore[arg-type]
+    for _ in range(3):
+        st = _step(ctx, st, _ev(objects=in_dining))
+    assert st["active_index"] == 1, "a black chair outside the kitchen is not where the route ends"
+    for _ in range(3):
+        st = _step(ctx, st, _ev(x=2.5, objects={chair: in_dining[chair] + in_kitchen[chair]}))
+    assert st["active_index"] == 2 and st["targets"]["1"] == [3.0, -1.0], "the chair in the kitchen"

@@ -187,6 +187,11 @@ def perception_vocabulary(
         objects += o
         regions += r
         qual += q
+    all_subs = _subs(state)
+    dest = following.destination_index(all_subs)
+    room = None if dest is None else following.route_room(all_subs, dest)
+    if room is not None and (state["active_index"] == dest or str(dest) in state["watch"]):
+        qual.append(room)  # which instance of the destination object lies in the route's room
     vocab["objects"] = list(dict.fromkeys(objects))
     vocab["regions"] = list(dict.fromkeys(regions))
     vocab["qualifier_regions"] = list(dict.fromkeys(qual))
@@ -392,9 +397,16 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     watch = {k: dict(v) for k, v in state["watch"].items()}
     tracker = trackers[-1]
     transitions = update_regions(regions, ev, cfg)
-    done = update_sub_instruction(sub, tracker, regions, ev, cfg, turn_deg, transitions)
+    dest = following.destination_index(subs)
+    room = None if dest is None else following.route_room(subs, dest)
+    done = update_sub_instruction(
+        sub, tracker, regions, ev, cfg, turn_deg, transitions, room if i == dest else None
+    )
     for key, t in watch.items():
-        update_sub_instruction(subs[int(key)], t, regions, ev, cfg, turn_deg, transitions)
+        k = int(key)
+        update_sub_instruction(
+            subs[k], t, regions, ev, cfg, turn_deg, transitions, room if k == dest else None
+        )
     update: dict[str, Any] = {"constraint_states": trackers, "region_states": regions, "watch": watch}
     if (
         not done
@@ -419,7 +431,6 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     targets = dict(state["targets"])
     if tgt is not None:
         targets[str(i)] = [tgt[0], tgt[1]]
-    dest = following.destination_index(subs)
     nxt: int | None = None  # the sub-instruction that becomes active
     ended: dict[int, following.Outcome] = {}
     by_index = {i: tracker} | {int(k): t for k, t in watch.items()}
