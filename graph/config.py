@@ -444,7 +444,12 @@ class MappingConfig(_Section):
         1.0, gt=0.0, description="length of the descent path to the short-term goal; not in the paper"
     )
     turn_tolerance_deg: float = Field(
-        15.0, gt=0.0, description="controller heading tolerance for FORWARD (half a turn); not in the paper"
+        20.0,
+        gt=0.0,
+        description="controller heading tolerance for FORWARD: more than half a turn, so that of the two "
+        "headings either side of a goal one is within it even when the short-term goal shifts a few "
+        "degrees as the map grows (at exactly half a turn the agent turned left, right, left... in place "
+        "until the budget ended); not in the paper",
     )
 
     def plan_settings(self) -> dict[str, Any]:

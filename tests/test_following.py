@@ -412,3 +412,21 @@ def test_the_destination_object_is_the_one_in_the_room_the_route_enters(parser: 
     for _ in range(3):
         st = _step(ctx, st, _ev(x=2.5, objects={chair: in_dining[chair] + in_kitchen[chair]}))
     assert st["active_index"] == 2 and st["targets"]["1"] == [3.0, -1.0], "the chair in the kitchen"
+
+
+def test_the_controller_does_not_turn_back_and_forth_towards_a_goal_that_shifts() -> None:
+    """A short-term goal that moves by a degree or two with every frame (the map grows) must not
+    leave the agent turning left, right, left... in place: within a few turns it walks."""
+    tol, turn = CFG.mapping.turn_tolerance_deg, math.radians(CFG.actions.turn_deg)
+    stuck = []
+    for g_deg in range(360):
+        yaw = 0.0
+        for k in range(8):
+            g = math.radians(g_deg + (1.3 if k % 2 == 0 else -1.3))
+            action, _ = rust_tools.discrete_action((0.0, 0.0), yaw, (-math.sin(g), -math.cos(g)), tol)
+            if action == "FORWARD":
+                break
+            yaw += turn if action == "TURN_LEFT" else -turn
+        else:
+            stuck.append(g_deg)
+    assert not stuck, f"turning in place towards {stuck} deg"
