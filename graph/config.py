@@ -404,6 +404,17 @@ class MappingConfig(_Section):
         lt=1.0,
         description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
     )
+    range_sigma_rel: float = Field(
+        0.07,
+        ge=0.0,
+        le=0.3,
+        description="relative standard deviation of predicted (scale-free) depth's range error after "
+        "registration, sigma(r) = range_sigma_rel * r: each obstacle cell's evidence is spread along its "
+        "ray over N(r, sigma^2) (rust_tools GlobalMap.integrate_pixels), so far surfaces weigh less per "
+        "cell and near views clear far phantoms; metric depth (oracle) is exact and not spread. The paper "
+        "is silent on l_obs (eq. log_odds_update); ours: the registered per-frame scale residual "
+        "(|log k| median 0.05-0.07) and per-pixel error (AbsRel_med 0.035) combined",
+    )
     free_max_height_m: float = Field(
         0.6,
         ge=0.0,

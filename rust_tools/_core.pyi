@@ -497,6 +497,7 @@ class GlobalMap:
         floor: NDArray[np.bool_] | None = None,
         floor_disk: tuple[float, float, int, float] | None = None,
         ray_origin: tuple[float, float, float] | None = None,
+        range_sigma_rel: float = 0.0,
     ) -> dict[str, int]:
         """Selects and fuses one frame given on its pixel grid.
 
@@ -516,6 +517,10 @@ class GlobalMap:
         above ``floor_y``, with no obstacle hit this frame, get
         ``-occ_miss_logodds * min(1, weight)`` in the decayed log-odds update (clamped to
         ``[-occ_free_clamp, occ_clamp]``), their other layers untouched; the disk casts none.
+        With ``ray_origin`` and ``range_sigma_rel`` = s in (0, 0.3] (the relative standard
+        deviation of the frame's range error), each obstacle cell's evidence ``min(1, weight)`` is
+        spread along its ray by the masses of N(r, (s r)^2), r its range, truncated to 3 sigmas and
+        renormalised; a cell's hit is ``occ_hit_logodds * min(1, spread sum)`` (rust_tools/README.md).
         Returns the counts of ``integrate`` and ``cells_freed``. GIL released.
         """
     def mark_blocked_motion(

@@ -204,6 +204,9 @@ def test_profiles_build_and_route_the_pose(episode, grounder: LabelGrounder, tmp
         out = stack.geometry.process(obs, 0)
         assert out.fusion_ok
         poses[profile] = out.T_cam_to_world.matrix()
+        # the map spreads predicted depth's obstacles by its range error, never the exact depth's
+        want = 0.0 if profile == "oracle" else CFG.mapping.range_sigma_rel
+        assert out.range_sigma_rel == want
     np.testing.assert_allclose(poses["oracle"], f.T_cam_to_world, atol=1e-9)
     np.testing.assert_allclose(poses["hybrid"], f.T_cam_to_world, atol=1e-9)
     assert not np.allclose(poses["mono"], f.T_cam_to_world, atol=1e-3)  # mono never sees the pose

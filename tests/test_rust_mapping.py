@@ -264,3 +264,48 @@ def test_the_occupancy_threshold_reaches_the_map_and_its_windows() -> None:
     assert seen == [(True, False), (False, True)]
     with pytest.raises(ValueError, match="occ_threshold_logodds"):
         rust_tools.GlobalMap(occ_threshold_logodds=-1.0)
+
+
+def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
+    """One obstacle pixel at 1 m and one at 5 m along +x, rays from the origin: with
+    range_sigma_rel each keeps its total evidence (0.85), spread along x over N(r, (0.07 r)^2),
+    the far one five times as wide; with 0 (exact depth) each stays in its cell."""
+
+    def occ_along_x(sigma_rel: float, x_m: float) -> np.ndarray:
+        m = rust_tools.GlobalMap(tile_size=16, occ_miss_logodds=0.0)
+        pts = np.array([[[x_m, 0.8, 0.0]]], np.float32)
+        m.integrate_pixels(
+            pts,
+            np.ones((1, 1), np.float32),
+            np.ones((1, 1), bool),
+            0.0,
+            ray_origin=(0.0, 1.25, 0.0),
+            range_sigma_rel=sigma_rel,
+        )
+        w = m.local_window((x_m, 0.0), 80)
+        occ = np.asarray(w.occupancy_logodds, np.float64)
+        assert np.abs(np.delete(occ, 40, axis=0)).max() == 0.0, "evidence off the ray"
+        return occ[40]
+
+    for x_m in (1.0, 5.0):
+        exact = occ_along_x(0.0, x_m)
+        assert np.count_nonzero(exact) == 1 and exact[40] == pytest.approx(0.85)
+        spread = occ_along_x(0.07, x_m)
+        assert spread.sum() == pytest.approx(0.85, abs=1e-5)
+        cells = np.arange(80) - 40
+        centre = (spread * cells).sum() / spread.sum()
+        sd = np.sqrt((spread * (cells - centre) ** 2).sum() / spread.sum())
+        sigma_cells = 0.07 * x_m / 0.05
+        assert abs(centre) < 0.05 and sd == pytest.approx(0.987 * sigma_cells, rel=0.1)
+    assert occ_along_x(0.07, 1.0).max() > 4.0 * occ_along_x(0.07, 5.0).max()
+    m = rust_tools.GlobalMap()
+    one = np.ones((1, 1), np.float32)
+    with pytest.raises(rust_tools.InvalidValueError, match="range_sigma_rel"):
+        m.integrate_pixels(
+            np.array([[[1.0, 0.8, 0.0]]], np.float32),
+            one,
+            np.ones((1, 1), bool),
+            0.0,
+            ray_origin=(0.0, 1.25, 0.0),
+            range_sigma_rel=0.5,
+        )

@@ -233,7 +233,8 @@ def _camera_centre(fp: FrameProducts) -> tuple[float, float, float]:
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
     """Integrates the frame's selected points (semantic values on its floor points) and the blind
     zone disk into the global map: one Rust call, which does the selection too; the selected
-    points cast free-space rays from the camera centre (phantom obstacles fade), the disk none. A frame whose
+    points cast free-space rays from the camera centre (phantom obstacles fade) and their obstacle
+    evidence is spread along those rays by the depth's range error, the disk none. A frame whose
     depth scale could not be checked against the floor (``scale_checked``) is not fused: its
     walls and floor may be off by the drift of a monocular scale (tens of percent)."""
     if not fp.usable or not fp.scale_checked:
@@ -251,6 +252,7 @@ def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32
         floor=fp.floor if with_values else None,
         floor_disk=blind_zone_disk(ctx, fp),
         ray_origin=_camera_centre(fp),
+        range_sigma_rel=fp.frame.range_sigma_rel,
     )
     return {"fused": True, **dict(stats)}
 

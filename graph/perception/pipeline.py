@@ -60,6 +60,9 @@ class FrameGeometry:
     registration: RegistrationResult | None
     descriptors: DescriptorMap | None
     error: str | None = None
+    #: relative standard deviation of the depth's range error the map fuses it with
+    #: (``mapping.range_sigma_rel`` for predicted depth, 0 for metric depth)
+    range_sigma_rel: float = 0.0
 
     def trace_summary(self) -> str:
         return (
@@ -186,6 +189,7 @@ class GeometryPipeline:
             scale=scale,
             registration=reg,
             descriptors=desc,
+            range_sigma_rel=self.config.mapping.range_sigma_rel,
         )
 
     def _ground_scale(self, geo: GeometryResult, frame_index: int, working_scale: float) -> float | None:

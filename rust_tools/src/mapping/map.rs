@@ -287,6 +287,34 @@ pub struct IntegrateStats {
 pub struct RaySource {
     pub origin: [f32; 3],
     pub count: usize,
+    /// Relative standard deviation of the frame's range (depth) error, `sigma(r) = range_sigma_rel
+    /// * r`: each obstacle cell's evidence is spread along its ray over the cells that error covers
+    /// (see [`GlobalMap::integrate_flat_rays`]); 0 for exact depth (no spreading).
+    pub range_sigma_rel: f32,
+}
+
+/// Largest [`RaySource::range_sigma_rel`]: the spread's `MAX_SPREAD_SIGMAS` sigmas stay in front of
+/// the camera.
+pub const MAX_RANGE_SIGMA_REL: f32 = 0.3;
+
+/// An obstacle cell's evidence is spread over `+-MAX_SPREAD_SIGMAS` standard deviations of its
+/// range error (the truncated Gaussian is renormalised: the frame's total evidence is kept).
+pub const MAX_SPREAD_SIGMAS: f64 = 3.0;
+
+/// The standard normal CDF, from the error function of Abramowitz & Stegun 7.1.26 (absolute error
+/// below 1e-7).
+fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
 }
 
 /// Longest ray, in cells (20 m at 5 cm): farther hits clear only up to this distance.
@@ -343,6 +371,8 @@ pub struct PixelFrame<'a> {
     /// The camera centre's world `(x, y, z)`: with it, the selected pixels cast free-space rays
     /// ([`GlobalMap::integrate_flat_rays`]); the floor disk never does.
     pub origin: Option<[f32; 3]>,
+    /// [`RaySource::range_sigma_rel`] of the frame's depth (used with `origin` only).
+    pub range_sigma_rel: f32,
 }
 
 /// A prior disk of floor points, one at each cell centre within `radius_cells` of a centre cell
@@ -493,6 +523,19 @@ impl GlobalMap {
     /// eq. log_odds_update (clamped to `[-occ_free_clamp, occ_clamp]`); its other layers are
     /// untouched (a ray passes above the floor, it is not traversability evidence). Cells with an
     /// obstacle hit this frame take only the hit: a frame never clears what it sees.
+    ///
+    /// Obstacle evidence (the inverse sensor model of a range error growing with range): a cell
+    /// with obstacle points this frame observes one surface with weight `w = min(1, sum of their
+    /// confidences)`. With `rays.range_sigma_rel = s > 0`, that surface lies along the cell's ray
+    /// (from the origin's cell) at its range `r` (cells) give or take `sigma = s * r`: `w` is
+    /// spread over the cells of that ray by the masses of a normal distribution `N(r, sigma^2)`,
+    /// truncated to `+-MAX_SPREAD_SIGMAS` sigmas and to the ray in front of the camera and
+    /// renormalised, one bin per cell of the ray's dominant axis. The sum of the frame's spread
+    /// evidence in a cell, clamped to 1, times `occ_hit_logodds` is its hit; cells the spread
+    /// reaches that no point hit also take their free-space evidence (the sum of the two). So a
+    /// surface at 5 m adds a fifth of the peak evidence of one at 1 m, spread five times as wide,
+    /// and free-space rays of near views clear it sooner. With `s = 0` (exact depth) or without
+    /// rays, each cell keeps its own `w`.
     pub fn integrate_flat_rays(
         &mut self,
         points_xyz: &[f32],
@@ -504,6 +547,12 @@ impl GlobalMap {
         if let Some(r) = rays {
             if !r.origin.iter().all(|v| v.is_finite()) {
                 return Err(ToolError::value("ray origin must be finite"));
+            }
+            if !(r.range_sigma_rel >= 0.0 && r.range_sigma_rel <= MAX_RANGE_SIGMA_REL) {
+                return Err(ToolError::value(format!(
+                    "range_sigma_rel must be in [0, {MAX_RANGE_SIGMA_REL}], got {}",
+                    r.range_sigma_rel
+                )));
             }
         }
         if points_xyz.len() % 3 != 0 {
@@ -619,7 +668,13 @@ impl GlobalMap {
             None => FreeGrid::default(),
         };
 
-        // 3. fuse into the tiles
+        // 3. the obstacle evidence spread along the rays by the range error
+        let spread = match rays {
+            Some(r) if r.range_sigma_rel > 0.0 => Some(self.spread_hits(r, &cells)),
+            _ => None,
+        };
+
+        // 4. fuse into the tiles
         let (lambda, hit, clamp) =
             (self.params.lambda_occ, self.params.occ_hit_logodds, self.params.occ_clamp);
         let (miss, free_clamp) = (self.params.occ_miss_logodds, self.params.occ_free_clamp);
@@ -630,14 +685,18 @@ impl GlobalMap {
             let (key, k) = self.split(cell.0, cell.1);
             let tile = self.tile_mut(key);
             tile.trav[k] += acc.ground_w;
+            let e = match &spread {
+                Some(sp) => sp.get(cell).copied().unwrap_or(0.0).min(1.0),
+                None => acc.obstacle_w.min(1.0),
+            };
             let l_obs = if acc.obstacle_w > 0.0 {
-                hit * acc.obstacle_w.min(1.0)
+                hit * e
             } else {
                 let w = free.get(*cell);
                 if w > 0.0 {
                     stats.cells_freed += 1;
                 }
-                -miss * w
+                hit * e - miss * w
             };
             tile.occ[k] = (lambda * tile.occ[k] + l_obs).clamp(-free_clamp, clamp);
             tile.explored[k] = 1;
@@ -664,9 +723,21 @@ impl GlobalMap {
             }
             stats.cells_updated += 1;
         }
-        // crossed cells where no point fell: occupancy only
+        // cells where no point fell that the spread reached (and rays may have crossed): occupancy
+        // only
+        let spread = spread.unwrap_or_default();
+        let mut spread_cells: Vec<((i64, i64), f32)> =
+            spread.iter().filter(|(c, _)| !index.contains_key(*c)).map(|(c, e)| (*c, *e)).collect();
+        spread_cells.sort_unstable_by_key(|&(c, _)| c);
+        for (cell, e) in spread_cells {
+            let w = free.get(cell);
+            let (key, k) = self.split(cell.0, cell.1);
+            let tile = self.tile_mut(key);
+            tile.occ[k] = (lambda * tile.occ[k] + hit * e.min(1.0) - miss * w).clamp(-free_clamp, clamp);
+        }
+        // crossed cells where no point fell and no evidence spread: occupancy only
         for &(cell, w) in &free.touched {
-            if index.contains_key(&cell) {
+            if index.contains_key(&cell) || spread.contains_key(&cell) {
                 continue;
             }
             let (key, k) = self.split(cell.0, cell.1);
@@ -675,6 +746,69 @@ impl GlobalMap {
             stats.cells_freed += 1;
         }
         Ok(stats)
+    }
+
+    /// Each obstacle cell's evidence of this frame, `min(1, its points' weight)`, spread along its
+    /// ray (see [`GlobalMap::integrate_flat_rays`]); the sums per reached cell.
+    fn spread_hits(
+        &self,
+        rays: RaySource,
+        cells: &[((i64, i64), CellAcc)],
+    ) -> HashMap<(i64, i64), f32, FxBuild> {
+        let mut out: HashMap<(i64, i64), f32, FxBuild> =
+            HashMap::with_capacity_and_hasher(4 * cells.len(), FxBuild::default());
+        let inv_r = 1.0 / self.params.resolution_m as f64;
+        let origin = (cell_index(rays.origin[2] as f64 * inv_r), cell_index(rays.origin[0] as f64 * inv_r));
+        let sigma_rel = rays.range_sigma_rel as f64;
+        let mut masses: Vec<f64> = Vec::new();
+        for (cell, acc) in cells {
+            if acc.obstacle_w <= 0.0 {
+                continue;
+            }
+            let w = acc.obstacle_w.min(1.0) as f64;
+            let (dr, dc) = match origin {
+                (Some(r), Some(c)) => ((cell.0 - r) as f64, (cell.1 - c) as f64),
+                _ => (0.0, 0.0),
+            };
+            let range = (dr * dr + dc * dc).sqrt();
+            let sigma = sigma_rel * range;
+            if range < 1.0 || sigma < 1e-3 {
+                *out.entry(*cell).or_insert(0.0) += w as f32;
+                continue;
+            }
+            let (ur, uc) = (dr / range, dc / range);
+            // one bin per cell of the dominant axis: bin k covers [(k - 1/2) step, (k + 1/2) step]
+            let step = 1.0 / ur.abs().max(uc.abs());
+            let half = MAX_SPREAD_SIGMAS * sigma;
+            let k_max = (half / step + 0.5).ceil() as i64;
+            // bins stay in front of the camera's cell
+            let k_min = (-k_max).max(-(((range - 1.0) / step).floor() as i64));
+            masses.clear();
+            let mut total = 0.0;
+            for k in k_min..=k_max {
+                let a = ((k as f64 - 0.5) * step).max(-half);
+                let b = ((k as f64 + 0.5) * step).min(half);
+                let m = if b > a { normal_cdf(b / sigma) - normal_cdf(a / sigma) } else { 0.0 };
+                masses.push(m);
+                total += m;
+            }
+            if total <= 0.0 || total.is_nan() {
+                *out.entry(*cell).or_insert(0.0) += w as f32;
+                continue;
+            }
+            for (k, &m) in (k_min..=k_max).zip(&masses) {
+                if m <= 0.0 {
+                    continue;
+                }
+                let t = k as f64 * step;
+                let target = (cell.0 + (t * ur).round() as i64, cell.1 + (t * uc).round() as i64);
+                if target.0.abs() > MAX_CELL_INDEX || target.1.abs() > MAX_CELL_INDEX {
+                    continue;
+                }
+                *out.entry(target).or_insert(0.0) += (w * m / total) as f32;
+            }
+        }
+        out
     }
 
     /// The cells this frame's rays cross and their largest ray weight (see
@@ -854,7 +988,8 @@ impl GlobalMap {
             }
         }
         let sem = Semantics { values: vals.as_deref(), features: None };
-        let rays = frame.origin.map(|origin| RaySource { origin, count: k });
+        let rays =
+            frame.origin.map(|origin| RaySource { origin, count: k, range_sigma_rel: frame.range_sigma_rel });
         self.integrate_flat_rays(&pts, &conf, floor_y, sem, rays)
     }
 
@@ -1322,7 +1457,7 @@ mod tests {
 
     /// Rays from a camera 1.25 m above the floor at world `(x, z)`.
     fn rays_from(x: f32, z: f32, count: usize) -> Option<RaySource> {
-        Some(RaySource { origin: [x, 1.25, z], count })
+        Some(RaySource { origin: [x, 1.25, z], count, range_sigma_rel: 0.0 })
     }
 
     /// A wall of obstacle points at x = `wall_x` (z in [-0.5, 0.5]) from 0.2 m to 1.4 m high, and
@@ -1337,6 +1472,158 @@ mod tests {
             out.extend_from_slice(&[floor_x, 0.0, z]);
         }
         out
+    }
+
+    #[test]
+    fn normal_cdf_matches_tables() {
+        for (x, p) in [(0.0, 0.5), (1.0, 0.841_344_746), (-1.96, 0.024_997_895), (3.0, 0.998_650_102)] {
+            assert!((normal_cdf(x) - p).abs() < 2e-7, "Phi({x}) = {} != {p}", normal_cdf(x));
+        }
+    }
+
+    /// Every cell of the map with its log-odds: world `(x, z)` of its centre and the value.
+    fn occ_cells(m: &GlobalMap) -> Vec<(f64, f64, f32)> {
+        let t = m.params().tile_size as i64;
+        let mut out = Vec::new();
+        for key in m.tile_keys() {
+            let tile = m.tile(key).unwrap();
+            for (k, &l) in tile.occ.iter().enumerate() {
+                if l != 0.0 {
+                    let (r, c) = (key.0 as i64 * t + k as i64 / t, key.1 as i64 * t + k as i64 % t);
+                    let (x, z) = m.cell_to_world(r, c);
+                    out.push((x, z, l));
+                }
+            }
+        }
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+        /// One obstacle cell seen at range r with range error sigma = s r: its evidence keeps its
+        /// total (hit * min(1, w)), lies on the ray, is centred on the cell's range and has the
+        /// spread of the truncated normal (sigma * 0.987); without spreading it stays in the cell.
+        #[test]
+        fn an_obstacle_spreads_by_its_range_error(
+            ox in -3.0f32..3.0, oz in -3.0f32..3.0, yaw in 0.0f64..std::f64::consts::TAU,
+            range_m in 0.8f64..8.0, s in 0.0f32..0.3, w in 0.05f32..3.0,
+        ) {
+            let p = MapParams { tile_size: 16, occ_miss_logodds: 0.0, ..Default::default() };
+            let mut m = GlobalMap::new(p).unwrap();
+            let px = ox as f64 + range_m * yaw.cos();
+            let pz = oz as f64 + range_m * yaw.sin();
+            let rays = Some(RaySource { origin: [ox, 1.25, oz], count: 1, range_sigma_rel: s });
+            m.integrate_flat_rays(&[px as f32, 0.8, pz as f32], &[w], 0.0, Semantics::default(), rays)
+                .unwrap();
+            let res = p.resolution_m as f64;
+            // the origin and the hit as the map sees them: their cell centres
+            let (o_r, o_c) = m.world_to_cell(ox as f64, oz as f64).unwrap();
+            let (h_r, h_c) = m.world_to_cell(px, pz).unwrap();
+            let (dr, dc) = ((h_r - o_r) as f64, (h_c - o_c) as f64);
+            let r_cells = (dr * dr + dc * dc).sqrt();
+            let (ur, uc) = (dr / r_cells, dc / r_cells);
+            let cells = occ_cells(&m);
+            let total: f64 = cells.iter().map(|c| c.2 as f64).sum();
+            let expect = p.occ_hit_logodds as f64 * w.min(1.0) as f64;
+            prop_assert!((total - expect).abs() < 1e-4 * (1.0 + cells.len() as f64), "total {total} != {expect}");
+            let (mut mean, mut var) = (0.0, 0.0);
+            for &(x, z, l) in &cells {
+                let (r, c) = (z / res - o_r as f64, x / res - o_c as f64);
+                let along = r * ur + c * uc;
+                let across = -r * uc + c * ur;
+                prop_assert!(across.abs() <= 0.75, "a cell {across} cells off the ray");
+                prop_assert!(along > 0.0, "evidence behind the camera");
+                mean += l as f64 * along;
+            }
+            mean /= total;
+            for &(x, z, l) in &cells {
+                let (r, c) = (z / res - o_r as f64, x / res - o_c as f64);
+                let along = r * ur + c * uc;
+                var += l as f64 * (along - mean).powi(2);
+            }
+            let sd = (var / total).sqrt();
+            let sigma = s as f64 * r_cells;
+            prop_assert!((mean - r_cells).abs() < 0.5, "centre {mean} != range {r_cells}");
+            // truncation at 3 sigma; one bin per cell of the dominant axis and the rounding across
+            // it add at most (step^2 + 1) / 12 cells^2, step <= sqrt(2)
+            let want = 0.987 * sigma;
+            // (below a cell or so the binning concentrates the mass: no lower bound there)
+            let low = if sigma >= 1.5 { want - 0.1 - 0.05 * sigma } else { 0.0 };
+            prop_assert!(sd <= (want * want + 3.0 / 12.0).sqrt() + 0.1 && sd >= low,
+                "spread {sd} cells for sigma {sigma}");
+            if sigma < 1e-3 {
+                prop_assert_eq!(cells.len(), 1);
+            }
+        }
+    }
+
+    #[test]
+    fn a_far_surface_weighs_less_per_cell_and_near_views_clear_it() {
+        let p = MapParams { tile_size: 16, occ_threshold_logodds: 0.5, ..Default::default() };
+        let peak = |range_m: f32| {
+            let mut m = GlobalMap::new(p).unwrap();
+            let rays = Some(RaySource { origin: [0.0, 1.25, 0.0], count: 1, range_sigma_rel: 0.07 });
+            m.integrate_flat_rays(&[range_m, 0.8, 0.0], &[1.0], 0.0, Semantics::default(), rays).unwrap();
+            occ_cells(&m).iter().map(|c| c.2).fold(0.0f32, f32::max)
+        };
+        let (near, far) = (peak(1.0), peak(5.0));
+        // sigma 7 cm at 1 m (1.4 cells), 35 cm at 5 m: the peak mass falls as 1 / sigma
+        assert!(near > 0.2 && near < 0.85 && far < 0.06, "peaks {near} at 1 m, {far} at 5 m");
+        assert!((near / far - 5.0).abs() < 0.6, "peak ratio {}", near / far);
+
+        // a phantom seen from 5 m five times is not occupied (a true surface at 1 m seen as
+        // often is), and near views whose rays pass it to a wall beyond clear it
+        let mut m = GlobalMap::new(p).unwrap();
+        let far_rays = Some(RaySource { origin: [0.0, 1.25, 0.0], count: 1, range_sigma_rel: 0.07 });
+        for _ in 0..5 {
+            m.integrate_flat_rays(&[5.0, 0.8, 0.0], &[1.0], 0.0, Semantics::default(), far_rays).unwrap();
+        }
+        let l_far = occ_at(&m, 5.0, 0.0);
+        assert!(l_far > 0.0 && l_far < 0.5, "five far views: {l_far}");
+        let mut near_m = GlobalMap::new(p).unwrap();
+        let near_rays = Some(RaySource { origin: [4.0, 1.25, 0.0], count: 1, range_sigma_rel: 0.07 });
+        for _ in 0..5 {
+            near_m
+                .integrate_flat_rays(&[5.0, 0.8, 0.0], &[1.0], 0.0, Semantics::default(), near_rays)
+                .unwrap();
+        }
+        assert!(occ_at(&near_m, 5.0, 0.0) > 0.5, "five views from 1 m: {}", occ_at(&near_m, 5.0, 0.0));
+        // from x = 4 the rays to a wall at 5.5 m run below free_max_height_m from x = 4.93 on
+        let near_rays = Some(RaySource { origin: [4.0, 1.25, 0.0], count: 21 * 8, range_sigma_rel: 0.07 });
+        for _ in 0..2 {
+            m.integrate_flat_rays(&wall(5.5, 5.2), &vec![1.0; 21 * 8], 0.0, Semantics::default(), near_rays)
+                .unwrap();
+        }
+        assert!(occ_at(&m, 5.0, 0.0) < 0.0, "the phantom stays: {}", occ_at(&m, 5.0, 0.0));
+    }
+
+    #[test]
+    fn a_wall_seen_with_scale_errors_is_thinner_with_spreading() {
+        // a wall at x = 3 seen from x = 0 .. 2 in 9 frames, each with its own range scale error
+        // (+-7 %, the registered monocular residual): without spreading every frame's wall is an
+        // obstacle (a band as thick as the errors), with it only the evidence they agree on
+        let scales = [1.0f32, 1.07, 0.93, 1.05, 0.95, 1.09, 0.91, 1.02, 0.98];
+        let run = |s: f32| {
+            let p = MapParams { tile_size: 16, occ_threshold_logodds: 0.5, ..Default::default() };
+            let mut m = GlobalMap::new(p).unwrap();
+            for (i, k) in scales.iter().enumerate() {
+                let cam = 0.25 * i as f32;
+                let pts: Vec<f32> = wall(3.0, 2.5)
+                    .chunks_exact(3)
+                    .flat_map(|q| [cam + k * (q[0] - cam), q[1], q[2]])
+                    .collect();
+                let rays = Some(RaySource { origin: [cam, 1.25, 0.0], count: 21 * 8, range_sigma_rel: s });
+                m.integrate_flat_rays(&pts, &vec![1.0; 21 * 8], 0.0, Semantics::default(), rays).unwrap();
+            }
+            // occupied cells along the line z = 0
+            let occupied: Vec<f64> =
+                (0..100).map(|i| i as f64 * 0.05).filter(|&x| occ_at(&m, x, 0.0) > 0.5).collect();
+            occupied
+        };
+        let (sharp, spread) = (run(0.0), run(0.07));
+        assert!(sharp.len() >= 5, "without spreading the band is wide: {sharp:?}");
+        assert!(!spread.is_empty() && spread.len() < sharp.len(), "{spread:?} vs {sharp:?}");
+        assert!(spread.iter().all(|x| (x - 3.0).abs() <= 0.15), "the wall stays at 3 m: {spread:?}");
     }
 
     #[test]
@@ -1422,7 +1709,7 @@ mod tests {
     fn far_rays_are_capped_and_bad_origins_refused() {
         let mut m = map(0);
         let far = [1000.0f32, 0.3, 0.0];
-        let low = Some(RaySource { origin: [0.0, 0.5, 0.0], count: 1 }); // a camera below 0.6 m
+        let low = Some(RaySource { origin: [0.0, 0.5, 0.0], count: 1, range_sigma_rel: 0.0 }); // a camera below 0.6 m
         let s = m.integrate_flat_rays(&far, &[1.0], 0.0, Semantics::default(), low).unwrap();
         let r = m.params().resolution_m as f64;
         assert!(s.cells_freed as i64 <= MAX_RAY_CELLS && s.cells_freed > 0);
@@ -1671,6 +1958,7 @@ mod tests {
             select: &[true, true],
             floor_values: None,
             origin: None,
+            range_sigma_rel: 0.0,
         };
         assert!(matches!(m.integrate_pixels(frame, 0.0, None), Err(ToolError::Shape(_))));
         let sel = [true, false];
@@ -1680,6 +1968,7 @@ mod tests {
             select: &sel,
             floor_values: None,
             origin: None,
+            range_sigma_rel: 0.0,
         };
         let nan_disk = FloorDisk { center_xz: [f32::NAN, 0.0], radius_cells: 1, confidence: 0.1 };
         assert!(matches!(m.integrate_pixels(frame, 0.0, Some(nan_disk)), Err(ToolError::Value(_))));
@@ -1727,6 +2016,7 @@ mod tests {
                 points_xyz: &pts, confidence: &conf, select: &select,
                 floor_values: with_values.then_some(fv),
                 origin: None,
+                range_sigma_rel: 0.0,
             };
             let mut a = map(0);
             let sa = a.integrate_pixels(frame, floor_y, Some(disk)).unwrap();

@@ -4,5 +4,6 @@ pub mod map;
 
 pub use map::{
     FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
-    RaySource, Semantics, TileKey, MAX_CELL_INDEX, MAX_MARK_CELLS, MAX_RAY_CELLS, MIN_VALUE_WEIGHT,
+    RaySource, Semantics, TileKey, MAX_CELL_INDEX, MAX_MARK_CELLS, MAX_RANGE_SIGMA_REL, MAX_RAY_CELLS,
+    MIN_VALUE_WEIGHT,
 };

@@ -270,10 +270,12 @@ impl PyGlobalMap {
     /// (center_x_m, center_z_m, radius_cells, confidence)` then adds a floor point at height
     /// `floor_y` on every cell centre within `radius_cells` cells of the centre (value 0).
     /// `ray_origin`, the camera centre's world (x, y, z): the selected pixels then cast
-    /// free-space rays (`GlobalMap::integrate_flat_rays`), the disk does not.
+    /// free-space rays (`GlobalMap::integrate_flat_rays`), the disk does not, and with
+    /// `range_sigma_rel` > 0 (the relative standard deviation of the frame's range error, at most
+    /// 0.3) each obstacle cell's evidence is spread along its ray over that error.
     /// Returns the counts of `integrate`. GIL released.
     #[pyo3(signature = (points_world, confidence, select, floor_y, values = None, value_confidence = None,
-                        floor = None, floor_disk = None, ray_origin = None))]
+                        floor = None, floor_disk = None, ray_origin = None, range_sigma_rel = 0.0))]
     #[allow(clippy::too_many_arguments)]
     fn integrate_pixels<'py>(
         &mut self,
@@ -287,6 +289,7 @@ impl PyGlobalMap {
         floor: Option<&Bound<'py, PyAny>>,
         floor_disk: Option<(f64, f64, u32, f32)>,
         ray_origin: Option<(f32, f32, f32)>,
+        range_sigma_rel: f32,
     ) -> PyResult<Bound<'py, PyDict>> {
         let (sel, grid_shape) = bools("select", select)?;
         let (pts, ps) = floats("points_world", points_world, grid_shape.len() + 1)?;
@@ -340,6 +343,7 @@ impl PyGlobalMap {
                 select: &sel,
                 floor_values,
                 origin: ray_origin.map(|(x, y, z)| [x, y, z]),
+                range_sigma_rel,
             };
             map.integrate_pixels(frame, floor_y, disk)
         })?;
