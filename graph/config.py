@@ -405,15 +405,26 @@ class MappingConfig(_Section):
         description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
     )
     range_sigma_rel: float = Field(
-        0.07,
+        0.0,
         ge=0.0,
         le=0.3,
         description="relative standard deviation of predicted (scale-free) depth's range error after "
         "registration, sigma(r) = range_sigma_rel * r: each obstacle cell's evidence is spread along its "
-        "ray over N(r, sigma^2) (rust_tools GlobalMap.integrate_pixels), so far surfaces weigh less per "
-        "cell and near views clear far phantoms; metric depth (oracle) is exact and not spread. The paper "
-        "is silent on l_obs (eq. log_odds_update); ours: the registered per-frame scale residual "
-        "(|log k| median 0.05-0.07) and per-pixel error (AbsRel_med 0.035) combined",
+        "ray over N(r, sigma^2) (rust_tools GlobalMap.integrate_pixels), so one far view weighs less per "
+        "cell than a near one; metric depth (oracle) is never spread. The paper is silent on l_obs (eq. "
+        "log_odds_update); ours. Off by default: at 0.07 (the registered scale residual |log k| 0.05-0.07 "
+        "and AbsRel_med 0.035 combined) mono SR on 30 val_seen episodes stayed 36.7 % (1 gained, 1 lost) "
+        "while phantom obstacles rose from 11.3 % to 13.5 % of occupied cells: the decayed log-odds sum "
+        "of many correlated views of one wall reaches the threshold wherever the spread's mean share "
+        "per frame exceeds (1 - lambda_occ) * threshold / l_hit, so walls seen often grow as thick as "
+        "+-1.6 sigma (issue 14 notes)",
+    )
+    fuse_dead_reckoned: bool = Field(
+        False,
+        description="fuse a frame our registration rejected (about half of the mono frames fail its "
+        "per-step scale bound eps_scale) at the pose of the commanded motion once its own floor has "
+        "checked its depth scale (graph.nodes.frames.floor_rescale), as hybrid frames are; the paper "
+        "skips map fusion for them (Appendix slam_details); ours",
     )
     free_max_height_m: float = Field(
         0.6,

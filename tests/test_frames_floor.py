@@ -18,6 +18,7 @@ from graph.nodes.frames import (
     MAX_FLOOR_RESCALE,
     FrameProducts,
     _needs_floor_check,
+    _world_points,
     floor_rescale,
     fuse,
     fusion_select,
@@ -114,10 +115,58 @@ def test_only_scale_free_depth_with_the_simulator_pose_is_checked() -> None:
     assert not _needs_floor_check(_fake_ctx(True, 0.8))  # mono: the registration follows the scale
 
 
+@pytest.mark.parametrize("enabled", [False, True])
+def test_a_rejected_frame_is_fused_once_its_floor_checked_its_scale(enabled: bool) -> None:
+    """mono: a frame the registration rejected keeps the commanded motion's pose; with
+    mapping.fuse_dead_reckoned its depth (here 30 % too far) is rescaled by its floor and fused,
+    without the floor it stays out; a frame whose backend failed never is."""
+    cfg = AgentConfig()
+    cfg = cfg.model_copy(update={"mapping": cfg.mapping.model_copy(update={"fuse_dead_reckoned": enabled})})
+    world, select, conf, T = _scene(cfg, 1.3)
+    h = cfg.camera.height_m
+    depth = np.linalg.norm(world - np.asarray(T.translation, np.float32), axis=-1)
+    pts_cam = T.inverse().apply(world.reshape(-1, 3).astype(np.float64)).reshape(H, W, 3).astype(np.float32)
+
+    def frame(**kw: Any) -> Any:
+        base = {
+            "frame_index": 7,
+            "depth": depth,
+            "confidence": conf,
+            "points_cam": pts_cam,
+            "valid": select,
+            "T_cam_to_world": T,
+            "fusion_ok": False,
+            "scale_valid": True,
+            "registration": object(),
+            "error": None,
+            "range_sigma_rel": 0.07,
+        }
+        return SimpleNamespace(**{**base, **kw})
+
+    ctx = _fake_ctx(True, 0.8)
+    ctx.config = cfg
+    fp = _world_points(ctx, cast(Any, None), frame())
+    assert fp.usable is enabled and fp.scale_checked
+    if enabled:
+        assert fp.depth_rescale == pytest.approx(1 / 1.3, rel=1e-3)
+        floor = fp.points_world[H // 2 + 30 :, :, 1] - (float(T.translation[1]) - h)
+        assert np.abs(floor).max() < 1e-3
+        assert fuse(ctx, fp, None, None)["fused"] is True
+    no_floor = select.copy()
+    no_floor[H // 2 :] = False
+    fp = _world_points(ctx, cast(Any, None), frame(valid=no_floor))
+    assert not fp.scale_checked if enabled else fp.scale_checked and not fp.usable
+    assert fuse(ctx, fp, None, None) == {"fused": False}
+    failed = _world_points(ctx, cast(Any, None), frame(registration=None, error="backend failed"))
+    assert not failed.usable
+    registered = _world_points(ctx, cast(Any, None), frame(fusion_ok=True))
+    assert registered.usable and registered.depth_rescale == 1.0  # registered: the scale is followed
+
+
 def test_an_unchecked_frame_is_not_fused() -> None:
     cfg = AgentConfig()
     world, select, conf, T = _scene(cfg, 1.0)
-    frame = SimpleNamespace(confidence=conf)
+    frame = SimpleNamespace(confidence=conf, range_sigma_rel=0.0)
     fp = FrameProducts(cast(Any, None), frame, T, world, select, select, 0.0, True, scale_checked=False)
     ctx = _fake_ctx(False, 0.8)
     assert fuse(ctx, fp, None, None) == {"fused": False}
@@ -159,7 +208,7 @@ def test_a_phantom_obstacle_fades_and_a_real_wall_stays() -> None:
     through it clear it with their free-space rays, while the wall seen every frame stays."""
     cfg = AgentConfig()
     world, select, conf, T = _scene(cfg, 1.0)  # camera at (1, h, -2) facing -z, wall 6 m ahead
-    frame = SimpleNamespace(confidence=conf)
+    frame = SimpleNamespace(confidence=conf, range_sigma_rel=0.0)
     phantom = world.copy()
     rays = _rays()[H // 2 - 20 : H // 2 - 10, W // 2 - 5 : W // 2 + 5]
     c = np.asarray(T.translation, np.float32)

@@ -198,14 +198,17 @@ def test_profiles_build_and_route_the_pose(episode, grounder: LabelGrounder, tmp
     f = episode.frames[3]
     obs = Observation(rgb=f.rgb, depth_m=f.depth_m, T_cam_to_world=f.T_cam_to_world)
     poses = {}
+    spread = CFG.mapping.model_copy(update={"range_sigma_rel": 0.07})
     for profile in ("oracle", "hybrid", "mono"):
-        cfg = CFG.model_copy(update={"backends": CFG.backends.model_copy(update={"profile": profile})})
+        cfg = CFG.model_copy(
+            update={"backends": CFG.backends.model_copy(update={"profile": profile}), "mapping": spread}
+        )
         stack = build_stack(cfg, grounder)
         out = stack.geometry.process(obs, 0)
         assert out.fusion_ok
         poses[profile] = out.T_cam_to_world.matrix()
         # the map spreads predicted depth's obstacles by its range error, never the exact depth's
-        want = 0.0 if profile == "oracle" else CFG.mapping.range_sigma_rel
+        want = 0.0 if profile == "oracle" else 0.07
         assert out.range_sigma_rel == want
     np.testing.assert_allclose(poses["oracle"], f.T_cam_to_world, atol=1e-9)
     np.testing.assert_allclose(poses["hybrid"], f.T_cam_to_world, atol=1e-9)

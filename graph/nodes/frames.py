@@ -44,8 +44,12 @@ class FrameProducts:
     floor_y: float
     usable: bool  # registration ok and metric scale valid: fuse it
     # False when this frame's depth scale needed the floor check (scale-free depth with the
-    # simulator pose) and the floor was not found: perceived, but kept out of the map
+    # simulator pose, or a frame our registration rejected) and the floor was not found:
+    # perceived, but kept out of the map
     scale_checked: bool = True
+    #: the floor check's correction of the depth (``points_world`` are the camera's points
+    #: times it, about the camera centre); 1 when unchecked
+    depth_rescale: float = 1.0
 
 
 def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_index: int) -> FrameProducts:
@@ -107,17 +111,31 @@ def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProduct
     pts = frame.points_cam.reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(frame.points_cam.shape).astype(np.float32)
     world[~select] = np.nan
-    checked = True
-    if frame.scale_valid and _needs_floor_check(ctx):
+    checked, rescale = True, 1.0
+    rescued = _dead_reckoned(ctx, frame)
+    if frame.scale_valid and (_needs_floor_check(ctx) or rescued):
         k = tracing.call("graph.floor_rescale", floor_rescale, cfg, world, select, conf, T, frame.frame_index)
         checked = k is not None
         if k is not None and k != 1.0:
+            rescale = k
             centre = np.asarray(T.translation, np.float32)
             world = (centre + np.float32(k) * (world - centre)).astype(np.float32)
     floor_y = float(T.translation[1]) - cfg.camera.height_m
     floor = floor_points(world, select, floor_y, cfg.mapping.ground_tolerance_m)
-    usable = bool(frame.fusion_ok and frame.scale_valid and select.any())
-    return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable, checked)
+    usable = bool((frame.fusion_ok or rescued) and frame.scale_valid and select.any())
+    return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable, checked, rescale)
+
+
+def _dead_reckoned(ctx: RunContext, frame: Any) -> bool:
+    """A frame our registration rejected (``mapping.fuse_dead_reckoned``): its pose is the
+    commanded motion's, and its depth is fused once its own floor has checked its scale."""
+    return bool(
+        ctx.config.mapping.fuse_dead_reckoned
+        and ctx.perception.uses_odometry
+        and not frame.fusion_ok
+        and frame.registration is not None
+        and frame.error is None
+    )
 
 
 def _needs_floor_check(ctx: RunContext) -> bool:

@@ -202,7 +202,7 @@ def _close_loop(
 
 def repose_frame(ctx: RunContext, f: FrameProducts, T: rust_tools.Sim3) -> None:
     """Re-expresses a frame's selected points, floor and pose with the camera pose ``T`` (in place)."""
-    pts = f.frame.points_cam.reshape(-1, 3).astype(np.float64)
+    pts = (f.frame.points_cam * f.depth_rescale).reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(f.points_world.shape).astype(np.float32)
     world[~f.select] = np.nan
     f.points_world = world

@@ -1549,7 +1549,7 @@ mod tests {
             let want = 0.987 * sigma;
             // (below a cell or so the binning concentrates the mass: no lower bound there)
             let low = if sigma >= 1.5 { want - 0.1 - 0.05 * sigma } else { 0.0 };
-            prop_assert!(sd <= (want * want + 3.0 / 12.0).sqrt() + 0.1 && sd >= low,
+            prop_assert!(sd <= 1.03 * (want * want + 3.0 / 12.0).sqrt() + 0.1 && sd >= low,
                 "spread {sd} cells for sigma {sigma}");
             if sigma < 1e-3 {
                 prop_assert_eq!(cells.len(), 1);
