@@ -420,11 +420,13 @@ class MappingConfig(_Section):
         "+-1.6 sigma (issue 14 notes)",
     )
     fuse_dead_reckoned: bool = Field(
-        False,
+        True,
         description="fuse a frame our registration rejected (about half of the mono frames fail its "
         "per-step scale bound eps_scale) at the pose of the commanded motion once its own floor has "
         "checked its depth scale (graph.nodes.frames.floor_rescale), as hybrid frames are; the paper "
-        "skips map fusion for them (Appendix slam_details); ours",
+        "skips map fusion for them (Appendix slam_details); ours. On 30 val_seen mono episodes: frames "
+        "fused 55 % -> 88 %, SR 36.7 -> 40.0 % (+3.3 [-10.0, +16.7]), phantom obstacles 11.3 -> 9.2 % "
+        "of occupied cells, lost free floor 8.4 -> 7.8 %; oracle and hybrid never use it",
     )
     free_max_height_m: float = Field(
         0.6,
