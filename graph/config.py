@@ -408,6 +408,30 @@ class MappingConfig(_Section):
         lt=1.0,
         description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
     )
+    range_sigma_rel: float = Field(
+        0.0,
+        ge=0.0,
+        le=0.3,
+        description="relative standard deviation of predicted (scale-free) depth's range error after "
+        "registration, sigma(r) = range_sigma_rel * r: each obstacle cell's evidence is spread along its "
+        "ray over N(r, sigma^2) (rust_tools GlobalMap.integrate_pixels), so one far view weighs less per "
+        "cell than a near one; metric depth (oracle) is never spread. The paper is silent on l_obs (eq. "
+        "log_odds_update); ours. Off by default: at 0.07 (the registered scale residual |log k| 0.05-0.07 "
+        "and AbsRel_med 0.035 combined) mono SR on 30 val_seen episodes stayed 36.7 % (1 gained, 1 lost) "
+        "while phantom obstacles rose from 11.3 % to 13.5 % of occupied cells: the decayed log-odds sum "
+        "of many correlated views of one wall reaches the threshold wherever the spread's mean share "
+        "per frame exceeds (1 - lambda_occ) * threshold / l_hit, so walls seen often grow as thick as "
+        "+-1.6 sigma (issue 14 notes)",
+    )
+    fuse_dead_reckoned: bool = Field(
+        True,
+        description="fuse a frame our registration rejected (about half of the mono frames fail its "
+        "per-step scale bound eps_scale) at the pose of the commanded motion once its own floor has "
+        "checked its depth scale (graph.nodes.frames.floor_rescale), as hybrid frames are; the paper "
+        "skips map fusion for them (Appendix slam_details); ours. On 30 val_seen mono episodes: frames "
+        "fused 55 % -> 88 %, SR 36.7 -> 40.0 % (+3.3 [-10.0, +16.7]), phantom obstacles 11.3 -> 9.2 % "
+        "of occupied cells, lost free floor 8.4 -> 7.8 %; oracle and hybrid never use it",
+    )
     free_max_height_m: float = Field(
         0.6,
         ge=0.0,

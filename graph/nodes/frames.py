@@ -46,8 +46,12 @@ class FrameProducts:
     floor_y: float
     usable: bool  # registration ok and metric scale valid: fuse it
     # False when this frame's depth scale needed the floor check (scale-free depth with the
-    # simulator pose) and the floor was not found: perceived, but kept out of the map
+    # simulator pose, or a frame our registration rejected) and the floor was not found:
+    # perceived, but kept out of the map
     scale_checked: bool = True
+    #: the floor check's correction of the depth (``points_world`` are the camera's points
+    #: times it, about the camera centre); 1 when unchecked
+    depth_rescale: float = 1.0
 
 
 def reconstruct(ctx: RunContext, state: AgentState, obs: Observation, frame_index: int) -> FrameProducts:
@@ -109,17 +113,31 @@ def _world_points(ctx: RunContext, obs: Observation, frame: Any) -> FrameProduct
     pts = frame.points_cam.reshape(-1, 3).astype(np.float64)
     world = T.apply(pts).reshape(frame.points_cam.shape).astype(np.float32)
     world[~select] = np.nan
-    checked = True
-    if frame.scale_valid and _needs_floor_check(ctx):
+    checked, rescale = True, 1.0
+    rescued = _dead_reckoned(ctx, frame)
+    if frame.scale_valid and (_needs_floor_check(ctx) or rescued):
         k = tracing.call("graph.floor_rescale", floor_rescale, cfg, world, select, conf, T, frame.frame_index)
         checked = k is not None
         if k is not None and k != 1.0:
+            rescale = k
             centre = np.asarray(T.translation, np.float32)
             world = (centre + np.float32(k) * (world - centre)).astype(np.float32)
     floor_y = float(T.translation[1]) - cfg.camera.height_m
     floor = floor_points(world, select, floor_y, cfg.mapping.ground_tolerance_m)
-    usable = bool(frame.fusion_ok and frame.scale_valid and select.any())
-    return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable, checked)
+    usable = bool((frame.fusion_ok or rescued) and frame.scale_valid and select.any())
+    return FrameProducts(obs, frame, T, world, select, floor, floor_y, usable, checked, rescale)
+
+
+def _dead_reckoned(ctx: RunContext, frame: Any) -> bool:
+    """A frame our registration rejected (``mapping.fuse_dead_reckoned``): its pose is the
+    commanded motion's, and its depth is fused once its own floor has checked its scale."""
+    return bool(
+        ctx.config.mapping.fuse_dead_reckoned
+        and ctx.perception.uses_odometry
+        and not frame.fusion_ok
+        and frame.registration is not None
+        and frame.error is None
+    )
 
 
 def _needs_floor_check(ctx: RunContext) -> bool:
@@ -235,7 +253,8 @@ def _camera_centre(fp: FrameProducts) -> tuple[float, float, float]:
 def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32 | None) -> dict[str, Any]:
     """Integrates the frame's selected points (semantic values on its floor points) and the blind
     zone disk into the global map: one Rust call, which does the selection too; the selected
-    points cast free-space rays from the camera centre (phantom obstacles fade), the disk none. A frame whose
+    points cast free-space rays from the camera centre (phantom obstacles fade) and their obstacle
+    evidence is spread along those rays by the depth's range error, the disk none. A frame whose
     depth scale could not be checked against the floor (``scale_checked``) is not fused: its
     walls and floor may be off by the drift of a monocular scale (tens of percent)."""
     if not fp.usable or not fp.scale_checked:
@@ -253,6 +272,7 @@ def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32
         floor=fp.floor if with_values else None,
         floor_disk=blind_zone_disk(ctx, fp),
         ray_origin=_camera_centre(fp),
+        range_sigma_rel=fp.frame.range_sigma_rel,
     )
     return {"fused": True, **dict(stats)}
 

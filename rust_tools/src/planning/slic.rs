@@ -190,8 +190,8 @@ pub fn semantic_slic(
     for _ in 0..p.iterations {
         for r in r0..=r1 {
             for &(a, b) in runs_of(r) {
-                let at = (r - r0) * bw - c0;
-                dist[at + a..at + b].iter_mut().for_each(|x| *x = f32::INFINITY);
+                let at = (r - r0) * bw; // runs lie in the box: a >= c0
+                dist[at + a - c0..at + b - c0].iter_mut().for_each(|x| *x = f32::INFINITY);
             }
         }
         for (k, ctr) in centres.iter().enumerate() {
@@ -212,11 +212,14 @@ pub fn semantic_slic(
                     if lo >= hi {
                         continue;
                     }
-                    let (at, at_l) = (r * w, (r - r0) * bw - c0);
+                    // `(r - r0) * bw - c0` underflows on the box's first row when c0 > 0, so c0 is
+                    // taken from the column instead (lo, c >= c0)
+                    let (at, at_l) = (r * w, (r - r0) * bw);
                     if !use_f {
                         // no early exit: a straight loop of selects the compiler vectorises
-                        let cells =
-                            dist[at_l + lo..at_l + hi].iter_mut().zip(&mut label[at_l + lo..at_l + hi]);
+                        let cells = dist[at_l + lo - c0..at_l + hi - c0]
+                            .iter_mut()
+                            .zip(&mut label[at_l + lo - c0..at_l + hi - c0]);
                         for ((dst, lab), (c, &v)) in cells.zip((lo..hi).zip(&value[at + lo..at + hi])) {
                             let dd =
                                 (dr2 + (c as f32 - ctr.c).powi(2)).sqrt() + p.lambda1 * (v - ctr.v).abs();
@@ -227,7 +230,7 @@ pub fn semantic_slic(
                         continue;
                     }
                     for c in lo..hi {
-                        let (i, li) = (at + c, at_l + c);
+                        let (i, li) = (at + c, at_l + c - c0);
                         let mut dd =
                             (dr2 + (c as f32 - ctr.c).powi(2)).sqrt() + p.lambda1 * (value[i] - ctr.v).abs();
                         // the feature term is >= 0: skip it when the cell is already closer elsewhere
