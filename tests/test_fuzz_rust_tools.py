@@ -441,7 +441,14 @@ def test_long_calls_stop_on_ctrl_c(tmp_path: Any) -> None:
         "except KeyboardInterrupt:\n"
         "    print('interrupted', time.perf_counter() - t)\n"
     )
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    # a shell that starts the suite in the background (`./.ci/test &`) leaves SIGINT ignored, and an
+    # ignored SIGINT is inherited and never becomes KeyboardInterrupt: the child gets the default
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        stdout=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "start"
         time.sleep(1.0)
