@@ -165,6 +165,29 @@ def _describe_extension(code: int, data: bytes) -> str:
     return what
 
 
+class _NotPlainError(Exception):
+    """A msgpack payload that is not plain: ``what`` it holds instead."""
+
+    def __init__(self, what: str) -> None:
+        super().__init__(what)
+        self.what = what
+
+
+def _unpack_plain(payload: bytes) -> Any:
+    """Decodes plain msgpack; a msgpack extension (or undecodable bytes) is :class:`_NotPlainError`
+    naming it, before anything is imported or called."""
+    found: list[str] = []
+
+    def refuse(code: int, raw: bytes) -> Any:
+        found.append(_describe_extension(code, raw))
+        raise ValueError("refused")
+
+    try:
+        return ormsgpack.unpackb(payload, ext_hook=refuse, option=ormsgpack.OPT_NON_STR_KEYS)
+    except ValueError as exc:  # ormsgpack.MsgpackDecodeError is a ValueError
+        raise _NotPlainError(found[0] if found else f"undecodable msgpack ({exc})") from None
+
+
 class UnstorableValueError(StoreError):
     """A value written to a checkpoint that this store would refuse to read back (a msgpack
     extension: a numpy array, an object by module and name); raised when it is written, by the node
@@ -200,17 +223,11 @@ class StrictSerializer(JsonPlusSerializer):
     @staticmethod
     def _check_plain(data: bytes) -> None:
         """Refuses to write what :meth:`loads_typed` would refuse to read: a msgpack extension."""
-        found: list[str] = []
-
-        def refuse(code: int, raw: bytes) -> Any:
-            found.append(_describe_extension(code, raw))
-            raise ValueError("refused")
-
         try:
-            ormsgpack.unpackb(data, ext_hook=refuse, option=ormsgpack.OPT_NON_STR_KEYS)
-        except ValueError:
+            _unpack_plain(data)
+        except _NotPlainError as exc:
             raise UnstorableValueError(
-                f"a checkpoint value holds {found[0] if found else 'undecodable msgpack'}; checkpoints hold "
+                f"a checkpoint value holds {exc.what}; checkpoints hold "
                 "JSON-like values only (dict, list, str, number, bool, None, bytes): keep arrays and objects "
                 "out of the state (graph/README.md section 4)"
             ) from None
@@ -234,17 +251,10 @@ class StrictSerializer(JsonPlusSerializer):
         if type_ != "msgpack":
             kind = "a pickle" if type_ == "pickle" else f"a value of serialization type {type_[:40]!r}"
             raise RefusedValueError(f"{kind} (this store writes plain msgpack only)", bytes(stored))
-        found: list[str] = []
-
-        def refuse(code: int, raw: bytes) -> Any:
-            found.append(_describe_extension(code, raw))
-            raise ValueError("refused")
-
         try:
-            return ormsgpack.unpackb(payload, ext_hook=refuse, option=ormsgpack.OPT_NON_STR_KEYS)
-        except ValueError as exc:  # ormsgpack.MsgpackDecodeError is a ValueError
-            what = found[0] if found else f"undecodable msgpack ({exc})"
-            raise RefusedValueError(what, bytes(stored)) from None
+            return _unpack_plain(payload)
+        except _NotPlainError as exc:
+            raise RefusedValueError(exc.what, bytes(stored)) from None
 
 
 def _refusal(location: str, thread: Any, checkpoint: Any, exc: RefusedValueError) -> StoreError:
