@@ -50,7 +50,7 @@ from collections.abc import AsyncIterator, Callable, Iterable, Iterator, Mapping
 from contextlib import asynccontextmanager, contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, Self
 
 import numpy as np
 import ormsgpack
@@ -592,7 +592,7 @@ class CheckpointStoreBase(ABC):
                 f"{self.location} has store schema {version}, this version reads {SCHEMA_VERSION}"
             )
 
-    def __enter__(self) -> CheckpointStoreBase:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

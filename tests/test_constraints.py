@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 
@@ -34,7 +35,7 @@ def _span(text: str, word: str) -> CharSpan:
 
 
 def _sub(text: str, *constraints: object) -> SubInstruction:
-    return SubInstruction(text=text, start=0, end=len(text), constraints=constraints)  # type: ignore[arg-type]
+    return SubInstruction(text=text, start=0, end=len(text), constraints=constraints)
 
 
 def _turn_left(text: str = "turn left") -> SubInstruction:
@@ -45,14 +46,14 @@ def _turn_left(text: str = "turn left") -> SubInstruction:
 
 def _run(sub: SubInstruction, evidence: list[StepEvidence]) -> list[bool]:
     regions: dict[str, dict[str, object]] = {}
-    tracker = start_sub_instruction(sub, evidence[0], regions)  # type: ignore[arg-type]
-    return [update_sub_instruction(sub, tracker, regions, ev, CFG) for ev in evidence[1:]]  # type: ignore[arg-type]
+    tracker = start_sub_instruction(sub, evidence[0], regions)
+    return [update_sub_instruction(sub, tracker, regions, ev, CFG) for ev in evidence[1:]]
 
 
-def _ev(x: float = 0.0, z: float = 0.0, yaw_deg: float = 0.0, **kw: object) -> StepEvidence:
+def _ev(x: float = 0.0, z: float = 0.0, yaw_deg: float = 0.0, **kw: Any) -> StepEvidence:
     return StepEvidence(
         x=x, z=z, yaw_rad=math.radians(yaw_deg), perceived=bool(kw.pop("perceived", False)), **kw
-    )  # type: ignore[arg-type]
+    )
 
 
 def test_turn_left_by_heading_only() -> None:
@@ -164,10 +165,10 @@ def test_all_constraints_must_hold() -> None:
 def _walk(sub: SubInstruction, yaw_steps_deg: list[float]) -> list[int | None]:
     """The explicit-turn actions the tracker asks for while the heading follows ``yaw_steps_deg``."""
     regions: dict[str, dict[str, object]] = {}
-    tracker = start_sub_instruction(sub, _ev(yaw_deg=yaw_steps_deg[0]), regions)  # type: ignore[arg-type]
+    tracker = start_sub_instruction(sub, _ev(yaw_deg=yaw_steps_deg[0]), regions)
     out: list[int | None] = [pending_turn(sub, tracker, 30.0)]
     for yaw in yaw_steps_deg[1:]:
-        update_sub_instruction(sub, tracker, regions, _ev(yaw_deg=yaw), CFG, 30.0)  # type: ignore[arg-type]
+        update_sub_instruction(sub, tracker, regions, _ev(yaw_deg=yaw), CFG, 30.0)
         out.append(pending_turn(sub, tracker, 30.0))
     return out
 
@@ -198,12 +199,12 @@ def test_explicit_turn_waits_for_the_constraints_written_before_it() -> None:
         LocationConstraint(phrase=_span(text, "the kitchen"), region="kitchen", mode="exit"),
     )
     regions: dict[str, dict[str, object]] = {}
-    tracker = start_sub_instruction(sub, _ev(), regions)  # type: ignore[arg-type]
+    tracker = start_sub_instruction(sub, _ev(), regions)
     assert pending_turn(sub, tracker, 30.0) is None  # the exit comes first in the text
     for _ in range(3):
-        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, regions={"kitchen": 0.9}), CFG)  # type: ignore[arg-type]
+        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, regions={"kitchen": 0.9}), CFG)
     for _ in range(3):
-        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, regions={"kitchen": 0.1}), CFG)  # type: ignore[arg-type]
+        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, regions={"kitchen": 0.1}), CFG)
     assert tracker["satisfied"][1]
     assert pending_turn(sub, tracker, 30.0) == 1
 
@@ -216,13 +217,13 @@ def test_a_turn_at_a_landmark_waits_until_the_landmark_is_reached() -> None:
         ObjectConstraint(phrase=_span(text, "the door"), head="door", relation="approach"),
     )
     regions: dict[str, dict[str, object]] = {}
-    tracker = start_sub_instruction(sub, _ev(), regions)  # type: ignore[arg-type]
+    tracker = start_sub_instruction(sub, _ev(), regions)
     far = ObjectSighting(x=4.0, z=0.0, score=0.9)
     for _ in range(3):
-        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, objects={"door": far}), CFG)  # type: ignore[arg-type]
+        update_sub_instruction(sub, tracker, regions, _ev(perceived=True, objects={"door": far}), CFG)
     assert pending_turn(sub, tracker, 30.0) is None  # the door is 4 m away: no turn yet
     for _ in range(3):
-        update_sub_instruction(sub, tracker, regions, _ev(x=3.5, perceived=True, objects={"door": far}), CFG)  # type: ignore[arg-type]
+        update_sub_instruction(sub, tracker, regions, _ev(x=3.5, perceived=True, objects={"door": far}), CFG)
     assert tracker["satisfied"][1]
     assert pending_turn(sub, tracker, 30.0) == 1
 
@@ -232,9 +233,9 @@ def test_a_location_before_any_perception_is_unknown_not_an_error() -> None:
     # the first navigation frame may not be perceived
     text = "walk into the kitchen"
     sub = _sub(text, LocationConstraint(phrase=_span(text, "the kitchen"), region="kitchen", mode="enter"))
-    tracker = start_sub_instruction(sub, _ev(), {})  # type: ignore[arg-type]
+    tracker = start_sub_instruction(sub, _ev(), {})
     regions: dict[str, dict[str, object]] = {}
-    assert not update_sub_instruction(sub, tracker, regions, _ev(perceived=False), CFG)  # type: ignore[arg-type]
+    assert not update_sub_instruction(sub, tracker, regions, _ev(perceived=False), CFG)
     assert "kitchen" in regions
 
 

@@ -101,6 +101,7 @@ def test_a_near_qualifier_picks_the_instance_by_the_other_object(parser: RulePar
 def test_a_missing_detection_is_a_miss_only_where_the_target_could_be_seen(parser: RuleParser) -> None:
     (sub,) = _subs(parser, "Walk to the sofa.")
     (c,) = sub.constraints
+    assert isinstance(c, ObjectConstraint)
     sofa = {detector_phrase(c): [ObjectSighting(0.9, 0.0, -4.0)]}
     cone: dict[str, Any] = {"view_half_angle_rad": math.radians(45.0), "view_range_m": 6.0}
     seen = [_ev(objects=sofa, **cone)] * 2
@@ -119,8 +120,8 @@ def test_a_manner_is_waived_once_the_landmark_is_reached(parser: RuleParser) -> 
     (sub,) = _subs(parser, "Walk straight through the hallway.")
     kinds = [type(c) for c in sub.constraints]
     assert kinds == [MotionConstraint, LocationConstraint]
-    inside = {"regions": {"hallway": 0.9}}
-    outside = {"regions": {"hallway": 0.1}}
+    inside: dict[str, Any] = {"regions": {"hallway": 0.9}}
+    outside: dict[str, Any] = {"regions": {"hallway": 0.1}}
     # the agent walks through the hallway sideways (the corridor bends): never "forward"
     path = [_ev(x=-0.3 * i, **(inside if i <= 4 else outside)) for i in range(8)]
     tracker, done = _track(sub, [_ev(), *path])
@@ -156,8 +157,8 @@ def test_a_look_around_does_not_make_the_instructions_turn(parser: RuleParser) -
 def _ctx() -> RunContext:
     return RunContext(
         config=CFG,
-        env=None,  # type: ignore[arg-type]  (the tracker logic never touches the world)
-        perception=None,
+        env=None,  # type: ignore[arg-type]  # the tracker logic never touches the world
+        perception=None,  # type: ignore[arg-type]
         world_map=new_map(CFG),
         tracer=tracing.Tracer([tracing.MemoryRecorder()]),
     )
@@ -307,6 +308,7 @@ def test_the_final_approach_walks_up_to_the_destination_then_stops(parser: RuleP
 def test_walking_on_around_an_object_passes_it(parser: RuleParser) -> None:
     (sub,) = _subs(parser, "Walk past the sofa.")
     (c,) = sub.constraints
+    assert isinstance(c, ObjectConstraint)
     sofa = {detector_phrase(c): [ObjectSighting(0.9, 0.0, -1.0)]}
     # around the sofa at a constant 1 m: never farther than at the closest approach
     arc = [_ev(x=math.sin(0.4 * i), z=-1.0 + math.cos(0.4 * i), objects=sofa) for i in range(1, 6)]

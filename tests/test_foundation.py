@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import ast
 import json
 import re
@@ -262,8 +263,9 @@ def test_sim3_rejects_bad_parameters() -> None:
 
 def test_every_subcommand_has_help(capsys: pytest.CaptureFixture[str]) -> None:
     parser = build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, type(parser._subparsers._group_actions[0])))  # type: ignore[union-attr]
-    names = list(sub.choices)  # type: ignore[attr-defined]
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert sub.choices is not None
+    names = list(sub.choices)
     assert {"version", "doctor", "demo"} <= set(names)
     for name in names:
         with pytest.raises(SystemExit) as exc:

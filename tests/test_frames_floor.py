@@ -250,7 +250,7 @@ def test_depth_jumps_flag_mixed_edges_not_planes() -> None:
     # a box at 2 m in front of the wall, its edge smoothed as a network's: the mixed band is flagged
     box = depth.copy()
     box[40:100, 60:120] = 2.0
-    smooth = cv2.GaussianBlur(box, (0, 0), 1.5)
+    smooth = np.asarray(cv2.GaussianBlur(box, (0, 0), 1.5), np.float32)
     flags = depth_jumps(smooth, valid, jump)
     mixed = (smooth > 2.4) & (smooth < 5.0)
     mixed[:, :55] = mixed[:, 125:] = False

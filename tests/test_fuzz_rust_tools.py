@@ -310,8 +310,9 @@ def test_semantic_slic(
         else st.none()
     )
     _call(
-        lambda *a: rust_tools.semantic_slic(
-            *a,
+        lambda r, v: rust_tools.semantic_slic(
+            r,
+            v,
             _PLAN.replace(
                 slic_step_cells=step,
                 slic_lambda1=lambdas[0],

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -442,7 +443,7 @@ def test_rule_parser_on_copied_records(parser: RuleParser) -> None:
     texts = {(s.path_id, s.instruction_index): s.instruction for s in segmented}
     landmarked = ev.load_lar2r(LAR2R, texts)
 
-    def method(batch: list[str]) -> list[ev.Prediction]:
+    def method(batch: Sequence[str]) -> list[ev.Prediction]:
         return [
             ev.Prediction(tuple(s.start for s in p.sub_instructions), p.landmarks)
             for p in parser.parse_many(batch)

@@ -15,6 +15,7 @@ import pytest
 
 from evals.agent import Agent, build_agent
 from graph import tracing
+from graph.instructions.llm import LLMParser
 from graph.store import async_saver, open_store
 
 EPISODE = {"episode": 1, "profile": "oracle", "max_actions": 4}
@@ -109,7 +110,9 @@ def test_llm_parser_drives_an_episode_and_a_resume_never_calls_it(tmp_path: Path
         cfg = agent.config("l")
         out = agent.graph.invoke(agent.input(), cfg, context=agent.context)
         assert out["done"] and out["sub_instructions"][0]["text"] == sentence
-        calls = agent.context.parser.calls
+        parser = agent.context.parser
+        assert isinstance(parser, LLMParser)
+        calls = parser.calls
         llm = [s for s in mem.spans if s.kind == "llm"]
         assert len(llm) == 1 and llm[0].attrs["input_tokens"] == 120 and llm[0].attrs["output_tokens"] == 30
         assert llm[0].node == "parse_instruction" and llm[0].duration_ms >= 0
@@ -117,7 +120,7 @@ def test_llm_parser_drives_an_episode_and_a_resume_never_calls_it(tmp_path: Path
         history = list(agent.graph.get_state_history(cfg))
         after_parse = next(s for s in history if s.values.get("phase") == "instruction")
         agent.graph.invoke(None, after_parse.config, context=agent.context)
-        assert agent.context.parser.calls == calls == 1
+        assert parser.calls == calls == 1
 
 
 def test_otel_export_keeps_the_episode_hierarchy(tmp_path: Path) -> None:

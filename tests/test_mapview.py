@@ -103,8 +103,8 @@ def _house_map(frame: str) -> tuple[object, object, tuple[float, float], float]:
         pts = [(a, y, b) for (x, y, z) in pts for (a, b) in [sim_to_agent_xz((x, z), start, yaw)]]
     m = rust_tools.GlobalMap()
     m.integrate(np.asarray(pts, np.float32), np.ones(len(pts), np.float32), 0.0)
-    c = (0.0, 0.0) if frame == "agent" else centre
-    return m.local_window(c, 160), grid, start, yaw
+    window_centre = (0.0, 0.0) if frame == "agent" else centre
+    return m.local_window(window_centre, 160), grid, start, yaw
 
 
 @pytest.mark.parametrize("frame", ["simulator", "agent"])

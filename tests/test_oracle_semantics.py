@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -19,7 +21,7 @@ def _two_paintings() -> Observation:
     ids = np.full((48, 48), 0, np.int32)  # wall everywhere
     ids[5:20, 5:20] = 1
     ids[5:20, 28:43] = 2
-    instances = {
+    instances: dict[int, dict[str, Any]] = {
         0: {"category": "wall", "room": "hallway"},
         1: {"category": "painting", "room": "hallway", "attributes": ["red"]},
         2: {"category": "painting", "room": "hallway", "attributes": ["dark green", "framed"]},

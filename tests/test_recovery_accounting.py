@@ -113,7 +113,7 @@ def _state(**kw: Any) -> dict[str, Any]:
 
 def _attempt(s: dict[str, Any]) -> dict[str, Any]:
     """recovery_level, then a successful recovery_check (its control, as written there)."""
-    s.update(recovery_level(s, RUNTIME))  # type: ignore[arg-type]
+    s.update(recovery_level(s, RUNTIME))
     if s.get("signal") == "unrecoverable":
         return s
     s["recovery_control"] = {"since": {"step": s["step"], "index": s["active_index"]}}
@@ -133,7 +133,7 @@ def _navigate(s: dict[str, Any], actions: list[int]) -> dict[str, Any]:
         else:
             yaw += math.radians(30.0)
         s.update(pose_history=poses, action_history=acts, step=s["step"] + 1, signal=None)
-        s.update(monitor(s, RUNTIME))  # type: ignore[arg-type]
+        s.update(monitor(s, RUNTIME))
         poses = [*poses, [x, z, yaw]]
     s.update(pose_history=poses, action_history=acts)
     return s

@@ -34,11 +34,9 @@ from evals.report import (
     build_table,
     ensure_runs,
     failure_causes,
-    find_runs,
     missing_entries,
-    run_dir_name,
 )
-from evals.rundir import RunDirError
+from evals.rundir import RunDirError, find_runs, run_dir_name
 from evals.world.env import HouseEnv
 from evals.world.follower import RandomAgent, ShortestPathFollower, run_episode
 from evals.world.house import house_from_scene_id
@@ -93,7 +91,7 @@ def baseline_run(root: Path, agent: str, episodes: list[Episode], ids: list[int]
 
 def graph_run(root: Path, eid: int) -> Path:
     """One short episode of the graph agent with its checkpoints and trace, as an eval-nav record."""
-    run = {"agent": "lgvln", "profile": "mono", "variant": "default", "split": "val_unseen"}
+    run: dict[str, Any] = {"agent": "lgvln", "profile": "mono", "variant": "default", "split": "val_unseen"}
     out = root / run_dir_name("lgvln", "mono", "default")
     out.mkdir(parents=True, exist_ok=True)
     db = out / "checkpoints.sqlite"
@@ -105,7 +103,7 @@ def graph_run(root: Path, eid: int) -> Path:
     with CheckpointStore(db) as store:
         runner, ep = build_runner(spec, store, trace_path=trace_file(db, thread))
         text = ep.instruction.instruction_text
-        final = dict(runner.start(thread, str(eid), text, eid, {"spec": spec.to_json()}))
+        final: dict[str, Any] = dict(runner.start(thread, str(eid), text, eid, {"spec": spec.to_json()}))
     rec = final["record"]
     _append(
         out,
@@ -340,7 +338,9 @@ def test_trajectory_plot_draws_on_the_house_map(tmp_path: Path) -> None:
     assert tuple(base[v, u]) == (20, 170, 40)  # render_topdown's start marker is where topdown_px says
     path = [[sx, 0.0, sz], [sx + 1.0, 0.0, sz]]
     f = trajectory_figure(ep, ep.scene_id, {"lgvln-mono-default": path}, tmp_path / "t.png", ppm)
-    img = cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB)
+    raw = cv2.imread(str(f))
+    assert raw is not None
+    img = cv2.cvtColor(raw, cv2.COLOR_BGR2RGB)
     assert img.shape[0] > base.shape[0] and img.shape[1] >= base.shape[1]  # map + legend strip
     u1, v1 = topdown_px(house, sx + 0.5, sz, ppm)
     assert tuple(img[v1, u1]) == (30, 90, 230)  # the agent's colour halfway along its path

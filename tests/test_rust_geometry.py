@@ -154,7 +154,7 @@ def test_camera_intrinsics_and_backprojection() -> None:
     cam = PinholeCamera(90.0, 224, 224)
     assert cam.fx == pytest.approx(112.0) and cam.fy == cam.fx
     assert (cam.cx, cam.cy) == (111.5, 111.5)
-    np.testing.assert_allclose(cam.K, [[112.0, 0, 111.5], [0, 112.0, 111.5], [0, 0, 1]])
+    np.testing.assert_allclose(cam.K, np.array([[112.0, 0, 111.5], [0, 112.0, 111.5], [0, 0, 1]]))
     rng = np.random.default_rng(0)
     depth = rng.uniform(0.5, 5.0, (224, 224)).astype(np.float32)
     depth[0, 0], depth[5, 7], depth[9, 9] = np.nan, 0.0, -2.0

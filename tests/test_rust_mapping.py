@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
+from numpy.typing import NDArray
 
 import rust_tools
 
@@ -208,8 +211,10 @@ def test_integrate_pixels_equals_the_numpy_glue_bit_for_bit(seed: int, with_valu
         g = _pixel_frame(seed * 10 + k, 24 + seed, 31) if k else f
         semk = (g["values"], g["value_conf"], g["floor"]) if with_values else None
         a = _reference_fusion(ref, g["points"], g["conf"], g["select"], 0.0, semk, disk)
-        kw = {"values": semk[0], "value_confidence": semk[1], "floor": semk[2]} if semk else {}
-        b = rust.integrate_pixels(g["points"], g["conf"], g["select"], 0.0, floor_disk=disk, **kw)
+        values, value_conf, floor = semk if semk else (None, None, None)
+        b = rust.integrate_pixels(
+            g["points"], g["conf"], g["select"], 0.0, values, value_conf, floor, floor_disk=disk
+        )
         assert a == b
     assert [t[1] for t in ref.snapshot_all()] == [t[1] for t in rust.snapshot_all()]
 
@@ -290,6 +295,7 @@ def test_window_owns_its_cell_conversions() -> None:
     assert res == float(np.float32(0.1)) and res != 0.1
     _, c0 = w.origin_cell
     assert w.window_to_world_array(np.array([[3, 5]], np.int64))[0, 0] == (c0 + 5) * res
+    bad: Any
     for bad in (np.zeros((3, 3), np.int64), np.zeros((3, 2), np.float64)):
         with pytest.raises(rust_tools.ShapeError):
             w.window_to_world_array(bad)
@@ -300,7 +306,7 @@ def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
     range_sigma_rel each keeps its total evidence (0.85), spread along x over N(r, (0.07 r)^2),
     the far one five times as wide; with 0 (exact depth) each stays in its cell."""
 
-    def occ_along_x(sigma_rel: float, x_m: float) -> np.ndarray:
+    def occ_along_x(sigma_rel: float, x_m: float) -> NDArray[np.float64]:
         m = rust_tools.GlobalMap(tile_size=16, occ_miss_logodds=0.0)
         pts = np.array([[[x_m, 0.8, 0.0]]], np.float32)
         m.integrate_pixels(
@@ -312,9 +318,10 @@ def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
             range_sigma_rel=sigma_rel,
         )
         w = m.local_window((x_m, 0.0), 80)
-        occ = np.asarray(w.occupancy_logodds, np.float64)
+        occ: NDArray[np.float64] = np.asarray(w.occupancy_logodds, np.float64)
         assert np.abs(np.delete(occ, 40, axis=0)).max() == 0.0, "evidence off the ray"
-        return occ[40]
+        row: NDArray[np.float64] = occ[40]
+        return row
 
     for x_m in (1.0, 5.0):
         exact = occ_along_x(0.0, x_m)

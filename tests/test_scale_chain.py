@@ -210,7 +210,8 @@ def test_the_recovery_panorama_is_loop_closed(command_sigma_deg: float) -> None:
     gen = generate_split("val_seen", houses=1, per_house=1, seed=0, config=cfg)
     ep = gen.episodes[0]
     gt = gen.ground_truth[ep.episode_id]
-    pos = tuple(float(v) for v in gt.locations[min(6, len(gt.locations) - 1)])
+    px, py, pz = (float(v) for v in gt.locations[min(6, len(gt.locations) - 1)])
+    pos = (px, py, pz)
     yaw0 = quat_xyzw_to_yaw(ep.start_rotation) + 0.4
     cam = cfg.camera
     geo = EmulatedMonoGeometry(cfg, ep.episode_id)

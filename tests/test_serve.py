@@ -13,6 +13,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any, cast
 
 import pytest
 
@@ -20,7 +21,7 @@ pytest.importorskip("langgraph_api", reason="the serve extra (langgraph-cli[inme
 from langgraph_sdk import get_sync_client
 
 ROOT = Path(__file__).parent.parent
-REQUEST = {"split": "val_seen", "episode": 1, "profile": "oracle", "max_actions": 6}
+REQUEST: dict[str, Any] = {"split": "val_seen", "episode": 1, "profile": "oracle", "max_actions": 6}
 
 
 def _free_port() -> int:
@@ -95,10 +96,10 @@ def test_sdk_runs_streams_reads_history_and_forks(server: str) -> None:
         and "navigation" in nodes
         and nodes[-1] == "termination"
     )
-    final = client.threads.get_state(tid)["values"]
+    final = cast(dict[str, Any], client.threads.get_state(tid)["values"])
     assert final["done"] is True and 0 < len(final["action_history"]) <= REQUEST["max_actions"]
     assert final["record"]["metrics"]["steps_taken"] == len(final["action_history"])
-    history = client.threads.get_history(tid, limit=100)
+    history = [cast(dict[str, Any], h) for h in client.threads.get_history(tid, limit=100)]
     nav = [h for h in history if h["values"].get("phase") == "navigation" and h["values"].get("step") == 2]
     assert nav, [h["values"].get("step") for h in history]
     # fork: the same thread from step 2, told that the monitor saw a failure

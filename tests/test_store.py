@@ -10,6 +10,7 @@ from typing import Any, TypedDict
 import numpy as np
 import pytest
 import zstandard
+from langchain_core.runnables import RunnableConfig
 
 from graph.context import RunCaches
 from graph.store import CheckpointStore, StoreError, blob_hash
@@ -127,11 +128,11 @@ def test_commit_map_writes_changed_tiles_and_the_manifest_once(tmp_path: Path) -
         first = commit_map(ctx)  # type: ignore[arg-type]
         n_tiles = ctx.world_map.tile_count
         assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 1
-        assert commit_map(ctx) == first  # nothing changed: same manifest, nothing new written  # type: ignore[arg-type]
+        assert commit_map(ctx) == first  # type: ignore[arg-type]  # unchanged: same manifest, nothing new
         assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 1
         ctx.world_map.integrate(np.array([[0.01, 0.0, 0.01]], np.float32), np.ones(1, np.float32), 0.0)
         second = commit_map(ctx)  # type: ignore[arg-type]
-        assert second != first
+        assert second is not None and second != first
         assert store.conn.execute("SELECT COUNT(*) FROM lgvln_blobs").fetchone()[0] == n_tiles + 3
         tiles = store.get_json(second)["tiles"]
         assert len(tiles) == n_tiles and all(store.has_blob(h) for h in tiles.values())
@@ -225,6 +226,7 @@ def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: P
         restore_map(ctx, store, steps[3][0])  # type: ignore[arg-type]
         ctx.world_map.integrate(np.array([[0.2, 0.0, 0.2]], np.float32), np.ones(1, np.float32), 0.0)
         fork = commit_map(ctx)  # type: ignore[arg-type]
+        assert fork is not None
         changed = [h for h in store.get_json(fork)["tiles"].values() if h not in steps[3][1]]
         assert changed and all(
             store.conn.execute("SELECT codec FROM lgvln_blobs WHERE hash = ?", (h,)).fetchone()[0]
@@ -292,7 +294,7 @@ def test_a_value_the_store_would_not_read_back_is_refused_when_written(tmp_path:
     graph.add_edge(START, "fine")
     graph.add_edge("fine", "array")
     graph.add_edge("array", END)
-    thread = {"configurable": {"thread_id": "t"}}
+    thread: RunnableConfig = {"configurable": {"thread_id": "t"}}
     with CheckpointStore(tmp_path / "s.db") as store:
         app = graph.compile(checkpointer=store.saver)
         with pytest.raises(UnstorableValueError, match=r"numpy\.ndarray|numpy"):

@@ -243,10 +243,12 @@ def test_leases_on_the_server(pg_url: str) -> None:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
     with open_store(url) as store:
+        assert isinstance(store, PostgresStore)
         with store.lease("t"):  # the dead holder does not block
             row = store.conn.execute("SELECT pid FROM lgvln_leases WHERE thread = 't'").fetchone()
             assert row is not None and row["pid"] == os.getpid()
-        assert store.conn.execute("SELECT COUNT(*) AS n FROM lgvln_leases").fetchone()["n"] == 0
+        count = store.conn.execute("SELECT COUNT(*) AS n FROM lgvln_leases").fetchone()
+        assert count is not None and count["n"] == 0
         for age_s, refused in ((1.0, True), (LEASE_EXPIRY_S + 5.0, False)):
             now = time.time()
             store.conn.execute(

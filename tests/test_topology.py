@@ -14,6 +14,8 @@ from hypothesis import strategies as st
 
 from evals.agent import library_for
 from evals.cli import main
+from evals.datasets.r2r_ce import Episode
+from evals.world.env import HouseEnv
 from graph.nodes import default_topology
 from graph.topology import Topology, TopologyError, check_topology, load_topology
 
@@ -182,9 +184,9 @@ def edits(draw: st.DrawFn) -> Topology:
 
 
 @pytest.fixture(scope="module")
-def world() -> object:
+def world() -> tuple[HouseEnv, list[Episode]]:
     from evals.agent import RunSpec, load_run_episodes
-    from evals.world.env import HouseEnv, WorldConfig
+    from evals.world.env import WorldConfig
     from graph.config import AgentConfig
 
     episodes = load_run_episodes(RunSpec(episode_id=1))
@@ -195,7 +197,7 @@ def world() -> object:
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(topo=edits())
 def test_edits_that_pass_the_check_run(
-    topo: Topology, world: tuple[object, object], tmp_path_factory: pytest.TempPathFactory
+    topo: Topology, world: tuple[HouseEnv, list[Episode]], tmp_path_factory: pytest.TempPathFactory
 ) -> None:
     from langgraph.errors import GraphRecursionError
 
@@ -212,7 +214,7 @@ def test_edits_that_pass_the_check_run(
             store,
             episodes=episodes,
             env=env,
-            topology=topo,  # type: ignore[arg-type]
+            topology=topo,
         )
         try:
             out = runner.graph.invoke(

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
+from pathlib import Path
 
 import gymnasium
 import numpy as np
 import pytest
+from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 import evals.world  # noqa: F401  (registers the env)
@@ -29,7 +32,7 @@ def episodes() -> list[Episode]:
 
 
 @pytest.fixture(scope="module")
-def env(episodes: list[Episode]):
+def env(episodes: list[Episode]) -> Iterator[HouseEnv]:
     e = HouseEnv(episodes=episodes, config=SENSORS)
     yield e
     e.close()
@@ -53,6 +56,7 @@ def test_only_enabled_sensors_are_observed(episodes: list[Episode]) -> None:
     env = HouseEnv(episodes=episodes[:1])
     obs, _ = env.reset()
     assert set(obs) == {"rgb", "instruction"}
+    assert isinstance(env.observation_space, spaces.Dict)
     assert set(env.observation_space.spaces) == {"rgb", "instruction"}
     env.close()
 
@@ -210,7 +214,7 @@ def test_bad_input_gives_clear_errors(episodes: list[Episode], env: HouseEnv) ->
         env.reset(options={"episode_id": 10**9})
 
 
-def test_cli_world_render_writes_pngs(tmp_path) -> None:
+def test_cli_world_render_writes_pngs(tmp_path: Path) -> None:
     out = tmp_path / "h"
     assert main(["world", "render", "--house", "11", "--out", str(out), "--views", "2", "--json"]) == 0
     names = sorted(p.name for p in out.iterdir())

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,7 +31,9 @@ def houses() -> dict[int, HouseSpec]:
     return {s: generate_house(s) for s in SEEDS}
 
 
-def test_same_seed_gives_identical_json_and_json_round_trips(tmp_path, houses) -> None:
+def test_same_seed_gives_identical_json_and_json_round_trips(
+    tmp_path: Path, houses: dict[int, HouseSpec]
+) -> None:
     for seed, house in houses.items():
         assert generate_house(seed).to_json() == house.to_json()
         assert house.generator_version == GENERATOR_VERSION and house.family == family_for_seed(seed)
@@ -40,7 +43,7 @@ def test_same_seed_gives_identical_json_and_json_round_trips(tmp_path, houses) -
     assert houses[0].to_json() != houses[1].to_json()
 
 
-def test_tampered_spec_fails_verification(tmp_path, houses) -> None:
+def test_tampered_spec_fails_verification(tmp_path: Path, houses: dict[int, HouseSpec]) -> None:
     house = houses[1]
     moved = house.model_copy(update={"objects": house.objects[1:]})
     path = tmp_path / "h.json"
@@ -63,7 +66,7 @@ def _outside(house: HouseSpec, x: float, z: float) -> bool:
     return all(not (r.x0 < x < r.x1 and r.z0 < z < r.z1) for r in house.rooms)
 
 
-def test_rooms_are_plausible(houses) -> None:
+def test_rooms_are_plausible(houses: dict[int, HouseSpec]) -> None:
     counts = []
     for seed in range(20):
         house = generate_house(seed) if seed not in houses else houses[seed]
@@ -72,8 +75,8 @@ def test_rooms_are_plausible(houses) -> None:
         kinds = [r.kind for r in house.rooms]
         assert {"bathroom", "bedroom", "living room", "kitchen"} <= set(kinds) <= set(ROOM_KINDS)
         for r in house.rooms:
-            w, d = r.x1 - r.x0, r.z1 - r.z0
-            assert min(w, d) >= 1.2 and r.area_m2 <= 42.0, (seed, r)
+            width_m, depth_m = r.x1 - r.x0, r.z1 - r.z0
+            assert min(width_m, depth_m) >= 1.2 and r.area_m2 <= 42.0, (seed, r)
         # rooms tile without overlap
         for a in house.rooms:
             for b in house.rooms:
@@ -130,7 +133,7 @@ def test_furniture_categories_colours_materials() -> None:
             ix0, iz0, ix1, iz1 = room.interior
             assert ix0 - 1e-6 <= fx0 < fx1 <= ix1 + 1e-6 and iz0 - 1e-6 <= fz0 < fz1 <= iz1 + 1e-6, o
             assert o.position[1] - o.size[1] / 2.0 >= -1e-3
-        kinds = {by_room[o.room].kind: [] for o in house.objects}
+        kinds: dict[str, list[str]] = {by_room[o.room].kind: [] for o in house.objects}
         for o in house.objects:
             kinds[by_room[o.room].kind].append(o.category)
         assert "toilet" in kinds["bathroom"]
@@ -171,7 +174,7 @@ def test_blocking_furniture_keeps_door_zones_free_and_rooms_reachable() -> None:
                 assert not inside, (seed, door, o)
 
 
-def test_grid_marks_walls_and_furniture(houses) -> None:
+def test_grid_marks_walls_and_furniture(houses: dict[int, HouseSpec]) -> None:
     house = houses[0]
     grid = nav.navigable_grid(house)
     assert grid.resolution_m == 0.05 and grid.agent_radius_m == 0.1
@@ -189,7 +192,7 @@ def test_grid_marks_walls_and_furniture(houses) -> None:
     assert (row, col) == (10, 20)
 
 
-def test_geodesic_distance_properties(houses) -> None:
+def test_geodesic_distance_properties(houses: dict[int, HouseSpec]) -> None:
     rng = np.random.default_rng(0)
     house = houses[6]
     grid = nav.navigable_grid(house)
@@ -212,7 +215,7 @@ def test_geodesic_distance_properties(houses) -> None:
             assert abs(nav.path_length(path) - d_ab) <= 0.03 * d_ab + 0.1
 
 
-def test_geodesic_in_open_floor_is_euclidean_and_walls_force_detours(houses) -> None:
+def test_geodesic_in_open_floor_is_euclidean_and_walls_force_detours(houses: dict[int, HouseSpec]) -> None:
     house = houses[6]
     grid = nav.navigable_grid(house)
     hall = next(r for r in house.rooms if r.kind == "hallway")
@@ -232,7 +235,7 @@ def test_geodesic_in_open_floor_is_euclidean_and_walls_force_detours(houses) -> 
     assert nav.geodesic_distance(grid, p, q) >= float(np.linalg.norm(p - q))
 
 
-def test_bad_points_give_clear_errors(houses) -> None:
+def test_bad_points_give_clear_errors(houses: dict[int, HouseSpec]) -> None:
     house = houses[0]
     grid = nav.navigable_grid(house)
     wall = next(w for w in house.walls if w.min[1] == 0.0)
@@ -244,7 +247,7 @@ def test_bad_points_give_clear_errors(houses) -> None:
         nav.distance_field(grid, (-50.0, 0.0, -50.0))
 
 
-def test_distance_field_decreases_along_shortest_path(houses) -> None:
+def test_distance_field_decreases_along_shortest_path(houses: dict[int, HouseSpec]) -> None:
     house = houses[11]
     grid = nav.navigable_grid(house)
     rng = np.random.default_rng(5)

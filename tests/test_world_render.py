@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -21,7 +22,7 @@ def house() -> HouseSpec:
 
 
 @pytest.fixture(scope="module")
-def renderer(house: HouseSpec):
+def renderer(house: HouseSpec) -> Iterator[HouseRenderer]:
     r = HouseRenderer(house)
     yield r
     r.close()
