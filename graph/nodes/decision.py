@@ -8,7 +8,8 @@ same stages as nodes of their own (``geometry``, ``perceive``, ``track_constrain
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any, cast
 
 import rust_tools
@@ -29,16 +30,19 @@ from graph.constraints import (
     waive_turns,
 )
 from graph.context import RunContext
+from graph.env import Observation
 from graph.instructions.schema import LocationConstraint, ObjectConstraint, SubInstruction
 from graph.nodes.common import active_sub, body_from_camera, pose_xz_yaw, sim3_to_state
-from graph.nodes.frames import FrameProducts, Perception, perceive_or_none, reconstruct
+from graph.nodes.frames import FrameProducts, Perception, fuse, perceive_or_none, reconstruct
 from graph.nodes.pipeline_state import export_geometry_state
 from graph.state import AgentState, bounded
 
 
-def geometry_update(ctx: RunContext, state: AgentState) -> tuple[FrameProducts, dict[str, Any]]:
+def geometry_update(
+    ctx: RunContext, state: AgentState, obs: Observation
+) -> tuple[FrameProducts, dict[str, Any]]:
     """Reconstructs the step's frame and returns it with the pose/histories update."""
-    fp = reconstruct(ctx, state, ctx.step.obs, state["frame_index"])
+    fp = reconstruct(ctx, state, obs, state["frame_index"])
     ctx.step.frame = fp
     T_body = body_from_camera(fp.T_cam_to_world, ctx.config.camera.height_m)
     pose = sim3_to_state(T_body)
@@ -415,29 +419,101 @@ def track(
 
 @dataclass
 class FrameStep:
-    """One frame through :func:`process_frame`: its products, its perception event (None when
-    none ran or the backend failed) and the state update of the three stages."""
+    """One frame through the decision step's stages (:func:`run_stages`): the observation, its
+    products once a geometry stage ran, its perception event (None when none ran or the backend
+    failed) and the state update the stages made."""
 
-    frame: FrameProducts
-    perception: Perception | None
-    update: dict[str, Any]
+    obs: Observation
+    frame_products: FrameProducts | None = None
+    perception: Perception | None = None
+    update: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def frame(self) -> FrameProducts:
+        """The frame's products (a geometry stage ran before)."""
+        if self.frame_products is None:
+            raise RuntimeError("a frame stage ran before the frame's geometry stage")
+        return self.frame_products
 
 
-def process_frame(ctx: RunContext, state: AgentState, *, reason: str, scanning: bool) -> FrameStep:
-    """The step's observation (``ctx.step.obs``) through the decision step's stages: geometry (the
-    pose and histories), a perception event when the frame is usable and a sub-instruction is
-    active (``reason`` goes into the perception cache), and constraint tracking (``scanning``: a
-    look-around, whose turns are not the instruction's). Map fusion is the caller's: a panorama
-    fuses its frames after closing the loop."""
-    fp, update = geometry_update(ctx, state)
-    st = cast(AgentState, {**state, **update})
-    p: Perception | None = None
-    sub = active_sub(st)
-    if fp.usable and sub is not None:
-        tracker = st["constraint_states"][-1] if st["constraint_states"] else None
-        p, digest = perceive_or_none(ctx, st, fp, perception_vocabulary(st, sub, tracker))
+#: one stage of the decision step: (context, state with the earlier stages' update, the frame so
+#: far); it fills the frame's products or perception and adds its state update to ``step.update``
+Stage = Callable[[RunContext, AgentState, FrameStep], None]
+
+
+def run_stages(ctx: RunContext, state: AgentState, step: FrameStep, stages: Sequence[Stage]) -> FrameStep:
+    """Runs ``stages`` in order on one frame; each sees the state with the update of those before."""
+    for stage in stages:
+        stage(ctx, cast(AgentState, {**state, **step.update}), step)
+    return step
+
+
+def process_frame(ctx: RunContext, state: AgentState, obs: Observation, stages: Sequence[Stage]) -> FrameStep:
+    """One observation through ``stages`` (graph/README.md §3): the recovery panorama's
+    :data:`PANORAMA_STAGES` for each of its turns, the initial scan's :func:`reconstruct_frame` for
+    each heading; the navigation nodes run the same stages one node each."""
+    return run_stages(ctx, state, FrameStep(obs), stages)
+
+
+def locate_frame(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+    """Geometry: the frame reconstructed and registered, with the pose and histories it updates."""
+    step.frame_products, update = geometry_update(ctx, state, step.obs)
+    step.update.update(update)
+
+
+def reconstruct_frame(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+    """Geometry without the pose: the frame reconstructed at ``state["frame_index"]`` (the initial
+    scan, whose frames are put in metres once the scale is known)."""
+    step.frame_products = reconstruct(ctx, state, step.obs, state["frame_index"])
+
+
+def perceive_event(reason: str) -> Stage:
+    """Perception on every usable frame while a sub-instruction is active (a look-around, whose
+    frames are one of many: a failing backend is no evidence); ``reason`` goes into the cache."""
+
+    def stage(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+        sub = active_sub(state)
+        if not step.frame.usable or sub is None:
+            return
+        tracker = state["constraint_states"][-1] if state["constraint_states"] else None
+        p, digest = perceive_or_none(ctx, state, step.frame, perception_vocabulary(state, sub, tracker))
+        step.perception = p
         if p is not None:
-            update["perception_cache"] = st["perception_cache"] = perception_record(st, reason, digest)
-    if sub is not None:
-        update.update(track(ctx, st, p, scanning=scanning))
-    return FrameStep(fp, p, update)
+            step.update["perception_cache"] = perception_record(state, reason, digest)
+
+    return stage
+
+
+def perceive_with(vocab: dict[str, Any]) -> Stage:
+    """Perception of the frame with a fixed vocabulary (the initial scan's first target)."""
+
+    def stage(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+        step.perception, _ = perceive_or_none(ctx, state, step.frame, vocab)
+
+    return stage
+
+
+def fuse_frame(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+    """Map fusion of the frame, with the semantic values of its perception event if one ran."""
+    p = step.perception
+    fuse(ctx, step.frame, None if p is None else p.value.value, None if p is None else p.value.confidence)
+
+
+def track_stage(*, scanning: bool) -> Stage:
+    """Constraint tracking of the frame's evidence while a sub-instruction is active
+    (``scanning``: a look-around, whose turns are not the instruction's)."""
+
+    def stage(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+        if active_sub(state) is not None:
+            step.update.update(track(ctx, state, step.perception, scanning=scanning))
+
+    return stage
+
+
+#: the recovery panorama's stages for each turn; map fusion is the panorama's, after it closed
+#: the loop (:func:`fuse_frame`)
+PANORAMA_STAGES: tuple[Stage, ...] = (
+    locate_frame,
+    perceive_event("recovery"),
+    track_stage(scanning=True),
+)

@@ -9,7 +9,7 @@ the metrics: they turn the agent in place through ``env.act(..., scan=True)``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from langgraph.runtime import Runtime
@@ -34,7 +34,16 @@ from graph.nodes.common import (
     pose_xz_yaw,
     sim3_to_state,
 )
-from graph.nodes.frames import FrameProducts, fuse, perceive_or_none, reconstruct
+from graph.nodes.decision import (
+    FrameStep,
+    Stage,
+    fuse_frame,
+    perceive_with,
+    process_frame,
+    reconstruct_frame,
+    run_stages,
+)
+from graph.nodes.frames import FrameProducts, reconstruct
 from graph.nodes.pipeline_state import export_geometry_state
 from graph.perception.pipeline import GeometryPipeline
 from graph.perception.registration import yaw_rotation_sim3
@@ -109,7 +118,16 @@ def _metric_scan_frame(ctx: RunContext, f: FrameProducts, s0: float, yaw_rad: fl
     f.usable = bool(f.select.any())
 
 
-def _scan_headings(ctx: RunContext, frames: list[FrameProducts]) -> list[float] | None:
+def _in_metres(s0: float, yaw_rad: float | None) -> Stage:
+    """The scan's stage that puts a frame in metres once ``s0`` is known (:func:`_metric_scan_frame`)."""
+
+    def stage(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+        _metric_scan_frame(ctx, step.frame, s0, yaw_rad)
+
+    return stage
+
+
+def _scan_headings(ctx: RunContext, frames: list[FrameStep]) -> list[float] | None:
     """Registered, loop-closed headings of the n scan frames (GeometryPipeline.scan_headings);
     None without our odometry (simulator pose)."""
     if not ctx.perception.uses_odometry:
@@ -118,7 +136,7 @@ def _scan_headings(ctx: RunContext, frames: list[FrameProducts]) -> list[float] 
     return tracing.call(
         "perception.scan_headings",
         pipe.scan_headings,
-        [f.frame for f in frames],
+        [f.frame.frame for f in frames],
         [f.obs.rgb for f in frames],
         TURN_RIGHT,
     )
@@ -151,17 +169,18 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
     pipe = ctx.perception.geometry
     pipe.reset(camera_to_body(h), episode_seed=state["seed"])
     n = cfg.registration.init_headings
-    frames: list[FrameProducts] = []
+    frames: list[FrameStep] = []
     fi = state["frame_index"]
     scale_valid = False
     for i in range(n + MAX_EXTRA_HEADINGS):
         if i:
             tracing.call("env.act", ctx.env.act, TURN_RIGHT, scan=True)
             pipe.command(TURN_RIGHT)  # the motion prior of registration
-        frames.append(reconstruct(ctx, state, ctx.env.observe(), fi))
+        at = cast(AgentState, {**state, "frame_index": fi})
+        frames.append(process_frame(ctx, at, ctx.env.observe(), (reconstruct_frame,)))
         fi += 1
         if i + 1 >= n:
-            if frames[0].frame.scale_valid:  # a metric backend (oracle): nothing to estimate
+            if frames[0].frame.frame.scale_valid:  # a metric backend (oracle): nothing to estimate
                 scale_valid = True
                 break
             scale_valid = bool(tracing.call("perception.finish_scan", pipe.finish_scan))
@@ -169,7 +188,7 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
                 break
     turns = len(frames) - 1
     update: dict[str, Any] = {"frame_index": fi, "scan_steps": turns}
-    s0 = pipe.s0 if pipe.s0 is not None else (1.0 if frames[0].frame.scale_valid else None)
+    s0 = pipe.s0 if pipe.s0 is not None else (1.0 if frames[0].frame.frame.scale_valid else None)
     if not scale_valid or s0 is None:
         return {**update, "signal": "failed", "outcome": "scale_not_valid"}
     vocab = state["vocabulary"][0] if state["vocabulary"] else {}
@@ -177,11 +196,12 @@ def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, A
     headings = _scan_headings(ctx, frames[:n])
     ctx.caches.scan_headings_rad = headings
     for i, f in enumerate(frames[:n]):
-        _metric_scan_frame(ctx, f, float(s0), None if headings is None else headings[i])
-        fuse(ctx, f, None, None)
+        # in metres, into the map, then how much it shows of the first target (the fusion comes
+        # first: the scan's map carries no semantic values)
+        metric = _in_metres(float(s0), None if headings is None else headings[i])
+        run_stages(ctx, state, f, (metric, fuse_frame, *((perceive_with(vocab),) if vocab else ())))
         if vocab:
-            p, _ = perceive_or_none(ctx, state, f, vocab)
-            scores.append(0.0 if p is None else p.relevance_score)
+            scores.append(0.0 if f.perception is None else f.perception.relevance_score)
     ctx.caches.scan_scores = scores
     # back to the start heading (n turns make a full circle)
     for _ in range((n - turns % n) % n):

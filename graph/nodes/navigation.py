@@ -38,10 +38,11 @@ from graph.nodes.common import active_sub, commit, execute, pending_commands
 from graph.nodes.decision import (
     _evidence_base,
     _subs,
-    geometry_update,
+    locate_frame,
     perception_record,
     perception_vocabulary,
     plan,
+    process_frame,
     track,
 )
 from graph.nodes.frames import FrameProducts, fuse, perceive
@@ -69,8 +70,8 @@ def observe(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
 )
 def geometry(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Reconstruction and registration of every frame (paper §Semantics-Enhanced Monocular 3D)."""
-    _, update = geometry_update(runtime.context, state)
-    return update
+    ctx = runtime.context
+    return process_frame(ctx, state, ctx.step.obs, (locate_frame,)).update
 
 
 #: attempts of a semantic perception call before the step goes on without it
@@ -202,7 +203,7 @@ def fuse_map(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
 def track_constraints(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Constraint evaluation and sub-instruction advance (eq. subinstruction_done, graph.following)."""
     ctx = runtime.context
-    return track(runtime.context, state, ctx.step.perception)
+    return track(ctx, state, ctx.step.perception)
 
 
 def final_decision(ctx: RunContext, state: AgentState) -> tuple[bool, list[float] | None]:

@@ -30,8 +30,15 @@ from graph.nodes.common import (
     pose_xz_yaw,
     sim3_to_state,
 )
-from graph.nodes.decision import plan, process_frame
-from graph.nodes.frames import FrameProducts, fuse
+from graph.nodes.decision import (
+    PANORAMA_STAGES,
+    FrameStep,
+    fuse_frame,
+    plan,
+    process_frame,
+    run_stages,
+)
+from graph.nodes.frames import FrameProducts
 from graph.nodes.pipeline_state import export_geometry_state
 from graph.state import AgentState, bounded
 from graph.topology import node
@@ -116,7 +123,7 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
     n = ctx.config.registration.init_headings
     st: dict[str, Any] = dict(state)
     T_before = ctx.perception.geometry.odometry.T_cam_to_world
-    seen: list[tuple[FrameProducts, Any]] = []
+    seen: list[FrameStep] = []
     for _ in range(n):
         if ctx.config.actions.budget_spent(st["step"]):
             break
@@ -127,14 +134,13 @@ def _panorama(ctx: RunContext, state: AgentState) -> dict[str, Any]:
         st["env_state"] = ctx.env.get_agent_state()
         st["step"] += 1
         st["action_history"] = bounded(st["action_history"], TURN_LEFT)
-        done = process_frame(ctx, cast(AgentState, st), reason="recovery", scanning=True)
+        done = process_frame(ctx, cast(AgentState, st), obs, PANORAMA_STAGES)
         st.update(done.update)
-        fp, p = done.frame, done.perception
-        seen.append((fp, p))
+        seen.append(done)
     if ctx.perception.uses_odometry:
-        st.update(_close_loop(ctx, st, [fp for fp, _ in seen], T_before))
-    for fp, p in seen:
-        fuse(ctx, fp, None if p is None else p.value.value, None if p is None else p.value.confidence)
+        st.update(_close_loop(ctx, st, [f.frame for f in seen], T_before))
+    for f in seen:
+        run_stages(ctx, cast(AgentState, st), f, (fuse_frame,))
     ctx.caches.next_obs = ctx.step.peek("obs")
     return st
 
