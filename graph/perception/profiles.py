@@ -33,8 +33,6 @@ from graph.perception.pipeline import GeometryPipeline
 from graph.perception.protocols import DescriptorBackend, DetectorBackend, RegionBackend, RelevanceBackend
 from graph.perception.types import Instance, RelevanceMap
 
-_GROUNDER: LabelGrounder | None = None
-
 
 def profile_uses_odometry(profile: str) -> bool:
     """Whether a profile's pose comes from our registration (mono, models). Its world is then the
@@ -44,15 +42,14 @@ def profile_uses_odometry(profile: str) -> bool:
     return profile in ("mono", "models")
 
 
-def shared_grounder() -> LabelGrounder:
-    """One label grounder (and sentence embedder) per process: loading the model takes seconds.
+def _loaded_grounder() -> LabelGrounder:
+    """The label grounder of one stack, its sentence embedder loaded (once per process,
+    ``grounding.default_embedder``); its phrase memo is the stack's own.
 
     The model is loaded here, eagerly: importing torch after an EGL context exists can crash."""
-    global _GROUNDER
-    if _GROUNDER is None:
-        _GROUNDER = LabelGrounder()
-        _ = _GROUNDER.embedder
-    return _GROUNDER
+    grounder = LabelGrounder()
+    _ = grounder.embedder
+    return grounder
 
 
 @dataclass
@@ -131,7 +128,7 @@ def build_stack(
         geo = EmulatedMonoGeometry(config, episode_seed, with_pose=profile == "hybrid")
         geometry = GeometryPipeline(config, geo, descriptor)
     sem = OracleSemantics(
-        grounder or shared_grounder(),
+        grounder or _loaded_grounder(),
         config.perception.detection_threshold,
         b.min_instance_px,
         config.perception.delta_x,
