@@ -233,7 +233,8 @@ def _ended(active: int, reached: int) -> dict[int, following.Outcome]:
 def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) -> dict[str, Any]:
     """Folds evidence into the active tracker and the watched ones; ends the active sub-instruction
     when it is complete, overtaken by a later landmark or the destination, or stalled
-    (graph.following); re-grounds it when it stalls for the first time."""
+    (graph.following); re-grounds it when it stalls for the first time. A state update only: the
+    map's side of an ended sub-instruction is :func:`fade_semantics`."""
     sub = active_sub(state)
     if sub is None:
         return {}
@@ -337,11 +338,6 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     update["waypoint_progress"] = []
     update["commitment"] = None
     update["perception_cache"] = {**state["perception_cache"], "force": True}
-    tracing.call(
-        "rust_tools.GlobalMap.attenuate_semantics",
-        ctx.world_map.attenuate_semantics,
-        ctx.config.mapping.semantic_attenuation,
-    )
     new_watch: dict[str, dict[str, Any]] = {}
     if nxt < n:
         trackers.append(_activate(subs[nxt], ev, regions, watch.get(str(nxt))))
@@ -349,6 +345,19 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
             new_watch[str(j)] = watch.get(str(j)) or start_sub_instruction(subs[j], ev, regions)
     update["watch"] = new_watch
     return update
+
+
+def fade_semantics(ctx: RunContext, update: dict[str, Any]) -> None:
+    """The map effect of constraint tracking: when the update of :func:`advance_constraints` makes
+    another sub-instruction active (it writes ``active_index``), the map's semantic value layers
+    fade by ``mapping.semantic_attenuation``, so the ended target's values do not pull the agent
+    towards it. Called after tracking by the ``track_constraints`` node and :data:`PANORAMA_STAGES`."""
+    if "active_index" in update:
+        tracing.call(
+            "rust_tools.GlobalMap.attenuate_semantics",
+            ctx.world_map.attenuate_semantics,
+            ctx.config.mapping.semantic_attenuation,
+        )
 
 
 #: hysteresis margin that keeps a committed goal as the waypoint whatever the candidates score
@@ -510,10 +519,16 @@ def track_stage(*, scanning: bool) -> Stage:
     return stage
 
 
+def fade_stage(ctx: RunContext, state: AgentState, step: FrameStep) -> None:
+    """:func:`fade_semantics` after the frame's tracking."""
+    fade_semantics(ctx, step.update)
+
+
 #: the recovery panorama's stages for each turn; map fusion is the panorama's, after it closed
 #: the loop (:func:`fuse_frame`)
 PANORAMA_STAGES: tuple[Stage, ...] = (
     locate_frame,
     perceive_event("recovery"),
     track_stage(scanning=True),
+    fade_stage,
 )

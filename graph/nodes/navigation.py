@@ -38,6 +38,7 @@ from graph.nodes.common import active_sub, commit, execute, pending_commands
 from graph.nodes.decision import (
     _evidence_base,
     _subs,
+    fade_semantics,
     locate_frame,
     perception_record,
     perception_vocabulary,
@@ -201,9 +202,12 @@ def fuse_map(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     },
 )
 def track_constraints(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
-    """Constraint evaluation and sub-instruction advance (eq. subinstruction_done, graph.following)."""
+    """Constraint evaluation and sub-instruction advance (eq. subinstruction_done, graph.following);
+    an advance fades the map's semantic values (its one map effect, ``decision.fade_semantics``)."""
     ctx = runtime.context
-    return track(ctx, state, ctx.step.perception)
+    update = track(ctx, state, ctx.step.perception)
+    fade_semantics(ctx, update)
+    return update
 
 
 def final_decision(ctx: RunContext, state: AgentState) -> tuple[bool, list[float] | None]:
