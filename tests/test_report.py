@@ -34,11 +34,9 @@ from evals.report import (
     build_table,
     ensure_runs,
     failure_causes,
-    find_runs,
     missing_entries,
-    run_dir_name,
 )
-from evals.rundir import RunDirError
+from evals.rundir import RunDirError, find_runs, run_dir_name
 from evals.world.env import HouseEnv
 from evals.world.follower import RandomAgent, ShortestPathFollower, run_episode
 from evals.world.house import house_from_scene_id
