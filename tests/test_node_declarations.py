@@ -1,12 +1,17 @@
-"""Each node's ``@node`` declarations against what it actually touches (graph/README.md §3).
+"""Each node's ``@node`` declarations against what it actually touches (graph/README.md §2, §4).
 
-A short episode runs with a checking wrapper around every node that logs the state keys it reads
-and the step values it takes and gives; every logged access must be declared, and every declared
-state read of a node that ran must be touched (or be listed below as a read that only some
-situations make). A node that reads an undeclared state key or step value fails its run."""
+Two short episodes run with a checking wrapper around every node that logs the state keys it
+reads and writes and the step values it takes and gives: a plain oracle episode that ends by
+itself, and a mono episode (our odometry) with a monitor that fires at once, so it recovers
+through every level and its sub-instructions stall. Every logged access must be declared; every
+declared read, write, take and give of a node that ran must happen in one of them, or be listed
+below as what only a situation they do not meet makes (and such an entry that does happen fails
+too, so the tables hold only what is still unmet). A node that reads an undeclared state key or
+step value fails its run."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections import defaultdict
 from collections.abc import Iterator
@@ -14,23 +19,29 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from langgraph.types import Command
 
 from graph import builder
+from graph.config import AgentConfig
 from graph.context import StepData, StepDataError
 from graph.nodes import default_library
 from graph.state import initial_state
-from graph.topology import node
+from graph.topology import NodeLibrary, NodeSpec, node
 
-#: declared reads a short oracle episode does not touch: each is read only in a situation it does
-#: not meet (a node that ran but never met it must still declare the read)
+#: declared reads the two audited episodes do not touch: each is read only in a situation they do
+#: not meet (a node that ran but never met it must still declare the read); an entry that is read
+#: after all fails the test, so the table holds only what is still unmet
 CONDITIONAL_READS: dict[str, set[str]] = {
-    "geometry": {"env_state"},  # when a frame becomes the odometry reference (mono)
-    "initial_scan": {"active_index"},  # the value cache of an earlier perception event
-    "monitor": {"T_body_to_world", "recovery_attempts"},  # after a recovery
     "perceive": {"episode_id"},  # a failing semantic backend
     "plan": {"targets", "pose_history", "action_history"},  # the end of the instruction, no waypoint
     "refine_target": {"came_from"},  # neither complete nor out of budget
-    "track_constraints": {"perception_cache"},  # a stalled sub-instruction re-grounded
+}
+#: declared writes the two audited episodes do not make, each written only in a situation they do
+#: not meet (checked like CONDITIONAL_READS)
+CONDITIONAL_WRITES: dict[str, set[str]] = {
+    "parse_instruction": {"outcome"},  # an instruction that cannot be parsed
+    "initial_scan": {"outcome"},  # no valid metric scale
+    "monitor": {"recovery_attempts", "recovery_level"},  # progress after a recovery
 }
 #: declared step values a short oracle episode does not take
 CONDITIONAL_TAKES: dict[str, set[str]] = {"plan": {"frame"}}  # only when recording
@@ -41,6 +52,7 @@ class _Log:
         self.reads: dict[str, set[str]] = defaultdict(set)
         self.step: dict[str, set[tuple[str, str]]] = defaultdict(set)
         self.ran: set[str] = set()
+        self.writes: dict[str, set[str]] = defaultdict(set)
 
 
 def _audit_view(log: _Log) -> type[builder._StateView]:
@@ -105,15 +117,41 @@ def audit(monkeypatch: pytest.MonkeyPatch) -> _Log:
     return log
 
 
-def _run_episode(tmp_path: Path, topology: Any = None, max_actions: int = 14) -> dict[str, Any]:
+def _recording_writes(library: NodeLibrary, log: _Log) -> NodeLibrary:
+    """``library`` with every node function wrapped to log the state keys its update writes."""
+
+    def recorded(spec: NodeSpec) -> NodeSpec:
+        def fn(state: Any, runtime: Any) -> Any:
+            out = spec.fn(state, runtime)
+            update = out.update if isinstance(out, Command) else out
+            log.writes[spec.name].update(update or {})
+            return out
+
+        return dataclasses.replace(spec, fn=fn)
+
+    return NodeLibrary({n: recorded(s) for n, s in library.nodes.items()}, library.routers, library.modules)
+
+
+def _run_episode(
+    tmp_path: Path,
+    topology: Any = None,
+    max_actions: int = 14,
+    *,
+    profile: str = "oracle",
+    config: AgentConfig | None = None,
+    log: _Log | None = None,
+) -> dict[str, Any]:
     from evals.agent import RunSpec, build_runner
     from graph.store import open_store
 
     library = default_library().with_modules(sys.modules[__name__])  # with the probes below
-    with open_store(str(tmp_path / "d.db")) as store:
+    if log is not None:
+        library = _recording_writes(library, log)
+    with open_store(str(tmp_path / f"{profile}.db")) as store:
         runner, ep = build_runner(
-            RunSpec(episode_id=1, profile="oracle", max_actions=max_actions),
+            RunSpec(episode_id=1, profile=profile, max_actions=max_actions),
             store,
+            config=config,
             topology=topology,
             library=library,
         )
@@ -125,10 +163,32 @@ def _run_episode(tmp_path: Path, topology: Any = None, max_actions: int = 14) ->
     return out
 
 
+#: a configuration that meets situations a plain short episode does not: every indicator of the
+#: monitor fires at once (a turn in place revisits, any forward is ineffective), so recovery
+#: starts at the first steps; a sub-instruction stalls (re-grounded, then skipped) after one step
+_FAILURE = {
+    "stagnation_threshold": 1,
+    "window_steps": 2,
+    "recurrence_min_gap_steps": 1,
+    "oscillation_count": 1,
+    "ineffective_forward_count": 1,
+    "min_forward_ratio": 1.0,
+}
+EAGER = AgentConfig().model_copy(
+    update={
+        "failure": AgentConfig().failure.model_copy(update=_FAILURE),
+        "following": AgentConfig().following.model_copy(update={"stall_steps": 1}),
+    }
+)
+
+
 def test_every_node_touches_what_it_declares(audit: _Log, tmp_path: Path) -> None:
-    out = _run_episode(tmp_path)
+    out = _run_episode(tmp_path, log=audit)
     assert out["done"] is True
+    # a mono episode (our odometry) that recovers and stalls meets most of the conditional reads
+    _run_episode(tmp_path, max_actions=36, profile="mono", config=EAGER, log=audit)
     assert {"parse_instruction", "initial_scan", "observe", "plan", "act", "finalize"} <= audit.ran
+    assert {"recovery_level", "recovery_execute", "recovery_check"} <= audit.ran, "the eager run recovers"
     problems = []
     for name in sorted(audit.ran):
         spec = default_library().nodes[name]
@@ -139,9 +199,19 @@ def test_every_node_touches_what_it_declares(audit: _Log, tmp_path: Path) -> Non
                 problems.append(f"{name} {verb} undeclared step value {value!r}")
         for key in sorted(spec.reads - audit.reads[name] - CONDITIONAL_READS.get(name, set())):
             problems.append(f"{name} declares reading {key!r} but never read it")
+        for key in sorted(audit.reads[name] & CONDITIONAL_READS.get(name, set())):
+            problems.append(f"{name} read {key!r}: no longer a conditional read, drop it from the table")
         taken = {v for verb, v in audit.step[name] if verb == "takes"}
         for value in sorted(spec.takes - taken - CONDITIONAL_TAKES.get(name, set())):
             problems.append(f"{name} declares taking step value {value!r} but never took it")
+        given = {v for verb, v in audit.step[name] if verb == "gives"}
+        for value in sorted(spec.gives - given):
+            problems.append(f"{name} declares giving step value {value!r} but never gave it")
+        written = audit.writes[name]
+        for key in sorted(spec.writes - written - {"signal"} - CONDITIONAL_WRITES.get(name, set())):
+            problems.append(f"{name} declares writing {key!r} but never wrote it")
+        for key in sorted(written & CONDITIONAL_WRITES.get(name, set())):
+            problems.append(f"{name} wrote {key!r}: no longer a conditional write, drop it from the table")
     assert not problems, "\n".join(problems)
 
 

@@ -146,19 +146,7 @@ def _scan_headings(ctx: RunContext, frames: list[FrameStep]) -> list[float] | No
     "initial_scan",
     # perception_cache / active_index: the value cache of the scan's perception events
     reads={"frame_index", "seed", "vocabulary", "perception_cache", "active_index"},
-    writes={
-        "T_body_to_world",
-        "s0",
-        "scale_estimates",
-        "frame_index",
-        "scan_steps",
-        "env_state",
-        "geometry_state",
-        "perception_cache",
-        "pose_history",
-        "outcome",
-        "recovery_control",
-    },
+    writes={"s0", "scale_estimates", "frame_index", "scan_steps", "env_state", "outcome"},
     emits={"failed"},
 )
 def initial_scan(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:

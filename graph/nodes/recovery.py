@@ -257,7 +257,6 @@ def _one_hot(shape: tuple[int, ...], cell: tuple[int, int]) -> np.ndarray[Any, n
     reads={*PANORAMA_WRITES, "recovery_control", "vocabulary", "signal", "sub_instructions"},
     requires={"constraint_states"},
     writes={*PANORAMA_WRITES, "recovery_control", "waypoint"},
-    takes={"obs"},
     gives={"obs", "frame"},
 )
 def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
@@ -301,7 +300,6 @@ def recovery_execute(state: AgentState, runtime: Runtime[RunContext]) -> dict[st
         "perception_cache",
         "recovery_control",
         "waypoint_progress",
-        "outcome",
     },
 )
 def recovery_check(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:

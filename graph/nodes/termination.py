@@ -54,7 +54,7 @@ def refine_target(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, 
         "recovery_attempts",
         "recoveries",
     },
-    writes={"done", "record", "env_state", "action_history", "pending_action"},
+    writes={"done", "record", "env_state", "pending_action"},
 )
 def finalize(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
     """Calls STOP (unless the budget ran out: the episode then ends without it, see
