@@ -1,9 +1,10 @@
 """The stages of one decision step, shared by the navigation nodes, the initial scan and the
 recovery panorama (graph/README.md §3): the frame's geometry with the pose and histories it
 updates, what one perception event is asked, the evidence of a step and the constraint trackers'
-advance, and the plan on the map. :func:`process_frame` runs one frame through the geometry,
-perception and tracking stages (the recovery panorama's loop); the navigation subgraph runs the
-same stages as nodes of their own (``geometry``, ``perceive``, ``track_constraints``)."""
+advance with its map effect (:func:`fade_semantics`), and the plan on the map. The frame stages
+(:data:`Stage`: geometry, perception, fusion, tracking) are written once here; the navigation
+nodes run them one node each, the recovery panorama as :data:`PANORAMA_STAGES`, the initial scan
+as its own sequence (:func:`run_stages`, :func:`process_frame`)."""
 
 from __future__ import annotations
 

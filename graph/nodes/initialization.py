@@ -3,7 +3,10 @@
 parse_instruction -> align_entities -> initial_scan -> initial_orientation -> commit_map
 
 The 12-heading scan (and the turns of the initial orientation) are outside the action budget and
-the metrics: they turn the agent in place through ``env.act(..., scan=True)``.
+the metrics: they turn the agent in place through ``env.act(..., scan=True)``. The scan's frames
+go through the decision step's stages (graph/README.md §3, ``graph/nodes/decision.py``):
+``reconstruct_frame`` per heading, then, once ``s0`` is known, its metric stage, ``fuse_frame`` and
+``perceive_with``.
 """
 
 from __future__ import annotations
