@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from episode_files import REAL, raw_episodes, write_gz
 
 from evals.datasets import (
     Episode,
@@ -22,21 +23,9 @@ from evals.datasets import (
     tokenize,
 )
 
-REAL = Path(__file__).parent / "data" / "r2r_ce_val_seen_3.json.gz"
-
-
-def _raw() -> dict[str, Any]:
-    doc: dict[str, Any] = json.loads(gzip.decompress(REAL.read_bytes()))
-    return doc
-
-
-def _write(path: Path, doc: Any) -> Path:
-    path.write_bytes(gzip.compress(json.dumps(doc).encode()))
-    return path
-
 
 def test_real_episodes_load_with_coordinates_untouched() -> None:
-    raw = _raw()
+    raw = raw_episodes()
     ds = load_dataset(REAL)
     assert len(ds.episodes) == 3
     for ep, rec in zip(ds.episodes, raw["episodes"], strict=True):
@@ -57,7 +46,7 @@ def test_real_round_trip_is_exact(tmp_path: Path) -> None:
     ds = load_dataset(REAL)
     out = tmp_path / "val_seen.json.gz"
     save_episodes(out, ds.episodes, ds.instruction_vocab)
-    assert json.loads(gzip.decompress(out.read_bytes())) == _raw()
+    assert json.loads(gzip.decompress(out.read_bytes())) == raw_episodes()
     assert load_episodes(out) == list(ds.episodes)
 
 
@@ -107,9 +96,9 @@ def test_ground_truth_round_trip(tmp_path: Path) -> None:
 def test_malformed_episode_names_file_index_and_field(
     tmp_path: Path, mutate: Any, index: int, field: str | None, words: str
 ) -> None:
-    doc = _raw()
+    doc = raw_episodes()
     mutate(doc)
-    path = _write(tmp_path / "bad.json.gz", doc)
+    path = write_gz(tmp_path / "bad.json.gz", doc)
     with pytest.raises(EpisodeFormatError) as info:
         load_episodes(path)
     err = info.value
@@ -126,10 +115,10 @@ def test_unreadable_files(tmp_path: Path) -> None:
     (tmp_path / "bad.json").write_text('{"episodes": [')
     with pytest.raises(EpisodeFormatError, match="not valid JSON"):
         load_episodes(tmp_path / "bad.json")
-    _write(tmp_path / "nolist.json.gz", {"episodes": {}})
+    write_gz(tmp_path / "nolist.json.gz", {"episodes": {}})
     with pytest.raises(EpisodeFormatError, match="episodes"):
         load_episodes(tmp_path / "nolist.json.gz")
-    _write(
+    write_gz(
         tmp_path / "bad_gt.json.gz", {"3": {"locations": [[0, 0, 0]], "forward_steps": 2, "actions": [1, 0]}}
     )
     with pytest.raises(EpisodeFormatError, match="forward_steps is 2"):

@@ -16,54 +16,43 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from episode_files import raw_episodes, write_gz
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from evals.datasets import EpisodeFormatError, load_dataset
 from evals.datasets.r2r_ce import MAX_INFLATED_BYTES
 
-REAL = Path(__file__).parent / "data" / "r2r_ce_val_seen_3.json.gz"
-
-
-def _raw() -> dict[str, Any]:
-    doc: dict[str, Any] = json.loads(gzip.decompress(REAL.read_bytes()))
-    return doc
-
-
-def _write(path: Path, doc: Any) -> Path:
-    path.write_bytes(gzip.compress(json.dumps(doc).encode()))
-    return path
-
 
 def test_duplicate_episode_ids_are_refused_naming_them(tmp_path: Path) -> None:
-    doc = _raw()
+    doc = raw_episodes()
     doc["episodes"][2]["episode_id"] = doc["episodes"][0]["episode_id"]
     with pytest.raises(
         EpisodeFormatError, match=r"duplicate episode_id 1 \(1 ids appear more than once"
     ) as exc:
-        load_dataset(_write(tmp_path / "dup.json.gz", doc))
+        load_dataset(write_gz(tmp_path / "dup.json.gz", doc))
     assert "\n" not in str(exc.value)
 
 
 def test_ids_must_fit_64_bits(tmp_path: Path) -> None:
-    doc = _raw()
+    doc = raw_episodes()
     doc["episodes"][1]["episode_id"] = 2**70
     with pytest.raises(EpisodeFormatError, match=r"episode 1: field 'episode_id'.*less than or equal to"):
-        load_dataset(_write(tmp_path / "big.json.gz", doc))
+        load_dataset(write_gz(tmp_path / "big.json.gz", doc))
     doc["episodes"][1]["episode_id"] = 2**63 - 1  # the largest id SQLite and msgpack store
-    assert load_dataset(_write(tmp_path / "ok.json.gz", doc)).episodes[1].episode_id == 2**63 - 1
+    assert load_dataset(write_gz(tmp_path / "ok.json.gz", doc)).episodes[1].episode_id == 2**63 - 1
 
 
 def test_start_rotation_must_be_yaw_only(tmp_path: Path) -> None:
-    doc = _raw()
+    doc = raw_episodes()
     h = math.sqrt(0.5)
     doc["episodes"][0]["start_rotation"] = [h, 0.0, 0.0, h]  # roll 90 deg about x: was read as yaw pi
     with pytest.raises(
         EpisodeFormatError, match=r"episode 0: field 'start_rotation'.*about \+y only.*90 deg"
     ):
-        load_dataset(_write(tmp_path / "roll.json.gz", doc))
+        load_dataset(write_gz(tmp_path / "roll.json.gz", doc))
     doc["episodes"][0]["start_rotation"] = [0.0, h, 0.0, h]  # yaw 90 deg
-    assert load_dataset(_write(tmp_path / "yaw.json.gz", doc)).episodes[0].start_rotation[1] == h
+    assert load_dataset(write_gz(tmp_path / "yaw.json.gz", doc)).episodes[0].start_rotation[1] == h
 
 
 def test_an_inflation_bomb_is_refused_at_the_cap(tmp_path: Path) -> None:
@@ -101,7 +90,7 @@ JSON = st.recursive(
     max_leaves=12,
 )
 #: every path of one episode record (dotted keys and list indices)
-_EPISODE = _raw()["episodes"][0]
+_EPISODE = raw_episodes()["episodes"][0]
 
 
 def _paths(doc: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:

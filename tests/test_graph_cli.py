@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from evals.cli import main
+from graph.nodes import default_topology
 
 RUN = ["--episode", "1", "--profile", "oracle", "--max-actions", "10"]
 
@@ -155,17 +156,7 @@ def test_trace_lists_tool_calls(
         if s["kind"] in parent_kind and s["parent_id"] is not None:
             assert by_id[s["parent_id"]]["kind"] == parent_kind[s["kind"]], s
     step2 = {s["tool"] for s in spans if s["kind"] == "node" and s["step"] == 2}
-    assert step2 == {
-        "observe",
-        "geometry",
-        "perceive",
-        "fuse_map",
-        "track_constraints",
-        "plan",
-        "act",
-        "monitor",
-        "commit_map",
-    }
+    assert step2 == set(default_topology().subgraphs["navigation"])
     assert main(["trace", "t1", "--db", str(db), "--step", "2"]) == 0
     tree = capsys.readouterr().out
     assert "navigation.observe" in tree and "navigation.commit_map" in tree and "env.act" in tree

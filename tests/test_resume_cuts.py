@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from checkpoint_rows import checkpoint_ids
 
 from evals.agent import RunSpec, build_runner, spec_of_thread
 from evals.commands.run import _summary
@@ -33,20 +34,10 @@ def _start(db: Path, granularity: str) -> dict[str, Any]:
         return _summary(THREAD, dict(out))
 
 
-def _checkpoint_ids(db: Path) -> list[str]:
-    with sqlite3.connect(db) as conn:
-        rows = conn.execute(
-            "SELECT checkpoint_id FROM checkpoints WHERE thread_id = ? AND checkpoint_ns = '' "
-            "ORDER BY checkpoint_id",
-            (THREAD,),
-        ).fetchall()
-    return [str(r[0]) for r in rows]
-
-
 def _cut(src: Path, dst: Path, n: int, with_head_writes: bool) -> None:
     """The store as a kill after the ``n``-th checkpoint leaves it."""
     shutil.copy(src, dst)
-    head = _checkpoint_ids(src)[n - 1]
+    head = checkpoint_ids(src, THREAD)[n - 1]
     with sqlite3.connect(dst) as conn:
         conn.execute("DELETE FROM checkpoints WHERE thread_id = ? AND checkpoint_id > ?", (THREAD, head))
         op = ">" if with_head_writes else ">="
@@ -70,7 +61,7 @@ def finished(
 def _cuts(db: Path) -> list[int]:
     """The input checkpoint, the first step, and one step's checkpoints in the middle (per node:
     one cut before each node of that step)."""
-    n = len(_checkpoint_ids(db))
+    n = len(checkpoint_ids(db, THREAD))
     mid = n // 2
     return sorted({1, 2, 3, *range(mid, min(n, mid + 10))})
 
@@ -80,7 +71,7 @@ def test_a_cut_with_stored_writes_looks_unfinished(
 ) -> None:
     db, _ = finished
     cut = tmp_path / "cut.db"
-    _cut(db, cut, len(_checkpoint_ids(db)) // 2, with_head_writes=True)
+    _cut(db, cut, len(checkpoint_ids(db, THREAD)) // 2, with_head_writes=True)
     with open_store(str(cut)) as store:
         runner, _ = build_runner(spec_of_thread(store, THREAD), store)
         snap = runner.graph.get_state(thread_config(THREAD))

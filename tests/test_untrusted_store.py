@@ -36,6 +36,7 @@ from typing import Any
 import ormsgpack
 import pytest
 import zstandard
+from checkpoint_rows import checkpoint_ids
 
 from evals.agent import trace_file
 from evals.cli import main
@@ -63,16 +64,6 @@ def _copy(src: Path, dst: Path) -> Path:
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(traces, target)
     return dst
-
-
-def _checkpoint_ids(db: Path) -> list[str]:
-    with sqlite3.connect(db) as conn:
-        rows = conn.execute(
-            "SELECT checkpoint_id FROM checkpoints WHERE thread_id = ? AND checkpoint_ns = '' "
-            "ORDER BY checkpoint_id",
-            (THREAD,),
-        ).fetchall()
-    return [str(r[0]) for r in rows]
 
 
 def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -107,7 +98,7 @@ def _ext(code: int, marker: Path) -> ormsgpack.Ext:
 
 def _craft_checkpoint(db: Path, index: int, channel: str, value: Any) -> str:
     """Replaces one channel of the ``index``-th checkpoint by ``value``; returns its id."""
-    cid = _checkpoint_ids(db)[index]
+    cid = checkpoint_ids(db, THREAD)[index]
     with sqlite3.connect(db) as conn:
         cp = _stored_checkpoint(conn, cid)
         cp["channel_values"][channel] = value
@@ -138,7 +129,7 @@ def test_a_crafted_extension_runs_nothing_on_history(
 ) -> None:
     db = _copy(finished, tmp_path / "evil.db")
     marker = tmp_path / "PWNED"
-    cid = _craft_checkpoint(db, len(_checkpoint_ids(db)) // 2, "phase", _ext(code, marker))
+    cid = _craft_checkpoint(db, len(checkpoint_ids(db, THREAD)) // 2, "phase", _ext(code, marker))
     status, _, err = _cli(["history", THREAD, "--db", str(db)], capsys)
     line = _error_line(err)
     assert status == 2 and not marker.exists()
@@ -188,7 +179,7 @@ class _Evil:
 def test_a_pickle_row_is_refused(finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     db = _copy(finished, tmp_path / "evil.db")
     marker = tmp_path / "PWNED"
-    cid = _checkpoint_ids(db)[-1]
+    cid = checkpoint_ids(db, THREAD)[-1]
     with sqlite3.connect(db) as conn:
         conn.execute(
             "UPDATE checkpoints SET type = 'pickle', checkpoint = ? "
@@ -300,7 +291,7 @@ def _cut(src: Path, dst: Path, n: int) -> str:
     checkpoints up to the ``n``-th, and every span that had ended by then (those of the step that
     was running included, which the resume runs again). Returns the id of the ``n``-th checkpoint."""
     _copy(src, dst)
-    ids = _checkpoint_ids(src)
+    ids = checkpoint_ids(src, THREAD)
     head = ids[n - 1]
     with sqlite3.connect(dst) as conn:
         kill_at = float("inf")
@@ -336,7 +327,7 @@ def _assert_traced_once(db: Path, reference: Path) -> None:
 def test_a_resume_replaces_the_spans_of_the_attempt_it_continues(
     finished: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    n = len(_checkpoint_ids(finished))
+    n = len(checkpoint_ids(finished, THREAD))
     for k in (1, n // 2):
         db = tmp_path / f"cut{k}.db"
         _cut(finished, db, k)

@@ -23,12 +23,16 @@ from evals.world.spec import (
     DOUBLE_DOOR_M,
     HALF_T,
     SINGLE_DOOR_M,
+    WALL_HEIGHT_M,
     WINDOW_SILL_M,
     WINDOW_TOP_M,
     Door,
     Edge,
     FrontDoor,
+    FurnitureObject,
+    HouseSpec,
     Room,
+    WallPiece,
     Window,
 )
 
@@ -53,10 +57,34 @@ _r = r3
 
 @dataclass
 class HouseLayout:
+    """The floor plan being built: rooms, doors, windows and the front door."""
+
     rooms: list[Room] = field(default_factory=list)
     doors: list[Door] = field(default_factory=list)
     windows: list[Window] = field(default_factory=list)
     front_door: FrontDoor | None = None
+
+    def spec(
+        self,
+        seed: int,
+        walls: Sequence[WallPiece],
+        objects: Sequence[FurnitureObject],
+        *,
+        family: LayoutFamily = "corridor",
+        wall_height: float = WALL_HEIGHT_M,
+    ) -> HouseSpec:
+        """The house spec of this plan with its wall pieces and furniture."""
+        return HouseSpec(
+            seed=seed,
+            family=family,
+            wall_height=wall_height,
+            rooms=tuple(self.rooms),
+            doors=tuple(self.doors),
+            windows=tuple(self.windows),
+            front_door=self.front_door,
+            walls=tuple(walls),
+            objects=tuple(objects),
+        )
 
 
 def _make_room(rng: _Rng, index: int, kind: RoomKind, name: str, box: tuple[float, ...]) -> Room:

@@ -102,13 +102,4 @@ def generate_house(seed: int) -> HouseSpec:
         objects = furnish(rng, layout, walls, WALL_HEIGHT_M, int(seed))
         if not unfurnished_rooms(layout, objects):
             break
-    return HouseSpec(
-        seed=int(seed),
-        family=family,
-        rooms=tuple(layout.rooms),
-        doors=tuple(layout.doors),
-        windows=tuple(layout.windows),
-        front_door=layout.front_door,
-        walls=tuple(walls),
-        objects=tuple(objects),
-    )
+    return layout.spec(int(seed), walls, objects, family=family)

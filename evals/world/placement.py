@@ -20,7 +20,6 @@ from evals.world.spec import (
     WINDOW_SILL_M,
     Edge,
     FurnitureObject,
-    HouseSpec,
     Room,
     WallPiece,
 )
@@ -343,17 +342,7 @@ def furnish(
         return counter[0] - 1
 
     def reachable(objs: list[FurnitureObject]) -> bool:
-        trial = HouseSpec(
-            seed=seed,
-            wall_height=wall_h,
-            rooms=tuple(layout.rooms),
-            doors=tuple(layout.doors),
-            windows=tuple(layout.windows),
-            front_door=layout.front_door,
-            walls=tuple(walls),
-            objects=tuple(objs),
-        )
-        return rooms_connected(trial)
+        return rooms_connected(layout.spec(seed, walls, objs, wall_height=wall_h))
 
     for room in layout.rooms:
         _Placer(rng, layout, room, placed, next_id, reachable).place()
