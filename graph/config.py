@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 if TYPE_CHECKING:
-    from rust_tools import PlanParams
+    from rust_tools import MapParams, PlanParams
 
 
 class _Section(BaseModel):
@@ -455,6 +455,15 @@ class MappingConfig(_Section):
     blocked_motion_logodds: float = Field(
         2.0, gt=0.0, description="occupancy evidence of a forward command that did not move; not in the paper"
     )
+    blocked_motion_near_m: float = Field(
+        0.1, ge=0.0, description="the blocked-motion strip starts this far ahead of the agent; ours"
+    )
+    blocked_motion_far_m: float = Field(
+        0.35, gt=0.0, description="the blocked-motion strip ends this far ahead of the agent; ours"
+    )
+    blocked_motion_half_width_m: float = Field(
+        0.1, gt=0.0, description="half-width of the blocked-motion strip; ours"
+    )
     semantic_attenuation: float = Field(
         0.5, ge=0.0, le=1.0, description="semantic decay on a new sub-instruction; not in the paper"
     )
@@ -486,6 +495,12 @@ class MappingConfig(_Section):
         one call site); built once per configuration."""
         return _plan_params(self)
 
+    def map_params(self, feature_dim: int = 0) -> MapParams:
+        """This section's ``rust_tools.MapParams`` (resolution, tiles, decay, height bands, ray
+        evidence), the one parameter object of ``GlobalMap``, with ``feature_dim`` dense feature
+        channels per cell (the agent keeps none); built once per configuration."""
+        return _map_params(self, feature_dim)
+
 
 @functools.lru_cache(maxsize=32)
 def _plan_params(m: MappingConfig) -> PlanParams:
@@ -506,6 +521,27 @@ def _plan_params(m: MappingConfig) -> PlanParams:
         hysteresis_margin=m.hysteresis_margin,
         horizon_m=m.planning_horizon_m,
         turn_tolerance_deg=m.turn_tolerance_deg,
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def _map_params(m: MappingConfig, feature_dim: int) -> MapParams:
+    import rust_tools  # here, so that importing the configuration loads no extension
+
+    return rust_tools.MapParams(
+        resolution_m=m.resolution_m,
+        tile_size=m.tile_cells,
+        feature_dim=feature_dim,
+        lambda_occ=m.lambda_occ,
+        ground_tolerance_m=m.ground_tolerance_m,
+        obstacle_min_m=m.obstacle_min_m,
+        obstacle_max_m=m.obstacle_max_m,
+        occ_hit_logodds=m.occ_hit_logodds,
+        occ_miss_logodds=m.occ_miss_logodds,
+        occ_free_clamp=m.occ_free_clamp,
+        free_margin_rel=m.free_margin_rel,
+        free_max_height_m=m.free_max_height_m,
+        occ_threshold_logodds=m.occ_threshold_logodds,
     )
 
 

@@ -65,22 +65,7 @@ def _add(
 def new_map(config: AgentConfig, feature_dim: int = 0) -> rust_tools.GlobalMap:
     """An empty map with the configuration's resolution, tiles, decay and height bands
     (``feature_dim`` dense feature channels per cell; the agent keeps none)."""
-    m = config.mapping
-    return rust_tools.GlobalMap(
-        resolution_m=m.resolution_m,
-        tile_size=m.tile_cells,
-        feature_dim=feature_dim,
-        lambda_occ=m.lambda_occ,
-        ground_tolerance_m=m.ground_tolerance_m,
-        obstacle_min_m=m.obstacle_min_m,
-        obstacle_max_m=m.obstacle_max_m,
-        occ_hit_logodds=m.occ_hit_logodds,
-        occ_miss_logodds=m.occ_miss_logodds,
-        occ_free_clamp=m.occ_free_clamp,
-        free_margin_rel=m.free_margin_rel,
-        free_max_height_m=m.free_max_height_m,
-        occ_threshold_logodds=m.occ_threshold_logodds,
-    )
+    return rust_tools.GlobalMap(config.mapping.map_params(feature_dim))
 
 
 def commit_map(ctx: RunContext) -> str | None:

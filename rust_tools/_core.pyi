@@ -12,8 +12,10 @@ __all__ = [
     "DegenerateInputError",
     "GlobalMap",
     "GroundPlane",
+    "IntegrateStats",
     "InvalidValueError",
     "LocalWindow",
+    "MapParams",
     "PinholeCamera",
     "PlanOutcome",
     "PlanParams",
@@ -441,26 +443,15 @@ class GlobalMap:
 
     Layers per cell: traversability evidence, occupancy log-odds with decay ``lambda_occ``,
     explored flag, observation count, semantic value with confidence, D-dim unit feature with
-    confidence. Defaults match ``graph.config.MappingConfig``. Height bands are metres above the
+    confidence. Its settings are a ``MapParams``; height bands are metres above the
     ``floor_y`` given with each frame.
     """
 
-    def __new__(
-        cls,
-        resolution_m: float = 0.05,
-        tile_size: int = 64,
-        feature_dim: int = 0,
-        lambda_occ: float = 0.98,
-        ground_tolerance_m: float = 0.10,
-        obstacle_min_m: float = 0.15,
-        obstacle_max_m: float = 1.60,
-        occ_hit_logodds: float = 0.85,
-        occ_miss_logodds: float = 0.4,
-        occ_free_clamp: float = 2.0,
-        free_margin_rel: float = 0.1,
-        free_max_height_m: float = 0.6,
-        occ_threshold_logodds: float = 0.0,
-    ) -> GlobalMap: ...
+    def __new__(cls, params: MapParams) -> GlobalMap:
+        """An empty map with ``params`` (built by ``graph.config.MappingConfig.map_params()``)."""
+    @property
+    def params(self) -> MapParams:
+        """The parameters the map was made with."""
     @property
     def resolution_m(self) -> float:
         """Cell side in metres."""
@@ -483,15 +474,14 @@ class GlobalMap:
         floor_y: float,
         values: NDArray[np.float32] | NDArray[np.float64] | None = None,
         features: NDArray[np.float32] | NDArray[np.float64] | None = None,
-    ) -> dict[str, int]:
+    ) -> IntegrateStats:
         """Fuses one frame of world points (N, 3) (y up, metres) with confidences (N,) >= 0.
 
         Points with ``|y - floor_y| <= ground_tolerance_m`` add traversability evidence, points
         with ``obstacle_min_m <= y - floor_y <= obstacle_max_m`` occupancy log-odds; every
         observed cell gets ``l = lambda_occ l + l_obs``, count + 1, explored. ``values`` (N,)
         and ``features`` (N, D) are fused by confidence (features re-normalised). float32 is read
-        without a copy. Returns points_ground / points_obstacle / points_ignored /
-        points_out_of_range / cells_updated: a band point whose cell lies beyond ``2**30`` cells
+        without a copy. Returns its ``IntegrateStats`` (``cells_freed`` is 0 here): a band point whose cell lies beyond ``2**30`` cells
         from the origin is dropped and counted (never placed). NaN or empty input raises. GIL
         released; Ctrl-C interrupts long calls (KeyboardInterrupt).
         """
@@ -507,7 +497,7 @@ class GlobalMap:
         floor_disk: tuple[float, float, int, float] | None = None,
         ray_origin: tuple[float, float, float] | None = None,
         range_sigma_rel: float = 0.0,
-    ) -> dict[str, int]:
+    ) -> IntegrateStats:
         """Selects and fuses one frame given on its pixel grid.
 
         ``points_world`` (..., 3) world frame (y up, metres; NaN allowed where not selected),
@@ -530,29 +520,32 @@ class GlobalMap:
         deviation of the frame's range error), each obstacle cell's evidence ``min(1, weight)`` is
         spread along its ray by the masses of N(r, (s r)^2), r its range, truncated to 3 sigmas and
         renormalised; a cell's hit is ``occ_hit_logodds * min(1, spread sum)`` (rust_tools/README.md).
-        Returns the counts of ``integrate`` and ``cells_freed``. GIL released.
+        Returns its ``IntegrateStats``. GIL released.
         """
     def mark_blocked_motion(
         self,
         start_xz: tuple[float, float],
         yaw_rad: float,
-        near_m: float = 0.1,
-        far_m: float = 0.35,
-        half_width_m: float = 0.1,
-        logodds: float = 2.0,
+        *,
+        near_m: float,
+        far_m: float,
+        half_width_m: float,
+        logodds: float,
     ) -> int:
         """Occupancy evidence ahead of a forward motion that did not move; returns cells marked.
 
         Yaw: Habitat, about +y, yaw 0 faces -z. The strip of half-width ``half_width_m`` from
         ``near_m`` to ``far_m`` ahead of ``start_xz`` gets ``logodds``; semantics untouched. A
         strip whose bounding box exceeds ``2**20`` cells, or outside the map's extent, raises.
+        No defaults: the agent passes ``graph.config.MappingConfig``'s ``blocked_motion_*``.
         """
     def attenuate_semantics(self, factor: float) -> None:
         """Multiplies value and the semantic confidences by ``factor`` in [0, 1]."""
     def local_window(
-        self, center_xz: tuple[float, float], size: int = 480, with_features: bool = False
+        self, center_xz: tuple[float, float], size: int, with_features: bool = False
     ) -> LocalWindow:
-        """The size x size window centred on the cell of ``center_xz`` (world metres)."""
+        """The size x size window centred on the cell of ``center_xz`` (world metres); the agent's
+        ``size`` is ``MappingConfig.local_window_cells``."""
     def world_to_cell(self, x: float, z: float) -> tuple[int, int]:
         """Global cell ``(round(z / r), round(x / r))``; raises beyond ``2**30`` cells."""
     def cell_to_world(self, row: int, col: int) -> tuple[float, float]:
@@ -673,6 +666,112 @@ class PlanParams:
         """Controller heading tolerance for FORWARD, degrees."""
 
 @final
+class MapParams:
+    """Every setting of a ``GlobalMap`` (the log-odds upper clamp is the core's). Built by
+    ``graph.config.MappingConfig.map_params()``, where the defaults live; frozen, compared by value;
+    ``replace`` gives a changed copy."""
+
+    def __new__(
+        cls,
+        *,
+        resolution_m: float,
+        tile_size: int,
+        feature_dim: int,
+        lambda_occ: float,
+        ground_tolerance_m: float,
+        obstacle_min_m: float,
+        obstacle_max_m: float,
+        occ_hit_logodds: float,
+        occ_miss_logodds: float,
+        occ_free_clamp: float,
+        free_margin_rel: float,
+        free_max_height_m: float,
+        occ_threshold_logodds: float,
+    ) -> MapParams: ...
+    def replace(
+        self,
+        *,
+        resolution_m: float | None = None,
+        tile_size: int | None = None,
+        feature_dim: int | None = None,
+        lambda_occ: float | None = None,
+        ground_tolerance_m: float | None = None,
+        obstacle_min_m: float | None = None,
+        obstacle_max_m: float | None = None,
+        occ_hit_logodds: float | None = None,
+        occ_miss_logodds: float | None = None,
+        occ_free_clamp: float | None = None,
+        free_margin_rel: float | None = None,
+        free_max_height_m: float | None = None,
+        occ_threshold_logodds: float | None = None,
+    ) -> MapParams:
+        """A copy with the given settings changed."""
+    @property
+    def resolution_m(self) -> float:
+        """Cell side, metres."""
+    @property
+    def tile_size(self) -> int:
+        """Tile side, cells."""
+    @property
+    def feature_dim(self) -> int:
+        """Dimension D of the semantic feature layer (0 = none)."""
+    @property
+    def lambda_occ(self) -> float:
+        """Occupancy decay of eq. log_odds_update, in (0, 1]."""
+    @property
+    def ground_tolerance_m(self) -> float:
+        """Ground band: ``|y - floor_y|`` at most this, metres."""
+    @property
+    def obstacle_min_m(self) -> float:
+        """Obstacle band bottom above the floor, metres."""
+    @property
+    def obstacle_max_m(self) -> float:
+        """Obstacle band top above the floor, metres."""
+    @property
+    def occ_hit_logodds(self) -> float:
+        """Log-odds of one confident obstacle observation."""
+    @property
+    def occ_miss_logodds(self) -> float:
+        """Log-odds removed per unit ray weight from a crossed cell."""
+    @property
+    def occ_free_clamp(self) -> float:
+        """Lower clamp magnitude of the log-odds."""
+    @property
+    def free_margin_rel(self) -> float:
+        """Share of a ray's range before its hit left uncleared."""
+    @property
+    def free_max_height_m(self) -> float:
+        """A ray clears only where it runs at most this high above the floor, metres."""
+    @property
+    def occ_threshold_logodds(self) -> float:
+        """A cell is occupied above these log-odds (>= 0)."""
+
+@final
+class IntegrateStats:
+    """What one frame's fusion did (``GlobalMap.integrate``, ``GlobalMap.integrate_pixels``)."""
+
+    @property
+    def points_ground(self) -> int:
+        """Points in the ground band (traversability evidence)."""
+    @property
+    def points_obstacle(self) -> int:
+        """Points in the obstacle band (occupancy evidence)."""
+    @property
+    def points_ignored(self) -> int:
+        """Points in neither band."""
+    @property
+    def points_out_of_range(self) -> int:
+        """Band points beyond the map's extent: dropped, never placed."""
+    @property
+    def cells_updated(self) -> int:
+        """Cells observed by the frame."""
+    @property
+    def cells_freed(self) -> int:
+        """Cells given free-space evidence by the frame's rays."""
+    def as_dict(self) -> dict[str, int]:
+        """The six counts by name, in this order."""
+
+@final
 class Selection:
     """What a waypoint selection chose (``select_waypoint``, ``PlanOutcome.selection``)."""
 
@@ -758,7 +857,7 @@ class PlanOutcome:
 def fmm_distance(
     traversible: NDArray[np.bool_],
     sources: NDArray[np.bool_],
-    resolution_m: float = 0.05,
+    resolution_m: float,
     *,
     order: int = 2,
     stop_at: tuple[int, int] | None = None,
@@ -777,15 +876,17 @@ def safe_region(
     navigable: NDArray[np.bool_],
     occupied: NDArray[np.bool_],
     agent_cell: tuple[int, int],
-    d_safe_m: float = 0.25,
-    resolution_m: float = 0.05,
-    snap_radius_m: float = 0.5,
+    *,
+    d_safe_m: float,
+    resolution_m: float,
+    snap_radius_m: float,
 ) -> tuple[NDArray[np.bool_], tuple[int, int] | None]:
     """Safe reachable region (eq. feasible_region) and its seed cell.
 
     navigable and not occupied and farther than ``d_safe_m`` from every occupied cell (exact
     Euclidean distance transform), the 4-connected component of ``agent_cell`` (or of the
-    nearest safe cell within ``snap_radius_m`` when the agent's own cell is not safe).
+    nearest safe cell within ``snap_radius_m`` when the agent's own cell is not safe). No
+    defaults: callers pass ``MappingConfig.d_safe_m`` / ``snap_radius_m`` and the map's cell size.
     """
 
 def frontiers(region: NDArray[np.bool_], known: NDArray[np.bool_]) -> NDArray[np.bool_]:
@@ -828,9 +929,10 @@ def short_term_goal(
     """Steepest descent of a distance field for ``horizon_cells``: (goal cell, path cells)."""
 
 def discrete_action(
-    agent_xz: tuple[float, float], yaw_rad: float, goal_xz: tuple[float, float], tolerance_deg: float = 15.0
+    agent_xz: tuple[float, float], yaw_rad: float, goal_xz: tuple[float, float], tolerance_deg: float
 ) -> tuple[str, float]:
-    """("FORWARD" | "TURN_LEFT" | "TURN_RIGHT", heading error rad); Habitat yaw, positive = left."""
+    """("FORWARD" | "TURN_LEFT" | "TURN_RIGHT", heading error rad); Habitat yaw, positive = left.
+    ``tolerance_deg``: the agent's is ``MappingConfig.turn_tolerance_deg`` (no default here)."""
 
 def plan_step(
     window: LocalWindow,

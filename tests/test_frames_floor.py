@@ -98,9 +98,9 @@ class _Map:
     def __init__(self) -> None:
         self.calls = 0
 
-    def integrate_pixels(self, *args: Any, **kwargs: Any) -> dict[str, int]:
+    def integrate_pixels(self, *args: Any, **kwargs: Any) -> SimpleNamespace:
         self.calls += 1
-        return {"cells_updated": 1}
+        return SimpleNamespace(as_dict=lambda: {"cells_updated": 1})
 
 
 def _fake_ctx(profile_uses_odometry: bool, s0: float | None) -> Any:

@@ -25,6 +25,8 @@ from hypothesis.extra import numpy as hnp
 import rust_tools
 from graph.config import MappingConfig
 
+MAP = MappingConfig().map_params()
+
 #: the errors a call may raise on bad input
 CLEAR_ERRORS = (rust_tools.RustToolsError, TypeError, OverflowError)
 #: the longest a single call may take (the inputs below are at most a few thousand elements)
@@ -93,17 +95,12 @@ def test_integrate_places_every_accepted_point_in_its_own_cell(
     data: tuple[Any, Any], floor_y: float, res: float
 ) -> None:
     pts, conf = data
-    m = rust_tools.GlobalMap(resolution_m=res)
+    m = rust_tools.GlobalMap(MAP.replace(resolution_m=res))
     stats = _call(m.integrate, pts, conf, floor_y)
     if stats is None:
         return
     n = len(pts)
-    counted = (
-        stats["points_ground"]
-        + stats["points_obstacle"]
-        + stats["points_ignored"]
-        + stats["points_out_of_range"]
-    )
+    counted = stats.points_ground + stats.points_obstacle + stats.points_ignored + stats.points_out_of_range
     assert counted == n
     # the band points, each in the cell the map itself names for it, or dropped as out of range
     h = pts[:, 1].astype(np.float32) - np.float32(floor_y)
@@ -119,8 +116,8 @@ def test_integrate_places_every_accepted_point_in_its_own_cell(
             dropped += 1
         else:
             cells.add((row, col))
-    assert stats["points_out_of_range"] == dropped
-    assert stats["cells_updated"] == len(cells)
+    assert stats.points_out_of_range == dropped
+    assert stats.cells_updated == len(cells)
     if cells:
         win_cells = {c for c in cells if abs(c[0]) <= 200 and abs(c[1]) <= 200}  # the 401-cell window
         if win_cells:
@@ -152,7 +149,7 @@ def round_half_away(v: float) -> int:
 def test_mark_blocked_motion_is_bounded(
     start: tuple[float, float], yaw: float, near: float, far: float, half: float, logodds: float
 ) -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     n = _call(m.mark_blocked_motion, start, yaw, near, far, half, logodds)
     if n is not None:
         assert 0 <= n <= 2**20
@@ -161,7 +158,7 @@ def test_mark_blocked_motion_is_bounded(
 @FUZZ
 @given(xz=st.tuples(WILD, WILD), size=WILD_INT, feats=st.booleans())
 def test_windows_and_cells(xz: tuple[float, float], size: int, feats: bool) -> None:
-    m = rust_tools.GlobalMap(feature_dim=2 if feats else 0)
+    m = rust_tools.GlobalMap(MAP.replace(feature_dim=2 if feats else 0))
     m.integrate(np.array([[0.0, 0.0, 0.0]], np.float32), np.ones(1, np.float32), 0.0)
     cell = _call(m.world_to_cell, *xz)
     if cell is not None:
@@ -194,7 +191,7 @@ def test_plan_on_the_map(
     d_safe: float,
     horizon: float,
 ) -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     xs, zs = np.meshgrid(np.arange(-1.0, 1.0, 0.05), np.arange(-1.0, 1.0, 0.05))
     floor = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], 1).astype(np.float32)
     m.integrate(floor, np.ones(len(floor), np.float32), 0.0)
@@ -229,7 +226,7 @@ def test_integrate_pixels(n: int, select: bool, values: bool, disk: Any, data: s
             "value_confidence": data.draw(hnp.arrays(np.float32, (n,), elements=WILD32)),
             "floor": data.draw(hnp.arrays(np.bool_, (n,))),
         }
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     _call(m.integrate_pixels, pts, conf, sel, 0.0, floor_disk=disk, **extra)
 
 
@@ -252,7 +249,7 @@ def test_map_parameters(
 def test_restore_of_arbitrary_bytes_is_refused_cleanly(
     blob: bytes, key: tuple[int, int], digest: str
 ) -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     with contextlib.suppress(rust_tools.SnapshotError):
         _call(m.restore, [(key, digest, blob)])
     assert m.tile_count in (0, 1)
@@ -288,7 +285,7 @@ def test_fmm_distance(trav: Any, src: Any, res: float, order: int, stop: Any, ma
 def test_safe_region(
     nav: Any, occ: Any, cell: tuple[int, int], d_safe: float, res: float, snap: float
 ) -> None:
-    _call(rust_tools.safe_region, nav, occ, cell, d_safe, res, snap)
+    _call(rust_tools.safe_region, nav, occ, cell, d_safe_m=d_safe, resolution_m=res, snap_radius_m=snap)
 
 
 @FUZZ
@@ -467,16 +464,16 @@ def test_long_calls_stop_on_ctrl_c(tmp_path: Any) -> None:
 @pytest.mark.parametrize(
     ("call", "match"),
     [
-        (lambda m: m.mark_blocked_motion((0.0, 0.0), 0.0, far_m=1e6, half_width_m=1e6), "cells"),
+        (lambda m: m.mark_blocked_motion((0.0, 0.0), 0.0, near_m=0.1, far_m=1e6, half_width_m=1e6, logodds=2.0), "cells"),
         (lambda m: m.world_to_cell(1e30, 1e30), "extent"),
-        (lambda m: m.local_window((4.7e17, 0.0)), "extent"),
+        (lambda m: m.local_window((4.7e17, 0.0), 480), "extent"),
         (lambda m: m.plan((1e30, 0.0), 0.0, _PLAN), "extent"),
         (lambda m: m.plan((0.0, 0.0), 0.0, _PLAN.replace(slic_iterations=10**9)), "iterations"),
         (lambda m: _PLAN.replace(window_cells=10**9), "window_cells"),
     ],
 )
 def test_unbounded_work_is_refused_at_once(call: Callable[[Any], Any], match: str) -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     m.integrate(np.array([[0.0, 0.0, 0.0]], np.float32), np.ones(1, np.float32), 0.0)
     t0 = time.perf_counter()
     with pytest.raises(rust_tools.InvalidValueError, match=match):
@@ -485,10 +482,10 @@ def test_unbounded_work_is_refused_at_once(call: Callable[[Any], Any], match: st
 
 
 def test_far_points_are_counted_not_placed_near_the_origin() -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     pts = np.array([[1e30, 0.0, 1e30], [4.7e17, 0.0, 4.7e17], [0.3, 0.0, -0.2]], np.float32)
     stats = m.integrate(pts, np.ones(3, np.float32), 0.0)
-    assert stats["points_out_of_range"] == 2 and stats["cells_updated"] == 1
+    assert stats.points_out_of_range == 2 and stats.cells_updated == 1
     w = m.local_window((0.0, 0.0), size=101)
     assert int(w.count.sum()) == 1
     row, col = m.world_to_cell(0.3, -0.2)
@@ -507,7 +504,7 @@ def test_the_config_bounds_slic_iterations_where_rust_tools_does() -> None:
     assert AgentConfig.model_validate({"mapping": {"slic_iterations": cap}}).mapping.slic_iterations == cap
     with pytest.raises(ValidationError, match="less than or equal to"):
         AgentConfig.model_validate({"mapping": {"slic_iterations": cap + 1}})
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     m.integrate(np.array([[0.0, 0.0, 0.0]], np.float32), np.ones(1, np.float32), 0.0)
     m.plan((0.0, 0.0), 0.0, _PLAN.replace(slic_iterations=cap))
     with pytest.raises(rust_tools.InvalidValueError, match="iterations"):

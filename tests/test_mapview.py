@@ -82,6 +82,7 @@ def _house_map(frame: str) -> tuple[object, object, tuple[float, float], float]:
     from evals.world.house import house_from_scene_id
     from evals.world.navigation import navigable_grid
     from evals.world.spec import scene_id_for_seed
+    from graph.config import MappingConfig
 
     grid = navigable_grid(house_from_scene_id(scene_id_for_seed(3)))
     open_cells = np.argwhere(grid.clearance_m > 1.0)
@@ -101,7 +102,7 @@ def _house_map(frame: str) -> tuple[object, object, tuple[float, float], float]:
             pts.append((centre[0] + dx, 0.02, centre[1] + dz))
     if frame == "agent":
         pts = [(a, y, b) for (x, y, z) in pts for (a, b) in [sim_to_agent_xz((x, z), start, yaw)]]
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MappingConfig().map_params())
     m.integrate(np.asarray(pts, np.float32), np.ones(len(pts), np.float32), 0.0)
     c = (0.0, 0.0) if frame == "agent" else centre
     return m.local_window(c, 160), grid, start, yaw

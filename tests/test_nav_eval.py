@@ -29,8 +29,10 @@ from evals.nav_eval import (
     evaluate,
 )
 from evals.rundir import EPISODES_FILE, SUMMARY_FILE, RunDirError, read_records
-from graph.config import AgentConfig, ConfigOverrideError, apply_overrides
+from graph.config import AgentConfig, ConfigOverrideError, MappingConfig, apply_overrides
 from graph.topology import check_topology
+
+MAP = MappingConfig().map_params()
 
 RECORD_KEYS = {
     "run",
@@ -160,7 +162,7 @@ def test_variants_change_what_they_name() -> None:
 
 def _corridor_map(closed: bool) -> rust_tools.GlobalMap:
     """Floor x in [-1, 3), z in [-0.5, 0.5) between two walls at z = +-0.55 (and end walls if closed)."""
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     X, Z = np.meshgrid(np.arange(-1.0, 3.0, 0.02), np.arange(-0.5, 0.5, 0.02))
     parts = [np.stack([X.ravel(), np.zeros(X.size), Z.ravel()], 1)]
     WX, WY = np.meshgrid(np.arange(-1.2, 3.2, 0.02), np.arange(0.3, 1.2, 0.1))

@@ -6,6 +6,9 @@ import numpy as np
 import pytest
 
 import rust_tools
+from graph.config import MappingConfig
+
+MAP = MappingConfig().map_params()
 
 
 def _frame(rng: np.random.Generator, n: int = 2000) -> tuple[np.ndarray, np.ndarray]:
@@ -17,13 +20,13 @@ def _frame(rng: np.random.Generator, n: int = 2000) -> tuple[np.ndarray, np.ndar
 
 
 def test_integrate_and_window_layers() -> None:
-    m = rust_tools.GlobalMap(feature_dim=4, tile_size=32)
+    m = rust_tools.GlobalMap(MAP.replace(feature_dim=4, tile_size=32))
     rng = np.random.default_rng(0)
     pts, conf = _frame(rng)
     feats = rng.normal(size=(len(pts), 4)).astype(np.float32)
     vals = np.where(pts[:, 2] < 0.0, 0.9, 0.1).astype(np.float32)
     stats = m.integrate(pts, conf, 0.0, values=vals, features=feats)
-    assert stats["points_ground"] == 1000 and stats["points_obstacle"] == 1000
+    assert stats.points_ground == 1000 and stats.points_obstacle == 1000
     assert m.tile_count > 0
     bounds = m.bounds
     assert bounds is not None and bounds[0] <= -3.0 and bounds[1] <= -3.0
@@ -56,19 +59,19 @@ def test_integrate_and_window_layers() -> None:
 def test_float64_points_equal_float32_points() -> None:
     rng = np.random.default_rng(1)
     pts, conf = _frame(rng, 500)
-    a, b = rust_tools.GlobalMap(), rust_tools.GlobalMap()
+    a, b = rust_tools.GlobalMap(MAP), rust_tools.GlobalMap(MAP)
     a.integrate(pts, conf, 0.0)
     b.integrate(pts.astype(np.float64), conf.astype(np.float64), 0.0)
     assert [t[1] for t in a.snapshot_all()] == [t[1] for t in b.snapshot_all()]
 
 
 def test_blocked_motion_and_attenuation() -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     floor = np.array(
         [[x, 0.0, z] for x in np.arange(-1, 1, 0.05) for z in np.arange(-1, 1, 0.05)], np.float32
     )
     m.integrate(floor, np.ones(len(floor), np.float32), 0.0, values=np.full(len(floor), 0.8, np.float32))
-    assert m.mark_blocked_motion((0.0, 0.0), 0.0) > 0  # yaw 0 faces -z
+    assert m.mark_blocked_motion((0.0, 0.0), 0.0, near_m=0.1, far_m=0.35, half_width_m=0.1, logodds=2.0) > 0  # yaw 0 faces -z
     w = m.local_window((0.0, 0.0), 40)
     ahead = w.world_to_window(0.0, -0.2) or (0, 0)
     behind = w.world_to_window(0.0, 0.2) or (0, 0)
@@ -83,7 +86,7 @@ def test_blocked_motion_and_attenuation() -> None:
 
 def test_snapshot_restore_roundtrip_and_corruption() -> None:
     rng = np.random.default_rng(2)
-    m = rust_tools.GlobalMap(feature_dim=3, tile_size=16)
+    m = rust_tools.GlobalMap(MAP.replace(feature_dim=3, tile_size=16))
     for _ in range(3):
         pts, conf = _frame(rng, 800)
         m.integrate(pts, conf, 0.0, features=rng.normal(size=(800, 3)).astype(np.float32))
@@ -93,7 +96,7 @@ def test_snapshot_restore_roundtrip_and_corruption() -> None:
     second = m.snapshot_changed()
     assert [k for k, _, _ in second] == [(0, 0)]
     latest = {k: (h, b) for k, h, b in first + second}
-    fresh = rust_tools.GlobalMap(feature_dim=3, tile_size=16)
+    fresh = rust_tools.GlobalMap(MAP.replace(feature_dim=3, tile_size=16))
     fresh.restore([(k, h, b) for k, (h, b) in latest.items()])
     assert fresh.snapshot_all() == m.snapshot_all()
     key, digest, data = m.snapshot_all()[0]
@@ -104,7 +107,7 @@ def test_snapshot_restore_roundtrip_and_corruption() -> None:
     with pytest.raises(rust_tools.SnapshotError):
         fresh.restore([(key, "zz" * 32, data)], replace=False)
     with pytest.raises(rust_tools.SnapshotError):
-        rust_tools.GlobalMap(feature_dim=2, tile_size=16).restore([(key, digest, data)])
+        rust_tools.GlobalMap(MAP.replace(feature_dim=2, tile_size=16)).restore([(key, digest, data)])
     assert fresh.snapshot_all() == m.snapshot_all()
 
 
@@ -121,15 +124,15 @@ def test_snapshot_restore_roundtrip_and_corruption() -> None:
 )
 def test_integrate_bad_inputs(points: np.ndarray, conf: np.ndarray, error: type) -> None:
     with pytest.raises(error):
-        rust_tools.GlobalMap().integrate(points, conf, 0.0)
+        rust_tools.GlobalMap(MAP).integrate(points, conf, 0.0)
 
 
 def test_bad_construction_and_arguments() -> None:
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.GlobalMap(lambda_occ=0.0)
+        rust_tools.GlobalMap(MAP.replace(lambda_occ=0.0))
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.GlobalMap(resolution_m=float("nan"))
-    m = rust_tools.GlobalMap(feature_dim=2)
+        rust_tools.GlobalMap(MAP.replace(resolution_m=float("nan")))
+    m = rust_tools.GlobalMap(MAP.replace(feature_dim=2))
     with pytest.raises(rust_tools.ShapeError):
         m.integrate(
             np.zeros((3, 3), np.float32), np.ones(3, np.float32), 0.0, features=np.zeros((3, 5), np.float32)
@@ -139,7 +142,7 @@ def test_bad_construction_and_arguments() -> None:
     with pytest.raises(rust_tools.InvalidValueError):
         m.local_window((float("nan"), 0.0), 10)
     with pytest.raises(rust_tools.InvalidValueError):
-        m.mark_blocked_motion((0.0, 0.0), float("inf"))
+        m.mark_blocked_motion((0.0, 0.0), float("inf"), near_m=0.1, far_m=0.35, half_width_m=0.1, logodds=2.0)
 
 
 # ---- integrate_pixels: selection, floor values and the blind-zone disk in one call ---------------
@@ -202,8 +205,8 @@ def _pixel_frame(seed: int, h: int, w: int) -> dict[str, np.ndarray]:
 def test_integrate_pixels_equals_the_numpy_glue_bit_for_bit(seed: int, with_values: bool) -> None:
     f = _pixel_frame(seed, 24 + seed, 31)
     disk = (0.35 + 0.05 * seed, -0.6, 3 + seed % 3, 0.1)
-    ref = rust_tools.GlobalMap(tile_size=16)
-    rust = rust_tools.GlobalMap(tile_size=16)
+    ref = rust_tools.GlobalMap(MAP.replace(tile_size=16))
+    rust = rust_tools.GlobalMap(MAP.replace(tile_size=16))
     for k in range(3):  # successive frames, so the decay and running means are compared too
         g = _pixel_frame(seed * 10 + k, 24 + seed, 31) if k else f
         semk = (g["values"], g["value_conf"], g["floor"]) if with_values else None
@@ -216,7 +219,7 @@ def test_integrate_pixels_equals_the_numpy_glue_bit_for_bit(seed: int, with_valu
 
 def test_integrate_pixels_bad_inputs() -> None:
     f = _pixel_frame(0, 8, 9)
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     with pytest.raises(rust_tools.ShapeError, match="match select"):
         m.integrate_pixels(f["points"][:, :-1], f["conf"], f["select"], 0.0)
     with pytest.raises(rust_tools.ShapeError, match="dtype bool"):
@@ -229,14 +232,14 @@ def test_integrate_pixels_bad_inputs() -> None:
         m.integrate_pixels(f["points"], f["conf"], f["select"], 0.0, floor_disk=(0.0, 0.0, 10_000, 0.1))
     assert m.tile_count == 0
     # a float64 confidence equals its float32 cast
-    a, b = rust_tools.GlobalMap(), rust_tools.GlobalMap()
+    a, b = rust_tools.GlobalMap(MAP), rust_tools.GlobalMap(MAP)
     a.integrate_pixels(f["points"], f["conf"], f["select"], 0.0)
     b.integrate_pixels(f["points"], f["conf"].astype(np.float64), f["select"], 0.0)
     assert [t[1] for t in a.snapshot_all()] == [t[1] for t in b.snapshot_all()]
 
 
 def test_blake3_hex_is_the_tile_hash() -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     m.integrate(np.zeros((1, 3), np.float32), np.ones(1, np.float32), 0.0)
     (_, tile_hash, data) = m.snapshot_all()[0]
     assert rust_tools.blake3_hex(bytes(data)) == tile_hash
@@ -263,14 +266,14 @@ def test_the_occupancy_threshold_reaches_the_map_and_its_windows() -> None:
         seen.append((bool(w.occupied[cell]), bool(w.navigable[cell])))
     assert seen == [(True, False), (False, True)]
     with pytest.raises(ValueError, match="occ_threshold_logodds"):
-        rust_tools.GlobalMap(occ_threshold_logodds=-1.0)
+        rust_tools.GlobalMap(MAP.replace(occ_threshold_logodds=-1.0))
 
 
 def test_window_owns_its_cell_conversions() -> None:
     """``window_to_world_array`` is ``window_to_world`` on many cells (inside the window or not),
     ``world_to_window_float`` is ``world_to_window`` before rounding and inverts both, all on the
     window's own cell size (the map's f32 resolution, not the config's 0.05)."""
-    m = rust_tools.GlobalMap(resolution_m=0.1)
+    m = rust_tools.GlobalMap(MAP.replace(resolution_m=0.1))
     w = m.local_window((1.23, -4.56), 21)
     rng = np.random.default_rng(0)
     cells = rng.integers(-30, 50, size=(40, 2)).astype(np.int64)
@@ -301,7 +304,7 @@ def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
     the far one five times as wide; with 0 (exact depth) each stays in its cell."""
 
     def occ_along_x(sigma_rel: float, x_m: float) -> np.ndarray:
-        m = rust_tools.GlobalMap(tile_size=16, occ_miss_logodds=0.0)
+        m = rust_tools.GlobalMap(MAP.replace(tile_size=16, occ_miss_logodds=0.0))
         pts = np.array([[[x_m, 0.8, 0.0]]], np.float32)
         m.integrate_pixels(
             pts,
@@ -327,7 +330,7 @@ def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
         sigma_cells = 0.07 * x_m / 0.05
         assert abs(centre) < 0.05 and sd == pytest.approx(0.987 * sigma_cells, rel=0.1)
     assert occ_along_x(0.07, 1.0).max() > 4.0 * occ_along_x(0.07, 5.0).max()
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     one = np.ones((1, 1), np.float32)
     with pytest.raises(rust_tools.InvalidValueError, match="range_sigma_rel"):
         m.integrate_pixels(

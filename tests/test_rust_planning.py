@@ -9,6 +9,9 @@ import skfmm
 import rust_tools
 from graph.config import MappingConfig
 
+MAP = MappingConfig().map_params()
+SAFE = {"d_safe_m": 0.25, "resolution_m": 0.05, "snap_radius_m": 0.5}
+
 PLAN = MappingConfig().plan_params()
 
 
@@ -63,23 +66,23 @@ def test_fmm_early_exit_and_cutoff() -> None:
     trav = np.ones((50, 50), dtype=bool)
     src = np.zeros_like(trav)
     src[0, 0] = True
-    full = rust_tools.fmm_distance(trav, src)
-    early = rust_tools.fmm_distance(trav, src, stop_at=(10, 12))
+    full = rust_tools.fmm_distance(trav, src, 0.05)
+    early = rust_tools.fmm_distance(trav, src, 0.05, stop_at=(10, 12))
     assert early[10, 12] == pytest.approx(full[10, 12])
     assert np.isinf(early[49, 49])
     fin = np.isfinite(early)
     np.testing.assert_allclose(early[fin], full[fin])
-    cut = rust_tools.fmm_distance(trav, src, max_distance_m=1.0)
+    cut = rust_tools.fmm_distance(trav, src, 0.05, max_distance_m=1.0)
     assert np.array_equal(np.isfinite(cut), full <= 1.0)
 
 
 def test_fmm_non_contiguous_views_and_order_one() -> None:
     trav, src = _room_with_pillars(64, seed=2)
-    a = rust_tools.fmm_distance(np.asfortranarray(trav), src[:, :], order=1)
-    b = rust_tools.fmm_distance(trav.copy(), src.copy(), order=1)
+    a = rust_tools.fmm_distance(np.asfortranarray(trav), src[:, :], 0.05, order=1)
+    b = rust_tools.fmm_distance(trav.copy(), src.copy(), 0.05, order=1)
     np.testing.assert_array_equal(a, b)
     big_t = np.repeat(trav, 2, axis=1)[:, ::2]
-    np.testing.assert_array_equal(rust_tools.fmm_distance(big_t, src, order=1), b)
+    np.testing.assert_array_equal(rust_tools.fmm_distance(big_t, src, 0.05, order=1), b)
 
 
 @pytest.mark.parametrize(
@@ -102,7 +105,7 @@ def test_fmm_non_contiguous_views_and_order_one() -> None:
 )
 def test_fmm_bad_inputs(trav: np.ndarray, src: np.ndarray, kwargs: dict[str, object], error: type) -> None:
     with pytest.raises(error):
-        rust_tools.fmm_distance(trav, src, **kwargs)  # type: ignore[arg-type]
+        rust_tools.fmm_distance(trav, src, **{"resolution_m": 0.05, **kwargs})  # type: ignore[arg-type]
 
 
 def _corridor_map() -> tuple[np.ndarray, np.ndarray]:
@@ -117,7 +120,7 @@ def test_safe_region_clearance_matches_scipy_edt() -> None:
     from scipy import ndimage
 
     nav, occ = _corridor_map()
-    region, seed = rust_tools.safe_region(nav, occ, (20, 20), d_safe_m=0.25, resolution_m=0.05)
+    region, seed = rust_tools.safe_region(nav, occ, (20, 20), d_safe_m=0.25, resolution_m=0.05, snap_radius_m=0.5)
     assert seed == (20, 20) and region.dtype == np.bool_
     clearance = ndimage.distance_transform_edt(~occ)
     assert np.all(clearance[region] > 5.0)
@@ -137,7 +140,7 @@ def test_semantic_slic_components_are_connected_and_inside() -> None:
     from scipy import ndimage
 
     nav, occ = _corridor_map()
-    region, _ = rust_tools.safe_region(nav, occ, (20, 20))
+    region, _ = rust_tools.safe_region(nav, occ, (20, 20), **SAFE)
     value = np.zeros(nav.shape, np.float32)
     value[50:, :] = 0.9
     feats = np.zeros((80, 80, 2), np.float32)
@@ -165,19 +168,19 @@ def test_select_goal_and_action() -> None:
     loop = rust_tools.select_waypoint(cands, (0.0, 0.0), PLAN, history=[((0.1, 0.0), (0.0, 3.1))])
     assert loop.index == 0 and loop.suppressed == 1
     # yaw 0 faces -z; positive heading error turns left (towards -x)
-    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (0.0, -1.0))[0] == "FORWARD"
-    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (-1.0, 0.0))[0] == "TURN_LEFT"
-    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (1.0, -0.2))[0] == "TURN_RIGHT"
+    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (0.0, -1.0), 15.0)[0] == "FORWARD"
+    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (-1.0, 0.0), 15.0)[0] == "TURN_LEFT"
+    assert rust_tools.discrete_action((0.0, 0.0), 0.0, (1.0, -0.2), 15.0)[0] == "TURN_RIGHT"
     trav = np.ones((30, 30), bool)
     src = np.zeros_like(trav)
     src[0, 0] = True
-    d = rust_tools.fmm_distance(trav, src)
+    d = rust_tools.fmm_distance(trav, src, 0.05)
     goal = rust_tools.short_term_goal(d, (20, 20), 5.0)
     assert goal is not None and d[goal[0]] < d[20, 20] and goal[1] >= 5.0
 
 
 def test_plan_step_on_a_map() -> None:
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     xs, zs = np.meshgrid(np.arange(-3, 3, 0.04), np.arange(-3, 3, 0.04))
     wall = (np.abs(zs) < 0.05) & (xs < 1.5)
     pts = np.stack([xs, np.where(wall, 0.8, 0.0), zs], -1).reshape(-1, 3).astype(np.float32)
@@ -203,17 +206,17 @@ def test_plan_step_on_a_map() -> None:
 def test_planner_bad_inputs() -> None:
     nav, occ = _corridor_map()
     with pytest.raises(rust_tools.ShapeError):
-        rust_tools.safe_region(nav, occ[:10], (1, 1))
+        rust_tools.safe_region(nav, occ[:10], (1, 1), **SAFE)
     with pytest.raises(rust_tools.ShapeError):
-        rust_tools.safe_region(nav.astype(np.uint8), occ, (1, 1))
+        rust_tools.safe_region(nav.astype(np.uint8), occ, (1, 1), **SAFE)
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.safe_region(nav, occ, (100, 1))
+        rust_tools.safe_region(nav, occ, (100, 1), **SAFE)
     with pytest.raises(rust_tools.ShapeError):
         rust_tools.semantic_slic(nav, np.zeros((80, 80), np.float64), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.semantic_slic(nav, np.full((80, 80), np.nan, np.float32), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
-        rust_tools.discrete_action((0.0, float("nan")), 0.0, (1.0, 1.0))
+        rust_tools.discrete_action((0.0, float("nan")), 0.0, (1.0, 1.0), 15.0)
     with pytest.raises(rust_tools.InvalidValueError):
         rust_tools.select_waypoint([((float("inf"), 0.0), 1.0)], (0.0, 0.0), PLAN)
     with pytest.raises(rust_tools.InvalidValueError):
@@ -271,7 +274,7 @@ def test_plan_params_carry_every_mapping_setting() -> None:
 def test_plan_params_reach_the_planner() -> None:
     """A wider safety margin shrinks the region: ``plan_step`` and ``GlobalMap.plan`` use the
     parameters they are given, and agree on the same map."""
-    m = rust_tools.GlobalMap()
+    m = rust_tools.GlobalMap(MAP)
     xs, zs = np.meshgrid(np.arange(-3, 3, 0.04), np.arange(-3, 3, 0.04))
     wall = (np.abs(zs) < 0.05) & (xs < 1.5)
     pts = np.stack([xs, np.where(wall, 0.8, 0.0), zs], -1).reshape(-1, 3).astype(np.float32)

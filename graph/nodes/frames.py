@@ -274,7 +274,7 @@ def fuse(ctx: RunContext, fp: FrameProducts, values: F32 | None, value_conf: F32
         ray_origin=_camera_centre(fp),
         range_sigma_rel=fp.frame.range_sigma_rel,
     )
-    return {"fused": True, **dict(stats)}
+    return {"fused": True, **stats.as_dict()}
 
 
 # ---- semantic perception ------------------------------------------------------------------------

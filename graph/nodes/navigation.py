@@ -166,6 +166,9 @@ def fuse_map(state: AgentState, runtime: Runtime[RunContext]) -> dict[str, Any]:
                 ctx.world_map.mark_blocked_motion,
                 (a[0], a[1]),
                 a[2],
+                near_m=ctx.config.mapping.blocked_motion_near_m,
+                far_m=ctx.config.mapping.blocked_motion_far_m,
+                half_width_m=ctx.config.mapping.blocked_motion_half_width_m,
                 logodds=ctx.config.mapping.blocked_motion_logodds,
             )
     return {}

@@ -214,6 +214,7 @@ def _frontier(ctx: RunContext, state: AgentState) -> list[float] | None:
         agent,
         d_safe_m=m.d_safe_m,
         resolution_m=m.resolution_m,
+        snap_radius_m=m.snap_radius_m,
     )
     if seed is None:
         return None

@@ -3,27 +3,15 @@
 use numpy::ndarray::{Array2, Array3};
 use numpy::{IntoPyArray, Ix2, PyArray2, PyArray3};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict};
+use pyo3::types::PyBytes;
 
 use crate::error::ToolError;
 use crate::mapping::{
-    FloorDisk, FloorValues, GlobalMap, HeightBands, IntegrateStats, LocalWindow, MapParams, PixelFrame,
-    Semantics, TileKey, MAX_CELL_INDEX,
+    FloorDisk, FloorValues, GlobalMap, LocalWindow, PixelFrame, Semantics, TileKey, MAX_CELL_INDEX,
 };
 use crate::py::arrays::{array, bool_data, bools, floats};
-use crate::py::outcomes::PyPlanOutcome;
-use crate::py::params::PyPlanParams;
-
-fn stats_dict<'py>(py: Python<'py>, stats: IntegrateStats) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("points_ground", stats.points_ground)?;
-    d.set_item("points_obstacle", stats.points_obstacle)?;
-    d.set_item("points_ignored", stats.points_ignored)?;
-    d.set_item("points_out_of_range", stats.points_out_of_range)?;
-    d.set_item("cells_updated", stats.cells_updated)?;
-    d.set_item("cells_freed", stats.cells_freed)?;
-    Ok(d)
-}
+use crate::py::outcomes::{PyIntegrateStats, PyPlanOutcome};
+use crate::py::params::{PyMapParams, PyPlanParams};
 
 /// A fixed-size world-aligned window of the map (row from z, column from x, 0.05 m cells by
 /// default); window cell `(i, j)` is global cell `origin + (i, j)`. Layers are returned as new
@@ -143,6 +131,8 @@ impl PyLocalWindow {
 #[pyclass(name = "GlobalMap", module = "rust_tools._core")]
 pub struct PyGlobalMap {
     pub inner: GlobalMap,
+    /// The parameters it was made with (`inner` holds their core form).
+    params: PyMapParams,
     /// Window buffers reused by `plan`, so a step allocates (and page-faults) nothing.
     scratch: LocalWindow,
 }
@@ -171,46 +161,18 @@ fn parse_hash(s: &str) -> Result<[u8; 32], ToolError> {
 
 #[pymethods]
 impl PyGlobalMap {
-    /// `GlobalMap(resolution_m=0.05, tile_size=64, feature_dim=0, lambda_occ=0.98, ...)`;
-    /// defaults match graph.config.MappingConfig.
+    /// `GlobalMap(params)`: an empty map with `params` (`MapParams`, built by
+    /// `graph.config.MappingConfig.map_params()`).
     #[new]
-    #[pyo3(signature = (resolution_m = 0.05, tile_size = 64, feature_dim = 0, lambda_occ = 0.98,
-                        ground_tolerance_m = 0.10, obstacle_min_m = 0.15, obstacle_max_m = 1.60,
-                        occ_hit_logodds = 0.85, occ_miss_logodds = 0.4, occ_free_clamp = 2.0,
-                        free_margin_rel = 0.1, free_max_height_m = 0.6, occ_threshold_logodds = 0.0))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        resolution_m: f32,
-        tile_size: usize,
-        feature_dim: usize,
-        lambda_occ: f32,
-        ground_tolerance_m: f32,
-        obstacle_min_m: f32,
-        obstacle_max_m: f32,
-        occ_hit_logodds: f32,
-        occ_miss_logodds: f32,
-        occ_free_clamp: f32,
-        free_margin_rel: f32,
-        free_max_height_m: f32,
-        occ_threshold_logodds: f32,
-    ) -> PyResult<Self> {
-        let params = MapParams {
-            resolution_m,
-            tile_size,
-            feature_dim,
-            lambda_occ,
-            occ_hit_logodds,
-            occ_miss_logodds,
-            occ_free_clamp,
-            free_margin_rel,
-            free_max_height_m,
-            occ_threshold_logodds,
-            bands: HeightBands { ground_tolerance_m, obstacle_min_m, obstacle_max_m },
-            ..Default::default()
-        };
-        Ok(Self { inner: GlobalMap::new(params)?, scratch: LocalWindow::default() })
+    fn new(params: &PyMapParams) -> PyResult<Self> {
+        Ok(Self { inner: GlobalMap::new(params.core())?, params: *params, scratch: LocalWindow::default() })
     }
 
+    /// The map's parameters.
+    #[getter]
+    fn params(&self) -> PyMapParams {
+        self.params
+    }
     #[getter]
     fn resolution_m(&self) -> f32 {
         self.inner.params().resolution_m
@@ -247,7 +209,7 @@ impl PyGlobalMap {
         floor_y: f32,
         values: Option<&Bound<'py, PyAny>>,
         features: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<PyIntegrateStats> {
         let (pts, ps) = floats("points_world", points_world, 2)?;
         if ps[1] != 3 {
             return Err(ToolError::shape(format!("points_world must have shape (N, 3), got {ps:?}")).into());
@@ -283,7 +245,7 @@ impl PyGlobalMap {
             let sem = Semantics { values: vals.as_deref(), features: feats.as_deref() };
             map.integrate_flat(&pts, &conf, floor_y, sem)
         })?;
-        stats_dict(py, stats)
+        Ok(stats.into())
     }
 
     /// Selects and fuses one frame given on its pixel grid (`GlobalMap::integrate_pixels`):
@@ -316,7 +278,7 @@ impl PyGlobalMap {
         floor_disk: Option<(f64, f64, u32, f32)>,
         ray_origin: Option<(f32, f32, f32)>,
         range_sigma_rel: f32,
-    ) -> PyResult<Bound<'py, PyDict>> {
+    ) -> PyResult<PyIntegrateStats> {
         let (sel, grid_shape) = bools("select", select)?;
         let (pts, ps) = floats("points_world", points_world, grid_shape.len() + 1)?;
         if ps[..ps.len() - 1] != grid_shape[..] || ps[ps.len() - 1] != 3 {
@@ -373,13 +335,13 @@ impl PyGlobalMap {
             };
             map.integrate_pixels(frame, floor_y, disk)
         })?;
-        stats_dict(py, stats)
+        Ok(stats.into())
     }
 
     /// Occupancy evidence along a forward motion from `start_xz` (world metres) with heading
     /// `yaw_rad` (Habitat: about +y, yaw 0 faces -z) that did not move: the strip of half-width
     /// `half_width_m` between `near_m` and `far_m` ahead gets `logodds`. Returns cells marked.
-    #[pyo3(signature = (start_xz, yaw_rad, near_m = 0.1, far_m = 0.35, half_width_m = 0.1, logodds = 2.0))]
+    #[pyo3(signature = (start_xz, yaw_rad, *, near_m, far_m, half_width_m, logodds))]
     fn mark_blocked_motion(
         &mut self,
         start_xz: (f64, f64),
@@ -407,7 +369,7 @@ impl PyGlobalMap {
 
     /// The `size x size` window centred on the global cell of `center_xz` (world metres);
     /// `with_features` also copies the D-dim features. GIL released.
-    #[pyo3(signature = (center_xz, size = 480, with_features = false))]
+    #[pyo3(signature = (center_xz, size, with_features = false))]
     fn local_window(
         &self,
         py: Python<'_>,

@@ -1,5 +1,5 @@
 //! Python objects of the cores' results: `PlanOutcome` (a planning step), `Selection` (a
-//! waypoint selection), and (S, S) grids. Used by `py::planning` (`plan_step`,
+//! waypoint selection), `IntegrateStats` (a frame's fusion), and (S, S) grids. Used by `py::planning` (`plan_step`,
 //! `select_waypoint`) and `py::mapping` (`GlobalMap.plan`), which therefore do not depend on
 //! each other for them.
 
@@ -7,13 +7,81 @@ use std::collections::HashMap;
 
 use numpy::{Element, IntoPyArray, PyArray2};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 
+use crate::mapping::IntegrateStats;
 use crate::planning::local::Selection;
 use crate::planning::PlanOutcome;
 
 /// An (h, w) numpy array of row-major `v`.
 pub fn to_grid<'py, T: Element>(py: Python<'py>, h: usize, w: usize, v: Vec<T>) -> Bound<'py, PyArray2<T>> {
     numpy::ndarray::Array2::from_shape_vec((h, w), v).expect("h*w").into_pyarray(py)
+}
+
+/// What one frame's fusion did (`GlobalMap.integrate`, `GlobalMap.integrate_pixels`).
+#[pyclass(name = "IntegrateStats", module = "rust_tools._core", frozen, eq, get_all)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PyIntegrateStats {
+    /// Points in the ground band (traversability evidence).
+    pub points_ground: usize,
+    /// Points in the obstacle band (occupancy evidence).
+    pub points_obstacle: usize,
+    /// Points in neither band.
+    pub points_ignored: usize,
+    /// Band points whose cell lies beyond the map's extent: dropped, never placed.
+    pub points_out_of_range: usize,
+    /// Cells observed by the frame.
+    pub cells_updated: usize,
+    /// Cells given free-space evidence by the frame's rays (no obstacle hit in them this frame).
+    pub cells_freed: usize,
+}
+
+impl From<IntegrateStats> for PyIntegrateStats {
+    fn from(s: IntegrateStats) -> Self {
+        let IntegrateStats {
+            points_ground,
+            points_obstacle,
+            points_ignored,
+            points_out_of_range,
+            cells_updated,
+            cells_freed,
+        } = s;
+        Self {
+            points_ground,
+            points_obstacle,
+            points_ignored,
+            points_out_of_range,
+            cells_updated,
+            cells_freed,
+        }
+    }
+}
+
+#[pymethods]
+impl PyIntegrateStats {
+    /// The counts by name, in the order above (for a record).
+    fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        d.set_item("points_ground", self.points_ground)?;
+        d.set_item("points_obstacle", self.points_obstacle)?;
+        d.set_item("points_ignored", self.points_ignored)?;
+        d.set_item("points_out_of_range", self.points_out_of_range)?;
+        d.set_item("cells_updated", self.cells_updated)?;
+        d.set_item("cells_freed", self.cells_freed)?;
+        Ok(d)
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "IntegrateStats(points_ground={}, points_obstacle={}, points_ignored={}, points_out_of_range={}, \
+             cells_updated={}, cells_freed={})",
+            self.points_ground,
+            self.points_obstacle,
+            self.points_ignored,
+            self.points_out_of_range,
+            self.cells_updated,
+            self.cells_freed
+        )
+    }
 }
 
 /// What `select_waypoint` chose (also the `selection` of a plan).
@@ -192,6 +260,7 @@ impl PyPlanOutcome {
 /// Registers the result classes.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySelection>()?;
+    m.add_class::<PyIntegrateStats>()?;
     m.add_class::<PyPlanOutcome>()?;
     Ok(())
 }

@@ -1,34 +1,132 @@
-//! The parameter object of a planning step, `rust_tools.PlanParams`: built once from
-//! `graph.config.MappingConfig.plan_params()` (its only defaults) and passed to `plan_step`,
-//! `GlobalMap.plan`, `semantic_slic` and `select_waypoint`. Used by `py::planning` and `py::mapping`, which therefore do not depend on
-//! each other for it.
+//! The parameter objects of the bindings, `rust_tools.PlanParams` (a planning step) and
+//! `rust_tools.MapParams` (a `GlobalMap`): built once from `graph.config.MappingConfig`
+//! (`plan_params()`, `map_params()`; the only defaults) and passed whole to the entry points.
+//! Used by `py::planning` and `py::mapping`, which therefore do not depend on each other for them.
+//!
+//! Each class's settings are written once, in a [`frozen_params!`] invocation, which generates
+//! the struct with its getters, equality, the keyword-only constructor without defaults,
+//! `replace(**changes)` and `__repr__`; `tests/test_rust_params.py` checks `_core.pyi` against
+//! the generated signatures.
 
 use pyo3::prelude::*;
 
 use crate::error::ToolError;
+use crate::mapping::{HeightBands, MapParams};
 use crate::planning::{PlanParams, SelectParams, SlicParams};
 
-/// Every setting of one planning step except the cell size, which the window or map it runs on
-/// owns. Frozen; `replace(**changes)` gives a changed copy.
-#[pyclass(name = "PlanParams", module = "rust_tools._core", frozen, eq, get_all)]
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PyPlanParams {
-    /// Side in cells of the window `GlobalMap.plan` takes around the agent (`plan_step` runs on
-    /// the window it is given).
-    pub window_cells: usize,
-    pub d_safe_m: f64,
-    pub snap_radius_m: f64,
-    pub slic_step_cells: usize,
-    pub slic_lambda1: f32,
-    pub slic_lambda2: f32,
-    pub slic_iterations: usize,
-    pub a_min_cells: usize,
-    pub d_wp_m: f64,
-    pub d_cyc_pos_m: f64,
-    pub d_cyc_wp_m: f64,
-    pub hysteresis_margin: f64,
-    pub horizon_m: f64,
-    pub turn_tolerance_deg: f64,
+/// A frozen pyclass of settings: `frozen_params! { #[doc] Name as "PyName" { field: type, ... } }`
+/// generates the struct (one getter per field, equality by value), a keyword-only `__new__`
+/// taking every field (no defaults), `replace(**changes)` and `__repr__`. Both constructors call
+/// the type's own `fn validate(self) -> PyResult<Self>`.
+macro_rules! frozen_params {
+    (
+        $(#[$meta:meta])*
+        $name:ident as $py_name:literal {
+            $( $(#[$fmeta:meta])* $field:ident : $ty:ty ),* $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        #[pyclass(name = $py_name, module = "rust_tools._core", frozen, eq, get_all)]
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        pub struct $name {
+            $( $(#[$fmeta])* pub $field: $ty, )*
+        }
+
+        #[pymethods]
+        impl $name {
+            /// All settings by keyword, none defaulted (the defaults live in `graph.config`).
+            #[new]
+            #[pyo3(signature = (*, $($field),*))]
+            #[allow(clippy::too_many_arguments)]
+            fn new($($field: $ty),*) -> PyResult<Self> {
+                Self { $($field),* }.validate()
+            }
+
+            /// A copy with the given settings changed (the others as here).
+            #[pyo3(signature = (*, $($field = None),*))]
+            #[allow(clippy::too_many_arguments)]
+            fn replace(&self, $($field: Option<$ty>),*) -> PyResult<Self> {
+                Self { $($field: $field.unwrap_or(self.$field)),* }.validate()
+            }
+
+            fn __repr__(&self) -> String {
+                let fields: Vec<String> = vec![$(format!("{}={}", stringify!($field), self.$field)),*];
+                format!("{}({})", $py_name, fields.join(", "))
+            }
+        }
+    };
+}
+
+frozen_params! {
+    /// Every setting of one planning step except the cell size, which the window or map it runs on
+    /// owns. Frozen; `replace(**changes)` gives a changed copy.
+    PyPlanParams as "PlanParams" {
+        /// Side in cells of the window `GlobalMap.plan` takes around the agent (`plan_step` runs on
+        /// the window it is given).
+        window_cells: usize,
+        d_safe_m: f64,
+        snap_radius_m: f64,
+        slic_step_cells: usize,
+        slic_lambda1: f32,
+        slic_lambda2: f32,
+        slic_iterations: usize,
+        a_min_cells: usize,
+        d_wp_m: f64,
+        d_cyc_pos_m: f64,
+        d_cyc_wp_m: f64,
+        hysteresis_margin: f64,
+        horizon_m: f64,
+        turn_tolerance_deg: f64,
+    }
+}
+
+frozen_params! {
+    /// Every setting of a `GlobalMap` (`crate::mapping::MapParams`; the log-odds upper clamp
+    /// `occ_clamp` is the core's constant). Frozen; `replace(**changes)` gives a changed copy.
+    PyMapParams as "MapParams" {
+        resolution_m: f32,
+        tile_size: usize,
+        feature_dim: usize,
+        lambda_occ: f32,
+        ground_tolerance_m: f32,
+        obstacle_min_m: f32,
+        obstacle_max_m: f32,
+        occ_hit_logodds: f32,
+        occ_miss_logodds: f32,
+        occ_free_clamp: f32,
+        free_margin_rel: f32,
+        free_max_height_m: f32,
+        occ_threshold_logodds: f32,
+    }
+}
+
+impl PyMapParams {
+    /// The core parameters.
+    pub fn core(&self) -> MapParams {
+        MapParams {
+            resolution_m: self.resolution_m,
+            tile_size: self.tile_size,
+            feature_dim: self.feature_dim,
+            lambda_occ: self.lambda_occ,
+            occ_hit_logodds: self.occ_hit_logodds,
+            occ_miss_logodds: self.occ_miss_logodds,
+            occ_free_clamp: self.occ_free_clamp,
+            free_margin_rel: self.free_margin_rel,
+            free_max_height_m: self.free_max_height_m,
+            occ_threshold_logodds: self.occ_threshold_logodds,
+            bands: HeightBands {
+                ground_tolerance_m: self.ground_tolerance_m,
+                obstacle_min_m: self.obstacle_min_m,
+                obstacle_max_m: self.obstacle_max_m,
+            },
+            ..Default::default()
+        }
+    }
+
+    fn validate(self) -> PyResult<Self> {
+        self.core().validate()?;
+        Ok(self)
+    }
 }
 
 impl PyPlanParams {
@@ -79,115 +177,8 @@ impl PyPlanParams {
     }
 }
 
-#[pymethods]
-impl PyPlanParams {
-    /// All settings by keyword, none defaulted (the defaults live in `graph.config`).
-    #[new]
-    #[pyo3(signature = (*, window_cells, d_safe_m, snap_radius_m, slic_step_cells, slic_lambda1, slic_lambda2,
-                        slic_iterations, a_min_cells, d_wp_m, d_cyc_pos_m, d_cyc_wp_m, hysteresis_margin,
-                        horizon_m, turn_tolerance_deg))]
-    #[allow(clippy::too_many_arguments)]
-    fn new(
-        window_cells: usize,
-        d_safe_m: f64,
-        snap_radius_m: f64,
-        slic_step_cells: usize,
-        slic_lambda1: f32,
-        slic_lambda2: f32,
-        slic_iterations: usize,
-        a_min_cells: usize,
-        d_wp_m: f64,
-        d_cyc_pos_m: f64,
-        d_cyc_wp_m: f64,
-        hysteresis_margin: f64,
-        horizon_m: f64,
-        turn_tolerance_deg: f64,
-    ) -> PyResult<Self> {
-        Self {
-            window_cells,
-            d_safe_m,
-            snap_radius_m,
-            slic_step_cells,
-            slic_lambda1,
-            slic_lambda2,
-            slic_iterations,
-            a_min_cells,
-            d_wp_m,
-            d_cyc_pos_m,
-            d_cyc_wp_m,
-            hysteresis_margin,
-            horizon_m,
-            turn_tolerance_deg,
-        }
-        .validate()
-    }
-
-    /// A copy with the given settings changed (the others as here).
-    #[pyo3(signature = (*, window_cells = None, d_safe_m = None, snap_radius_m = None, slic_step_cells = None,
-                        slic_lambda1 = None, slic_lambda2 = None, slic_iterations = None, a_min_cells = None,
-                        d_wp_m = None, d_cyc_pos_m = None, d_cyc_wp_m = None, hysteresis_margin = None,
-                        horizon_m = None, turn_tolerance_deg = None))]
-    #[allow(clippy::too_many_arguments)]
-    fn replace(
-        &self,
-        window_cells: Option<usize>,
-        d_safe_m: Option<f64>,
-        snap_radius_m: Option<f64>,
-        slic_step_cells: Option<usize>,
-        slic_lambda1: Option<f32>,
-        slic_lambda2: Option<f32>,
-        slic_iterations: Option<usize>,
-        a_min_cells: Option<usize>,
-        d_wp_m: Option<f64>,
-        d_cyc_pos_m: Option<f64>,
-        d_cyc_wp_m: Option<f64>,
-        hysteresis_margin: Option<f64>,
-        horizon_m: Option<f64>,
-        turn_tolerance_deg: Option<f64>,
-    ) -> PyResult<Self> {
-        Self {
-            window_cells: window_cells.unwrap_or(self.window_cells),
-            d_safe_m: d_safe_m.unwrap_or(self.d_safe_m),
-            snap_radius_m: snap_radius_m.unwrap_or(self.snap_radius_m),
-            slic_step_cells: slic_step_cells.unwrap_or(self.slic_step_cells),
-            slic_lambda1: slic_lambda1.unwrap_or(self.slic_lambda1),
-            slic_lambda2: slic_lambda2.unwrap_or(self.slic_lambda2),
-            slic_iterations: slic_iterations.unwrap_or(self.slic_iterations),
-            a_min_cells: a_min_cells.unwrap_or(self.a_min_cells),
-            d_wp_m: d_wp_m.unwrap_or(self.d_wp_m),
-            d_cyc_pos_m: d_cyc_pos_m.unwrap_or(self.d_cyc_pos_m),
-            d_cyc_wp_m: d_cyc_wp_m.unwrap_or(self.d_cyc_wp_m),
-            hysteresis_margin: hysteresis_margin.unwrap_or(self.hysteresis_margin),
-            horizon_m: horizon_m.unwrap_or(self.horizon_m),
-            turn_tolerance_deg: turn_tolerance_deg.unwrap_or(self.turn_tolerance_deg),
-        }
-        .validate()
-    }
-
-    fn __repr__(&self) -> String {
-        format!(
-            "PlanParams(window_cells={}, d_safe_m={}, snap_radius_m={}, slic_step_cells={}, slic_lambda1={}, \
-             slic_lambda2={}, slic_iterations={}, a_min_cells={}, d_wp_m={}, d_cyc_pos_m={}, d_cyc_wp_m={}, \
-             hysteresis_margin={}, horizon_m={}, turn_tolerance_deg={})",
-            self.window_cells,
-            self.d_safe_m,
-            self.snap_radius_m,
-            self.slic_step_cells,
-            self.slic_lambda1,
-            self.slic_lambda2,
-            self.slic_iterations,
-            self.a_min_cells,
-            self.d_wp_m,
-            self.d_cyc_pos_m,
-            self.d_cyc_wp_m,
-            self.hysteresis_margin,
-            self.horizon_m,
-            self.turn_tolerance_deg
-        )
-    }
-}
-
-/// Registers `PlanParams`.
+/// Registers `PlanParams` and `MapParams`.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_class::<PyPlanParams>()
+    m.add_class::<PyPlanParams>()?;
+    m.add_class::<PyMapParams>()
 }

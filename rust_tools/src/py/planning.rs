@@ -20,7 +20,7 @@ use crate::py::params::PyPlanParams;
 /// scikit-fmm). `stop_at=(row, col)` stops once that cell is settled; `max_distance_m` stops
 /// once the front passes that distance.
 #[pyfunction]
-#[pyo3(signature = (traversible, sources, resolution_m = 0.05, *, order = 2, stop_at = None, max_distance_m = None))]
+#[pyo3(signature = (traversible, sources, resolution_m, *, order = 2, stop_at = None, max_distance_m = None))]
 fn fmm_distance<'py>(
     py: Python<'py>,
     traversible: &Bound<'py, PyAny>,
@@ -54,7 +54,7 @@ fn same_shape(names: &str, a: &[usize], b: &[usize]) -> PyResult<()> {
 /// seed is the agent's cell, or the nearest safe cell within `snap_radius_m` when the agent's
 /// own cell is not safe.
 #[pyfunction]
-#[pyo3(signature = (navigable, occupied, agent_cell, d_safe_m = 0.25, resolution_m = 0.05, snap_radius_m = 0.5))]
+#[pyo3(signature = (navigable, occupied, agent_cell, *, d_safe_m, resolution_m, snap_radius_m))]
 #[allow(clippy::type_complexity)]
 fn safe_region<'py>(
     py: Python<'py>,
@@ -210,7 +210,6 @@ fn short_term_goal(
 /// +y, yaw 0 faces -z, positive = left); FORWARD when `|e| <= tolerance_deg`, else TURN_LEFT
 /// (e > 0) or TURN_RIGHT. Returns `(action, e in radians)`.
 #[pyfunction]
-#[pyo3(signature = (agent_xz, yaw_rad, goal_xz, tolerance_deg = 15.0))]
 fn discrete_action(
     agent_xz: (f64, f64),
     yaw_rad: f64,
