@@ -360,3 +360,12 @@ def test_sim3_and_camera_pickle() -> None:
     np.testing.assert_allclose(pickle.loads(pickle.dumps(T)).matrix(), T.matrix(), atol=1e-14)
     cam = pickle.loads(pickle.dumps(PinholeCamera(79.0, 320, 240)))
     assert (cam.width, cam.height) == (320, 240) and cam.hfov_deg == pytest.approx(79.0)
+
+
+def test_descriptor_reads_rgb_like_every_array_argument() -> None:
+    """``dense_descriptor`` reads its image through the bindings' one exact-dtype reader: a
+    non-uint8 or non-3-D array is a ``ShapeError`` naming the argument, not pyo3's TypeError."""
+    assert rust_tools.dense_descriptor(np.zeros((4, 4, 3), np.uint8)).shape[:2] == (4, 4)
+    for bad in (np.zeros((4, 4, 3), np.float32), np.zeros((4, 4), np.uint8)):
+        with pytest.raises(rust_tools.ShapeError, match="rgb must be a 3-D numpy array of dtype uint8"):
+            rust_tools.dense_descriptor(bad)

@@ -1,20 +1,24 @@
-//! The numpy argument readers of every binding (`py::geometry`, `py::mapping`, `py::planning`):
-//! arrays in, views or vectors for the cores out.
+//! The numpy argument readers of every binding (`py::geometry`, `py::descriptor`, `py::mapping`,
+//! `py::planning`): arrays in, views or row-major slices for the cores out. Two families, one
+//! result type each:
 //!
-//! Arrays of the native dtype are borrowed without copying; the other float width is converted
-//! once (float32 depth given as float64, float64 points given as float32) where a reader says so
-//! ([`read_f64`], [`read_f32`], [`floats`]); [`array`] and [`bools`] take exactly their
-//! dtype. Anything else raises `ShapeError` naming the argument, the expected dtype (and shape),
-//! and what was given ([`describe`]).
+//! - [`array`]: exactly one dtype (bool, int64, float32 where no conversion is wanted, uint8),
+//!   borrowed without copying ([`PyReadonlyArray`]); [`bools`] is it for any dimension with the
+//!   shape.
+//! - [`read_f64`] / [`read_f32`]: a float array of either width, borrowed when it has the wanted
+//!   one and converted once otherwise ([`NdCow`]); [`floats`] is `read_f32` for a given number of
+//!   dimensions with the shape, [`points_arg`] and [`vector_arg`] checked `(N, 3)` points and
+//!   `(N,)` vectors.
+//!
+//! [`data`] and [`NdCow::data`] give the row-major elements, borrowed when C-contiguous. Anything
+//! else raises `ShapeError` naming the argument, the expected dtype (and shape), and what was
+//! given ([`describe`]).
 
 use std::borrow::Cow;
 
 use nalgebra::Vector3;
-use numpy::ndarray::{Array, ArrayView, ArrayView2, Dimension};
-use numpy::{
-    Element, PyArray, PyArrayDyn, PyArrayMethods, PyReadonlyArray, PyReadonlyArray2, PyReadonlyArrayDyn,
-    PyUntypedArrayMethods,
-};
+use numpy::ndarray::{Array, ArrayView, ArrayView2, Dimension, IxDyn};
+use numpy::{Element, PyArray, PyArrayMethods, PyReadonlyArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
 use crate::error::{ensure_finite, ToolError, ToolResult};
@@ -38,13 +42,26 @@ pub enum NdCow<'py, T: numpy::Element, D: Dimension> {
     Owned(Array<T, D>),
 }
 
-impl<T: numpy::Element, D: Dimension> NdCow<'_, T, D> {
+impl<T: numpy::Element + Copy, D: Dimension> NdCow<'_, T, D> {
     /// The array as an ndarray view.
     pub fn view(&self) -> ArrayView<'_, T, D> {
         match self {
             Self::View(a) => a.as_array(),
             Self::Owned(a) => a.view(),
         }
+    }
+
+    /// Row-major data: borrowed when C-contiguous, copied otherwise.
+    pub fn data(&self) -> Cow<'_, [T]> {
+        row_major(self.view())
+    }
+}
+
+/// Row-major elements of a view: borrowed when C-contiguous, copied otherwise.
+fn row_major<T: Copy, D: Dimension>(v: ArrayView<'_, T, D>) -> Cow<'_, [T]> {
+    match v.to_slice() {
+        Some(s) => Cow::Borrowed(s),
+        None => Cow::Owned(v.iter().copied().collect()),
     }
 }
 
@@ -129,76 +146,37 @@ pub fn array<'py, T: Element, D: Dimension>(
     }
 }
 
-/// Row-major data of a 2-D view: borrowed when C-contiguous, copied otherwise.
-pub fn flat<'a, T: Element + Copy>(a: &'a PyReadonlyArray2<'_, T>) -> Cow<'a, [T]> {
-    match a.as_slice() {
-        Ok(s) => Cow::Borrowed(s),
-        Err(_) => Cow::Owned(a.as_array().iter().copied().collect()),
-    }
+/// Row-major data of a borrowed array: borrowed when C-contiguous, copied otherwise.
+pub fn data<'a, T: Element + Copy, D: Dimension>(a: &'a PyReadonlyArray<'_, T, D>) -> Cow<'a, [T]> {
+    row_major(a.as_array())
 }
 
-/// A float argument: a borrowed float32 numpy array, or float64 converted to float32.
-pub enum FloatArg<'py> {
-    View(PyReadonlyArrayDyn<'py, f32>),
-    Owned(Vec<f32>),
-}
-
-impl FloatArg<'_> {
-    /// Row-major data: borrowed for a C-contiguous float32 array, copied otherwise.
-    pub fn data(&self) -> Cow<'_, [f32]> {
-        match self {
-            FloatArg::View(ro) => match ro.as_slice() {
-                Ok(s) => Cow::Borrowed(s),
-                Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
-            },
-            FloatArg::Owned(v) => Cow::Borrowed(v),
-        }
-    }
-}
-
-/// Reads a float32 (no copy) or float64 (converted) array with `ndim` dimensions.
+/// Reads a float32 (no copy) or float64 (converted) array with `ndim` dimensions, and its shape.
 pub fn floats<'py>(
     name: &str,
     obj: &Bound<'py, PyAny>,
     ndim: usize,
-) -> PyResult<(FloatArg<'py>, Vec<usize>)> {
-    if let Ok(a) = obj.cast::<PyArrayDyn<f32>>() {
-        if a.ndim() == ndim {
-            return Ok((FloatArg::View(a.readonly()), a.shape().to_vec()));
+) -> PyResult<(NdCow<'py, f32, IxDyn>, Vec<usize>)> {
+    let a = read_f32::<IxDyn>(name, "", obj).ok().filter(|a| a.view().ndim() == ndim);
+    match a {
+        Some(a) => {
+            let shape = a.view().shape().to_vec();
+            Ok((a, shape))
         }
-    }
-    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
-        if a.ndim() == ndim {
-            let ro = a.readonly();
-            let v = ro.as_array();
-            return Ok((FloatArg::Owned(v.iter().map(|&x| x as f32).collect()), a.shape().to_vec()));
-        }
-    }
-    Err(ToolError::shape(format!(
-        "{name} must be a {ndim}-D numpy array of dtype float32 or float64, got {}",
-        describe(obj)
-    ))
-    .into())
-}
-
-/// Reads a boolean array: its row-major data (borrowed when C-contiguous) and shape.
-pub fn bools<'py>(
-    name: &str,
-    obj: &Bound<'py, PyAny>,
-) -> PyResult<(PyReadonlyArrayDyn<'py, bool>, Vec<usize>)> {
-    match obj.cast::<PyArrayDyn<bool>>() {
-        Ok(a) => Ok((a.readonly(), a.shape().to_vec())),
-        Err(_) => Err(ToolError::shape(format!(
-            "{name} must be a numpy array of dtype bool, got {}",
+        None => Err(ToolError::shape(format!(
+            "{name} must be a {ndim}-D numpy array of dtype float32 or float64, got {}",
             describe(obj)
         ))
         .into()),
     }
 }
 
-pub fn bool_data<'a>(ro: &'a PyReadonlyArrayDyn<'_, bool>) -> Cow<'a, [bool]> {
-    match ro.as_slice() {
-        Ok(s) => Cow::Borrowed(s),
-        Err(_) => Cow::Owned(ro.as_array().iter().copied().collect()),
-    }
+/// Reads a boolean array of any dimension (no copy), and its shape.
+pub fn bools<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<(PyReadonlyArray<'py, bool, IxDyn>, Vec<usize>)> {
+    let a = array::<bool, IxDyn>(name, "bool", obj)?;
+    let shape = a.shape().to_vec();
+    Ok((a, shape))
 }

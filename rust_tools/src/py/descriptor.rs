@@ -1,9 +1,10 @@
 //! Bindings of `crate::geometry::descriptor`.
 
-use numpy::{IntoPyArray, PyArray3, PyReadonlyArray3};
+use numpy::{IntoPyArray, Ix3, PyArray3};
 use pyo3::prelude::*;
 
 use crate::geometry::descriptor::{self, DescriptorParams, DESCRIPTOR_DIM};
+use crate::py::arrays::array;
 
 /// Dense colour + texture descriptor of an RGB image (the embedded stand-in for CleanDIFT).
 ///
@@ -15,10 +16,11 @@ use crate::geometry::descriptor::{self, DescriptorParams, DESCRIPTOR_DIM};
 #[pyo3(signature = (rgb, stride = 1, radius = 4))]
 fn dense_descriptor<'py>(
     py: Python<'py>,
-    rgb: PyReadonlyArray3<'py, u8>,
+    rgb: &Bound<'py, PyAny>,
     stride: usize,
     radius: usize,
 ) -> PyResult<Bound<'py, PyArray3<f32>>> {
+    let rgb = array::<u8, Ix3>("rgb", "uint8", rgb)?;
     let view = rgb.as_array();
     let params = DescriptorParams { stride, radius };
     let out = super::detach(py, || descriptor::dense_descriptor(&view, params))?;

@@ -9,7 +9,7 @@ use crate::error::ToolError;
 use crate::mapping::{
     FloorDisk, FloorValues, GlobalMap, LocalWindow, PixelFrame, Semantics, TileKey, MAX_CELL_INDEX,
 };
-use crate::py::arrays::{array, bool_data, bools, floats};
+use crate::py::arrays::{array, bools, data, floats};
 use crate::py::outcomes::{PyIntegrateStats, PyPlanOutcome};
 use crate::py::params::{PyMapParams, PyPlanParams};
 
@@ -319,8 +319,8 @@ impl PyGlobalMap {
             radius_cells,
             confidence,
         });
-        let (pts, conf, sel) = (pts.data(), conf.data(), bool_data(&sel));
-        let sem = semantics.as_ref().map(|(v, vc, f)| (v.data(), vc.data(), bool_data(f)));
+        let (pts, conf, sel) = (pts.data(), conf.data(), data(&sel));
+        let sem = semantics.as_ref().map(|(v, vc, f)| (v.data(), vc.data(), data(f)));
         let map = &mut self.inner;
         let stats = super::detach(py, || {
             let floor_values =

@@ -7,7 +7,7 @@ use pyo3::prelude::*;
 use crate::error::ToolError;
 use crate::planning::local::PreviousWaypoint;
 use crate::planning::{self, FmmOptions};
-use crate::py::arrays::{array, flat};
+use crate::py::arrays::{array, data};
 use crate::py::mapping::PyLocalWindow;
 use crate::py::outcomes::{to_grid, PyPlanOutcome, PySelection};
 use crate::py::params::PyPlanParams;
@@ -72,7 +72,7 @@ fn safe_region<'py>(
         return Err(ToolError::value("resolution_m must be > 0").into());
     }
     let (h, w) = (nav.shape()[0], nav.shape()[1]);
-    let (n, o) = (flat(&nav), flat(&occ));
+    let (n, o) = (data(&nav), data(&occ));
     let reg = super::detach(py, || {
         planning::safe_region(
             h,
@@ -98,7 +98,7 @@ fn frontiers<'py>(
     let k = array::<bool, Ix2>("known", "bool", known)?;
     same_shape("region and known", r.shape(), k.shape())?;
     let (h, w) = (r.shape()[0], r.shape()[1]);
-    let out = planning::frontiers(h, w, &flat(&r), &flat(&k))?;
+    let out = planning::frontiers(h, w, &data(&r), &data(&k))?;
     Ok(to_grid(py, h, w, out))
 }
 
@@ -122,7 +122,7 @@ fn semantic_slic<'py>(
     let v = array::<f32, Ix2>("value", "float32", value)?;
     same_shape("region and value", r.shape(), v.shape())?;
     let (h, w) = (r.shape()[0], r.shape()[1]);
-    let vals = flat(&v);
+    let vals = data(&v);
     if vals.iter().any(|x| !x.is_finite()) {
         return Err(ToolError::value("value has non-finite entries").into());
     }
@@ -145,7 +145,7 @@ fn semantic_slic<'py>(
         }
         None => (Vec::new(), 0),
     };
-    let reg = flat(&r);
+    let reg = data(&r);
     let params = params.slic();
     let res = super::detach(py, || planning::semantic_slic(h, w, &reg, &vals, &feat, d, &params))?;
     let cands = res.candidates.iter().map(|c| (c.cell, c.score, c.area)).collect();
@@ -199,7 +199,7 @@ fn short_term_goal(
     if !(horizon_cells.is_finite() && horizon_cells >= 0.0) {
         return Err(ToolError::value("horizon_cells must be finite and >= 0").into());
     }
-    let v = flat(&d);
+    let v = data(&d);
     if v.iter().any(|x| x.is_nan()) {
         return Err(ToolError::value("distance has NaN entries").into());
     }
