@@ -7,9 +7,10 @@ transaction; the manifest's own hash goes into the state (``map_manifest``). :fu
 rebuilds a bit-identical map from it (the Rust side checks every tile against its hash again).
 
 A step changes a few hundred of a tile's 4096 cells, so a tile's new version is stored as a delta
-against its previous version (the store's XOR + zstd codec), and so is the manifest against the
-previous manifest; after :data:`DELTA_CHAIN` deltas a tile is stored whole again, so restoring a
-map reads at most ``DELTA_CHAIN + 1`` blobs per tile whichever step it is restored at.
+against its previous version (the store's word-difference codec), and so is the manifest against
+the previous manifest (word differences, or XOR when its length is not a multiple of 4); after
+:data:`DELTA_CHAIN` deltas a tile is stored whole again, so restoring a map reads at most
+``DELTA_CHAIN + 1`` blobs per tile whichever step it is restored at.
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ Large arrays never enter LangGraph state (graph/README.md §4). Map tiles and ot
 tiles), written once however many checkpoints refer to them; the state keeps only the hash of a
 small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) when that saves
 space. A blob that is a new version of an earlier one of the same length (a map tile after a step)
-can be stored as a delta: the base's hash and the zstd of the XOR of the two byte strings, so the
+can be stored as a delta: the base's hash and the zstd of the changed 32-bit words' wrapping
+differences with a bit mask of them (of the XOR of the two byte strings for other lengths), so the
 unchanged bytes cost almost nothing; reading it follows the chain of bases down to a whole blob
 (the writer keeps chains short, see ``graph.mapstore``) and checks the result against its hash like
 any blob. Checkpoints are compressed too (:class:`StrictSerializer`). Nothing is pickled: the
@@ -101,6 +102,13 @@ CODEC_RAW = 0
 CODEC_ZSTD = 1
 #: payload = the base blob's 32-byte BLAKE3 digest + zstd(data XOR base), base of the same length
 CODEC_XOR_ZSTD = 2
+#: payload = the base's digest + zstd(mask + planes): ``data`` and its base (same length, a multiple
+#: of 4) as little-endian u32 words, ``mask`` one bit per word that differs (``np.packbits``), then
+#: the differing words' wrapping differences ``new - base`` as four byte planes (all low bytes
+#: first). A map tile's floats change by a few ulps of their bit pattern, so the planes above the
+#: lowest are mostly 0 or 0xFF, which XOR of the bit patterns does not give (``lgvln bench store``)
+CODEC_DIFF_ZSTD = 3
+_DELTA_CODECS = (CODEC_XOR_ZSTD, CODEC_DIFF_ZSTD)
 _DIGEST_BYTES = 32
 #: longest chain of deltas a read follows (writers keep theirs far shorter); guards a corrupt store
 MAX_DELTA_DEPTH = 64
@@ -110,6 +118,8 @@ COMPRESS_MIN_BYTES = 512
 #: claim gigabytes)
 MAX_CHECKPOINT_BYTES = 64 * 1024 * 1024
 ZSTD_LEVEL = 1
+#: level of :data:`CODEC_DIFF_ZSTD` deltas: on map tiles 3 is 2 % smaller than 1 for the same time
+DIFF_ZSTD_LEVEL = 3
 
 _POSTGRES_SCHEMES = ("postgresql://", "postgres://")
 
@@ -415,11 +425,40 @@ def _xor(a: bytes, b: bytes) -> bytes:
     return np.bitwise_xor(np.frombuffer(a, np.uint8), np.frombuffer(b, np.uint8)).tobytes()
 
 
+def _word_diff(data: bytes, base: bytes) -> bytes:
+    """The :data:`CODEC_DIFF_ZSTD` body (before zstd) of ``data`` against ``base``."""
+    new, old = np.frombuffer(data, "<u4"), np.frombuffer(base, "<u4")
+    changed = new != old
+    at = np.flatnonzero(changed)  # integer indexing: numpy's boolean indexing is ~30x slower here
+    diff = (new[at] - old[at]).astype("<u4", copy=False)
+    planes: bytes = diff.view(np.uint8).reshape(-1, 4).T.tobytes()
+    return np.packbits(changed).tobytes() + planes
+
+
+def _apply_word_diff(acc: np.ndarray, body: bytes, digest: str, where: str) -> None:
+    """Adds a :data:`CODEC_DIFF_ZSTD` body to ``acc`` (the base's bytes, modified in place)."""
+    words = acc.view("<u4")
+    mask_len = (len(words) + 7) // 8
+    if len(body) < mask_len:
+        raise StoreError(f"blob {digest} in {where} is corrupt: its delta does not fit its base")
+    bits = np.unpackbits(np.frombuffer(body, np.uint8, mask_len)).view(bool)  # flatnonzero is fast on bool
+    at = np.flatnonzero(bits[: len(words)])
+    n = len(at)
+    if len(body) != mask_len + 4 * n:
+        raise StoreError(f"blob {digest} in {where} is corrupt: its delta does not fit its base")
+    planes = np.frombuffer(body, np.uint8, 4 * n, mask_len).reshape(4, n)
+    words[at] += np.ascontiguousarray(planes.T).view("<u4").ravel()
+
+
 def encode_blob(data: bytes, base: tuple[str, bytes] | None = None) -> tuple[int, bytes]:
     """``(codec, payload)``: a delta against ``base = (hash, bytes)`` when one of the same length is
-    given, else zstd for blobs it shrinks, else the raw bytes."""
+    given (word differences when the length is a multiple of 4, else XOR), else zstd for blobs it
+    shrinks, else the raw bytes."""
     if base is not None and len(base[1]) == len(data):
-        return CODEC_XOR_ZSTD, bytes.fromhex(base[0]) + zstandard.compress(_xor(data, base[1]), ZSTD_LEVEL)
+        head = bytes.fromhex(base[0])
+        if len(data) % 4 == 0:
+            return CODEC_DIFF_ZSTD, head + zstandard.compress(_word_diff(data, base[1]), DIFF_ZSTD_LEVEL)
+        return CODEC_XOR_ZSTD, head + zstandard.compress(_xor(data, base[1]), ZSTD_LEVEL)
     if len(data) < COMPRESS_MIN_BYTES:
         return CODEC_RAW, data
     packed = zstandard.compress(data, ZSTD_LEVEL)
@@ -458,7 +497,7 @@ def read_blob(digest: str, read_row: Callable[[str], BlobRow | None], where: str
     """The raw bytes of a blob, following its chain of deltas down to a whole blob: that one is
     checked against its hash, the deltas' XORs are applied to it in one buffer, and the result is
     checked against ``digest`` (a corrupt link anywhere fails that check)."""
-    deltas: list[tuple[str, int, bytes]] = []
+    deltas: list[tuple[str, int, int, bytes]] = []
     cur = digest
     while True:
         row = read_row(cur)
@@ -466,21 +505,28 @@ def read_blob(digest: str, read_row: Callable[[str], BlobRow | None], where: str
             via = "" if cur == digest else f" (the base of a delta of blob {digest})"
             raise StoreError(f"blob {cur}{via} is missing from {where}")
         size, codec, payload = row
-        if codec != CODEC_XOR_ZSTD:
+        if codec not in _DELTA_CODECS:
             break
         if len(deltas) >= MAX_DELTA_DEPTH:
             raise StoreError(f"blob {digest} in {where}: delta chain longer than {MAX_DELTA_DEPTH}")
-        deltas.append((cur, size, payload))
+        deltas.append((cur, size, codec, payload))
         cur = payload[:_DIGEST_BYTES].hex()
     data = decode_blob(cur, size, codec, payload, where)
     if not deltas:
         return data
     acc = np.frombuffer(data, np.uint8).copy()
-    for d, dsize, dpayload in reversed(deltas):
-        x = _unzstd(d, dpayload[_DIGEST_BYTES:], dsize, where)
-        if len(x) != len(acc):
+    for d, dsize, dcodec, dpayload in reversed(deltas):
+        if dsize != len(acc) or (dcodec == CODEC_DIFF_ZSTD and dsize % 4):
             raise StoreError(f"blob {d} in {where} is corrupt: its base has another length")
-        np.bitwise_xor(acc, np.frombuffer(x, np.uint8), out=acc)
+        if dcodec == CODEC_DIFF_ZSTD:
+            # a body is the mask (one bit per word) and at most one u32 per word
+            body = _unzstd(d, dpayload[_DIGEST_BYTES:], (dsize // 4 + 7) // 8 + dsize, where)
+            _apply_word_diff(acc, body, d, where)
+        else:
+            x = _unzstd(d, dpayload[_DIGEST_BYTES:], dsize, where)
+            if len(x) != len(acc):
+                raise StoreError(f"blob {d} in {where} is corrupt: its base has another length")
+            np.bitwise_xor(acc, np.frombuffer(x, np.uint8), out=acc)
     out = acc.tobytes()
     _check(digest, deltas[0][1], out, where)
     return out

@@ -159,7 +159,7 @@ def test_a_failed_blob_write_is_a_store_error(tmp_path: Path) -> None:
 
 
 def test_delta_blobs_round_trip_and_refuse_bad_bases(tmp_path: Path) -> None:
-    from graph.store import CODEC_XOR_ZSTD, MAX_DELTA_DEPTH
+    from graph.store import CODEC_DIFF_ZSTD, MAX_DELTA_DEPTH
 
     rng = np.random.default_rng(3)
     base = rng.integers(0, 256, 20_000, dtype=np.uint8).tobytes()
@@ -172,7 +172,7 @@ def test_delta_blobs_round_trip_and_refuse_bad_bases(tmp_path: Path) -> None:
         codec, stored = store.conn.execute(
             "SELECT codec, LENGTH(data) FROM lgvln_blobs WHERE hash = ?", (hn,)
         ).fetchone()
-        assert codec == CODEC_XOR_ZSTD and stored < 200  # the base is 20 000 bytes
+        assert codec == CODEC_DIFF_ZSTD and stored < 200  # the base is 20 000 bytes
         assert store.get_blob(hn) == bytes(new)
         # a tampered base fails the delta's own hash check too
         store.conn.execute("UPDATE lgvln_blobs SET data = ?, codec = 0 WHERE hash = ?", (bytes(20_000), hb))
@@ -189,10 +189,53 @@ def test_delta_blobs_round_trip_and_refuse_bad_bases(tmp_path: Path) -> None:
         assert MAX_DELTA_DEPTH < 1000  # below Python's recursion limit
 
 
+def test_word_and_xor_deltas_chain_exactly_and_refuse_a_body_that_does_not_fit(tmp_path: Path) -> None:
+    """Word-difference deltas (lengths that are a multiple of 4) and XOR deltas (other lengths, and
+    rows written before word deltas existed) read back bit for bit along one chain; wrapping
+    differences (a word going down, or across 2**32) come back too."""
+    import zstandard
+
+    from graph.store import CODEC_DIFF_ZSTD, CODEC_XOR_ZSTD, ZSTD_LEVEL, encode_blob
+
+    rng = np.random.default_rng(11)
+    versions = [rng.integers(0, 2**32, 5_000, dtype=np.uint32)]
+    for _ in range(5):
+        v = versions[-1].copy()
+        cells = rng.choice(v.size, 300, replace=False)
+        v[cells] += rng.integers(-(2**31), 2**31, 300).astype(np.int64).astype(np.uint32)
+        versions.append(v)
+    blobs = [v.astype("<u4").tobytes() for v in versions]
+    digests = [blob_hash(b) for b in blobs]
+    with CheckpointStore(tmp_path / "w.db") as store:
+        store.put_blob(blobs[0])
+        for i in range(1, len(blobs)):
+            store.put_blobs([(digests[i], blobs[i])], {digests[i]: (digests[i - 1], blobs[i - 1])})
+        # one link written the old way: XOR of the bytes
+        old = bytes.fromhex(digests[2]) + zstandard.compress(
+            np.bitwise_xor(versions[3], versions[2]).astype("<u4").tobytes(), ZSTD_LEVEL
+        )
+        store.conn.execute(
+            "UPDATE lgvln_blobs SET codec = ?, data = ? WHERE hash = ?", (CODEC_XOR_ZSTD, old, digests[3])
+        )
+        sql = "SELECT codec FROM lgvln_blobs WHERE hash = ?"
+        codecs = [store.conn.execute(sql, (d,)).fetchone()[0] for d in digests[1:]]
+        diff, xor = CODEC_DIFF_ZSTD, CODEC_XOR_ZSTD
+        assert codecs == [diff, diff, xor, diff, diff]
+        for d, b in zip(digests, blobs, strict=True):
+            assert store.get_blob(d) == b
+        # a body whose mask names more words than it carries is corrupt, not a wrong blob
+        bad = bytes.fromhex(digests[4]) + zstandard.compress(b"\xff" * 700)
+        store.conn.execute("UPDATE lgvln_blobs SET data = ? WHERE hash = ?", (bad, digests[5]))
+        with pytest.raises(StoreError, match="corrupt"):
+            store.get_blob(digests[5])
+    odd = rng.integers(0, 256, 1_001, dtype=np.uint8).tobytes()
+    assert encode_blob(odd[:-1] + b"x", (blob_hash(odd), odd))[0] == CODEC_XOR_ZSTD
+
+
 def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: Path) -> None:
     from graph.config import AgentConfig
     from graph.mapstore import DELTA_CHAIN, commit_map, new_map, restore_map
-    from graph.store import CODEC_XOR_ZSTD
+    from graph.store import CODEC_DIFF_ZSTD, CODEC_XOR_ZSTD
 
     rng = np.random.default_rng(5)
     with CheckpointStore(tmp_path / "m.db") as store:
@@ -218,7 +261,7 @@ def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: P
         )
         n_tiles = len(tiles)
         # the first version and every (DELTA_CHAIN + 1)-th one whole, all others deltas
-        assert counts[CODEC_XOR_ZSTD] == n_tiles * (len(steps) - 2)
+        assert counts[CODEC_DIFF_ZSTD] == n_tiles * (len(steps) - 2)
         for digest, want in steps:  # every step's map comes back bit for bit
             restore_map(ctx, store, digest)  # type: ignore[arg-type]
             assert [t[1] for t in ctx.world_map.snapshot_all()] == want
@@ -230,7 +273,7 @@ def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: P
         changed = [h for h in store.get_json(fork)["tiles"].values() if h not in steps[3][1]]
         assert changed and all(
             store.conn.execute("SELECT codec FROM lgvln_blobs WHERE hash = ?", (h,)).fetchone()[0]
-            != CODEC_XOR_ZSTD
+            not in (CODEC_XOR_ZSTD, CODEC_DIFF_ZSTD)
             for h in changed
         )
         want = [t[1] for t in ctx.world_map.snapshot_all()]

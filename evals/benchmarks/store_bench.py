@@ -25,9 +25,11 @@ from evals.agent import RunSpec, build_runner
 from evals.commands.run import _summary
 from graph.mapstore import load_map
 from graph.runner import thread_config
-from graph.store import CODEC_XOR_ZSTD, CheckpointStore, encode_blob
+from graph.store import CODEC_DIFF_ZSTD, CODEC_XOR_ZSTD, CheckpointStore, encode_blob
 
 THREAD = "bench"
+#: the codecs of a blob stored as a delta against another
+_DELTAS = f"({CODEC_XOR_ZSTD}, {CODEC_DIFF_ZSTD})"
 
 
 def _table_bytes(db: Path) -> dict[str, float]:
@@ -40,7 +42,7 @@ def _table_bytes(db: Path) -> dict[str, float]:
             "checkpoint_bytes": one("SELECT SUM(LENGTH(checkpoint) + LENGTH(metadata)) FROM checkpoints"),
             "writes_bytes": one("SELECT SUM(LENGTH(value)) FROM writes"),
             "blob_bytes": one("SELECT SUM(LENGTH(data)) FROM lgvln_blobs"),
-            "delta_blobs": one(f"SELECT COUNT(*) FROM lgvln_blobs WHERE codec = {CODEC_XOR_ZSTD}"),
+            "delta_blobs": one(f"SELECT COUNT(*) FROM lgvln_blobs WHERE codec IN {_DELTAS}"),
             "blobs": one("SELECT COUNT(*) FROM lgvln_blobs"),
         }
 
@@ -56,7 +58,7 @@ def _vacuumed_bytes(db: Path) -> int:
 def _whole_copy(store: CheckpointStore, src: Path, dst: Path) -> None:
     """``src`` with every delta blob stored whole (the reference store)."""
     shutil.copy(src, dst)
-    rows = store.conn.execute(f"SELECT hash FROM lgvln_blobs WHERE codec = {CODEC_XOR_ZSTD}").fetchall()
+    rows = store.conn.execute(f"SELECT hash FROM lgvln_blobs WHERE codec IN {_DELTAS}").fetchall()
     with sqlite3.connect(dst) as conn:
         for (digest,) in rows:
             codec, payload = encode_blob(store.get_blob(str(digest)))
