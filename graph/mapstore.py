@@ -8,7 +8,7 @@ rebuilds a bit-identical map from it (the Rust side checks every tile against it
 
 A step changes a few hundred of a tile's 4096 cells, so a tile's new version is stored as a delta
 against its previous version (the store's word-difference codec), and so is the manifest against
-the previous manifest (word differences, or XOR when its length is not a multiple of 4); after
+the previous manifest (zstd with the previous one as its dictionary: it grows with the map); after
 :data:`DELTA_CHAIN` deltas a tile is stored whole again, so restoring a map reads at most
 ``DELTA_CHAIN + 1`` blobs per tile whichever step it is restored at.
 """
@@ -56,7 +56,7 @@ def _add(
     if prev is not None and prev.digest == digest:
         return  # touched but unchanged: the stored version stands
     items.append((digest, data))
-    if prev is not None and prev.depth < DELTA_CHAIN and len(prev.data) == len(data):
+    if prev is not None and prev.depth < DELTA_CHAIN:
         bases[digest] = (prev.digest, prev.data)
         versions[key] = _Version(digest, data, prev.depth + 1)
     else:

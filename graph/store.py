@@ -4,10 +4,10 @@ Large arrays never enter LangGraph state (graph/README.md §4). Map tiles and ot
 ``hash -> bytes`` (hex BLAKE3-256 of the raw bytes, the hash the Rust map already computes for its
 tiles), written once however many checkpoints refer to them; the state keeps only the hash of a
 small JSON manifest. Blobs of 512 bytes or more are zstd-compressed (level 1) when that saves
-space. A blob that is a new version of an earlier one of the same length (a map tile after a step)
+space. A blob that is a new version of an earlier one (a map tile after a step, the tile manifest)
 can be stored as a delta: the base's hash and the zstd of the changed 32-bit words' wrapping
-differences with a bit mask of them (of the XOR of the two byte strings for other lengths), so the
-unchanged bytes cost almost nothing; reading it follows the chain of bases down to a whole blob
+differences with a bit mask of them (for other lengths: zstd with the base as its dictionary), so
+the unchanged bytes cost almost nothing; reading it follows the chain of bases down to a whole blob
 (the writer keeps chains short, see ``graph.mapstore``) and checks the result against its hash like
 any blob. Checkpoints are compressed too (:class:`StrictSerializer`). Nothing is pickled: the
 checkpoint serializer refuses pickle and the blobs are plain bytes whose layout the reader checks.
@@ -108,7 +108,11 @@ CODEC_XOR_ZSTD = 2
 #: first). A map tile's floats change by a few ulps of their bit pattern, so the planes above the
 #: lowest are mostly 0 or 0xFF, which XOR of the bit patterns does not give (``lgvln bench store``)
 CODEC_DIFF_ZSTD = 3
-_DELTA_CODECS = (CODEC_XOR_ZSTD, CODEC_DIFF_ZSTD)
+#: payload = the base's digest + zstd of ``data`` with the base as its (raw content) dictionary:
+#: a delta against a base of another length (the map manifest after a new tile: JSON whose text
+#: shifts, which neither word differences nor XOR can follow)
+CODEC_ZSTD_DICT = 4
+_DELTA_CODECS = (CODEC_XOR_ZSTD, CODEC_DIFF_ZSTD, CODEC_ZSTD_DICT)
 _DIGEST_BYTES = 32
 #: longest chain of deltas a read follows (writers keep theirs far shorter); guards a corrupt store
 MAX_DELTA_DEPTH = 64
@@ -450,15 +454,24 @@ def _apply_word_diff(acc: np.ndarray, body: bytes, digest: str, where: str) -> N
     words[at] += np.ascontiguousarray(planes.T).view("<u4").ravel()
 
 
+#: a base shorter than this is no dictionary worth the name (zstd wants 8 bytes at least)
+_MIN_DICT_BYTES = 64
+
+
+def _raw_dict(base: bytes) -> zstandard.ZstdCompressionDict:
+    return zstandard.ZstdCompressionDict(base, dict_type=zstandard.DICT_TYPE_RAWCONTENT)
+
+
 def encode_blob(data: bytes, base: tuple[str, bytes] | None = None) -> tuple[int, bytes]:
-    """``(codec, payload)``: a delta against ``base = (hash, bytes)`` when one of the same length is
-    given (word differences when the length is a multiple of 4, else XOR), else zstd for blobs it
-    shrinks, else the raw bytes."""
-    if base is not None and len(base[1]) == len(data):
+    """``(codec, payload)``: a delta against ``base = (hash, bytes)`` when one is given (word
+    differences for a base of the same length, a multiple of 4; else zstd with the base as its
+    dictionary), else zstd for blobs it shrinks, else the raw bytes."""
+    if base is not None and len(base[1]) >= _MIN_DICT_BYTES:
         head = bytes.fromhex(base[0])
-        if len(data) % 4 == 0:
+        if len(base[1]) == len(data) and len(data) % 4 == 0:
             return CODEC_DIFF_ZSTD, head + zstandard.compress(_word_diff(data, base[1]), DIFF_ZSTD_LEVEL)
-        return CODEC_XOR_ZSTD, head + zstandard.compress(_xor(data, base[1]), ZSTD_LEVEL)
+        packer = zstandard.ZstdCompressor(level=DIFF_ZSTD_LEVEL, dict_data=_raw_dict(base[1]))
+        return CODEC_ZSTD_DICT, head + packer.compress(data)
     if len(data) < COMPRESS_MIN_BYTES:
         return CODEC_RAW, data
     packed = zstandard.compress(data, ZSTD_LEVEL)
@@ -482,6 +495,16 @@ def _unzstd(digest: str, payload: bytes, size: int, where: str) -> bytes:
         return zstandard.decompress(payload, max_output_size=size)
     except zstandard.ZstdError as exc:
         raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+
+
+def _undict(digest: str, payload: bytes, base: bytes, size: int, where: str) -> bytes:
+    try:
+        out = zstandard.ZstdDecompressor(dict_data=_raw_dict(base)).decompress(payload, max_output_size=size)
+    except zstandard.ZstdError as exc:
+        raise StoreError(f"blob {digest} in {where} is corrupt: {exc}") from exc
+    if len(out) != size:
+        raise StoreError(f"blob {digest} in {where} is corrupt: it does not match its size")
+    return out
 
 
 def _check(digest: str, size: int, data: bytes, where: str) -> None:
@@ -516,6 +539,11 @@ def read_blob(digest: str, read_row: Callable[[str], BlobRow | None], where: str
         return data
     acc = np.frombuffer(data, np.uint8).copy()
     for d, dsize, dcodec, dpayload in reversed(deltas):
+        if dcodec == CODEC_ZSTD_DICT:
+            acc = np.frombuffer(
+                _undict(d, dpayload[_DIGEST_BYTES:], acc.tobytes(), dsize, where), np.uint8
+            ).copy()
+            continue
         if dsize != len(acc) or (dcodec == CODEC_DIFF_ZSTD and dsize % 4):
             raise StoreError(f"blob {d} in {where} is corrupt: its base has another length")
         if dcodec == CODEC_DIFF_ZSTD:

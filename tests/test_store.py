@@ -13,7 +13,7 @@ import zstandard
 from langchain_core.runnables import RunnableConfig
 
 from graph.context import RunCaches
-from graph.store import CheckpointStore, StoreError, blob_hash
+from graph.store import CheckpointStore, StoreError, blob_hash, json_bytes
 
 
 def test_blobs_are_content_addressed_and_deduplicated(tmp_path: Path) -> None:
@@ -228,8 +228,20 @@ def test_word_and_xor_deltas_chain_exactly_and_refuse_a_body_that_does_not_fit(t
         store.conn.execute("UPDATE lgvln_blobs SET data = ? WHERE hash = ?", (bad, digests[5]))
         with pytest.raises(StoreError, match="corrupt"):
             store.get_blob(digests[5])
-    odd = rng.integers(0, 256, 1_001, dtype=np.uint8).tobytes()
-    assert encode_blob(odd[:-1] + b"x", (blob_hash(odd), odd))[0] == CODEC_XOR_ZSTD
+    # other lengths (the manifest, which grows with the map): zstd with the base as dictionary
+    from graph.store import CODEC_ZSTD_DICT
+
+    doc = json_bytes({"tiles": {f"{i},0": blob_hash(bytes([i])) for i in range(40)}, "version": 2})
+    grown = json_bytes({"tiles": {f"{i},0": blob_hash(bytes([i])) for i in range(41)}, "version": 2})
+    codec, payload = encode_blob(grown, (blob_hash(doc), doc))
+    assert codec == CODEC_ZSTD_DICT and len(payload) < 200 < len(grown) // 10
+    with CheckpointStore(tmp_path / "m.db") as store:
+        store.put_blob(doc)
+        store.put_blobs([(blob_hash(grown), grown)], {blob_hash(grown): (blob_hash(doc), doc)})
+        assert store.get_blob(blob_hash(grown)) == grown
+        store.conn.execute("UPDATE lgvln_blobs SET data = ? WHERE hash = ?", (payload[:-5], blob_hash(grown)))
+        with pytest.raises(StoreError, match="corrupt"):
+            store.get_blob(blob_hash(grown))
 
 
 def test_committed_maps_are_deltas_and_restore_exactly_at_every_step(tmp_path: Path) -> None:

@@ -25,11 +25,11 @@ from evals.agent import RunSpec, build_runner
 from evals.commands.run import _summary
 from graph.mapstore import load_map
 from graph.runner import thread_config
-from graph.store import CODEC_DIFF_ZSTD, CODEC_XOR_ZSTD, CheckpointStore, encode_blob
+from graph.store import CODEC_DIFF_ZSTD, CODEC_XOR_ZSTD, CODEC_ZSTD_DICT, CheckpointStore, encode_blob
 
 THREAD = "bench"
 #: the codecs of a blob stored as a delta against another
-_DELTAS = f"({CODEC_XOR_ZSTD}, {CODEC_DIFF_ZSTD})"
+_DELTAS = f"({CODEC_XOR_ZSTD}, {CODEC_DIFF_ZSTD}, {CODEC_ZSTD_DICT})"
 
 
 def _table_bytes(db: Path) -> dict[str, float]:
