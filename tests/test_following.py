@@ -34,7 +34,7 @@ from graph.instructions import (
 )
 from graph.mapstore import new_map
 from graph.nodes.decision import advance_constraints, perception_vocabulary
-from graph.nodes.navigation import final_decision
+from graph.nodes.navigation import final_decision, target_goal
 from graph.state import initial_state
 
 CFG = AgentConfig()
@@ -544,3 +544,30 @@ def test_a_specific_sighting_counts_for_the_general_qualifier(parser: RuleParser
     s = ObjectSighting(0.9, 0.0, -1.0, {"bedroom": 1.0})
     ev = _ev(objects={wardrobe: [s], "grey bed": [ObjectSighting(0.9, 1.0, -1.0)]})
     assert qualifier_agreement(c.qualifiers, s, ev, PCFG) == 1.0
+
+
+def test_a_destination_not_yet_seen_is_looked_for_where_its_rooms_step_saw_the_room(
+    parser: RuleParser,
+) -> None:
+    """ "Go into the kitchen. Then stop next to the black chair.": the kitchen's entry never
+    registered (its step was skipped as stalled) and no black chair was seen yet: the agent walks
+    to where it saw the kitchen, once; after being there it explores as before."""
+    subs = _subs(parser, "Go into the kitchen. Then stop next to the black chair.")
+    ctx = _ctx()
+    ctx.world_map = _corridor()
+    st = _at_destination(subs)
+    kitchen = start_sub_instruction(subs[0], _ev(), {})
+    kitchen["regions"]["kitchen"]["seen_xz"] = [2.0, 0.0]
+    following.end_tracker(kitchen, "stalled", 40)
+    st["constraint_states"] = [kitchen, start_sub_instruction(subs[1], _ev(), {})]
+    region = explore.safe_region_at(ctx.world_map, 0.0, 0.0, CFG)
+    assert region is not None
+    goal = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
+    assert goal is not None and math.hypot(goal[0] - 2.0, goal[1]) < 0.2, goal
+    st["pose_history"] = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [2.1, 0.1, 0.0], [0.5, 0.0, 0.0]]
+    assert target_goal(ctx, st, subs[1], st["constraint_states"][1], region) is None, "been there"  # type: ignore[arg-type]
+    st["pose_history"] = [[0.0, 0.0, 0.0]]
+    following.end_tracker(kitchen, "done", 40)
+    assert target_goal(ctx, st, subs[1], st["constraint_states"][1], region) is None, (
+        "the kitchen was entered"
+    )  # type: ignore[arg-type]
