@@ -134,7 +134,9 @@ def generic_region(region: str) -> bool:
 def left_rooms(subs: list[SubInstruction], dest: int) -> tuple[str, ...]:
     """The rooms the route leaves up to the destination and does not enter again ("leave the living
     room, walk into the room ahead, halt by the green plant": not the living room's plant); rooms
-    named only by their place ("the room") say nothing."""
+    named only by their place ("the room") say nothing, and a room of the kind entered later is
+    not left ("leave the bedroom ... into the master bedroom": a region's name grounds to every
+    room of its kind, so the master bedroom is a "bedroom" too)."""
     left: list[str] = []
     for sub in subs[: dest + 1]:
         for c in sub.constraints:
@@ -142,8 +144,9 @@ def left_rooms(subs: list[SubInstruction], dest: int) -> tuple[str, ...]:
                 continue
             if c.mode == "exit" and c.region not in left:
                 left.append(c.region)
-            elif c.mode in ("enter", "inside") and c.region in left:
-                left.remove(c.region)
+            elif c.mode in ("enter", "inside", "traverse"):
+                kind = c.region.split()[-1]
+                left = [r for r in left if r.split()[-1] != kind]
     return tuple(left)
 
 

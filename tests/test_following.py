@@ -514,6 +514,10 @@ def test_the_destination_is_not_in_a_room_the_route_leaves(parser: RuleParser) -
         )
         == ()
     )
+    leave_enter = (
+        "Leave the bedroom with the navy bed. Proceed into the master bedroom, then go to the beige rug."
+    )
+    assert following.left_rooms(_subs(parser, leave_enter), 1) == (), "a bedroom is entered again"
     plant = next(detector_phrase(c) for c in subs[dest].constraints if isinstance(c, ObjectConstraint))
     ctx, st = _ctx(), _at_destination(subs)
     vocab = perception_vocabulary(st, subs[dest], st["constraint_states"][-1])  # type: ignore[arg-type]
