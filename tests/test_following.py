@@ -563,11 +563,16 @@ def test_a_destination_not_yet_seen_is_looked_for_where_its_rooms_step_saw_the_r
     kitchen = start_sub_instruction(subs[0], _ev(), {})
     kitchen["regions"]["kitchen"]["seen_xz"] = [2.0, 0.0]
     following.end_tracker(kitchen, "stalled", 40)
+    st["step"] = 41
     st["constraint_states"] = [kitchen, start_sub_instruction(subs[1], _ev(), {})]
     region = explore.safe_region_at(ctx.world_map, 0.0, 0.0, CFG)
     assert region is not None
     goal = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
     assert goal is not None and math.hypot(goal[0] - 2.0, goal[1]) < 0.2, goal
+    st["step"] = 40 + CFG.following.explore_commit_steps
+    late = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
+    assert late is None, "committed as long as to an exploration target"
+    st["step"] = 41
     st["pose_history"] = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [2.1, 0.1, 0.0], [0.5, 0.0, 0.0]]
     assert target_goal(ctx, st, subs[1], st["constraint_states"][1], region) is None, "been there"  # type: ignore[arg-type]
     st["pose_history"] = [[0.0, 0.0, 0.0]]

@@ -348,7 +348,9 @@ def route_room_xz(ctx: RunContext, state: AgentState) -> tuple[float, float] | N
     """Where to look for a destination not yet seen whose room's step was skipped as stalled ("go
     into the bedroom with the grey bed" never registered, "stop by the wardrobe" active): where
     that room was seen (its "with" object, else its floor: graph.nodes.navigation._landmark_xz),
-    while the agent has not been there (no pose of its history within ROOM_VISITED_M). A person
+    while the agent has not been there (no pose of its history within ROOM_VISITED_M), and for at
+    most ``explore_commit_steps`` after the step was skipped (the room may have been seen through
+    a window, or be far round). A person
     who lost the way to the room walks to where they saw it before searching elsewhere."""
     subs = _subs(state)
     dest = following.destination_index(subs)
@@ -363,7 +365,10 @@ def route_room_xz(ctx: RunContext, state: AgentState) -> tuple[float, float] | N
         or k >= len(trackers)
         or trackers[k].get("outcome") != "stalled"
     ):
-        return None
+        return None  # no route room, or it was entered: the agent has been in it
+    since = state["step"] - int(trackers[k].get("ended_step", state["step"]))
+    if since >= ctx.config.following.explore_commit_steps:
+        return None  # committed as long as to an exploration target, then the search goes on
     idx = next(i for i, c in enumerate(subs[k].constraints) if c is entry)
     xz = _landmark_xz(subs[k], trackers[k], idx, ctx.config.perception)
     if xz is None or any(
