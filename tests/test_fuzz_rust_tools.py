@@ -464,7 +464,12 @@ def test_long_calls_stop_on_ctrl_c(tmp_path: Any) -> None:
 @pytest.mark.parametrize(
     ("call", "match"),
     [
-        (lambda m: m.mark_blocked_motion((0.0, 0.0), 0.0, near_m=0.1, far_m=1e6, half_width_m=1e6, logodds=2.0), "cells"),
+        (
+            lambda m: m.mark_blocked_motion(
+                (0.0, 0.0), 0.0, near_m=0.1, far_m=1e6, half_width_m=1e6, logodds=2.0
+            ),
+            "cells",
+        ),
         (lambda m: m.world_to_cell(1e30, 1e30), "extent"),
         (lambda m: m.local_window((4.7e17, 0.0), 480), "extent"),
         (lambda m: m.plan((1e30, 0.0), 0.0, _PLAN), "extent"),

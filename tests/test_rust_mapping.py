@@ -71,7 +71,9 @@ def test_blocked_motion_and_attenuation() -> None:
         [[x, 0.0, z] for x in np.arange(-1, 1, 0.05) for z in np.arange(-1, 1, 0.05)], np.float32
     )
     m.integrate(floor, np.ones(len(floor), np.float32), 0.0, values=np.full(len(floor), 0.8, np.float32))
-    assert m.mark_blocked_motion((0.0, 0.0), 0.0, near_m=0.1, far_m=0.35, half_width_m=0.1, logodds=2.0) > 0  # yaw 0 faces -z
+    assert (
+        m.mark_blocked_motion((0.0, 0.0), 0.0, near_m=0.1, far_m=0.35, half_width_m=0.1, logodds=2.0) > 0
+    )  # yaw 0 faces -z
     w = m.local_window((0.0, 0.0), 40)
     ahead = w.world_to_window(0.0, -0.2) or (0, 0)
     behind = w.world_to_window(0.0, 0.2) or (0, 0)

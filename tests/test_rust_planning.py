@@ -120,7 +120,9 @@ def test_safe_region_clearance_matches_scipy_edt() -> None:
     from scipy import ndimage
 
     nav, occ = _corridor_map()
-    region, seed = rust_tools.safe_region(nav, occ, (20, 20), d_safe_m=0.25, resolution_m=0.05, snap_radius_m=0.5)
+    region, seed = rust_tools.safe_region(
+        nav, occ, (20, 20), d_safe_m=0.25, resolution_m=0.05, snap_radius_m=0.5
+    )
     assert seed == (20, 20) and region.dtype == np.bool_
     clearance = ndimage.distance_transform_edt(~occ)
     assert np.all(clearance[region] > 5.0)
