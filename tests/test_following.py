@@ -579,6 +579,5 @@ def test_a_destination_not_yet_seen_is_looked_for_where_its_rooms_step_saw_the_r
     assert target_goal(ctx, st, subs[1], st["constraint_states"][1], region) is None, "been there"  # type: ignore[arg-type]
     st["pose_history"] = [[0.0, 0.0, 0.0]]
     following.end_tracker(kitchen, "done", 40)
-    assert target_goal(ctx, st, subs[1], st["constraint_states"][1], region) is None, (
-        "the kitchen was entered"
-    )  # type: ignore[arg-type]
+    entered = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
+    assert entered is None, "the kitchen was entered"

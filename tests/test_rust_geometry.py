@@ -4,6 +4,7 @@ plane and scale, correspondence filtering, trajectory metrics, and their errors 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -366,6 +367,7 @@ def test_descriptor_reads_rgb_like_every_array_argument() -> None:
     """``dense_descriptor`` reads its image through the bindings' one exact-dtype reader: a
     non-uint8 or non-3-D array is a ``ShapeError`` naming the argument, not pyo3's TypeError."""
     assert rust_tools.dense_descriptor(np.zeros((4, 4, 3), np.uint8)).shape[:2] == (4, 4)
+    bad: Any
     for bad in (np.zeros((4, 4, 3), np.float32), np.zeros((4, 4), np.uint8)):
         with pytest.raises(rust_tools.ShapeError, match="rgb must be a 3-D numpy array of dtype uint8"):
             rust_tools.dense_descriptor(bad)

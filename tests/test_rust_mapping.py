@@ -161,7 +161,7 @@ def _reference_fusion(
     floor_y: float,
     semantics: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
     disk: tuple[float, float, int, float],
-) -> dict[str, int]:
+) -> rust_tools.IntegrateStats:
     """The numpy glue integrate_pixels replaced (graph.nodes.frames.fuse before it moved to Rust)."""
     pts = points_hw3[select]
     conf = conf_hw[select].astype(np.float32)

@@ -8,6 +8,7 @@ import ast
 import inspect
 import types
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -40,7 +41,7 @@ def _runtime_fields(cls: type) -> list[str]:
 
 
 @pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.__name__)
-def test_stub_agrees_with_the_one_field_list(cls: type) -> None:
+def test_stub_agrees_with_the_one_field_list(cls: Any) -> None:
     """``__new__``, ``replace`` and the properties of the stub name exactly the runtime's
     fields, in the same order; each property's type is its constructor argument's."""
     fields = _runtime_fields(cls)
