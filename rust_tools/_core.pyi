@@ -481,9 +481,10 @@ class GlobalMap:
         with ``obstacle_min_m <= y - floor_y <= obstacle_max_m`` occupancy log-odds; every
         observed cell gets ``l = lambda_occ l + l_obs``, count + 1, explored. ``values`` (N,)
         and ``features`` (N, D) are fused by confidence (features re-normalised). float32 is read
-        without a copy. Returns its ``IntegrateStats`` (``cells_freed`` is 0 here): a band point whose cell lies beyond ``2**30`` cells
-        from the origin is dropped and counted (never placed). NaN or empty input raises. GIL
-        released; Ctrl-C interrupts long calls (KeyboardInterrupt).
+        without a copy. Returns its ``IntegrateStats`` (``cells_freed`` is 0 here): a band point
+        whose cell lies beyond ``2**30`` cells from the origin is dropped and counted (never
+        placed). NaN or empty input raises. GIL released; Ctrl-C interrupts long calls
+        (KeyboardInterrupt).
         """
     def integrate_pixels(
         self,
