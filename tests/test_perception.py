@@ -241,6 +241,28 @@ def test_ground_plane_scale_recovers_the_unknown_unit() -> None:
     assert s is None and why
 
 
+def test_a_second_scan_circle_fixes_s0_from_fewer_floors() -> None:
+    """Episodes 108 and 127 of val_unseen start in a kitchen: 2 of 24 scan frames show a floor,
+    and s0 stayed None (the episode ended as `scale_not_valid`). After 2 T_init frames the median
+    of what there is starts the episode; before, the paper's minimum holds."""
+    scale = MetricScale(CFG)
+    n = 2 * CFG.registration.init_headings
+    assert CFG.registration.min_valid_scale_frames > 2
+    for t in range(n):
+        if t in (0, 12):
+            s, why = float(1.2 + 0.3 * (t == 12)), "ok"
+        else:
+            s, why = scale.frame_scale(GeometryResult(*_wall_geometry(64)), t)
+        scale.estimates.append(s)
+        scale.reasons.append(why)
+        if t < n - 1:
+            assert scale.s0 is None
+    assert scale.s0 == pytest.approx(1.35)
+    none = MetricScale(CFG)
+    none.estimates.extend([None] * n)
+    assert none.s0 is None  # no floor at all: still no scale
+
+
 def _wall_geometry(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool]:
     d = np.full((n, n), 2.0, np.float32)
     v = np.ones((n, n), bool)

@@ -5,7 +5,8 @@ is below the horizon; ``ground_rows_from`` of ``BackendsConfig``) whose confiden
 tau_geo and the confidence percentile. ``rust_tools.fit_ground_plane`` removes the non-ground
 points (RANSAC) and fits a confidence-weighted plane; ``rust_tools.scale_from_ground`` turns an
 accepted plane into ``s_t = h_cam / |b_t|``; ``s0`` is the median of at least
-``min_valid_scale_frames`` valid estimates (``rust_tools.initial_scale``), None until then.
+``min_valid_scale_frames`` valid estimates (``rust_tools.initial_scale``), None until then (after
+a second full scan circle, of at least one: :attr:`MetricScale.s0`).
 
 Not in the paper: a plane with many candidates well below it is not the floor (a table top, a
 seat filling the lower rows; :func:`below_share`). The same per-frame estimate is, after s0, a
@@ -97,10 +98,14 @@ class MetricScale:
 
     @property
     def s0(self) -> float | None:
-        """Median of the valid estimates once at least ``min_valid_scale_frames`` exist."""
-        return rust_tools.initial_scale(
-            list(self.estimates), min_frames=self.config.registration.min_valid_scale_frames
-        )
+        """Median of the valid estimates once at least ``min_valid_scale_frames`` exist, or, once
+        the scan has turned a second full circle (2 T_init frames, every heading seen twice), of
+        however many there are: a cluttered start room (a kitchen) can show fewer floors than
+        asked for, and the navigation's per-frame ground planes go on correcting the chain's
+        scale, so one floor is a start where none ends the episode."""
+        reg = self.config.registration
+        need = reg.min_valid_scale_frames if len(self.estimates) < 2 * reg.init_headings else 1
+        return rust_tools.initial_scale(list(self.estimates), min_frames=need)
 
     @property
     def num_valid(self) -> int:
