@@ -409,19 +409,18 @@ class MappingConfig(_Section):
         description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
     )
     range_sigma_rel: float = Field(
-        0.0,
+        0.07,
         ge=0.0,
         le=0.3,
         description="relative standard deviation of predicted (scale-free) depth's range error after "
-        "registration, sigma(r) = range_sigma_rel * r: each obstacle cell's evidence is spread along its "
-        "ray over N(r, sigma^2) (rust_tools GlobalMap.integrate_pixels), so one far view weighs less per "
-        "cell than a near one; metric depth (oracle) is never spread. The paper is silent on l_obs (eq. "
-        "log_odds_update); ours. Off by default: at 0.07 (the registered scale residual |log k| 0.05-0.07 "
-        "and AbsRel_med 0.035 combined) mono SR on 30 val_seen episodes stayed 36.7 % (1 gained, 1 lost) "
-        "while phantom obstacles rose from 11.3 % to 13.5 % of occupied cells: the decayed log-odds sum "
-        "of many correlated views of one wall reaches the threshold wherever the spread's mean share "
-        "per frame exceeds (1 - lambda_occ) * threshold / l_hit, so walls seen often grow as thick as "
-        "+-1.6 sigma (issue 14 notes)",
+        "registration, sigma(r) = range_sigma_rel * r (the registered scale residual |log k| 0.05-0.07 and "
+        "AbsRel_med 0.035 combined): each obstacle hit is evidence along its ray, the log-likelihood ratio "
+        "of a normal range error against a uniform one over +-3 sigma, for the surface within 1.32 sigma "
+        "and against it beyond, behind the hit as in front; a frame keeps its rays' largest share per "
+        "cell (one correlated observation), so a wall seen often with different scale errors stays where "
+        "the views agree instead of growing as thick as their union (rust_tools GlobalMap.integrate_pixels); "
+        "metric depth (oracle) is never spread. The paper is silent on l_obs (eq. "
+        "log_odds_update); ours (issue 14 notes)",
     )
     fuse_dead_reckoned: bool = Field(
         True,

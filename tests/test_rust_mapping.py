@@ -295,13 +295,15 @@ def test_window_owns_its_cell_conversions() -> None:
             w.window_to_world_array(bad)
 
 
-def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
-    """One obstacle pixel at 1 m and one at 5 m along +x, rays from the origin: with
-    range_sigma_rel each keeps its total evidence (0.85), spread along x over N(r, (0.07 r)^2),
-    the far one five times as wide; with 0 (exact depth) each stays in its cell."""
+def test_integrate_pixels_weighs_a_hit_along_its_ray_by_its_range_error() -> None:
+    """One obstacle pixel at 1 m and one at 5 m along +x, rays from the origin, no free space: with
+    range_sigma_rel each hit keeps 0.85 in its cell; along x the cells within 1.32 sigma (sigma =
+    0.07 r) gain 0.85 g(u), g the normal-vs-uniform log-likelihood ratio 1 - u^2 / 1.7456, and
+    those beyond lose as much, up to 0.85 (both sides of the hit, to 3 sigma), the far one five times as
+    wide; with 0 (exact depth) each stays in its cell."""
 
     def occ_along_x(sigma_rel: float, x_m: float) -> np.ndarray:
-        m = rust_tools.GlobalMap(tile_size=16, occ_miss_logodds=0.0)
+        m = rust_tools.GlobalMap(tile_size=16, free_margin_rel=0.99)
         pts = np.array([[[x_m, 0.8, 0.0]]], np.float32)
         m.integrate_pixels(
             pts,
@@ -319,14 +321,15 @@ def test_integrate_pixels_spreads_far_obstacles_by_their_range_error() -> None:
     for x_m in (1.0, 5.0):
         exact = occ_along_x(0.0, x_m)
         assert np.count_nonzero(exact) == 1 and exact[40] == pytest.approx(0.85)
-        spread = occ_along_x(0.07, x_m)
-        assert spread.sum() == pytest.approx(0.85, abs=1e-5)
-        cells = np.arange(80) - 40
-        centre = (spread * cells).sum() / spread.sum()
-        sd = np.sqrt((spread * (cells - centre) ** 2).sum() / spread.sum())
+        along = occ_along_x(0.07, x_m)
         sigma_cells = 0.07 * x_m / 0.05
-        assert abs(centre) < 0.05 and sd == pytest.approx(0.987 * sigma_cells, rel=0.1)
-    assert occ_along_x(0.07, 1.0).max() > 4.0 * occ_along_x(0.07, 5.0).max()
+        u = (np.arange(80) - 40) / sigma_cells
+        inside = np.abs(u) <= 3.0
+        g = 1.0 - u**2 / 1.7456418720467648
+        want = 0.85 * np.maximum(g, -1.0)
+        np.testing.assert_allclose(along[inside], want[inside], atol=1e-5)
+        assert np.all(along[~inside] == 0.0)
+    assert np.count_nonzero(occ_along_x(0.07, 5.0) > 0) > 4 * np.count_nonzero(occ_along_x(0.07, 1.0) > 0) - 2
     m = rust_tools.GlobalMap()
     one = np.ones((1, 1), np.float32)
     with pytest.raises(rust_tools.InvalidValueError, match="range_sigma_rel"):

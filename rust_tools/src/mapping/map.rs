@@ -288,33 +288,40 @@ pub struct RaySource {
     pub origin: [f32; 3],
     pub count: usize,
     /// Relative standard deviation of the frame's range (depth) error, `sigma(r) = range_sigma_rel
-    /// * r`: each obstacle cell's evidence is spread along its ray over the cells that error covers
-    /// (see [`GlobalMap::integrate_flat_rays`]); 0 for exact depth (no spreading).
+    /// * r`: each obstacle hit is evidence along its ray over the cells that error covers, for the
+    /// surface within about 1.3 sigma of the hit and against it beyond (see
+    /// [`GlobalMap::integrate_flat_rays`]); 0 for exact depth (the hit cell only).
     pub range_sigma_rel: f32,
 }
 
-/// Largest [`RaySource::range_sigma_rel`]: the spread's `MAX_SPREAD_SIGMAS` sigmas stay in front of
-/// the camera.
+/// Largest [`RaySource::range_sigma_rel`]: the evidence's `MAX_SPREAD_SIGMAS` sigmas stay in front
+/// of the camera.
 pub const MAX_RANGE_SIGMA_REL: f32 = 0.3;
 
-/// An obstacle cell's evidence is spread over `+-MAX_SPREAD_SIGMAS` standard deviations of its
-/// range error (the truncated Gaussian is renormalised: the frame's total evidence is kept).
+/// A hit is evidence along its ray over `+-MAX_SPREAD_SIGMAS` standard deviations of its range
+/// error: the window of the uniform alternative in [`range_log_ratio`].
 pub const MAX_SPREAD_SIGMAS: f64 = 3.0;
 
-/// The standard normal CDF, from the error function of Abramowitz & Stegun 7.1.26 (absolute error
-/// below 1e-7).
-fn normal_cdf(x: f64) -> f64 {
-    let z = x.abs() / std::f64::consts::SQRT_2;
-    let t = 1.0 / (1.0 + 0.327_591_1 * z);
-    let poly = t
-        * (0.254_829_592
-            + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
-    let erf = 1.0 - poly * (-z * z).exp();
-    if x >= 0.0 {
-        0.5 * (1.0 + erf)
-    } else {
-        0.5 * (1.0 - erf)
-    }
+/// `2 ln(2 MAX_SPREAD_SIGMAS / sqrt(2 pi))`: the log-likelihood ratio of a normal range error
+/// against a uniform one over the window is `(RATIO_WIDTH2 - u^2) / 2` at `u` sigmas.
+const RATIO_WIDTH2: f64 = 1.745_641_872_046_765;
+
+/// The inverse sensor model of one hit along its ray, `u` sigmas from the hit (in front < 0):
+/// the log-likelihood ratio of "the surface the ray met is here" (the range is `N(here,
+/// sigma^2)`) against "it is elsewhere in the window" (the range is uniform over `+-3 sigma`),
+/// scaled to 1 at the hit: `1 - u^2 / RATIO_WIDTH2`, positive within `1.32` sigmas, 0 there,
+/// `-4.2` at the window's edge (callers clamp the negative side at -1).
+fn range_log_ratio(u: f64) -> f64 {
+    1.0 - u * u / RATIO_WIDTH2
+}
+
+/// One frame's evidence in a cell from the hits whose ray windows reach it: the largest share
+/// for a surface there and the largest against, each in [0, 1] (one correlated observation per
+/// frame: its range error is shared by its pixels, so its rays' evidence is not summed).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct RangeEvidence {
+    pos: f32,
+    neg: f32,
 }
 
 /// Longest ray, in cells (20 m at 5 cm): farther hits clear only up to this distance.
@@ -527,14 +534,18 @@ impl GlobalMap {
     /// Obstacle evidence (the inverse sensor model of a range error growing with range): a cell
     /// with obstacle points this frame observes one surface with weight `w = min(1, sum of their
     /// confidences)`. With `rays.range_sigma_rel = s > 0`, that surface lies along the cell's ray
-    /// (from the origin's cell) at its range `r` (cells) give or take `sigma = s * r`: `w` is
-    /// spread over the cells of that ray by the masses of a normal distribution `N(r, sigma^2)`,
-    /// truncated to `+-MAX_SPREAD_SIGMAS` sigmas and to the ray in front of the camera and
-    /// renormalised, one bin per cell of the ray's dominant axis. The sum of the frame's spread
-    /// evidence in a cell, clamped to 1, times `occ_hit_logodds` is its hit; cells the spread
-    /// reaches that no point hit also take their free-space evidence (the sum of the two). So a
-    /// surface at 5 m adds a fifth of the peak evidence of one at 1 m, spread five times as wide,
-    /// and free-space rays of near views clear it sooner. With `s = 0` (exact depth) or without
+    /// (from the origin's cell) at its range `r` (cells) give or take `sigma = s * r`: each cell
+    /// of that ray within `MAX_SPREAD_SIGMAS` sigmas (one per cell of the ray's dominant axis, in
+    /// front of the camera) at `u` sigmas from the hit takes `w g(u)`, `g` the log-likelihood ratio
+    /// of a normal range error against a uniform one over the window, 1 at the hit
+    /// ([`range_log_ratio`]): evidence for the surface within 1.32 sigma, against it beyond (the
+    /// negative side clamped at `-w`), behind the hit as in front of it. One frame's range error is
+    /// shared by its pixels, so per cell the frame keeps the largest share for and the largest
+    /// against of its rays, not their sum: `hit * pos` if any ray of the frame puts the surface
+    /// there (a frame never clears what it sees), else `-miss * max(neg, free-space weight)`. Many
+    /// frames with their own scale errors then agree on the surface where their windows overlap,
+    /// and clear the cells only some of them hit (a wall seen often stays as thin as its views'
+    /// spread allows, instead of as thick as their union). With `s = 0` (exact depth) or without
     /// rays, each cell keeps its own `w`.
     pub fn integrate_flat_rays(
         &mut self,
@@ -668,9 +679,9 @@ impl GlobalMap {
             None => FreeGrid::default(),
         };
 
-        // 3. the obstacle evidence spread along the rays by the range error
+        // 3. the obstacle evidence along the rays by the range error
         let spread = match rays {
-            Some(r) if r.range_sigma_rel > 0.0 => Some(self.spread_hits(r, &cells)),
+            Some(r) if r.range_sigma_rel > 0.0 => Some(self.range_evidence(r, &cells)),
             _ => None,
         };
 
@@ -686,17 +697,18 @@ impl GlobalMap {
             let tile = self.tile_mut(key);
             tile.trav[k] += acc.ground_w;
             let e = match &spread {
-                Some(sp) => sp.get(cell).copied().unwrap_or(0.0).min(1.0),
-                None => acc.obstacle_w.min(1.0),
+                Some(sp) => sp.get(cell).copied().unwrap_or_default(),
+                None => RangeEvidence { pos: acc.obstacle_w.min(1.0), neg: 0.0 },
             };
-            let l_obs = if acc.obstacle_w > 0.0 {
-                hit * e
+            let l_obs = if acc.obstacle_w > 0.0 || e.pos > 0.0 {
+                hit * e.pos
             } else {
-                let w = free.get(*cell);
-                if w > 0.0 {
+                // the range model's evidence against, in the hit's units, or the free-space ray's
+                let l = (-miss * free.get(*cell)).min(-hit * e.neg);
+                if l < 0.0 {
                     stats.cells_freed += 1;
                 }
-                hit * e - miss * w
+                l
             };
             tile.occ[k] = (lambda * tile.occ[k] + l_obs).clamp(-free_clamp, clamp);
             tile.explored[k] = 1;
@@ -723,17 +735,22 @@ impl GlobalMap {
             }
             stats.cells_updated += 1;
         }
-        // cells where no point fell that the spread reached (and rays may have crossed): occupancy
-        // only
+        // cells where no point fell that a hit's window reached (and rays may have crossed):
+        // occupancy only; evidence for a surface wins over evidence against it in one frame
         let spread = spread.unwrap_or_default();
-        let mut spread_cells: Vec<((i64, i64), f32)> =
+        let mut spread_cells: Vec<((i64, i64), RangeEvidence)> =
             spread.iter().filter(|(c, _)| !index.contains_key(*c)).map(|(c, e)| (*c, *e)).collect();
         spread_cells.sort_unstable_by_key(|&(c, _)| c);
         for (cell, e) in spread_cells {
-            let w = free.get(cell);
+            let l_obs = if e.pos > 0.0 {
+                hit * e.pos
+            } else {
+                stats.cells_freed += 1;
+                (-miss * free.get(cell)).min(-hit * e.neg)
+            };
             let (key, k) = self.split(cell.0, cell.1);
             let tile = self.tile_mut(key);
-            tile.occ[k] = (lambda * tile.occ[k] + hit * e.min(1.0) - miss * w).clamp(-free_clamp, clamp);
+            tile.occ[k] = (lambda * tile.occ[k] + l_obs).clamp(-free_clamp, clamp);
         }
         // crossed cells where no point fell and no evidence spread: occupancy only
         for &(cell, w) in &free.touched {
@@ -748,64 +765,58 @@ impl GlobalMap {
         Ok(stats)
     }
 
-    /// Each obstacle cell's evidence of this frame, `min(1, its points' weight)`, spread along its
-    /// ray (see [`GlobalMap::integrate_flat_rays`]); the sums per reached cell.
-    fn spread_hits(
+    /// Each obstacle cell's evidence of this frame along its ray (see
+    /// [`GlobalMap::integrate_flat_rays`]): per reached cell, the largest positive share and the
+    /// largest negative share of the frame's rays (each in [0, 1]).
+    fn range_evidence(
         &self,
         rays: RaySource,
         cells: &[((i64, i64), CellAcc)],
-    ) -> HashMap<(i64, i64), f32, FxBuild> {
-        let mut out: HashMap<(i64, i64), f32, FxBuild> =
-            HashMap::with_capacity_and_hasher(4 * cells.len(), FxBuild::default());
+    ) -> HashMap<(i64, i64), RangeEvidence, FxBuild> {
+        let mut out: HashMap<(i64, i64), RangeEvidence, FxBuild> =
+            HashMap::with_capacity_and_hasher(8 * cells.len(), FxBuild::default());
         let inv_r = 1.0 / self.params.resolution_m as f64;
         let origin = (cell_index(rays.origin[2] as f64 * inv_r), cell_index(rays.origin[0] as f64 * inv_r));
         let sigma_rel = rays.range_sigma_rel as f64;
-        let mut masses: Vec<f64> = Vec::new();
         for (cell, acc) in cells {
             if acc.obstacle_w <= 0.0 {
                 continue;
             }
-            let w = acc.obstacle_w.min(1.0) as f64;
+            let w = acc.obstacle_w.min(1.0);
+            let hit = out.entry(*cell).or_default();
+            hit.pos = hit.pos.max(w);
             let (dr, dc) = match origin {
                 (Some(r), Some(c)) => ((cell.0 - r) as f64, (cell.1 - c) as f64),
-                _ => (0.0, 0.0),
+                _ => continue,
             };
             let range = (dr * dr + dc * dc).sqrt();
             let sigma = sigma_rel * range;
             if range < 1.0 || sigma < 1e-3 {
-                *out.entry(*cell).or_insert(0.0) += w as f32;
                 continue;
             }
             let (ur, uc) = (dr / range, dc / range);
-            // one bin per cell of the dominant axis: bin k covers [(k - 1/2) step, (k + 1/2) step]
+            // one bin per cell of the dominant axis, bin k at k * step cells from the hit
             let step = 1.0 / ur.abs().max(uc.abs());
             let half = MAX_SPREAD_SIGMAS * sigma;
-            let k_max = (half / step + 0.5).ceil() as i64;
+            let k_max = (half / step).floor() as i64;
             // bins stay in front of the camera's cell
             let k_min = (-k_max).max(-(((range - 1.0) / step).floor() as i64));
-            masses.clear();
-            let mut total = 0.0;
             for k in k_min..=k_max {
-                let a = ((k as f64 - 0.5) * step).max(-half);
-                let b = ((k as f64 + 0.5) * step).min(half);
-                let m = if b > a { normal_cdf(b / sigma) - normal_cdf(a / sigma) } else { 0.0 };
-                masses.push(m);
-                total += m;
-            }
-            if total <= 0.0 || total.is_nan() {
-                *out.entry(*cell).or_insert(0.0) += w as f32;
-                continue;
-            }
-            for (k, &m) in (k_min..=k_max).zip(&masses) {
-                if m <= 0.0 {
+                if k == 0 {
                     continue;
                 }
                 let t = k as f64 * step;
+                let g = range_log_ratio(t / sigma);
                 let target = (cell.0 + (t * ur).round() as i64, cell.1 + (t * uc).round() as i64);
-                if target.0.abs() > MAX_CELL_INDEX || target.1.abs() > MAX_CELL_INDEX {
+                if target.0.abs() > MAX_CELL_INDEX || target.1.abs() > MAX_CELL_INDEX || target == *cell {
                     continue;
                 }
-                *out.entry(target).or_insert(0.0) += (w * m / total) as f32;
+                let e = out.entry(target).or_default();
+                if g > 0.0 {
+                    e.pos = e.pos.max(w * g as f32);
+                } else {
+                    e.neg = e.neg.max(w * (-g).min(1.0) as f32);
+                }
             }
         }
         out
@@ -1474,13 +1485,6 @@ mod tests {
         out
     }
 
-    #[test]
-    fn normal_cdf_matches_tables() {
-        for (x, p) in [(0.0, 0.5), (1.0, 0.841_344_746), (-1.96, 0.024_997_895), (3.0, 0.998_650_102)] {
-            assert!((normal_cdf(x) - p).abs() < 2e-7, "Phi({x}) = {} != {p}", normal_cdf(x));
-        }
-    }
-
     /// Every cell of the map with its log-odds: world `(x, z)` of its centre and the value.
     fn occ_cells(m: &GlobalMap) -> Vec<(f64, f64, f32)> {
         let t = m.params().tile_size as i64;
@@ -1498,17 +1502,30 @@ mod tests {
         out
     }
 
+    #[test]
+    fn the_range_ratio_is_the_normal_against_the_uniform_window() {
+        // ln N(u; 0, 1) - ln U(-3, 3) = ln(6 / sqrt(2 pi)) - u^2 / 2, scaled to 1 at u = 0
+        let c = (2.0 * MAX_SPREAD_SIGMAS / (2.0 * std::f64::consts::PI).sqrt()).ln();
+        for u in [0.0, 0.5, 1.0, 1.32, 2.0, 3.0] {
+            let want = (c - u * u / 2.0) / c;
+            assert!((range_log_ratio(u) - want).abs() < 1e-6, "g({u}) = {} != {want}", range_log_ratio(u));
+        }
+        assert!(range_log_ratio(1.32) > 0.0 && range_log_ratio(1.33) < 0.0);
+    }
+
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(48))]
-        /// One obstacle cell seen at range r with range error sigma = s r: its evidence keeps its
-        /// total (hit * min(1, w)), lies on the ray, is centred on the cell's range and has the
-        /// spread of the truncated normal (sigma * 0.987); without spreading it stays in the cell.
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        /// One obstacle cell seen at range r with range error sigma = s r: the hit cell takes the
+        /// full hit; every other changed cell lies on the ray; within 1.32 sigma of the hit (less a
+        /// cell of rounding) the surface gains evidence below the hit's, beyond it (plus a cell)
+        /// loses at most as much, behind the hit as in front of it; nothing beyond 3 sigma behind
+        /// the hit changes; without s only the hit and the free cells in front change.
         #[test]
-        fn an_obstacle_spreads_by_its_range_error(
+        fn a_hit_is_evidence_for_its_surface_near_it_and_against_it_beyond(
             ox in -3.0f32..3.0, oz in -3.0f32..3.0, yaw in 0.0f64..std::f64::consts::TAU,
             range_m in 0.8f64..8.0, s in 0.0f32..0.3, w in 0.05f32..3.0,
         ) {
-            let p = MapParams { tile_size: 16, occ_miss_logodds: 0.0, ..Default::default() };
+            let p = MapParams { tile_size: 16, ..Default::default() };
             let mut m = GlobalMap::new(p).unwrap();
             let px = ox as f64 + range_m * yaw.cos();
             let pz = oz as f64 + range_m * yaw.sin();
@@ -1516,98 +1533,87 @@ mod tests {
             m.integrate_flat_rays(&[px as f32, 0.8, pz as f32], &[w], 0.0, Semantics::default(), rays)
                 .unwrap();
             let res = p.resolution_m as f64;
-            // the origin and the hit as the map sees them: their cell centres
             let (o_r, o_c) = m.world_to_cell(ox as f64, oz as f64).unwrap();
             let (h_r, h_c) = m.world_to_cell(px, pz).unwrap();
             let (dr, dc) = ((h_r - o_r) as f64, (h_c - o_c) as f64);
             let r_cells = (dr * dr + dc * dc).sqrt();
             let (ur, uc) = (dr / r_cells, dc / r_cells);
-            let cells = occ_cells(&m);
-            let total: f64 = cells.iter().map(|c| c.2 as f64).sum();
-            let expect = p.occ_hit_logodds as f64 * w.min(1.0) as f64;
-            prop_assert!((total - expect).abs() < 1e-4 * (1.0 + cells.len() as f64), "total {total} != {expect}");
-            let (mut mean, mut var) = (0.0, 0.0);
-            for &(x, z, l) in &cells {
+            let sigma = s as f64 * r_cells;
+            let (hit, miss) = (p.occ_hit_logodds, p.occ_miss_logodds);
+            let wc = w.min(1.0);
+            let tol = 1e-5;
+            prop_assert!((occ_at(&m, px, pz) - hit * wc).abs() < tol, "hit cell {}", occ_at(&m, px, pz));
+            for (x, z, l) in occ_cells(&m) {
                 let (r, c) = (z / res - o_r as f64, x / res - o_c as f64);
+                if (r.round() as i64, c.round() as i64) == (dr as i64, dc as i64) {
+                    continue;
+                }
                 let along = r * ur + c * uc;
                 let across = -r * uc + c * ur;
+                // (Bresenham's free cells stray up to half a cell, the window's rounding as much)
                 prop_assert!(across.abs() <= 0.75, "a cell {across} cells off the ray");
                 prop_assert!(along > 0.0, "evidence behind the camera");
-                mean += l as f64 * along;
-            }
-            mean /= total;
-            for &(x, z, l) in &cells {
-                let (r, c) = (z / res - o_r as f64, x / res - o_c as f64);
-                let along = r * ur + c * uc;
-                var += l as f64 * (along - mean).powi(2);
-            }
-            let sd = (var / total).sqrt();
-            let sigma = s as f64 * r_cells;
-            prop_assert!((mean - r_cells).abs() < 0.5, "centre {mean} != range {r_cells}");
-            // truncation at 3 sigma; one bin per cell of the dominant axis and the rounding across
-            // it add at most (step^2 + 1) / 12 cells^2, step <= sqrt(2)
-            let want = 0.987 * sigma;
-            // (below a cell or so the binning concentrates the mass: no lower bound there)
-            let low = if sigma >= 1.5 { want - 0.1 - 0.05 * sigma } else { 0.0 };
-            prop_assert!(sd <= 1.03 * (want * want + 3.0 / 12.0).sqrt() + 0.1 && sd >= low,
-                "spread {sd} cells for sigma {sigma}");
-            if sigma < 1e-3 {
-                prop_assert_eq!(cells.len(), 1);
+                prop_assert!(l <= hit * wc + tol && l >= -hit.max(miss) * wc - tol, "log-odds {l} out of range");
+                let u = along - r_cells; // cells behind the hit (> 0) or in front of it (< 0)
+                prop_assert!(u <= MAX_SPREAD_SIGMAS * sigma + 1.0, "{u} cells behind the hit, sigma {sigma}");
+                if u.abs() + 1.0 < 1.32 * sigma {
+                    prop_assert!(l > 0.0, "{l} at {u} cells, sigma {sigma}: the surface may be here");
+                } else if u.abs() > 1.33 * sigma + 1.0 {
+                    prop_assert!(l < 0.0, "{l} at {u} cells, sigma {sigma}: the surface is not here");
+                }
+                if sigma < 1e-3 {
+                    prop_assert!(u < 0.0 && l < 0.0, "without s only the free cells in front change");
+                }
             }
         }
     }
 
     #[test]
-    fn a_far_surface_weighs_less_per_cell_and_near_views_clear_it() {
-        let p = MapParams { tile_size: 16, occ_threshold_logodds: 0.5, ..Default::default() };
-        let peak = |range_m: f32| {
+    fn a_phantom_behind_a_wall_is_cleared_by_views_that_see_the_wall_nearer() {
+        // one frame over-estimates the range of a wall at 3 m by 17 % (3.5 m); two frames from the
+        // same place see it right. With s = 0.07 (sigma 21 cm at 3 m) the phantom is 2.4 sigma
+        // behind their hits: they clear it and keep the wall; without s nothing looks behind a hit
+        let run = |s: f32| {
+            let p = MapParams { tile_size: 16, occ_threshold_logodds: 0.5, ..Default::default() };
             let mut m = GlobalMap::new(p).unwrap();
-            let rays = Some(RaySource { origin: [0.0, 1.25, 0.0], count: 1, range_sigma_rel: 0.07 });
-            m.integrate_flat_rays(&[range_m, 0.8, 0.0], &[1.0], 0.0, Semantics::default(), rays).unwrap();
-            occ_cells(&m).iter().map(|c| c.2).fold(0.0f32, f32::max)
+            let rays = Some(RaySource { origin: [0.0, 1.25, 0.0], count: 21 * 8, range_sigma_rel: s });
+            let conf = vec![1.0; 21 * 8];
+            m.integrate_flat_rays(&wall(3.5, 3.2), &conf, 0.0, Semantics::default(), rays).unwrap();
+            let after_phantom = occ_at(&m, 3.5, 0.0);
+            for _ in 0..2 {
+                m.integrate_flat_rays(&wall(3.0, 2.7), &conf, 0.0, Semantics::default(), rays).unwrap();
+            }
+            (after_phantom, occ_at(&m, 3.5, 0.0), occ_at(&m, 3.0, 0.0))
         };
-        let (near, far) = (peak(1.0), peak(5.0));
-        // sigma 7 cm at 1 m (1.4 cells), 35 cm at 5 m: the peak mass falls as 1 / sigma
-        assert!(near > 0.2 && near < 0.85 && far < 0.06, "peaks {near} at 1 m, {far} at 5 m");
-        assert!((near / far - 5.0).abs() < 0.6, "peak ratio {}", near / far);
-
-        // a phantom seen from 5 m five times is not occupied (a true surface at 1 m seen as
-        // often is), and near views whose rays pass it to a wall beyond clear it
-        let mut m = GlobalMap::new(p).unwrap();
-        let far_rays = Some(RaySource { origin: [0.0, 1.25, 0.0], count: 1, range_sigma_rel: 0.07 });
-        for _ in 0..5 {
-            m.integrate_flat_rays(&[5.0, 0.8, 0.0], &[1.0], 0.0, Semantics::default(), far_rays).unwrap();
-        }
-        let l_far = occ_at(&m, 5.0, 0.0);
-        assert!(l_far > 0.0 && l_far < 0.5, "five far views: {l_far}");
-        let mut near_m = GlobalMap::new(p).unwrap();
-        let near_rays = Some(RaySource { origin: [4.0, 1.25, 0.0], count: 1, range_sigma_rel: 0.07 });
-        for _ in 0..5 {
-            near_m
-                .integrate_flat_rays(&[5.0, 0.8, 0.0], &[1.0], 0.0, Semantics::default(), near_rays)
-                .unwrap();
-        }
-        assert!(occ_at(&near_m, 5.0, 0.0) > 0.5, "five views from 1 m: {}", occ_at(&near_m, 5.0, 0.0));
-        // from x = 4 the rays to a wall at 5.5 m run below free_max_height_m from x = 4.93 on
-        let near_rays = Some(RaySource { origin: [4.0, 1.25, 0.0], count: 21 * 8, range_sigma_rel: 0.07 });
-        for _ in 0..2 {
-            m.integrate_flat_rays(&wall(5.5, 5.2), &vec![1.0; 21 * 8], 0.0, Semantics::default(), near_rays)
-                .unwrap();
-        }
-        assert!(occ_at(&m, 5.0, 0.0) < 0.0, "the phantom stays: {}", occ_at(&m, 5.0, 0.0));
+        let (seen, phantom, wall_l) = run(0.07);
+        assert!(seen > 0.5 && phantom < 0.5 && wall_l > 0.5, "{seen} -> {phantom}, wall {wall_l}");
+        let (_, phantom0, wall0) = run(0.0);
+        assert!(phantom0 > 0.5 && wall0 > 0.5, "without s the phantom stays: {phantom0}");
     }
 
     #[test]
-    fn a_wall_seen_with_scale_errors_is_thinner_with_spreading() {
-        // a wall at x = 3 seen from x = 0 .. 2 in 9 frames, each with its own range scale error
-        // (+-7 %, the registered monocular residual): without spreading every frame's wall is an
-        // obstacle (a band as thick as the errors), with it only the evidence they agree on
-        let scales = [1.0f32, 1.07, 0.93, 1.05, 0.95, 1.09, 0.91, 1.02, 0.98];
+    fn a_wall_seen_with_scale_errors_is_thinner_with_the_range_model() {
+        // a wall at x = 3 seen from x = 0 .. 2 in 36 frames, each with its own range scale error
+        // (sd 7 %, the registered monocular residual): without the range model every frame's wall
+        // is an obstacle (a band as thick as the errors' union), with it only where their windows
+        // agree
+        // 36 frames: the scale errors of a seeded normal(0, 0.07) (Box-Muller over a fixed LCG)
+        let mut state = 12_345u64;
+        let mut unif = move || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        };
+        let scales: Vec<f32> = (0..36)
+            .map(|_| {
+                let (a, b) = (unif(), unif());
+                (1.0 + 0.07 * (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()) as f32
+            })
+            .collect();
         let run = |s: f32| {
             let p = MapParams { tile_size: 16, occ_threshold_logodds: 0.5, ..Default::default() };
             let mut m = GlobalMap::new(p).unwrap();
             for (i, k) in scales.iter().enumerate() {
-                let cam = 0.25 * i as f32;
+                let cam = 0.25 * (i % 9) as f32;
                 let pts: Vec<f32> = wall(3.0, 2.5)
                     .chunks_exact(3)
                     .flat_map(|q| [cam + k * (q[0] - cam), q[1], q[2]])
@@ -1621,9 +1627,10 @@ mod tests {
             occupied
         };
         let (sharp, spread) = (run(0.0), run(0.07));
-        assert!(sharp.len() >= 5, "without spreading the band is wide: {sharp:?}");
-        assert!(!spread.is_empty() && spread.len() < sharp.len(), "{spread:?} vs {sharp:?}");
-        assert!(spread.iter().all(|x| (x - 3.0).abs() <= 0.15), "the wall stays at 3 m: {spread:?}");
+        assert!(sharp.len() >= 5, "without the range model the band is wide: {sharp:?} vs {spread:?}");
+        assert!(spread.len() + 3 <= sharp.len(), "{spread:?} vs {sharp:?}");
+        assert!(spread.iter().any(|x| (x - 3.0).abs() < 0.01), "the wall stays at 3 m: {spread:?}");
+        assert!(spread.iter().all(|x| (x - 3.0).abs() <= 0.2), "and near it: {spread:?}");
     }
 
     #[test]
