@@ -409,18 +409,19 @@ class MappingConfig(_Section):
         description="a ray clears up to (1 - free_margin_rel) of its range minus a cell (depth error); ours",
     )
     range_sigma_rel: float = Field(
-        0.07,
+        0.0,
         ge=0.0,
         le=0.3,
         description="relative standard deviation of predicted (scale-free) depth's range error after "
-        "registration, sigma(r) = range_sigma_rel * r (the registered scale residual |log k| 0.05-0.07 and "
-        "AbsRel_med 0.035 combined): each obstacle hit is evidence along its ray, the log-likelihood ratio "
-        "of a normal range error against a uniform one over +-3 sigma, for the surface within 1.32 sigma "
-        "and against it beyond, behind the hit as in front; a frame keeps its rays' largest share per "
-        "cell (one correlated observation), so a wall seen often with different scale errors stays where "
-        "the views agree instead of growing as thick as their union (rust_tools GlobalMap.integrate_pixels); "
-        "metric depth (oracle) is never spread. The paper is silent on l_obs (eq. "
-        "log_odds_update); ours (issue 14 notes)",
+        "registration, sigma(r) = range_sigma_rel * r: each obstacle hit is evidence against a surface "
+        "along its ray from 1.32 to 3 sigma on both sides (where the log-likelihood ratio of a normal "
+        "range error against a uniform one over +-3 sigma is negative); a frame keeps its rays' largest "
+        "share per cell (one correlated observation) and never clears its own hits (rust_tools "
+        "GlobalMap.integrate_pixels); metric depth (oracle) is never spread. The paper is silent on l_obs "
+        "(eq. log_odds_update); ours. Off by default (0 is main's model exactly): at 0.07 on the first "
+        "val_seen mono episodes the walls became thin (occupied cells and free floor lost fell to a "
+        "third to a half) but SR fell, and a variant with a positive band within 1.32 sigma thickened "
+        "walls and lost 5 of 15 (issue 14 notes)",
     )
     fuse_dead_reckoned: bool = Field(
         True,

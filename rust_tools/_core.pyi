@@ -528,12 +528,11 @@ class GlobalMap:
         ``[-occ_free_clamp, occ_clamp]``), their other layers untouched; the disk casts none.
         With ``ray_origin`` and ``range_sigma_rel`` = s in (0, 0.3] (the relative standard
         deviation of the frame's range error), each obstacle hit of weight ``w = min(1, weight)``
-        at range r is evidence along its ray over +-3 sigma (sigma = s r): a cell u sigmas from
-        the hit takes ``w * g(u)``, g = 1 - u^2 / 1.7456 the normal-vs-uniform log-likelihood
-        ratio scaled to 1 at the hit (for the surface within 1.32 sigma, against it beyond, clamped
-        at -w); per cell the frame keeps its rays' largest share for and against, and a cell with
-        any share for takes ``occ_hit_logodds * share``, else ``-max(occ_miss_logodds * ray
-        weight, occ_hit_logodds * share against)`` (rust_tools/README.md).
+        at range r is evidence against a surface along its ray from 1.32 to 3 sigma (sigma = s r)
+        on both sides of the hit: a cell u sigmas away takes ``w * min(1, -g(u))``, g = 1 - u^2 /
+        1.7456 the normal-vs-uniform log-likelihood ratio scaled to 1 at the hit; per cell the
+        frame keeps its rays' largest share against; a cell no point of the frame hit takes
+        ``-max(occ_miss_logodds * ray weight, occ_hit_logodds * share against)`` (rust_tools/README.md).
         Returns the counts of ``integrate`` and ``cells_freed``. GIL released.
         """
     def mark_blocked_motion(

@@ -297,10 +297,10 @@ def test_window_owns_its_cell_conversions() -> None:
 
 def test_integrate_pixels_weighs_a_hit_along_its_ray_by_its_range_error() -> None:
     """One obstacle pixel at 1 m and one at 5 m along +x, rays from the origin, no free space: with
-    range_sigma_rel each hit keeps 0.85 in its cell; along x the cells within 1.32 sigma (sigma =
-    0.07 r) gain 0.85 g(u), g the normal-vs-uniform log-likelihood ratio 1 - u^2 / 1.7456, and
-    those beyond lose as much, up to 0.85 (both sides of the hit, to 3 sigma), the far one five times as
-    wide; with 0 (exact depth) each stays in its cell."""
+    range_sigma_rel each hit keeps 0.85 in its cell; along x the cells beyond 1.32 sigma of it
+    (sigma = 0.07 r) lose 0.85 min(1, -g(u)), g the normal-vs-uniform log-likelihood ratio
+    1 - u^2 / 1.7456 (both sides of the hit, to 3 sigma), the cells nearer change not, the far
+    window five times as wide; with 0 (exact depth) each stays in its cell."""
 
     def occ_along_x(sigma_rel: float, x_m: float) -> np.ndarray:
         m = rust_tools.GlobalMap(tile_size=16, free_margin_rel=0.99)
@@ -326,10 +326,10 @@ def test_integrate_pixels_weighs_a_hit_along_its_ray_by_its_range_error() -> Non
         u = (np.arange(80) - 40) / sigma_cells
         inside = np.abs(u) <= 3.0
         g = 1.0 - u**2 / 1.7456418720467648
-        want = 0.85 * np.maximum(g, -1.0)
+        want = np.where(u == 0.0, 0.85, 0.85 * np.clip(g, -1.0, 0.0))
         np.testing.assert_allclose(along[inside], want[inside], atol=1e-5)
         assert np.all(along[~inside] == 0.0)
-    assert np.count_nonzero(occ_along_x(0.07, 5.0) > 0) > 4 * np.count_nonzero(occ_along_x(0.07, 1.0) > 0) - 2
+    assert np.count_nonzero(occ_along_x(0.07, 5.0) < 0) > 4 * np.count_nonzero(occ_along_x(0.07, 1.0) < 0) - 2
     m = rust_tools.GlobalMap()
     one = np.ones((1, 1), np.float32)
     with pytest.raises(rust_tools.InvalidValueError, match="range_sigma_rel"):

@@ -64,9 +64,9 @@ pub struct IntegrateStats {
 pub struct RaySource {
     pub origin: [f32; 3],
     pub count: usize,
-    /// Relative standard deviation of the frame's range (depth) error, `sigma(r) = range_sigma_rel
-    /// * r`: each obstacle hit is evidence along its ray over the cells that error covers, for the
-    /// surface within about 1.3 sigma of the hit and against it beyond (see
+    /// Relative standard deviation of the frame's range (depth) error, `sigma(r) =
+    /// range_sigma_rel r`: each obstacle hit is evidence against a surface along its ray beyond
+    /// about 1.3 sigma of the hit, up to 3 sigma, behind it as in front (see
     /// [`GlobalMap::integrate_flat_rays`]); 0 for exact depth (the hit cell only).
     pub range_sigma_rel: f32,
 }
@@ -87,14 +87,15 @@ const RATIO_WIDTH2: f64 = 1.745_641_872_046_765;
 /// the log-likelihood ratio of "the surface the ray met is here" (the range is `N(here,
 /// sigma^2)`) against "it is elsewhere in the window" (the range is uniform over `+-3 sigma`),
 /// scaled to 1 at the hit: `1 - u^2 / RATIO_WIDTH2`, positive within `1.32` sigmas, 0 there,
-/// `-4.2` at the window's edge (callers clamp the negative side at -1).
+/// `-4.2` at the window's edge (callers use the negative side, clamped at -1).
 fn range_log_ratio(u: f64) -> f64 {
     1.0 - u * u / RATIO_WIDTH2
 }
 
-/// One frame's evidence in a cell from the hits whose ray windows reach it: the largest share
-/// for a surface there and the largest against, each in [0, 1] (one correlated observation per
-/// frame: its range error is shared by its pixels, so its rays' evidence is not summed).
+/// One frame's evidence in a cell from the hits whose ray windows reach it: the share for a
+/// surface there (its own hit) and the largest against, each in [0, 1] (one correlated
+/// observation per frame: its range error is shared by its pixels, so its rays' evidence is not
+/// summed).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct RangeEvidence {
     pos: f32,
@@ -206,20 +207,21 @@ impl GlobalMap {
     ///
     /// Obstacle evidence (the inverse sensor model of a range error growing with range): a cell
     /// with obstacle points this frame observes one surface with weight `w = min(1, sum of their
-    /// confidences)`. With `rays.range_sigma_rel = s > 0`, that surface lies along the cell's ray
-    /// (from the origin's cell) at its range `r` (cells) give or take `sigma = s * r`: each cell
-    /// of that ray within `MAX_SPREAD_SIGMAS` sigmas (one per cell of the ray's dominant axis, in
-    /// front of the camera) at `u` sigmas from the hit takes `w g(u)`, `g` the log-likelihood ratio
-    /// of a normal range error against a uniform one over the window, 1 at the hit
-    /// ([`range_log_ratio`]): evidence for the surface within 1.32 sigma, against it beyond (the
-    /// negative side clamped at `-w`), behind the hit as in front of it. One frame's range error is
-    /// shared by its pixels, so per cell the frame keeps the largest share for and the largest
-    /// against of its rays, not their sum: `hit * pos` if any ray of the frame puts the surface
-    /// there (a frame never clears what it sees), else `-miss * max(neg, free-space weight)`. Many
-    /// frames with their own scale errors then agree on the surface where their windows overlap,
-    /// and clear the cells only some of them hit (a wall seen often stays as thin as its views'
-    /// spread allows, instead of as thick as their union). With `s = 0` (exact depth) or without
-    /// rays, each cell keeps its own `w`.
+    /// confidences)` and takes `hit * w`. With `rays.range_sigma_rel = s > 0`, that surface lies
+    /// along the cell's ray (from the origin's cell) at its range `r` (cells) give or take `sigma
+    /// = s * r`: each cell of that ray within `MAX_SPREAD_SIGMAS` sigmas (one per cell of the ray's
+    /// dominant axis, in front of the camera) at `u` sigmas from the hit where `g(u)`, the
+    /// log-likelihood ratio of a normal range error against a uniform one over the window scaled
+    /// to 1 at the hit ([`range_log_ratio`]), is negative (beyond 1.32 sigma) takes evidence
+    /// against a surface `w min(1, -g(u))`, behind the hit as in front of it; within 1.32 sigma the
+    /// frame says nothing beyond its hit cell (a positive band there painted each single view's wall
+    /// +-0.85 sigma thick: issue 14 notes). One frame's range error is shared by its pixels, so per
+    /// cell the frame keeps the largest share against of its rays, not their sum; a cell any point
+    /// of the frame hit takes only its hit (a frame never clears what it sees), another
+    /// `-max(miss * free-space weight, hit * share against)`. Views with their own scale errors
+    /// then clear the cells only some of them hit, and a wall seen often stays as thin as the hits
+    /// they agree on instead of growing as thick as their union. With `s = 0` (exact depth) or
+    /// without rays, each cell keeps its own `w`.
     pub fn integrate_flat_rays(
         &mut self,
         points_xyz: &[f32],
@@ -439,8 +441,8 @@ impl GlobalMap {
     }
 
     /// Each obstacle cell's evidence of this frame along its ray (see
-    /// [`GlobalMap::integrate_flat_rays`]): per reached cell, the largest positive share and the
-    /// largest negative share of the frame's rays (each in [0, 1]).
+    /// [`GlobalMap::integrate_flat_rays`]): per reached cell, the hit's share for a surface (hit
+    /// cells only) and the largest share against of the frame's rays (each in [0, 1]).
     fn range_evidence(
         &self,
         rays: RaySource,
@@ -485,9 +487,7 @@ impl GlobalMap {
                     continue;
                 }
                 let e = out.entry(target).or_default();
-                if g > 0.0 {
-                    e.pos = e.pos.max(w * g as f32);
-                } else {
+                if g <= 0.0 {
                     e.neg = e.neg.max(w * (-g).min(1.0) as f32);
                 }
             }
@@ -908,12 +908,12 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
         /// One obstacle cell seen at range r with range error sigma = s r: the hit cell takes the
-        /// full hit; every other changed cell lies on the ray; within 1.32 sigma of the hit (less a
-        /// cell of rounding) the surface gains evidence below the hit's, beyond it (plus a cell)
-        /// loses at most as much, behind the hit as in front of it; nothing beyond 3 sigma behind
+        /// full hit; every other changed cell lies on the ray and loses at most as much; within
+        /// 1.32 sigma behind the hit (less a cell of rounding) nothing changes, beyond it (plus a
+        /// cell) the surface loses evidence, behind the hit as in front of it; nothing beyond 3 sigma behind
         /// the hit changes; without s only the hit and the free cells in front change.
         #[test]
-        fn a_hit_is_evidence_for_its_surface_near_it_and_against_it_beyond(
+        fn a_hit_is_evidence_against_a_surface_beyond_its_range_error(
             ox in -3.0f32..3.0, oz in -3.0f32..3.0, yaw in 0.0f64..std::f64::consts::TAU,
             range_m in 0.8f64..8.0, s in 0.0f32..0.3, w in 0.05f32..3.0,
         ) {
@@ -948,8 +948,9 @@ mod tests {
                 prop_assert!(l <= hit * wc + tol && l >= -hit.max(miss) * wc - tol, "log-odds {l} out of range");
                 let u = along - r_cells; // cells behind the hit (> 0) or in front of it (< 0)
                 prop_assert!(u <= MAX_SPREAD_SIGMAS * sigma + 1.0, "{u} cells behind the hit, sigma {sigma}");
-                if u.abs() + 1.0 < 1.32 * sigma {
-                    prop_assert!(l > 0.0, "{l} at {u} cells, sigma {sigma}: the surface may be here");
+                prop_assert!(l <= tol, "{l} at {u} cells: only the hit cell gains");
+                if u > 0.0 && u + 1.0 < 1.32 * sigma {
+                    prop_assert!(l.abs() < tol, "{l} at {u} cells behind, sigma {sigma}: the surface may be here");
                 } else if u.abs() > 1.33 * sigma + 1.0 {
                     prop_assert!(l < 0.0, "{l} at {u} cells, sigma {sigma}: the surface is not here");
                 }
@@ -987,8 +988,8 @@ mod tests {
     fn a_wall_seen_with_scale_errors_is_thinner_with_the_range_model() {
         // a wall at x = 3 seen from x = 0 .. 2 in 36 frames, each with its own range scale error
         // (sd 7 %, the registered monocular residual): without the range model every frame's wall
-        // is an obstacle (a band as thick as the errors' union), with it only where their windows
-        // agree
+        // is an obstacle (a band as thick as the errors' union), with it only the hits the others'
+        // windows do not clear
         // 36 frames: the scale errors of a seeded normal(0, 0.07) (Box-Muller over a fixed LCG)
         let mut state = 12_345u64;
         let mut unif = move || {
@@ -1020,9 +1021,9 @@ mod tests {
         };
         let (sharp, spread) = (run(0.0), run(0.07));
         assert!(sharp.len() >= 5, "without the range model the band is wide: {sharp:?} vs {spread:?}");
-        assert!(spread.len() + 3 <= sharp.len(), "{spread:?} vs {sharp:?}");
+        assert!(spread.len() + 4 <= sharp.len(), "{spread:?} vs {sharp:?}");
         assert!(spread.iter().any(|x| (x - 3.0).abs() < 0.01), "the wall stays at 3 m: {spread:?}");
-        assert!(spread.iter().all(|x| (x - 3.0).abs() <= 0.2), "and near it: {spread:?}");
+        assert!(spread.iter().all(|x| (x - 3.0).abs() <= 0.1), "and near it: {spread:?}");
     }
 
     #[test]
