@@ -419,9 +419,9 @@ class MappingConfig(_Section):
         "share per cell (one correlated observation) and never clears its own hits (rust_tools "
         "GlobalMap.integrate_pixels); metric depth (oracle) is never spread. The paper is silent on l_obs "
         "(eq. log_odds_update); ours. Off by default (0 is main's model exactly): at 0.07 on the first "
-        "val_seen mono episodes the walls became thin (occupied cells and free floor lost fell to a "
-        "third to a half) but SR fell, and a variant with a positive band within 1.32 sigma thickened "
-        "walls and lost 5 of 15 (issue 14 notes)",
+        "val_seen mono episodes the walls became thin (occupied cells halved, lost free floor 8.6 -> 5.7 % "
+        "on 9) but SR fell (5 of 15 lost, none gained), as it did with a positive band within 1.32 sigma, "
+        "which thickened walls (issue 14 notes)",
     )
     fuse_dead_reckoned: bool = Field(
         True,
