@@ -413,15 +413,15 @@ class MappingConfig(_Section):
         ge=0.0,
         le=0.3,
         description="relative standard deviation of predicted (scale-free) depth's range error after "
-        "registration, sigma(r) = range_sigma_rel * r: each obstacle cell's evidence is spread along its "
-        "ray over N(r, sigma^2) (rust_tools GlobalMap.integrate_pixels), so one far view weighs less per "
-        "cell than a near one; metric depth (oracle) is never spread. The paper is silent on l_obs (eq. "
-        "log_odds_update); ours. Off by default: at 0.07 (the registered scale residual |log k| 0.05-0.07 "
-        "and AbsRel_med 0.035 combined) mono SR on 30 val_seen episodes stayed 36.7 % (1 gained, 1 lost) "
-        "while phantom obstacles rose from 11.3 % to 13.5 % of occupied cells: the decayed log-odds sum "
-        "of many correlated views of one wall reaches the threshold wherever the spread's mean share "
-        "per frame exceeds (1 - lambda_occ) * threshold / l_hit, so walls seen often grow as thick as "
-        "+-1.6 sigma (issue 14 notes)",
+        "registration, sigma(r) = range_sigma_rel * r: each obstacle hit is evidence against a surface "
+        "along its ray from 1.32 to 3 sigma on both sides (where the log-likelihood ratio of a normal "
+        "range error against a uniform one over +-3 sigma is negative); a frame keeps its rays' largest "
+        "share per cell (one correlated observation) and never clears its own hits (rust_tools "
+        "GlobalMap.integrate_pixels); metric depth (oracle) is never spread. The paper is silent on l_obs "
+        "(eq. log_odds_update); ours. Off by default (0 is main's model exactly): at 0.07 on the first "
+        "val_seen mono episodes the walls became thin (occupied cells halved, lost free floor 8.6 -> 5.7 % "
+        "on 9) but SR fell (5 of 15 lost, none gained), as it did with a positive band within 1.32 sigma, "
+        "which thickened walls (issue 14 notes)",
     )
     fuse_dead_reckoned: bool = Field(
         True,
