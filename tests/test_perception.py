@@ -249,6 +249,7 @@ def test_a_second_scan_circle_fixes_s0_from_fewer_floors() -> None:
     n = 2 * CFG.registration.init_headings
     assert CFG.registration.min_valid_scale_frames > 2
     for t in range(n):
+        s: float | None
         if t in (0, 12):
             s, why = float(1.2 + 0.3 * (t == 12)), "ok"
         else:
