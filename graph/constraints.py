@@ -214,27 +214,11 @@ def qualifier_phrase(q: Qualifier) -> str:
     return q.head if q.region else " ".join([*q.attributes, q.head]).strip()
 
 
-def specializes(phrase: str, general: str) -> bool:
-    """Whether ``phrase`` names a kind of ``general`` ("grey bed" of "bed"): the same head word
-    and every word of ``general``. A detector labels each instance with one phrase, the most
-    specific that fits, so "the bed" is also seen as "the grey bed"."""
-    words, gen = phrase.split(), general.split()
-    return bool(words) and bool(gen) and words[-1] == gen[-1] and set(gen) <= set(words)
-
-
-def sightings_like(phrase: str, ev: StepEvidence) -> list[ObjectSighting]:
-    """This event's sightings of ``phrase`` and of every phrase that :func:`specializes` it."""
-    found = [s for key, v in ev.objects.items() if specializes(key, phrase) for s in sightings_of(v)]
-    return sorted(found, key=lambda s: -s.score)
-
-
-def known_like(phrase: str, ev: StepEvidence) -> list[tuple[float, float]]:
-    """Where earlier events localised ``phrase`` or a phrase that specializes it."""
-    return [xz for key, xz in ev.known.items() if specializes(key, phrase)]
-
-
 def _positions(phrase: str, ev: StepEvidence) -> list[tuple[float, float]]:
-    return [(s.x, s.z) for s in sightings_like(phrase, ev)] + known_like(phrase, ev)
+    out = [(s.x, s.z) for s in sightings_of(ev.objects.get(phrase))]
+    if phrase in ev.known:
+        out.append(ev.known[phrase])
+    return out
 
 
 def qualifier_agreement(
@@ -258,8 +242,8 @@ def qualifier_agreement(
             if q.region:
                 continue  # "with the hallway": no instance to look for
             reach = cfg.room_m if q.relation == "with" else cfg.near_m
-            here = [(o.x, o.z) for o in sightings_like(phrase, ev)]
-            pos = here + known_like(phrase, ev)
+            here = [(o.x, o.z) for o in sightings_of(ev.objects.get(phrase))]
+            pos = here + ([ev.known[phrase]] if phrase in ev.known else [])
             if any(math.hypot(s.x - px, s.z - pz) <= reach for px, pz in pos):
                 f = 1.0
             elif here:
@@ -275,37 +259,25 @@ QUALIFIER_UNKNOWN = 0.6
 QUALIFIER_MISMATCH = 0.2
 
 
-def route_fit(s: ObjectSighting, room: str | None, left: tuple[str, ...] = ()) -> float:
+def route_fit(s: ObjectSighting, room: str | None) -> float:
     """How well a sighting fits the room the route leaves the agent in (graph.following.route_room):
     like an "in R" qualifier, QUALIFIER_MISMATCH + (1 - QUALIFIER_MISMATCH) x its share of R; 1
-    without such a room, or when its share was not measured. Times, per room the route leaves
-    (graph.following.left_rooms), 1 - (1 - QUALIFIER_MISMATCH) x its share of that room."""
+    without such a room, or when its share was not measured."""
     v = None if room is None else s.in_region.get(room)
-    out = 1.0 if v is None else QUALIFIER_MISMATCH + (1.0 - QUALIFIER_MISMATCH) * v
-    for r in left:
-        w = s.in_region.get(r)
-        if w is not None:
-            out *= 1.0 - (1.0 - QUALIFIER_MISMATCH) * w
-    return out
+    return 1.0 if v is None else QUALIFIER_MISMATCH + (1.0 - QUALIFIER_MISMATCH) * v
 
 
 def choose_sighting(
-    c: ObjectConstraint,
-    ev: StepEvidence,
-    cfg: PerceptionConfig,
-    room: str | None = None,
-    room_with: tuple[Qualifier, ...] = (),
-    left: tuple[str, ...] = (),
+    c: ObjectConstraint, ev: StepEvidence, cfg: PerceptionConfig, room: str | None = None
 ) -> ObjectSighting | None:
     """The sighting of ``c`` this event: the instance of its phrase whose score times qualifier
-    agreement (with ``room_with``, the objects that name the route's room, as qualifiers too) times
-    :func:`route_fit` to ``room`` and away from the ``left`` rooms is highest, with that product
-    as its score (None when nothing was seen)."""
+    agreement (times :func:`route_fit` to ``room``) is highest, with that product as its score
+    (None when nothing was seen)."""
     cands = sightings_of(ev.objects.get(detector_phrase(c), ev.objects.get(c.phrase.text)))
     best: ObjectSighting | None = None
     for s in cands:
-        agree = qualifier_agreement(c.qualifiers + room_with, s, ev, cfg)
-        score = s.score * agree * route_fit(s, room, left)
+        agree = qualifier_agreement(c.qualifiers, s, ev, cfg)
+        score = s.score * agree * route_fit(s, room)
         if best is None or score > best.score:
             best = ObjectSighting(score, s.x, s.z, s.in_region, agree)
     return best
@@ -514,8 +486,6 @@ def update_sub_instruction(
     turn_step_deg: float = 30.0,
     transitions: Transitions | None = None,
     room: str | None = None,
-    room_with: tuple[Qualifier, ...] = (),
-    left: tuple[str, ...] = (),
 ) -> bool:
     """Folds one step of evidence into ``tracker`` and ``region_states`` (in place); returns
     whether every constraint of ``sub`` is now satisfied (eq. subinstruction_done). Satisfaction is
@@ -524,9 +494,7 @@ def update_sub_instruction(
     ``transitions``: the region transitions :func:`update_regions` already made this step (when
     several trackers see the same evidence); None updates ``region_states`` here. ``room``: the
     room the route places the objects ``sub`` arrives at in (graph.following.route_room); their
-    instances are chosen by it unless they name their own region, and by ``room_with``, the objects
-    that name that room (graph.following.route_with: tracked like qualifiers, and like them checked
-    before a stop), and away from the ``left`` rooms (graph.following.left_rooms)."""
+    instances are chosen by it unless they name their own region."""
     dyaw = wrap_angle_rad(ev.yaw_rad - float(tracker["last_yaw_rad"]))
     if not ev.scanning:
         # rounded so that 2 x 30 deg compares equal to a 60 deg boundary
@@ -537,25 +505,15 @@ def update_sub_instruction(
     tracker["last_xz"] = [ev.x, ev.z]
     tracker["recent_xz"] = (tracker["recent_xz"] + [[ev.x, ev.z]])[-(cfg.motion_window_steps + 1) :]
     seen: set[str] = set()
-    for q in room_with:
-        tracker["objects"].setdefault(QUALIFIER_KEY + qualifier_phrase(q), new_object_record())
     for c in sub.constraints:
         if not isinstance(c, ObjectConstraint) or c.phrase.text in seen:
             continue
         seen.add(c.phrase.text)
         # perception reports sightings under the detector prompt; a caller may also key them by
         # the constraint's own phrase
-        routed = _in_route_room(c)
         _update_object(
             tracker["objects"][c.phrase.text],
-            choose_sighting(
-                c,
-                ev,
-                cfg,
-                room if routed else None,
-                room_with if routed else (),
-                left if _arrives(c) else (),
-            ),
+            choose_sighting(c, ev, cfg, room if _in_route_room(c) else None),
             ev.perceived,
             ev,
             cfg,
@@ -563,7 +521,7 @@ def update_sub_instruction(
         )
     for key, rec in tracker["objects"].items():
         if key.startswith(QUALIFIER_KEY):
-            found = sightings_like(key[len(QUALIFIER_KEY) :], ev)
+            found = sightings_of(ev.objects.get(key[len(QUALIFIER_KEY) :]))
             _update_object(
                 rec, found[0] if found else None, ev.perceived, ev, cfg, float(tracker["travel_m"])
             )
@@ -598,8 +556,7 @@ def update_sub_instruction(
         if isinstance(c, ObjectConstraint):
             obj = tracker["objects"][c.phrase.text]
             sat[i] = _object_satisfied(c, obj, cfg)
-            checked = c.qualifiers or (room_with and _in_route_room(c))
-            if sat[i] and c.relation == "stop_at" and checked and not obj.get("verified"):
+            if sat[i] and c.relation == "stop_at" and c.qualifiers and not obj.get("verified"):
                 # "stop by the mirror near the coat rack": which mirror is checked before stopping;
                 # after a re-grounding (graph.following) the best guess is taken
                 sat[i] = tracker.get("regrounded") is not None
@@ -626,14 +583,10 @@ def update_sub_instruction(
     return sub_complete(sub, tracker, cfg)
 
 
-def _arrives(c: ObjectConstraint) -> bool:
-    return c.relation in ("approach", "stop_at")
-
-
 def _in_route_room(c: ObjectConstraint) -> bool:
     """An object the agent arrives at whose own phrase names no region it lies in."""
     own = any(q.relation == "in" and q.region for q in c.qualifiers)
-    return _arrives(c) and not own
+    return c.relation in ("approach", "stop_at") and not own
 
 
 def sub_complete(sub: SubInstruction, tracker: dict[str, Any], cfg: PerceptionConfig) -> bool:

@@ -18,12 +18,6 @@ agent here, on top of the same constraint trackers (:mod:`graph.constraints`):
   leaves the agent in (:func:`route_room`): "go left into the kitchen, then stop next to the black
   chair" is not ended by a black chair in the dining room, even after the kitchen step was skipped
   as stalled (its entry never registered).
-- **The room it names, not another of its kind.** The objects the route's room is named by ("the
-  bedroom with the grey bed") are qualifiers of the destination object (:func:`route_with`): a
-  wardrobe in another bedroom does not fit, and one whose room's bed was never seen with it stops
-  the agent only after a re-grounding. Nor does an instance in a room the route leaves
-  (:func:`left_rooms`): "leave the living room ... halt by the green plant" is not the living
-  room's plant.
 - **Bounded effort.** A sub-instruction without progress (a constraint newly met, or a closer
   approach to its localised target) for ``stall_steps`` is re-grounded (its target hypotheses are
   dropped and perception is refreshed); after as many more it is skipped as ``stalled``. The
@@ -42,7 +36,7 @@ from typing import Any, Literal
 
 from graph.config import FollowingConfig
 from graph.env import FORWARD
-from graph.instructions.schema import LocationConstraint, ObjectConstraint, Qualifier, SubInstruction
+from graph.instructions.schema import LocationConstraint, ObjectConstraint, SubInstruction
 
 Outcome = Literal["done", "overtaken", "stalled"]
 StallAction = Literal["reground", "skip"]
@@ -104,50 +98,6 @@ def route_room(subs: list[SubInstruction], dest: int) -> str | None:
             if isinstance(c, LocationConstraint):
                 last = c
     return last.region if last is not None and last.mode in ("enter", "inside") else None
-
-
-def route_with(subs: list[SubInstruction], dest: int) -> tuple[Qualifier, ...]:
-    """The objects that name the room the route leaves the agent in ("go into the bedroom with the
-    grey bed. Stop by the wardrobe": the wardrobe of the bedroom that holds the grey bed): the
-    "with" qualifiers of :func:`route_room`'s entry. Another bedroom's wardrobe is no destination,
-    even after that room's step was skipped as stalled."""
-    if route_room(subs, dest) is None:
-        return ()
-    _, entry = route_entry(subs, dest)
-    if entry is None:
-        return ()
-    return tuple(q for q in entry.qualifiers if q.relation == "with" and not q.region)
-
-
-#: words in front of "room" that say which room by its place, not by its kind ("the next room")
-_RELATIVE_ROOM_WORDS = frozenset(
-    {"next", "other", "adjoining", "adjacent", "nearby", "same", "first", "second", "third", "last", "new"}
-)
-
-
-def generic_region(region: str) -> bool:
-    """A region name that grounds to any room ("room", "the next room", "the other room")."""
-    words = region.split()
-    return bool(words) and words[-1] == "room" and all(w in _RELATIVE_ROOM_WORDS for w in words[:-1])
-
-
-def left_rooms(subs: list[SubInstruction], dest: int) -> tuple[str, ...]:
-    """The rooms the route leaves up to the destination and does not enter again ("leave the living
-    room, walk into the room ahead, halt by the green plant": not the living room's plant); rooms
-    named only by their place ("the room") say nothing, and a room of the kind entered later is
-    not left ("leave the bedroom ... into the master bedroom": a region's name grounds to every
-    room of its kind, so the master bedroom is a "bedroom" too)."""
-    left: list[str] = []
-    for sub in subs[: dest + 1]:
-        for c in sub.constraints:
-            if not isinstance(c, LocationConstraint) or generic_region(c.region):
-                continue
-            if c.mode == "exit" and c.region not in left:
-                left.append(c.region)
-            elif c.mode in ("enter", "inside", "traverse"):
-                kind = c.region.split()[-1]
-                left = [r for r in left if r.split()[-1] != kind]
-    return tuple(left)
 
 
 def route_ok(

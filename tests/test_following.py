@@ -19,7 +19,6 @@ from graph.constraints import (
     StepEvidence,
     detector_phrase,
     pending_turn,
-    qualifier_agreement,
     qualifier_phrase,
     start_sub_instruction,
     update_sub_instruction,
@@ -34,7 +33,7 @@ from graph.instructions import (
 )
 from graph.mapstore import new_map
 from graph.nodes.decision import advance_constraints, perception_vocabulary
-from graph.nodes.navigation import final_decision, target_goal
+from graph.nodes.navigation import final_decision
 from graph.state import initial_state
 
 CFG = AgentConfig()
@@ -434,150 +433,3 @@ def test_the_controller_does_not_turn_back_and_forth_towards_a_goal_that_shifts(
         else:
             stuck.append(g_deg)
     assert not stuck, f"turning in place towards {stuck} deg"
-
-
-def _at_destination(subs: list[SubInstruction]) -> dict[str, Any]:
-    """The state once the steps before the destination were skipped as stalled (their rooms never
-    registered): the destination object is next."""
-    st = _state(subs)
-    dest = len(subs) - 1
-    st["active_index"] = dest
-    st["constraint_states"] = [*st["constraint_states"][:1]] * dest + [
-        start_sub_instruction(subs[dest], _ev(), {})
-    ]
-    st["watch"] = {}
-    st["vocabulary"] = [{"query": s.text} for s in subs]
-    return st
-
-
-def test_the_destination_is_in_the_room_the_route_names_by_its_object(parser: RuleParser) -> None:
-    """ "Take a left into the bedroom with the grey bed, then halt next to the brown wardrobe": a
-    wardrobe in another bedroom (its bed is blue) is no destination; the one whose room holds the
-    grey bed is."""
-    subs = _subs(
-        parser, "Take a left into the bedroom with the grey bed, then halt next to the brown wardrobe."
-    )
-    assert following.route_room(subs, 1) == "bedroom"
-    assert [qualifier_phrase(q) for q in following.route_with(subs, 1)] == ["grey bed"]
-    wardrobe = detector_phrase(subs[1].constraints[0])  # type: ignore[arg-type]
-    ctx, st = _ctx(), _at_destination(subs)
-    vocab = perception_vocabulary(st, subs[1], st["constraint_states"][-1])  # type: ignore[arg-type]
-    assert "grey bed" in vocab["objects"], "perception is asked about the room's grey bed"
-    in_bedroom = {"bedroom": 1.0}
-    other_bedroom = {
-        wardrobe: [ObjectSighting(0.9, 0.0, -1.0, in_bedroom)],
-        "blue bed": [ObjectSighting(0.9, 1.0, -2.0, in_bedroom)],  # perception asked about it
-        "grey bed": [],
-    }
-    for _ in range(4):
-        st = _step(ctx, st, _ev(objects=other_bedroom, regions={"bedroom": 0.9}))
-    assert st["active_index"] == 1, "a wardrobe with no grey bed in its room: not where the route ends"
-    grey_bedroom = {
-        wardrobe: [ObjectSighting(0.9, 8.0, -1.0, in_bedroom)],
-        "grey bed": [ObjectSighting(0.9, 9.0, -2.5, in_bedroom)],
-    }
-    for _ in range(3):
-        st = _step(ctx, st, _ev(x=7.5, objects=grey_bedroom, regions={"bedroom": 0.9}))
-    assert st["active_index"] == 2 and st["targets"]["1"] == [8.0, -1.0], "the grey bed's wardrobe"
-
-
-def test_a_wardrobe_whose_room_holds_no_named_object_in_view_waits_for_a_regrounding(
-    parser: RuleParser,
-) -> None:
-    """The grey bed never seen: the wardrobe in reach does not end the route at once (rooms of the
-    same kind hold wardrobes too); after a re-grounding the best guess is taken."""
-    subs = _subs(parser, "Go into the bedroom with the grey bed. Stop next to the brown wardrobe.")
-    wardrobe = detector_phrase(subs[1].constraints[0])  # type: ignore[arg-type]
-    ctx, st = _ctx(), _at_destination(subs)
-    seen = {wardrobe: [ObjectSighting(0.9, 0.0, -1.0, {"bedroom": 1.0})]}
-    for _ in range(5):
-        st = _step(ctx, st, _ev(objects=seen, regions={"bedroom": 0.9}))
-    assert st["active_index"] == 1, "the room's grey bed was never seen"
-    for _ in range(CFG.following.stall_steps + 2):
-        st = _step(ctx, st, _ev(objects=seen, regions={"bedroom": 0.9}))
-    assert st["active_index"] == 2, "re-grounded: the wardrobe in reach is the best guess"
-
-
-def test_the_destination_is_not_in_a_room_the_route_leaves(parser: RuleParser) -> None:
-    """ "Leave the living room and then walk ahead into the room in front of you, after that halt
-    by the green plant": the living room's plant is not it ("the room" grounds to any room)."""
-    subs = _subs(
-        parser,
-        "Leave the living room and then walk ahead into the room in front of you, "
-        "after that halt by the green plant.",
-    )
-    dest = following.destination_index(subs)
-    assert dest is not None
-    assert following.left_rooms(subs, dest) == ("living room",)
-    assert following.left_rooms(_subs(parser, "Leave the room. Stop by the green plant."), 1) == ()
-    assert (
-        following.left_rooms(
-            _subs(parser, "Leave the kitchen. Go back into the kitchen. Stop by the green plant."), 2
-        )
-        == ()
-    )
-    leave_enter = (
-        "Leave the bedroom with the navy bed. Proceed into the master bedroom, then go to the beige rug."
-    )
-    assert following.left_rooms(_subs(parser, leave_enter), 1) == (), "a bedroom is entered again"
-    plant = next(detector_phrase(c) for c in subs[dest].constraints if isinstance(c, ObjectConstraint))
-    ctx, st = _ctx(), _at_destination(subs)
-    vocab = perception_vocabulary(st, subs[dest], st["constraint_states"][-1])  # type: ignore[arg-type]
-    assert "living room" in vocab["qualifier_regions"]
-    in_living = {plant: [ObjectSighting(0.9, 0.0, -1.0, {"living room": 1.0, "room": 1.0})]}
-    for _ in range(4):
-        st = _step(ctx, st, _ev(objects=in_living, regions={"living room": 0.9, "room": 0.9}))
-    assert st["active_index"] == dest, "the plant of the room the route leaves"
-    in_next = {plant: [ObjectSighting(0.9, 6.0, -1.0, {"living room": 0.0, "room": 1.0})]}
-    for _ in range(3):
-        st = _step(ctx, st, _ev(x=5.5, objects=in_next, regions={"living room": 0.1, "room": 0.9}))
-    assert st["active_index"] == dest + 1 and st["targets"][str(dest)] == [6.0, -1.0]
-
-
-def test_a_specific_sighting_counts_for_the_general_qualifier(parser: RuleParser) -> None:
-    """A detector labels an instance with one phrase: with "grey bed" and "bed" both asked, the
-    most specific is asked first, and a grey bed seen as "grey bed" is "the bed" of "the wardrobe
-    beside the bed"."""
-    subs = _subs(
-        parser, "Walk into the bedroom with the grey bed, then halt next to the wardrobe beside the bed."
-    )
-    st = _at_destination(subs)
-    objects = perception_vocabulary(st, subs[1], st["constraint_states"][-1])["objects"]  # type: ignore[arg-type]
-    assert objects.index("grey bed") < objects.index("bed")
-    c = subs[1].constraints[0]
-    assert isinstance(c, ObjectConstraint)
-    wardrobe = detector_phrase(c)
-    s = ObjectSighting(0.9, 0.0, -1.0, {"bedroom": 1.0})
-    ev = _ev(objects={wardrobe: [s], "grey bed": [ObjectSighting(0.9, 1.0, -1.0)]})
-    assert qualifier_agreement(c.qualifiers, s, ev, PCFG) == 1.0
-
-
-def test_a_destination_not_yet_seen_is_looked_for_where_its_rooms_step_saw_the_room(
-    parser: RuleParser,
-) -> None:
-    """ "Go into the kitchen. Then stop next to the black chair.": the kitchen's entry never
-    registered (its step was skipped as stalled) and no black chair was seen yet: the agent walks
-    to where it saw the kitchen, once; after being there it explores as before."""
-    subs = _subs(parser, "Go into the kitchen. Then stop next to the black chair.")
-    ctx = _ctx()
-    ctx.world_map = _corridor()
-    st = _at_destination(subs)
-    kitchen = start_sub_instruction(subs[0], _ev(), {})
-    kitchen["regions"]["kitchen"]["seen_xz"] = [2.0, 0.0]
-    following.end_tracker(kitchen, "stalled", 40)
-    st["step"] = 41
-    st["constraint_states"] = [kitchen, start_sub_instruction(subs[1], _ev(), {})]
-    region = explore.safe_region_at(ctx.world_map, 0.0, 0.0, CFG)
-    assert region is not None
-    goal = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
-    assert goal is not None and math.hypot(goal[0] - 2.0, goal[1]) < 0.2, goal
-    st["step"] = 40 + CFG.following.explore_commit_steps
-    late = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
-    assert late is None, "committed as long as to an exploration target"
-    st["step"] = 41
-    st["pose_history"] = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [2.1, 0.1, 0.0], [0.5, 0.0, 0.0]]
-    assert target_goal(ctx, st, subs[1], st["constraint_states"][1], region) is None, "been there"  # type: ignore[arg-type]
-    st["pose_history"] = [[0.0, 0.0, 0.0]]
-    following.end_tracker(kitchen, "done", 40)
-    entered = target_goal(ctx, st, subs[1], st["constraint_states"][1], region)  # type: ignore[arg-type]
-    assert entered is None, "the kitchen was entered"

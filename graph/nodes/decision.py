@@ -144,16 +144,10 @@ def perception_vocabulary(
         qual += q
     all_subs = _subs(state)
     dest = following.destination_index(all_subs)
-    if dest is not None and (state["active_index"] == dest or str(dest) in state["watch"]):
-        room = following.route_room(all_subs, dest)
-        if room is not None:
-            qual.append(room)  # which instance of the destination object lies in the route's room
-        qual += following.left_rooms(all_subs, dest)  # and not in a room the route leaves
-        objects += [qualifier_phrase(q) for q in following.route_with(all_subs, dest)]
-    # a detector labels each instance with one phrase: the most specific first ("grey bed" before
-    # "bed"), whose sightings count for the general one too (graph.constraints.sightings_like)
-    objects = sorted(dict.fromkeys(objects), key=lambda p: -len(p.split()))
-    vocab["objects"] = objects
+    room = None if dest is None else following.route_room(all_subs, dest)
+    if room is not None and (state["active_index"] == dest or str(dest) in state["watch"]):
+        qual.append(room)  # which instance of the destination object lies in the route's room
+    vocab["objects"] = list(dict.fromkeys(objects))
     vocab["regions"] = list(dict.fromkeys(regions))
     vocab["qualifier_regions"] = list(dict.fromkeys(qual))
     return vocab
@@ -256,19 +250,14 @@ def advance_constraints(ctx: RunContext, state: AgentState, ev: StepEvidence) ->
     transitions = update_regions(regions, ev, cfg)
     dest = following.destination_index(subs)
     room = None if dest is None else following.route_room(subs, dest)
-    room_with = () if dest is None else following.route_with(subs, dest)
-    left = () if dest is None else following.left_rooms(subs, dest)
-
-    def fold(k: int, t: dict[str, Any]) -> bool:
-        if k != dest:
-            return update_sub_instruction(subs[k], t, regions, ev, cfg, turn_deg, transitions)
-        return update_sub_instruction(
-            subs[k], t, regions, ev, cfg, turn_deg, transitions, room, room_with, left
-        )
-
-    done = fold(i, tracker)
+    done = update_sub_instruction(
+        sub, tracker, regions, ev, cfg, turn_deg, transitions, room if i == dest else None
+    )
     for key, t in watch.items():
-        fold(int(key), t)
+        k = int(key)
+        update_sub_instruction(
+            subs[k], t, regions, ev, cfg, turn_deg, transitions, room if k == dest else None
+        )
     update: dict[str, Any] = {"constraint_states": trackers, "region_states": regions, "watch": watch}
     if (
         not done

@@ -343,47 +343,7 @@ def target_goal(
         if nxt is not None and nxt == state["active_index"] + 1:
             nsub = SubInstruction.model_validate(state["sub_instructions"][nxt])
             xz = _first_seen_landmark(nsub, watch[str(nxt)], cfg)
-    if xz is None:
-        xz = route_room_xz(ctx, state)
     return None if xz is None else explore.nearest_reachable(region, xz)
-
-
-#: the agent has been where a room was seen once it came this close to it
-ROOM_VISITED_M = 1.0
-
-
-def route_room_xz(ctx: RunContext, state: AgentState) -> tuple[float, float] | None:
-    """Where to look for a destination not yet seen whose room's step was skipped as stalled ("go
-    into the bedroom with the grey bed" never registered, "stop by the wardrobe" active): where
-    that room was seen (its "with" object, else its floor: graph.nodes.navigation._landmark_xz),
-    while the agent has not been there (no pose of its history within ROOM_VISITED_M), and for at
-    most ``explore_commit_steps`` after the step was skipped (the room may have been seen through
-    a window, or be far round). A person
-    who lost the way to the room walks to where they saw it before searching elsewhere."""
-    subs = _subs(state)
-    dest = following.destination_index(subs)
-    if dest is None or state["active_index"] != dest or following.route_room(subs, dest) is None:
-        return None
-    k, entry = following.route_entry(subs, dest)
-    trackers = state["constraint_states"]
-    if (
-        k is None
-        or entry is None
-        or k >= dest
-        or k >= len(trackers)
-        or trackers[k].get("outcome") != "stalled"
-    ):
-        return None  # no route room, or it was entered: the agent has been in it
-    since = state["step"] - int(trackers[k].get("ended_step", state["step"]))
-    if since >= ctx.config.following.explore_commit_steps:
-        return None  # committed as long as to an exploration target, then the search goes on
-    idx = next(i for i, c in enumerate(subs[k].constraints) if c is entry)
-    xz = _landmark_xz(subs[k], trackers[k], idx, ctx.config.perception)
-    if xz is None or any(
-        math.hypot(p[0] - xz[0], p[1] - xz[1]) <= ROOM_VISITED_M for p in state["pose_history"]
-    ):
-        return None
-    return xz
 
 
 def exploration_goal(
