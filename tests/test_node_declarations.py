@@ -33,7 +33,7 @@ from graph.topology import NodeLibrary, NodeSpec, node
 #: after all fails the test, so the table holds only what is still unmet
 CONDITIONAL_READS: dict[str, set[str]] = {
     "perceive": {"episode_id"},  # a failing semantic backend
-    "plan": {"targets", "action_history"},  # the end of the instruction, no waypoint
+    "plan": {"targets", "pose_history", "action_history"},  # the end of the instruction, no waypoint
     "refine_target": {"came_from"},  # neither complete nor out of budget
 }
 #: declared writes the two audited episodes do not make, each written only in a situation they do
