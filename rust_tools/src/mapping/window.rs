@@ -1,6 +1,6 @@
 //! Fixed-size world-aligned windows of the [`GlobalMap`] ([`LocalWindow`]) and feature blocks.
 
-use crate::mapping::map::floor_div;
+use crate::mapping::map::{floor_div, Tile};
 use crate::mapping::GlobalMap;
 
 impl GlobalMap {
@@ -13,38 +13,20 @@ impl GlobalMap {
         out.reset(size, d);
         out.origin = (center.0 - (size / 2) as i64, center.1 - (size / 2) as i64);
         out.occ_threshold = self.params.occ_threshold_logodds;
-        let t = self.params.tile_size as i64;
-        let (r0, c0) = out.origin;
-        let (r1, c1) = (r0 + size as i64, c0 + size as i64);
-        let (tr0, tr1) = (floor_div(r0, t), floor_div(r1 - 1, t));
-        let (tc0, tc1) = (floor_div(c0, t), floor_div(c1 - 1, t));
-        for tr in tr0..=tr1 {
-            for tc in tc0..=tc1 {
-                let Some(tile) = self.tiles.get(&(tr as i32, tc as i32)) else { continue };
-                // overlap of this tile with the window, in global cells
-                let (gr0, gr1) = ((tr * t).max(r0), (tr * t + t).min(r1));
-                let (gc0, gc1) = ((tc * t).max(c0), (tc * t + t).min(c1));
-                let len = (gc1 - gc0) as usize;
-                for gr in gr0..gr1 {
-                    let src = ((gr - tr * t) * t + (gc0 - tc * t)) as usize;
-                    let dst = (gr - r0) as usize * size + (gc0 - c0) as usize;
-                    out.trav[dst..dst + len].copy_from_slice(&tile.trav[src..src + len]);
-                    out.occ[dst..dst + len].copy_from_slice(&tile.occ[src..src + len]);
-                    out.explored[dst..dst + len].copy_from_slice(&tile.explored[src..src + len]);
-                    out.count[dst..dst + len].copy_from_slice(&tile.count[src..src + len]);
-                    out.value[dst..dst + len].copy_from_slice(&tile.value[src..src + len]);
-                    out.value_conf[dst..dst + len].copy_from_slice(&tile.value_conf[src..src + len]);
-                    if d > 0 {
-                        out.feature[dst * d..(dst + len) * d]
-                            .copy_from_slice(&tile.feature[src * d..(src + len) * d]);
-                    }
-                }
+        let LocalWindow { origin, trav, occ, explored, count, value, value_conf, feature, .. } = out;
+        self.for_each_tile_run(*origin, size, size, |tile, src, dst, len| {
+            trav[dst..dst + len].copy_from_slice(&tile.trav[src..src + len]);
+            occ[dst..dst + len].copy_from_slice(&tile.occ[src..src + len]);
+            explored[dst..dst + len].copy_from_slice(&tile.explored[src..src + len]);
+            count[dst..dst + len].copy_from_slice(&tile.count[src..src + len]);
+            value[dst..dst + len].copy_from_slice(&tile.value[src..src + len]);
+            value_conf[dst..dst + len].copy_from_slice(&tile.value_conf[src..src + len]);
+            if d > 0 {
+                feature[dst * d..(dst + len) * d].copy_from_slice(&tile.feature[src * d..(src + len) * d]);
             }
-        }
+        });
     }
-}
 
-impl GlobalMap {
     /// Copies the features of the `h x w` block of global cells starting at `origin` into
     /// `out` (row-major `h * w * D`, zero where no tile exists).
     pub fn fill_features(&self, origin: (i64, i64), h: usize, w: usize, out: &mut Vec<f32>) {
@@ -54,19 +36,35 @@ impl GlobalMap {
         if d == 0 || h == 0 || w == 0 {
             return;
         }
+        self.for_each_tile_run(origin, h, w, |tile, src, dst, len| {
+            out[dst * d..(dst + len) * d].copy_from_slice(&tile.feature[src * d..(src + len) * d]);
+        });
+    }
+
+    /// Calls `f(tile, src, dst, len)` for each row run where an existing tile overlaps the
+    /// `h x w` block of global cells starting at `origin`: `len` cells from the tile's index
+    /// `src` belong at the block's row-major index `dst` (width `w`).
+    fn for_each_tile_run(
+        &self,
+        origin: (i64, i64),
+        h: usize,
+        w: usize,
+        mut f: impl FnMut(&Tile, usize, usize, usize),
+    ) {
         let t = self.params.tile_size as i64;
         let (r0, c0) = origin;
         let (r1, c1) = (r0 + h as i64, c0 + w as i64);
         for tr in floor_div(r0, t)..=floor_div(r1 - 1, t) {
             for tc in floor_div(c0, t)..=floor_div(c1 - 1, t) {
                 let Some(tile) = self.tiles.get(&(tr as i32, tc as i32)) else { continue };
+                // overlap of this tile with the block, in global cells
                 let (gr0, gr1) = ((tr * t).max(r0), (tr * t + t).min(r1));
                 let (gc0, gc1) = ((tc * t).max(c0), (tc * t + t).min(c1));
                 let len = (gc1 - gc0) as usize;
                 for gr in gr0..gr1 {
                     let src = ((gr - tr * t) * t + (gc0 - tc * t)) as usize;
                     let dst = (gr - r0) as usize * w + (gc0 - c0) as usize;
-                    out[dst * d..(dst + len) * d].copy_from_slice(&tile.feature[src * d..(src + len) * d]);
+                    f(tile, src, dst, len);
                 }
             }
         }
